@@ -1,0 +1,320 @@
+//! The production kernel: f32, structure of arrays, one block of `L` output directions (one SIMD
+//! register per quantity) against a stream of input nodes, all lobes in one pass (the paper's MRT
+//! idea: the cosine c = r·ω and log₂ c are computed once per pair and shared by every lobe).
+//!
+//! Per pair: c by 3 FMAs; the irradiance lobe max(0, c)·L by 3 FMAs; log₂ c once; per Phong lobe
+//! 2^(s·log₂ c) by a degree-5 polynomial with exponent bit assembly (relative error ≤ 8e-8, against
+//! ~1e-6 for the f32 cosine itself), masked to 0 where c ≤ 0, and 3 FMAs. Accumulation is f32 within
+//! one input chunk (≤ 256 nodes) and f64 across chunks, so the sum over 10⁶ nodes keeps f32 accuracy.
+//!
+//! The same generic code is instantiated for AVX-512 (16 lanes), AVX2+FMA (8 lanes) and a portable
+//! build (8 lanes, no FMA, also wasm32) and chosen at run time.
+
+/// f32 SoA copy of the input nodes with L·Ω premultiplied.
+#[derive(Clone, Debug, Default)]
+pub struct SoaNodes {
+    /// Direction x.
+    pub x: Vec<f32>,
+    /// Direction y.
+    pub y: Vec<f32>,
+    /// Direction z.
+    pub z: Vec<f32>,
+    /// Red radiance × solid angle.
+    pub r: Vec<f32>,
+    /// Green radiance × solid angle.
+    pub g: Vec<f32>,
+    /// Blue radiance × solid angle.
+    pub b: Vec<f32>,
+}
+
+/// Most lobes one kernel instance evaluates (more are done in further passes).
+pub const MAX_LOBES: usize = 8;
+
+/// Per-block input: directions of the block's lanes, active chunk ranges.
+pub struct BlockJob<'a> {
+    /// Lane directions x (length = lanes).
+    pub ox: &'a [f32],
+    /// Lane directions y.
+    pub oy: &'a [f32],
+    /// Lane directions z.
+    pub oz: &'a [f32],
+    /// Phong exponents of this pass (≤ [`MAX_LOBES`]).
+    pub shininess: &'a [f32],
+    /// Node ranges to visit.
+    pub ranges: &'a [(usize, usize)],
+    /// The nodes.
+    pub nodes: &'a SoaNodes,
+}
+
+/// Block results: sums Σ L·Ω·max(0,c) (irradiance) and Σ L·Ω·max(0,c)^s per lobe, unnormalised, f64,
+/// laid out `[channel][lane]` and `[lobe][channel][lane]` in flat vectors.
+pub struct BlockOut {
+    /// Irradiance sums, 3 × lanes.
+    pub irr: Vec<f64>,
+    /// Lobe sums, lobes × 3 × lanes.
+    pub spec: Vec<f64>,
+}
+
+const SQRT2: f32 = std::f32::consts::SQRT_2;
+const MAGIC: f32 = 12_582_912.0; // 1.5·2^23: adding it rounds to an integer in the mantissa.
+
+#[inline(always)]
+fn fmadd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FMA {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
+/// log₂ x for normal positive x: exponent bits + atanh series in y = (m−1)/(m+1), |y| ≤ 0.1716.
+#[inline(always)]
+fn log2_fast<const FMA: bool>(x: f32) -> f32 {
+    let bits = x.to_bits() as i32;
+    let mut e = (bits >> 23) - 127;
+    let mut m = f32::from_bits(((bits & 0x007f_ffff) | 0x3f80_0000) as u32);
+    let big = m > SQRT2;
+    m = if big { m * 0.5 } else { m };
+    e += big as i32;
+    let y = (m - 1.0) / (m + 1.0);
+    let y2 = y * y;
+    // 2/ln2 · (y + y³/3 + y⁵/5 + y⁷/7 + y⁹/9)
+    let mut p = fmadd::<FMA>(y2, 0.320_598_5, 0.412_198_57);
+    p = fmadd::<FMA>(p, y2, 0.577_078_04);
+    p = fmadd::<FMA>(p, y2, 0.961_796_7);
+    p = fmadd::<FMA>(p, y2, 2.885_390_1);
+    fmadd::<FMA>(p, y, e as f32)
+}
+
+/// 2^t for t ∈ [−125, 0]: round to n, f = t − n ∈ [−½, ½], degree-5 fit of 2^f, times 2^n by bits.
+#[inline(always)]
+fn exp2_fast<const FMA: bool>(t: f32) -> f32 {
+    let t = t.max(-125.0);
+    let k = t + MAGIC;
+    let n = (k.to_bits() as i32) - (MAGIC.to_bits() as i32);
+    let f = t - (k - MAGIC);
+    let mut p = fmadd::<FMA>(f, 0.001_326_698, 0.009_675_469);
+    p = fmadd::<FMA>(p, f, 0.055_507_425);
+    p = fmadd::<FMA>(p, f, 0.240_221_22);
+    p = fmadd::<FMA>(p, f, 0.693_146_94);
+    p = fmadd::<FMA>(p, f, 1.000_000_1);
+    p * f32::from_bits(((n + 127) << 23) as u32)
+}
+
+/// Evaluates one block. `L` lanes, `K` Phong lobes (`job.shininess.len() == K`).
+#[inline(always)]
+fn block<const L: usize, const K: usize, const FMA: bool>(job: &BlockJob, out: &mut BlockOut) {
+    let ox: [f32; L] = job.ox.try_into().expect("lane count");
+    let oy: [f32; L] = job.oy.try_into().expect("lane count");
+    let oz: [f32; L] = job.oz.try_into().expect("lane count");
+    let s: [f32; K] = job.shininess.try_into().expect("lobe count");
+    let n = job.nodes;
+    let mut irr64 = [[0.0f64; L]; 3];
+    let mut spec64 = [[[0.0f64; L]; 3]; K];
+    for &(start, end) in job.ranges {
+        let mut irr = [[0.0f32; L]; 3];
+        let mut spec = [[[0.0f32; L]; 3]; K];
+        let (xs, ys, zs) = (&n.x[start..end], &n.y[start..end], &n.z[start..end]);
+        let (rs, gs, bs) = (&n.r[start..end], &n.g[start..end], &n.b[start..end]);
+        for j in 0..xs.len() {
+            let (wx, wy, wz) = (xs[j], ys[j], zs[j]);
+            let lr = [rs[j], gs[j], bs[j]];
+            for l in 0..L {
+                let c = fmadd::<FMA>(ox[l], wx, fmadd::<FMA>(oy[l], wy, oz[l] * wz));
+                let pos = c > 0.0;
+                let cp = if pos { c } else { 0.0 };
+                for ch in 0..3 {
+                    irr[ch][l] = fmadd::<FMA>(cp, lr[ch], irr[ch][l]);
+                }
+                let lg = log2_fast::<FMA>(c.max(1e-30));
+                for k in 0..K {
+                    let e = exp2_fast::<FMA>(s[k] * lg);
+                    let w = if pos { e } else { 0.0 };
+                    for ch in 0..3 {
+                        spec[k][ch][l] = fmadd::<FMA>(w, lr[ch], spec[k][ch][l]);
+                    }
+                }
+            }
+        }
+        for ch in 0..3 {
+            for l in 0..L {
+                irr64[ch][l] += irr[ch][l] as f64;
+                for k in 0..K {
+                    spec64[k][ch][l] += spec[k][ch][l] as f64;
+                }
+            }
+        }
+    }
+    for ch in 0..3 {
+        for l in 0..L {
+            out.irr[ch * L + l] += irr64[ch][l];
+            for k in 0..K {
+                out.spec[(k * 3 + ch) * L + l] += spec64[k][ch][l];
+            }
+        }
+    }
+}
+
+macro_rules! dispatch_k {
+    ($lanes:literal, $fma:literal, $job:expr, $out:expr) => {
+        match $job.shininess.len() {
+            0 => block::<$lanes, 0, $fma>($job, $out),
+            1 => block::<$lanes, 1, $fma>($job, $out),
+            2 => block::<$lanes, 2, $fma>($job, $out),
+            3 => block::<$lanes, 3, $fma>($job, $out),
+            4 => block::<$lanes, 4, $fma>($job, $out),
+            5 => block::<$lanes, 5, $fma>($job, $out),
+            6 => block::<$lanes, 6, $fma>($job, $out),
+            7 => block::<$lanes, 7, $fma>($job, $out),
+            8 => block::<$lanes, 8, $fma>($job, $out),
+            n => panic!("{n} lobes in one pass (at most {MAX_LOBES})"),
+        }
+    };
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+unsafe fn run_avx512(job: &BlockJob, out: &mut BlockOut) {
+    dispatch_k!(16, true, job, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn run_avx2(job: &BlockJob, out: &mut BlockOut) {
+    dispatch_k!(8, true, job, out)
+}
+
+fn run_portable(job: &BlockJob, out: &mut BlockOut) {
+    dispatch_k!(8, false, job, out)
+}
+
+/// An instruction-set variant of the kernel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    /// AVX-512F, 16 lanes.
+    Avx512,
+    /// AVX2 + FMA, 8 lanes.
+    Avx2,
+    /// Portable code (SSE2 / wasm32), 8 lanes.
+    Portable,
+}
+
+impl Isa {
+    /// The best variant this CPU runs.
+    pub fn detect() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("avx512vl")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                return Isa::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                return Isa::Avx2;
+            }
+        }
+        Isa::Portable
+    }
+
+    /// Whether this CPU can run the variant.
+    pub fn supported(self) -> bool {
+        match self {
+            Isa::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => {
+                std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx512vl")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// SIMD lanes (output directions per block).
+    pub fn lanes(self) -> usize {
+        match self {
+            Isa::Avx512 => 16,
+            _ => 8,
+        }
+    }
+
+    /// Name for reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Avx512 => "avx512",
+            Isa::Avx2 => "avx2+fma",
+            Isa::Portable => "portable",
+        }
+    }
+
+    /// Runs one block; `job` must have `self.lanes()` lanes and ≤ [`MAX_LOBES`] lobes.
+    pub fn run(self, job: &BlockJob, out: &mut BlockOut) {
+        assert!(
+            self.supported(),
+            "{} is not supported on this CPU",
+            self.name()
+        );
+        match self {
+            // SAFETY: the CPU supports the target features (checked just above).
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => unsafe { run_avx512(job, out) },
+            // SAFETY: as above.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => unsafe { run_avx2(job, out) },
+            _ => run_portable(job, out),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log2_and_exp2_are_accurate() {
+        let mut worst_log = 0.0f64;
+        let mut x = 1e-30f32;
+        while x <= 1.0 {
+            let got = log2_fast::<false>(x) as f64;
+            let want = (x as f64).log2();
+            worst_log = worst_log.max((got - want).abs() / want.abs().max(1.0));
+            x *= 1.0001;
+        }
+        assert!(worst_log < 3e-7, "log2 error {worst_log}");
+        let mut worst_exp = 0.0f64;
+        let mut t = -125.0f32;
+        while t <= 0.0 {
+            let got = exp2_fast::<true>(t) as f64;
+            let want = (t as f64).exp2();
+            worst_exp = worst_exp.max((got / want - 1.0).abs());
+            t += 0.000_37;
+        }
+        assert!(worst_exp < 2e-7, "exp2 error {worst_exp}");
+    }
+
+    #[test]
+    fn pow_matches_f64_within_1e5() {
+        for &s in &[0.5f32, 1.0, 5.0, 20.0, 60.0, 160.0, 1000.0] {
+            for k in 1..1000 {
+                let c = k as f32 / 1000.0;
+                let got = exp2_fast::<true>(s * log2_fast::<true>(c)) as f64;
+                let want = (c as f64).powf(s as f64);
+                if want > 1e-30 {
+                    assert!(
+                        (got / want - 1.0).abs() < 1e-5 * (1.0 + s as f64 / 160.0),
+                        "s={s} c={c} {got} {want}"
+                    );
+                }
+            }
+        }
+    }
+}

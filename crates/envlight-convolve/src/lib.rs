@@ -1,0 +1,527 @@
+//! envlight-convolve: the exact radiance convolution of paper §3.2 (Eq. 1–4) on the CPU.
+//!
+//! For every valid output direction r and every lobe, the kernels compute
+//!
+//! ```text
+//! Ed(r)   = (1/π)       Σ_j L_j Ω_j max(0, r·ω_j)
+//! Es_s(r) = ((s+1)/2π)  Σ_j L_j Ω_j max(0, r·ω_j)^s        (any real s ≥ 0)
+//! ```
+//!
+//! over **every** valid input node j, with Ω_j the exact solid angle of the input pixel (not the
+//! paper's equal-weight 2π/N), in one pass over the input for all lobes. Radiance units are the
+//! input's; a constant environment L gives Ed = Es = L up to the quadrature error of the lobe on the
+//! input grid, which [`convolve`] measures (the white-furnace sum Σ_j Ω_j·lobe) and reports.
+//!
+//! Two implementations with one contract: [`reference`] (f64, `powf`, the test oracle) and
+//! [`convolve`] (f32 SIMD, cache-blocked, multi-threaded with rayon under the `parallel` feature).
+//! The only shortcut is exact: pairs of node chunks whose bounding cones are more than 90° apart
+//! contribute exactly zero to every lobe and are skipped.
+
+pub mod kernel;
+pub mod nodes;
+
+use envlight_core::{EnvMap, Lobe, LobeMap, MapShape, ReflectionMaps};
+use kernel::{BlockJob, BlockOut, Isa, SoaNodes, MAX_LOBES};
+use nodes::{InputNodes, OutputBlocks};
+use serde::Serialize;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+/// Which implementation to run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// Production f32 SIMD kernel.
+    Exact,
+    /// f64 reference (slow; for tests and verification).
+    Reference,
+}
+
+/// What to compute.
+#[derive(Clone, Debug)]
+pub struct ConvolveOptions {
+    /// Output layout and size.
+    pub output: MapShape,
+    /// Phong shininess values (any real ≥ 0). The irradiance map is always computed.
+    pub shininess: Vec<f64>,
+    /// k×k nodes per input pixel (1 = the paper's one node per pixel).
+    pub supersample: usize,
+    /// Which implementation.
+    pub method: Method,
+    /// Force an instruction set (default: the best available).
+    pub isa: Option<Isa>,
+    /// Number of probe directions for the white-furnace quadrature check (0 = skip).
+    pub quadrature_probes: usize,
+}
+
+impl ConvolveOptions {
+    /// Defaults: exact kernel, no supersampling, 32 quadrature probes.
+    pub fn new(output: MapShape, shininess: Vec<f64>) -> ConvolveOptions {
+        ConvolveOptions {
+            output,
+            shininess,
+            supersample: 1,
+            method: Method::Exact,
+            isa: None,
+            quadrature_probes: 32,
+        }
+    }
+}
+
+/// Errors of the convolution.
+#[derive(Debug, thiserror::Error)]
+pub enum ConvolveError {
+    /// Interrupted through the cancel flag; nothing was produced.
+    #[error("cancelled")]
+    Cancelled,
+    /// Invalid options.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// Quadrature quality of one lobe on the input nodes.
+#[derive(Clone, Debug, Serialize)]
+pub struct LobeQuadrature {
+    /// The lobe.
+    pub lobe: Lobe,
+    /// Largest |Σ_j Ω_j·lobe(r·ω_j) − 1| over the probe directions (0 for an exact quadrature).
+    pub max_error: f64,
+    /// Lobe half-width at half maximum, degrees.
+    pub half_width_deg: f64,
+    /// Present when the error exceeds 1e-3: what to do about it.
+    pub warning: Option<String>,
+}
+
+/// What a convolution did and how fast.
+#[derive(Clone, Debug, Serialize)]
+pub struct Report {
+    /// Implementation.
+    pub method: Method,
+    /// Instruction set of the exact kernel.
+    pub isa: String,
+    /// Worker threads.
+    pub threads: usize,
+    /// Valid input pixels.
+    pub input_pixels: usize,
+    /// Input nodes (pixels × supersample²).
+    pub input_nodes: usize,
+    /// Valid output pixels.
+    pub output_pixels: usize,
+    /// Lobes including irradiance.
+    pub lobes: usize,
+    /// valid input pixels × valid output pixels × lobes.
+    pub lobe_pairs: f64,
+    /// Fraction of node-block pairs skipped by the exact hemisphere cull.
+    pub culled_fraction: f64,
+    /// Seconds in the kernel.
+    pub kernel_seconds: f64,
+    /// Seconds for the whole call (node set-up, kernel, quadrature check).
+    pub wall_seconds: f64,
+    /// lobe_pairs / wall_seconds.
+    pub lobe_pairs_per_second: f64,
+    /// Per-lobe quadrature check (irradiance first).
+    pub quadrature: Vec<LobeQuadrature>,
+}
+
+/// Maps plus report.
+#[derive(Clone, Debug)]
+pub struct Convolved {
+    /// The irradiance and specular maps.
+    pub maps: ReflectionMaps,
+    /// Statistics.
+    pub report: Report,
+}
+
+/// Lobes in output order: irradiance, then one Phong lobe per shininess.
+pub fn lobes_of(shininess: &[f64]) -> Vec<Lobe> {
+    std::iter::once(Lobe::Irradiance)
+        .chain(shininess.iter().map(|&s| Lobe::Phong { shininess: s }))
+        .collect()
+}
+
+fn validate(opts: &ConvolveOptions) -> Result<(), ConvolveError> {
+    if let Some(s) = opts.shininess.iter().find(|s| !s.is_finite() || **s < 0.0) {
+        return Err(ConvolveError::Invalid(format!(
+            "shininess {s} is not a finite number ≥ 0"
+        )));
+    }
+    if opts.output.pixel_count() == 0 {
+        return Err(ConvolveError::Invalid("empty output map".into()));
+    }
+    if !(1..=64).contains(&opts.supersample) {
+        return Err(ConvolveError::Invalid(
+            "supersample must be in 1..=64".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// Number of worker threads the parallel loops use.
+pub fn threads() -> usize {
+    #[cfg(feature = "parallel")]
+    {
+        rayon::current_num_threads()
+    }
+    #[cfg(not(feature = "parallel"))]
+    {
+        1
+    }
+}
+
+/// Runs `f` over `0..n` work items, in parallel with rayon when enabled, collecting results in order.
+fn par_map<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync + Send) -> Vec<T> {
+    #[cfg(feature = "parallel")]
+    {
+        use rayon::prelude::*;
+        (0..n).into_par_iter().map(f).collect()
+    }
+    #[cfg(not(feature = "parallel"))]
+    {
+        (0..n).map(f).collect()
+    }
+}
+
+fn now() -> Option<std::time::Instant> {
+    // wasm32-unknown-unknown has no clock; timings are then reported as 0.
+    #[cfg(not(all(target_arch = "wasm32", target_os = "unknown")))]
+    {
+        Some(std::time::Instant::now())
+    }
+    #[cfg(all(target_arch = "wasm32", target_os = "unknown"))]
+    {
+        None
+    }
+}
+
+fn secs(t: Option<std::time::Instant>) -> f64 {
+    t.map(|t| t.elapsed().as_secs_f64()).unwrap_or(0.0)
+}
+
+/// Convolves `map` into irradiance and specular maps. `progress(done, total)` is called as output
+/// tiles finish (from worker threads); setting `cancel` stops the work and returns
+/// [`ConvolveError::Cancelled`].
+pub fn convolve(
+    map: &EnvMap,
+    opts: &ConvolveOptions,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<Convolved, ConvolveError> {
+    validate(opts)?;
+    let t0 = now();
+    let isa = opts.isa.unwrap_or_else(Isa::detect);
+    if !isa.supported() {
+        return Err(ConvolveError::Invalid(format!(
+            "instruction set {} is not available on this CPU",
+            isa.name()
+        )));
+    }
+    let nodes = InputNodes::new(map, opts.supersample, 256);
+    let lobes = lobes_of(&opts.shininess);
+    let lanes = if opts.method == Method::Exact {
+        isa.lanes()
+    } else {
+        1
+    };
+    let out = OutputBlocks::new(opts.output, lanes);
+    let t_kernel = now();
+    let (sums, culled) = match opts.method {
+        Method::Exact => exact_sums(&nodes, &out, &opts.shininess, isa, progress, cancel)?,
+        Method::Reference => (reference_sums(&nodes, &out, &lobes, progress, cancel)?, 0.0),
+    };
+    let kernel_seconds = secs(t_kernel);
+    let maps = assemble(opts.output, &out, &lobes, &sums);
+    let quadrature = quadrature_check(&nodes, &out, &lobes, opts.quadrature_probes, map.shape());
+    let wall_seconds = secs(t0);
+    let lobe_pairs = nodes.valid_pixels as f64 * out.valid as f64 * lobes.len() as f64;
+    let report = Report {
+        method: opts.method,
+        isa: if opts.method == Method::Exact {
+            isa.name().into()
+        } else {
+            "f64".into()
+        },
+        threads: threads(),
+        input_pixels: nodes.valid_pixels,
+        input_nodes: nodes.len(),
+        output_pixels: out.valid,
+        lobes: lobes.len(),
+        lobe_pairs,
+        culled_fraction: culled,
+        kernel_seconds,
+        wall_seconds,
+        lobe_pairs_per_second: if wall_seconds > 0.0 {
+            lobe_pairs / wall_seconds
+        } else {
+            0.0
+        },
+        quadrature,
+    };
+    Ok(Convolved { maps, report })
+}
+
+/// f64 reference: the definition evaluated directly (`powf` per pair). Same contract as [`convolve`].
+pub fn reference(
+    map: &EnvMap,
+    output: MapShape,
+    shininess: &[f64],
+    supersample: usize,
+) -> ReflectionMaps {
+    let mut opts = ConvolveOptions::new(output, shininess.to_vec());
+    opts.method = Method::Reference;
+    opts.supersample = supersample;
+    opts.quadrature_probes = 0;
+    convolve(map, &opts, &|_, _| {}, &AtomicBool::new(false))
+        .expect("valid reference options")
+        .maps
+}
+
+/// Unnormalised sums per output slot: `[slot][lobe][channel]`.
+type Sums = Vec<Vec<[f64; 3]>>;
+
+fn reference_sums(
+    nodes: &InputNodes,
+    out: &OutputBlocks,
+    lobes: &[Lobe],
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<Sums, ConvolveError> {
+    let done = AtomicUsize::new(0);
+    let total = out.valid;
+    let res = par_map(out.valid, |o| {
+        if cancel.load(Ordering::Relaxed) {
+            return vec![];
+        }
+        let r = out.dirs[o];
+        let mut acc = vec![[0.0f64; 3]; lobes.len()];
+        for j in 0..nodes.len() {
+            let c = r.dot(nodes.dirs[j]);
+            if c <= 0.0 {
+                continue;
+            }
+            let l = nodes.radiance[j];
+            let w = nodes.weights[j];
+            for (k, lobe) in lobes.iter().enumerate() {
+                // eval includes the normalisation; divide it out to keep sums unnormalised.
+                let v = w * lobe.eval(c) / lobe.norm();
+                for ch in 0..3 {
+                    acc[k][ch] += v * l[ch] as f64;
+                }
+            }
+        }
+        let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+        if d % 64 == 0 || d == total {
+            progress(d, total);
+        }
+        acc
+    });
+    if cancel.load(Ordering::Relaxed) {
+        return Err(ConvolveError::Cancelled);
+    }
+    Ok(res)
+}
+
+fn soa(nodes: &InputNodes) -> SoaNodes {
+    let mut s = SoaNodes::default();
+    for j in 0..nodes.len() {
+        let d = nodes.dirs[j];
+        let w = nodes.weights[j];
+        let l = nodes.radiance[j];
+        s.x.push(d.x as f32);
+        s.y.push(d.y as f32);
+        s.z.push(d.z as f32);
+        s.r.push((l[0] as f64 * w) as f32);
+        s.g.push((l[1] as f64 * w) as f32);
+        s.b.push((l[2] as f64 * w) as f32);
+    }
+    s
+}
+
+/// Most nodes summed in f32 before the block's sums are flushed to f64 (bounds rounding growth).
+const MAX_RANGE: usize = 512;
+
+/// Output blocks per progress/cancellation tile.
+const BLOCKS_PER_TILE: usize = 8;
+
+fn exact_sums(
+    nodes: &InputNodes,
+    out: &OutputBlocks,
+    shininess: &[f64],
+    isa: Isa,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<(Sums, f64), ConvolveError> {
+    let soa = soa(nodes);
+    let lanes = out.lanes;
+    let nblocks = out.blocks.len();
+    let ntiles = nblocks.div_ceil(BLOCKS_PER_TILE);
+    let s32: Vec<f32> = shininess.iter().map(|&s| s as f32).collect();
+    let passes: Vec<&[f32]> = if s32.is_empty() {
+        vec![&s32[..]]
+    } else {
+        s32.chunks(MAX_LOBES).collect()
+    };
+    let nl = 1 + shininess.len();
+    let done = AtomicUsize::new(0);
+    let culled = AtomicUsize::new(0);
+    let tiles = par_map(ntiles, |t| {
+        let mut res: Vec<Vec<[f64; 3]>> = Vec::new();
+        if cancel.load(Ordering::Relaxed) {
+            return res;
+        }
+        let mut ranges = Vec::with_capacity(nodes.chunks.len());
+        let (mut ox, mut oy, mut oz) = (vec![0f32; lanes], vec![0f32; lanes], vec![0f32; lanes]);
+        for b in t * BLOCKS_PER_TILE..((t + 1) * BLOCKS_PER_TILE).min(nblocks) {
+            let cone = &out.blocks[b];
+            ranges.clear();
+            for ch in &nodes.chunks {
+                if !cone.all_negative(ch) {
+                    // Merge adjacent chunks into one range: fewer f64 flushes, same sums.
+                    match ranges.last_mut() {
+                        Some((s, e)) if *e == ch.start && ch.end - *s <= MAX_RANGE => *e = ch.end,
+                        _ => ranges.push((ch.start, ch.end)),
+                    }
+                }
+            }
+            let visited: usize = ranges.iter().map(|(s, e)| e - s).sum();
+            culled.fetch_add(nodes.len() - visited, Ordering::Relaxed);
+            for l in 0..lanes {
+                let d = out.dirs[b * lanes + l];
+                ox[l] = d.x as f32;
+                oy[l] = d.y as f32;
+                oz[l] = d.z as f32;
+            }
+            let mut block_res = vec![[0.0f64; 3]; lanes * nl];
+            for (p, sh) in passes.iter().enumerate() {
+                let mut bo = BlockOut {
+                    irr: vec![0.0; 3 * lanes],
+                    spec: vec![0.0; 3 * lanes * sh.len()],
+                };
+                let job = BlockJob {
+                    ox: &ox,
+                    oy: &oy,
+                    oz: &oz,
+                    shininess: sh,
+                    ranges: &ranges,
+                    nodes: &soa,
+                };
+                isa.run(&job, &mut bo);
+                for l in 0..lanes {
+                    if p == 0 {
+                        block_res[l * nl] = [0, 1, 2].map(|c| bo.irr[c * lanes + l]);
+                    }
+                    for k in 0..sh.len() {
+                        block_res[l * nl + 1 + p * MAX_LOBES + k] =
+                            [0, 1, 2].map(|c| bo.spec[(k * 3 + c) * lanes + l]);
+                    }
+                }
+            }
+            for l in 0..lanes {
+                res.push(block_res[l * nl..(l + 1) * nl].to_vec());
+            }
+        }
+        let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+        progress(d, ntiles);
+        res
+    });
+    if cancel.load(Ordering::Relaxed) {
+        return Err(ConvolveError::Cancelled);
+    }
+    let mut sums: Sums = tiles.into_iter().flatten().collect();
+    sums.truncate(out.valid);
+    let frac = culled.load(Ordering::Relaxed) as f64 / (nblocks as f64 * nodes.len().max(1) as f64);
+    Ok((sums, frac))
+}
+
+fn assemble(shape: MapShape, out: &OutputBlocks, lobes: &[Lobe], sums: &Sums) -> ReflectionMaps {
+    let mut maps: Vec<EnvMap> = lobes
+        .iter()
+        .map(|_| EnvMap::constant(shape, [0.0; 3]))
+        .collect();
+    for (slot, s) in sums.iter().enumerate().take(out.valid) {
+        let px = out.pixels[slot];
+        for (k, lobe) in lobes.iter().enumerate() {
+            let n = lobe.norm();
+            maps[k].data_mut()[px] = s[k].map(|v| (v * n) as f32);
+        }
+    }
+    // Pixels outside the angular disc keep the value of their continued direction, so that bilinear
+    // lookups near the rim see consistent neighbours.
+    fill_invalid(shape, &mut maps);
+    let mut it = maps.into_iter();
+    let irradiance = it.next().expect("irradiance map");
+    let specular = lobes[1..]
+        .iter()
+        .zip(it)
+        .map(|(&lobe, map)| LobeMap { lobe, map })
+        .collect();
+    ReflectionMaps {
+        irradiance,
+        specular,
+    }
+}
+
+fn fill_invalid(shape: MapShape, maps: &mut [EnvMap]) {
+    if shape.layout != envlight_core::Layout::Angular {
+        return;
+    }
+    for j in 0..shape.height {
+        for i in 0..shape.width {
+            if shape.solid_angle(i, j) > 0.0 {
+                continue;
+            }
+            let (ni, nj) = shape.nearest_pixel(shape.pixel_dir(i, j));
+            for m in maps.iter_mut() {
+                let v = m.data()[nj * shape.width + ni];
+                m.data_mut()[j * shape.width + i] = v;
+            }
+        }
+    }
+}
+
+/// White-furnace check of the quadrature: Σ_j Ω_j·lobe(r·ω_j) at `probes` output directions.
+fn quadrature_check(
+    nodes: &InputNodes,
+    out: &OutputBlocks,
+    lobes: &[Lobe],
+    probes: usize,
+    input: MapShape,
+) -> Vec<LobeQuadrature> {
+    let n = probes.min(out.valid);
+    let step = if n == 0 { 1 } else { out.valid / n };
+    let sums = par_map(n, |p| {
+        let r = out.dirs[p * step];
+        let mut acc = vec![0.0f64; lobes.len()];
+        for j in 0..nodes.len() {
+            let c = r.dot(nodes.dirs[j]);
+            if c > 0.0 {
+                for (k, lobe) in lobes.iter().enumerate() {
+                    acc[k] += nodes.weights[j] * lobe.eval(c);
+                }
+            }
+        }
+        acc
+    });
+    let pixel_deg = (4.0 * std::f64::consts::PI / nodes.len().max(1) as f64)
+        .sqrt()
+        .to_degrees();
+    lobes
+        .iter()
+        .enumerate()
+        .map(|(k, &lobe)| {
+            let max_error = sums.iter().map(|s| (s[k] - 1.0).abs()).fold(0.0, f64::max);
+            let hw = lobe.half_width().to_degrees();
+            let warning = (max_error > 1e-3).then(|| {
+                let factor = (max_error / 1e-3).sqrt().ceil().clamp(2.0, 16.0) as usize;
+                format!(
+                    "lobe s={} aliases on this input: the point quadrature misses the lobe's integral by {:.2}% (node spacing ≈ {:.2}°, lobe half-width {:.2}°); use --supersample {} or an input of at least size {}",
+                    envlight_core::lobe::fmt_shininess(lobe.exponent()),
+                    100.0 * max_error,
+                    pixel_deg,
+                    hw,
+                    factor,
+                    input.size() * factor
+                )
+            });
+            LobeQuadrature { lobe, max_error, half_width_deg: hw, warning }
+        })
+        .collect()
+}
