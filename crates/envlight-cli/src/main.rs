@@ -1,1 +1,475 @@
-fn main() {}
+//! `envlight`: the command-line tool. A thin shell over envlight-core and envlight-convolve: argument
+//! parsing, progress bars, Ctrl-C, atomic output. Run without arguments it runs the demo on the
+//! embedded default HDRI.
+
+mod bench;
+mod demo;
+mod outdir;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use envlight_convolve::{convolve, kernel::Isa, ConvolveError, ConvolveOptions, Convolved, Method};
+use envlight_core::io::{read_map, write_map, ExrPrecision, Loaded, ReadOptions};
+use envlight_core::{EnvMap, Frame, Layout, MapShape};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Set by Ctrl-C; long work polls it and stops without leaving output behind.
+pub static CANCEL: AtomicBool = AtomicBool::new(false);
+
+#[derive(Parser)]
+#[command(
+    name = "envlight",
+    version,
+    about = "Light virtual objects with the real light of a place: exact radiance convolution of HDR environment maps (Kán et al., §3.2)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Option<Cmd>,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Convolve an environment map into an irradiance map and Phong reflection maps.
+    Convolve(ConvolveArgs),
+    /// Resample a map into another layout and/or size, keeping its energy.
+    Convert(ConvertArgs),
+    /// Print a map's layout, size, range, mean and invalid-pixel counts.
+    Info(InfoArgs),
+    /// Benchmark the convolution (the paper's Table 1).
+    Bench(bench::BenchArgs),
+    /// The default job: convolve the bundled HDRI and write maps plus a contact sheet.
+    Demo(demo::DemoArgs),
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum LayoutArg {
+    Angular,
+    Equirect,
+    Cube,
+}
+
+impl From<LayoutArg> for Layout {
+    fn from(l: LayoutArg) -> Layout {
+        match l {
+            LayoutArg::Angular => Layout::Angular,
+            LayoutArg::Equirect => Layout::Equirect,
+            LayoutArg::Cube => Layout::Cube,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+enum MethodArg {
+    /// f32 SIMD, multi-threaded (production).
+    Exact,
+    /// f64 with powf per pair (slow; verification).
+    Reference,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+enum IsaArg {
+    Auto,
+    Avx512,
+    Avx2,
+    Portable,
+}
+
+#[derive(Args)]
+struct ConvolveArgs {
+    /// Input map (.exr, .hdr, .png, .jpg).
+    input: PathBuf,
+    /// Phong shininess values, comma separated (any real ≥ 0).
+    #[arg(long, default_value = "1,5,20,60,160")]
+    shininess: String,
+    /// Output size: N×N angular maps and cube faces, 2N×N equirect.
+    #[arg(long, default_value_t = 256)]
+    size: usize,
+    /// Output layout.
+    #[arg(long, value_enum, default_value = "angular")]
+    layout: LayoutArg,
+    /// Layout of the input, if its EXR attribute and shape do not tell (or to override them).
+    #[arg(long, value_enum)]
+    in_layout: Option<LayoutArg>,
+    /// Output folder (irradiance.exr, specular_s<S>.exr, maps.json).
+    #[arg(long)]
+    out: PathBuf,
+    /// Replace an existing output folder (one written by envlight).
+    #[arg(long)]
+    force: bool,
+    /// Nodes per input pixel side: integrates narrow lobes over each pixel's footprint. "auto" picks
+    /// enough for the narrowest lobe.
+    #[arg(long, default_value = "1")]
+    supersample: String,
+    /// Implementation.
+    #[arg(long, value_enum, default_value = "exact")]
+    method: MethodArg,
+    /// Force an instruction set of the exact kernel.
+    #[arg(long, value_enum, default_value = "auto")]
+    isa: IsaArg,
+    /// Write half-float EXRs (smaller; refused if a value exceeds 65504).
+    #[arg(long)]
+    half: bool,
+    /// No progress bar.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+#[derive(Args)]
+struct FrameArgs {
+    /// The input file is y-up (three.js, GL, Unity, glTF) rather than envlight's +z up.
+    #[arg(long)]
+    in_y_up: bool,
+    /// The input's azimuth origin is rotated by this many degrees about the up axis.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    in_yaw: f64,
+    /// Write the output y-up (what GL engines expect of cube maps).
+    #[arg(long)]
+    out_y_up: bool,
+    /// Rotate the output's azimuth origin by this many degrees.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    out_yaw: f64,
+}
+
+#[derive(Args)]
+struct ConvertArgs {
+    /// Input map.
+    input: PathBuf,
+    /// Output file (.exr or .hdr).
+    #[arg(long)]
+    out: PathBuf,
+    /// Output layout.
+    #[arg(long, value_enum)]
+    layout: LayoutArg,
+    /// Output size (N×N angular/cube face, 2N×N equirect).
+    #[arg(long)]
+    size: usize,
+    /// Input layout override.
+    #[arg(long, value_enum)]
+    in_layout: Option<LayoutArg>,
+    #[command(flatten)]
+    frame: FrameArgs,
+    /// Sub-samples per output pixel side (default: enough to see every input pixel twice).
+    #[arg(long)]
+    supersample: Option<usize>,
+    /// Write half floats.
+    #[arg(long)]
+    half: bool,
+    /// Overwrite an existing output file.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(Args)]
+struct InfoArgs {
+    /// The map.
+    input: PathBuf,
+    /// Input layout override.
+    #[arg(long, value_enum)]
+    in_layout: Option<LayoutArg>,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let _ = ctrlc::set_handler(|| {
+        if CANCEL.swap(true, Ordering::SeqCst) {
+            // Second Ctrl-C: the user insists.
+            std::process::exit(130);
+        }
+        eprintln!("\ninterrupted: stopping, no partial output will be left");
+    });
+    let res = match cli.cmd {
+        Some(Cmd::Convolve(a)) => cmd_convolve(a),
+        Some(Cmd::Convert(a)) => cmd_convert(a),
+        Some(Cmd::Info(a)) => cmd_info(a),
+        Some(Cmd::Bench(a)) => bench::run(a),
+        Some(Cmd::Demo(a)) => demo::run(a),
+        None => demo::run(demo::DemoArgs::default()),
+    };
+    if let Err(e) = res {
+        if CANCEL.load(Ordering::SeqCst) {
+            eprintln!("envlight: cancelled");
+            std::process::exit(130);
+        }
+        eprintln!("envlight: error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+/// Reads a map and reports what was repaired.
+pub fn load(path: &Path, in_layout: Option<LayoutArg>) -> Result<Loaded> {
+    let opts = ReadOptions {
+        layout: in_layout.map(Layout::from),
+        ..Default::default()
+    };
+    let loaded = read_map(path, &opts)?;
+    for w in &loaded.warnings {
+        eprintln!("envlight: warning: {w}");
+    }
+    if loaded.invalid.total() > 0 {
+        eprintln!("envlight: {}: {}", path.display(), loaded.invalid);
+    }
+    Ok(loaded)
+}
+
+fn progress_bar(total: u64, quiet: bool, what: &str) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(total);
+    pb.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} tiles, {elapsed} (eta {eta})")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    pb.set_message(what.to_string());
+    pb
+}
+
+/// Runs the convolution with a progress bar and Ctrl-C support.
+pub fn run_convolution(input: &EnvMap, opts: &ConvolveOptions, quiet: bool) -> Result<Convolved> {
+    let pb = progress_bar(0, quiet, "convolving");
+    let res = convolve(
+        input,
+        opts,
+        &|done, total| {
+            pb.set_length(total as u64);
+            pb.set_position(done as u64);
+        },
+        &CANCEL,
+    );
+    pb.finish_and_clear();
+    match res {
+        Ok(c) => Ok(c),
+        Err(ConvolveError::Cancelled) => bail!("cancelled"),
+        Err(e) => Err(e.into()),
+    }
+}
+
+fn parse_supersample(s: &str, input: MapShape, shininess: &[f64]) -> Result<usize> {
+    if s == "auto" {
+        // Nodes spaced at most a third of the narrowest lobe's half-width apart.
+        let smax = shininess.iter().copied().fold(1.0, f64::max);
+        let hw = envlight_core::Lobe::Phong { shininess: smax }.half_width();
+        let valid = (0..input.height)
+            .map(|j| (0..input.width).filter(|&i| input.is_valid(i, j)).count())
+            .sum::<usize>();
+        let spacing = (4.0 * std::f64::consts::PI / valid.max(1) as f64).sqrt();
+        return Ok(((3.0 * spacing / hw).ceil() as usize).clamp(1, 16));
+    }
+    let k: usize = s
+        .parse()
+        .with_context(|| format!("--supersample '{s}' is neither a number nor 'auto'"))?;
+    if !(1..=64).contains(&k) {
+        bail!("--supersample must be between 1 and 64");
+    }
+    Ok(k)
+}
+
+fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
+    let shininess =
+        envlight_core::lobe::parse_shininess_list(&a.shininess).map_err(anyhow::Error::msg)?;
+    if !(1..=8192).contains(&a.size) {
+        bail!("--size must be between 1 and 8192");
+    }
+    let shape = MapShape::with_size(a.layout.into(), a.size);
+    let dir = outdir::OutDir::create(&a.out, a.force)?;
+    let loaded = load(&a.input, a.in_layout)?;
+    let supersample = parse_supersample(&a.supersample, loaded.map.shape(), &shininess)?;
+    let mut opts = ConvolveOptions::new(shape, shininess);
+    opts.supersample = supersample;
+    opts.method = match a.method {
+        MethodArg::Exact => Method::Exact,
+        MethodArg::Reference => Method::Reference,
+    };
+    opts.isa = match a.isa {
+        IsaArg::Auto => None,
+        IsaArg::Avx512 => Some(Isa::Avx512),
+        IsaArg::Avx2 => Some(Isa::Avx2),
+        IsaArg::Portable => Some(Isa::Portable),
+    };
+    let out = run_convolution(&loaded.map, &opts, a.quiet)?;
+    for q in &out.report.quadrature {
+        if let Some(w) = &q.warning {
+            eprintln!("envlight: warning: {w}");
+        }
+    }
+    let precision = if a.half {
+        ExrPrecision::F16
+    } else {
+        ExrPrecision::F32
+    };
+    let json = write_maps(&dir, &out, precision)?;
+    let manifest = serde_json::json!({
+        "envlight_version": env!("CARGO_PKG_VERSION"),
+        "input": input_json(&a.input, &loaded),
+        "output": { "layout": shape.layout, "size": a.size, "width": shape.width, "height": shape.height,
+                    "frame": "z-up", "precision": if a.half { "f16" } else { "f32" } },
+        "lobes": json,
+        "supersample": supersample,
+        "method": out.report.method,
+        "report": out.report,
+    });
+    dir.write(
+        "maps.json",
+        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
+    let path = dir.commit()?;
+    let r = &out.report;
+    println!(
+        "{}: {} maps {}×{} {} in {:.3} s ({:.3e} lobe-pairs/s, {} × {} px × {} lobes, {}, {} threads)",
+        path.display(),
+        r.lobes,
+        shape.width,
+        shape.height,
+        shape.layout,
+        r.wall_seconds,
+        r.lobe_pairs_per_second,
+        r.input_pixels,
+        r.output_pixels,
+        r.lobes,
+        r.isa,
+        r.threads
+    );
+    Ok(())
+}
+
+/// The input part of maps.json.
+pub fn input_json(path: &Path, l: &Loaded) -> serde_json::Value {
+    let s = l.map.shape();
+    serde_json::json!({
+        "path": path.display().to_string(), "format": l.format, "layout": s.layout,
+        "layout_source": l.layout_source, "width": s.width, "height": s.height,
+        "file_dims": l.file_dims, "compression": l.compression, "invalid_values": l.invalid,
+    })
+}
+
+/// Writes irradiance.exr and specular_s<S>.exr into `dir`; returns the lobes' JSON entries.
+pub fn write_maps(
+    dir: &outdir::OutDir,
+    out: &Convolved,
+    precision: ExrPrecision,
+) -> Result<Vec<serde_json::Value>> {
+    let mut entries = Vec::new();
+    let maps =
+        std::iter::once(&out.maps.irradiance).chain(out.maps.specular.iter().map(|m| &m.map));
+    for (map, q) in maps.zip(&out.report.quadrature) {
+        let name = format!("{}.exr", q.lobe.file_stem());
+        if entries
+            .iter()
+            .any(|e: &serde_json::Value| e["file"] == name.as_str())
+        {
+            continue; // the same shininess listed twice
+        }
+        write_map(&dir.path().join(&name), map, precision, false)?;
+        entries.push(serde_json::json!({
+            "lobe": q.lobe, "file": name, "normalization": q.lobe.norm(),
+            "quadrature_error": q.max_error, "half_width_deg": q.half_width_deg, "warning": q.warning,
+        }));
+    }
+    Ok(entries)
+}
+
+fn cmd_convert(a: ConvertArgs) -> Result<()> {
+    if !(1..=16384).contains(&a.size) {
+        bail!("--size must be between 1 and 16384");
+    }
+    if a.out.exists() && !a.force {
+        bail!(
+            "{}: already exists (pass --force to overwrite)",
+            a.out.display()
+        );
+    }
+    let loaded = load(&a.input, a.in_layout)?;
+    let shape = MapShape::with_size(a.layout.into(), a.size);
+    let from = Frame {
+        y_up: a.frame.in_y_up,
+        yaw_deg: a.frame.in_yaw,
+    };
+    let to = Frame {
+        y_up: a.frame.out_y_up,
+        yaw_deg: a.frame.out_yaw,
+    };
+    let out = loaded.map.resample(shape, a.supersample, from, to);
+    let precision = if a.half {
+        ExrPrecision::F16
+    } else {
+        ExrPrecision::F32
+    };
+    write_map(&a.out, &out, precision, a.force)?;
+    let (e0, e1) = (loaded.map.energy(), out.energy());
+    let rel = |a: f64, b: f64| if a.abs() > 0.0 { (b - a) / a } else { 0.0 };
+    println!(
+        "{}: {} {}×{} (energy change R {:+.2e}, G {:+.2e}, B {:+.2e})",
+        a.out.display(),
+        shape.layout,
+        shape.width,
+        shape.height,
+        rel(e0[0], e1[0]),
+        rel(e0[1], e1[1]),
+        rel(e0[2], e1[2])
+    );
+    Ok(())
+}
+
+fn cmd_info(a: InfoArgs) -> Result<()> {
+    let loaded = load(&a.input, a.in_layout)?;
+    let st = loaded.map.stats();
+    let s = loaded.map.shape();
+    if a.json {
+        let v = serde_json::json!({ "input": input_json(&a.input, &loaded), "stats": st });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    println!("file:        {}", a.input.display());
+    println!(
+        "format:      {:?}{}",
+        loaded.format,
+        loaded
+            .compression
+            .as_deref()
+            .map(|c| format!(" ({c} compression)"))
+            .unwrap_or_default()
+    );
+    println!(
+        "layout:      {} ({:?}), size {} ({}×{} stored)",
+        s.layout,
+        loaded.layout_source,
+        s.size(),
+        s.width,
+        s.height
+    );
+    println!(
+        "valid px:    {} of {} (solid angles sum to {:.9} sr, 4π = {:.9})",
+        st.valid_pixels,
+        s.pixel_count(),
+        st.solid_angle_sum,
+        4.0 * std::f64::consts::PI
+    );
+    println!(
+        "min:         {:.6e} {:.6e} {:.6e}",
+        st.min[0], st.min[1], st.min[2]
+    );
+    println!(
+        "max:         {:.6e} {:.6e} {:.6e}",
+        st.max[0], st.max[1], st.max[2]
+    );
+    println!(
+        "mean:        {:.6e} {:.6e} {:.6e} (solid-angle weighted)",
+        st.mean[0], st.mean[1], st.mean[2]
+    );
+    let d = st.brightest_dir;
+    println!(
+        "brightest:   luminance {:.6e} towards ({:.4}, {:.4}, {:.4})",
+        st.max_luminance, d[0], d[1], d[2]
+    );
+    println!(
+        "invalid:     {} NaN, {} Inf, {} negative channel values (set to 0)",
+        loaded.invalid.nan, loaded.invalid.inf, loaded.invalid.negative
+    );
+    Ok(())
+}

@@ -86,19 +86,20 @@ fn log2_fast<const FMA: bool>(x: f32) -> f32 {
     fmadd::<FMA>(p, y, e as f32)
 }
 
-/// 2^t for t ∈ [−125, 0]: round to n, f = t − n ∈ [−½, ½], degree-5 fit of 2^f, times 2^n by bits.
+/// 2^t for t ∈ [−125, 0]: k = t + 1.5·2²³ rounds t to n in k's low mantissa bits, f = t − n ∈ [−½, ½],
+/// a degree-5 fit of 2^f, and 2^n applied by adding n to the result's exponent field (k's bits
+/// shifted left by 23 are n·2²³ modulo 2³², which is all the exponent needs).
 #[inline(always)]
 fn exp2_fast<const FMA: bool>(t: f32) -> f32 {
     let t = t.max(-125.0);
     let k = t + MAGIC;
-    let n = (k.to_bits() as i32) - (MAGIC.to_bits() as i32);
     let f = t - (k - MAGIC);
     let mut p = fmadd::<FMA>(f, 0.001_326_698, 0.009_675_469);
     p = fmadd::<FMA>(p, f, 0.055_507_425);
     p = fmadd::<FMA>(p, f, 0.240_221_22);
     p = fmadd::<FMA>(p, f, 0.693_146_94);
     p = fmadd::<FMA>(p, f, 1.000_000_1);
-    p * f32::from_bits(((n + 127) << 23) as u32)
+    f32::from_bits(p.to_bits().wrapping_add(k.to_bits() << 23))
 }
 
 /// Evaluates one block. `L` lanes, `K` Phong lobes (`job.shininess.len() == K`).
@@ -121,17 +122,18 @@ fn block<const L: usize, const K: usize, const FMA: bool>(job: &BlockJob, out: &
             let lr = [rs[j], gs[j], bs[j]];
             for l in 0..L {
                 let c = fmadd::<FMA>(ox[l], wx, fmadd::<FMA>(oy[l], wy, oz[l] * wz));
+                // Mask the radiance once per pair (not each lobe): every lobe is 0 where c ≤ 0.
                 let pos = c > 0.0;
-                let cp = if pos { c } else { 0.0 };
+                let lm = lr.map(|v| if pos { v } else { 0.0 });
+                let cc = c.max(1e-30);
                 for ch in 0..3 {
-                    irr[ch][l] = fmadd::<FMA>(cp, lr[ch], irr[ch][l]);
+                    irr[ch][l] = fmadd::<FMA>(cc, lm[ch], irr[ch][l]);
                 }
-                let lg = log2_fast::<FMA>(c.max(1e-30));
+                let lg = log2_fast::<FMA>(cc);
                 for k in 0..K {
-                    let e = exp2_fast::<FMA>(s[k] * lg);
-                    let w = if pos { e } else { 0.0 };
+                    let w = exp2_fast::<FMA>(s[k] * lg);
                     for ch in 0..3 {
-                        spec[k][ch][l] = fmadd::<FMA>(w, lr[ch], spec[k][ch][l]);
+                        spec[k][ch][l] = fmadd::<FMA>(w, lm[ch], spec[k][ch][l]);
                     }
                 }
             }

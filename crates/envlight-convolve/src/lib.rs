@@ -214,7 +214,14 @@ pub fn convolve(
             isa.name()
         )));
     }
-    let nodes = InputNodes::new(map, opts.supersample, 256);
+    let ishape = map.shape();
+    let omega: Vec<f64> = par_map(ishape.height, |j| {
+        (0..ishape.width)
+            .map(|i| ishape.solid_angle(i, j))
+            .collect::<Vec<_>>()
+    })
+    .concat();
+    let nodes = InputNodes::new(map, opts.supersample, 16, &omega);
     let lobes = lobes_of(&opts.shininess);
     let lanes = if opts.method == Method::Exact {
         isa.lanes()
@@ -465,7 +472,7 @@ fn fill_invalid(shape: MapShape, maps: &mut [EnvMap]) {
     }
     for j in 0..shape.height {
         for i in 0..shape.width {
-            if shape.solid_angle(i, j) > 0.0 {
+            if shape.is_valid(i, j) {
                 continue;
             }
             let (ni, nj) = shape.nearest_pixel(shape.pixel_dir(i, j));

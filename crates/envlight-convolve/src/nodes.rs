@@ -94,8 +94,9 @@ pub fn tiled_order(shape: MapShape, tile: usize) -> Vec<Vec<(usize, usize)>> {
 }
 
 impl InputNodes {
-    /// Nodes of `map` with k×k supersampling (k ≥ 1) and chunks of about `chunk` nodes.
-    pub fn new(map: &EnvMap, supersample: usize, chunk: usize) -> InputNodes {
+    /// Nodes of `map` with k×k supersampling (k ≥ 1) and chunks of about `chunk` nodes; `omega` holds
+    /// the map's per-pixel solid angles ([`MapShape::solid_angles`]).
+    pub fn new(map: &EnvMap, supersample: usize, chunk: usize, omega: &[f64]) -> InputNodes {
         let shape = map.shape();
         let k = supersample.max(1);
         let tile = ((chunk as f64).sqrt() / k as f64).floor().max(1.0) as usize;
@@ -109,7 +110,7 @@ impl InputNodes {
         for t in tiled_order(shape, tile) {
             let start = n.dirs.len();
             for (i, j) in t {
-                let omega = shape.solid_angle(i, j);
+                let omega = omega[j * shape.width + i];
                 if omega <= 0.0 {
                     continue;
                 }
@@ -173,7 +174,7 @@ impl OutputBlocks {
         let mut pixels = Vec::new();
         for t in tiled_order(shape, 4) {
             for (i, j) in t {
-                if shape.solid_angle(i, j) > 0.0 {
+                if shape.is_valid(i, j) {
                     pixels.push(j * shape.width + i);
                 }
             }

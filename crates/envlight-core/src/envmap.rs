@@ -110,10 +110,10 @@ impl EnvMap {
     pub fn sample(&self, d: DVec3) -> [f32; 3] {
         let angular = self.shape.layout == Layout::Angular;
         let sa = |idx: usize| -> bool {
-            !angular || {
-                let (i, j) = (idx % self.shape.width, idx / self.shape.width);
-                self.shape.solid_angle(i, j) > 0.0
-            }
+            !angular
+                || self
+                    .shape
+                    .is_valid(idx % self.shape.width, idx / self.shape.width)
         };
         let mut out = [0.0f32; 3];
         for (idx, w) in self.shape.bilinear_taps(d, sa) {

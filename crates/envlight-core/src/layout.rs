@@ -138,11 +138,20 @@ pub fn spherical_dir(theta: f64, phi: f64) -> DVec3 {
     DVec3::new(st * phi.cos(), st * phi.sin(), theta.cos())
 }
 
-/// Gauss–Legendre nodes and weights on [0, 1] (computed once by Newton's method).
-fn gauss_legendre() -> &'static [(f64, f64)] {
-    static GL: OnceLock<Vec<(f64, f64)>> = OnceLock::new();
-    GL.get_or_init(|| {
-        let n = 24usize;
+/// Gauss–Legendre nodes and weights on [0, 1]: 8 points for short pieces (pixel edges, where the
+/// analytic integrand makes 8 points exact to rounding), 24 for long ones (computed once).
+fn gauss_legendre(long: bool) -> &'static [(f64, f64)] {
+    static GL8: OnceLock<Vec<(f64, f64)>> = OnceLock::new();
+    static GL24: OnceLock<Vec<(f64, f64)>> = OnceLock::new();
+    if long {
+        GL24.get_or_init(|| gauss_legendre_nodes(24))
+    } else {
+        GL8.get_or_init(|| gauss_legendre_nodes(8))
+    }
+}
+
+fn gauss_legendre_nodes(n: usize) -> Vec<(f64, f64)> {
+    {
         let mut out = Vec::with_capacity(n);
         for i in 0..n {
             let mut x = (PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
@@ -166,7 +175,7 @@ fn gauss_legendre() -> &'static [(f64, f64)] {
             out.push((0.5 * (x + 1.0), 0.5 * w));
         }
         out
-    })
+    }
 }
 
 /// g(q) = (1 − cos(π√q)) / q, the angular map's solid angle as a boundary form: for any region R,
@@ -216,10 +225,10 @@ pub fn angular_region_solid_angle(u0: f64, u1: f64, v0: f64, v1: f64) -> f64 {
             0.0
         };
     }
-    let gl = gauss_legendre();
     let mut total = 0.0;
     for (p, q, _, _) in &pieces {
         let d = (q.0 - p.0, q.1 - p.1);
+        let gl = gauss_legendre(d.0 * d.0 + d.1 * d.1 > 0.01);
         let cross = p.0 * d.1 - p.1 * d.0;
         if cross == 0.0 {
             continue;
@@ -375,6 +384,20 @@ impl MapShape {
             }
         }
         out
+    }
+
+    /// Whether pixel (i, j) carries data (nonzero solid angle); cheap, no integration.
+    pub fn is_valid(&self, i: usize, j: usize) -> bool {
+        if self.layout != Layout::Angular {
+            return true;
+        }
+        // The square meets the open disc iff its closest point to the origin is inside.
+        let w = self.width as f64;
+        let (u0, u1) = (2.0 * i as f64 / w - 1.0, 2.0 * (i + 1) as f64 / w - 1.0);
+        let (v1, v0) = (1.0 - 2.0 * j as f64 / w, 1.0 - 2.0 * (j + 1) as f64 / w);
+        let cu = 0.0f64.clamp(u0, u1);
+        let cv = 0.0f64.clamp(v0, v1);
+        cu * cu + cv * cv < 1.0
     }
 
     /// Calls `f(direction, weight)` for a k×k grid of sub-points over pixel (i, j)'s footprint, with

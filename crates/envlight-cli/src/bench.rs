@@ -1,0 +1,155 @@
+//! `envlight bench`: the paper's Table 1 on this CPU — reflection maps for output sizes 32…512
+//! (1024 with `--full`), 8 Phong lobes + irradiance in one pass, from a 256² angular input made from a
+//! bundled HDRI — with the Tegra K1 times the paper reports beside each row, and a naive
+//! scalar baseline (f32 `powf` per pair, one thread) measured in the same run for the ratio.
+
+use anyhow::Result;
+use clap::Args;
+use envlight_convolve::nodes::InputNodes;
+use envlight_convolve::ConvolveOptions;
+use envlight_core::io::{read_map_bytes, ReadOptions};
+use envlight_core::{Frame, MapShape};
+use std::path::Path;
+use std::time::Instant;
+
+/// Paper Table 1 (NVIDIA Shield, Tegra K1): output size → seconds for 8 reflection maps.
+const TEGRA_K1: [(usize, f64); 6] = [
+    (32, 0.040),
+    (64, 1.450),
+    (128, 6.360),
+    (256, 28.090),
+    (512, 158.370),
+    (1024, 1381.650),
+];
+
+#[derive(Args)]
+pub struct BenchArgs {
+    /// Include the 1024² row.
+    #[arg(long)]
+    full: bool,
+    /// Input size (angular N×N, resampled from the bundled HDRI).
+    #[arg(long, default_value_t = 256)]
+    input_size: usize,
+    /// Phong shininess values (8 by default, as in the paper).
+    #[arg(long, default_value = "1,5,10,20,40,60,100,160")]
+    shininess: String,
+    /// Output sizes to run (default 32,64,128,256,512).
+    #[arg(long)]
+    sizes: Option<String>,
+}
+
+fn cpu_name() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
+pub fn run(a: BenchArgs) -> Result<()> {
+    let shininess =
+        envlight_core::lobe::parse_shininess_list(&a.shininess).map_err(anyhow::Error::msg)?;
+    let loaded = read_map_bytes(
+        crate::demo::DEFAULT_HDRI,
+        Path::new("embedded:venice.exr"),
+        &ReadOptions::default(),
+    )?;
+    let input = loaded.map.resample(
+        MapShape::angular(a.input_size),
+        None,
+        Frame::Z_UP,
+        Frame::Z_UP,
+    );
+    let mut sizes: Vec<usize> = match &a.sizes {
+        Some(s) => s
+            .split(',')
+            .map(|v| v.trim().parse())
+            .collect::<std::result::Result<_, _>>()?,
+        None => vec![32, 64, 128, 256, 512],
+    };
+    if a.full && !sizes.contains(&1024) {
+        sizes.push(1024);
+    }
+    let isa = envlight_convolve::kernel::Isa::detect();
+    println!("envlight bench — paper Table 1 analogue");
+    println!(
+        "CPU: {} | {} threads | kernel {} | input: venice (bundled) → {}² angular | lobes: irradiance + {} Phong (s = {})",
+        cpu_name(),
+        envlight_convolve::threads(),
+        isa.name(),
+        a.input_size,
+        shininess.len(),
+        a.shininess
+    );
+    println!("lobe-pairs = valid input px × valid output px × lobes (irradiance counted); wall = whole convolve() call");
+    println!();
+    println!(
+        "| output | valid in px | valid out px | lobe-pairs | wall (s) | lobe-pairs/s | culled | Tegra K1 (s, paper) | vs K1 |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    let mut last_rate = 0.0;
+    for &n in &sizes {
+        let opts = ConvolveOptions::new(MapShape::angular(n), shininess.clone());
+        let out = crate::run_convolution(&input, &opts, true)?;
+        let r = &out.report;
+        let k1 = TEGRA_K1.iter().find(|(s, _)| *s == n).map(|(_, t)| *t);
+        println!(
+            "| {n}² | {} | {} | {:.3e} | {:.3} | {:.3e} | {:.0}% | {} | {} |",
+            r.input_pixels,
+            r.output_pixels,
+            r.lobe_pairs,
+            r.wall_seconds,
+            r.lobe_pairs_per_second,
+            100.0 * r.culled_fraction,
+            k1.map(|t| format!("{t:.3}")).unwrap_or("–".into()),
+            k1.map(|t| format!("{:.0}×", t / r.wall_seconds))
+                .unwrap_or("–".into()),
+        );
+        last_rate = r.lobe_pairs_per_second;
+    }
+    // Baseline in the same run: scalar f32, powf per pair, one thread, on 64 output directions.
+    let nodes = InputNodes::new(&input, 1, 16, &input.shape().solid_angles());
+    let probe = MapShape::angular(64);
+    let dirs: Vec<_> = (0..64)
+        .map(|k| probe.pixel_dir(8 + (k % 8) * 6, 8 + (k / 8) * 6))
+        .collect();
+    let t = Instant::now();
+    let mut sink = 0.0f32;
+    for d in &dirs {
+        let (dx, dy, dz) = (d.x as f32, d.y as f32, d.z as f32);
+        let mut acc = vec![[0.0f32; 3]; 1 + shininess.len()];
+        for j in 0..nodes.len() {
+            let w = nodes.dirs[j];
+            let c = dx * w.x as f32 + dy * w.y as f32 + dz * w.z as f32;
+            if c <= 0.0 {
+                continue;
+            }
+            let l = nodes.radiance[j].map(|v| v * nodes.weights[j] as f32);
+            for ch in 0..3 {
+                acc[0][ch] += c * l[ch];
+            }
+            for (k, &s) in shininess.iter().enumerate() {
+                let p = c.powf(s as f32);
+                for ch in 0..3 {
+                    acc[k + 1][ch] += p * l[ch];
+                }
+            }
+        }
+        sink += acc.iter().map(|a| a[0]).sum::<f32>();
+    }
+    let el = t.elapsed().as_secs_f64();
+    let base_rate =
+        nodes.valid_pixels as f64 * dirs.len() as f64 * (1 + shininess.len()) as f64 / el;
+    std::hint::black_box(sink);
+    println!();
+    println!(
+        "baseline (scalar f32, powf per pair, 1 thread, {} output directions): {:.3e} lobe-pairs/s; envlight's last row is {:.1}× that",
+        dirs.len(),
+        base_rate,
+        last_rate / base_rate
+    );
+    Ok(())
+}

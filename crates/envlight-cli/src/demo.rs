@@ -1,0 +1,149 @@
+//! The default job: convolve the bundled HDRI (npm `@pmndrs/assets` "venice", CC0, embedded in the
+//! binary) into an irradiance map and five Phong maps, and write them with a tone-mapped contact sheet
+//! (PNG + HTML) to look at.
+
+use crate::outdir::OutDir;
+use anyhow::Result;
+use clap::Args;
+use envlight_convolve::ConvolveOptions;
+use envlight_core::io::{encode_png_rgb8, read_map_bytes, ExrPrecision, ReadOptions};
+use envlight_core::tonemap::{to_srgb8, Reinhard};
+use envlight_core::{EnvMap, Frame, MapShape};
+use std::path::{Path, PathBuf};
+
+/// The embedded default input.
+pub const DEFAULT_HDRI: &[u8] = include_bytes!("../../../fixtures/hdri/venice.exr");
+
+#[derive(Args, Default)]
+pub struct DemoArgs {
+    /// Output folder (default: ./envlight-demo, or the next free ./envlight-demo-N).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Replace the output folder if it exists.
+    #[arg(long)]
+    pub force: bool,
+    /// Output map size (angular, N×N).
+    #[arg(long, default_value_t = 128)]
+    pub size: usize,
+    /// No progress bar.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+fn default_out() -> PathBuf {
+    let base = PathBuf::from("envlight-demo");
+    if !base.exists() {
+        return base;
+    }
+    (2..)
+        .map(|n| PathBuf::from(format!("envlight-demo-{n}")))
+        .find(|p| !p.exists())
+        .expect("a free name")
+}
+
+pub fn run(a: DemoArgs) -> Result<()> {
+    let size = if a.size == 0 { 128 } else { a.size };
+    let target = a.out.clone().unwrap_or_else(default_out);
+    let dir = OutDir::create(&target, a.force)?;
+    let name = Path::new("embedded:fixtures/hdri/venice.exr");
+    let loaded = read_map_bytes(DEFAULT_HDRI, name, &ReadOptions::default())?;
+    println!(
+        "envlight demo: {} ({}×{} {}, {})",
+        name.display(),
+        loaded.map.shape().width,
+        loaded.map.shape().height,
+        loaded.map.shape().layout,
+        loaded.invalid
+    );
+    let shape = MapShape::angular(size);
+    let opts = ConvolveOptions::new(shape, vec![1.0, 5.0, 20.0, 60.0, 160.0]);
+    let out = crate::run_convolution(&loaded.map, &opts, a.quiet)?;
+    let lobes = crate::write_maps(&dir, &out, ExrPrecision::F32)?;
+    let manifest = serde_json::json!({
+        "envlight_version": env!("CARGO_PKG_VERSION"),
+        "input": crate::input_json(name, &loaded),
+        "output": { "layout": shape.layout, "size": size, "width": shape.width, "height": shape.height, "frame": "z-up" },
+        "lobes": lobes, "supersample": 1, "method": out.report.method, "report": out.report,
+    });
+    dir.write(
+        "maps.json",
+        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
+
+    // Contact sheet: the input (resampled to the same angular layout) and every output, one exposure.
+    let input_view = loaded.map.resample(shape, None, Frame::Z_UP, Frame::Z_UP);
+    let mut tiles: Vec<(String, String, &EnvMap)> = vec![(
+        "input".into(),
+        "input (venice, resampled)".into(),
+        &input_view,
+    )];
+    tiles.push((
+        "irradiance".into(),
+        "irradiance E<sub>d</sub>".into(),
+        &out.maps.irradiance,
+    ));
+    for m in &out.maps.specular {
+        tiles.push((
+            m.lobe.file_stem(),
+            format!(
+                "specular E<sub>s</sub>, s = {}",
+                envlight_core::lobe::fmt_shininess(m.lobe.exponent())
+            ),
+            &m.map,
+        ));
+    }
+    let valid: Vec<[f32; 3]> = (0..shape.pixel_count())
+        .filter(|&p| shape.is_valid(p % shape.width, p / shape.width))
+        .map(|p| input_view.data()[p])
+        .collect();
+    let tm = Reinhard::default();
+    let gap = 8;
+    let sheet_w = tiles.len() * size + (tiles.len() - 1) * gap;
+    let mut sheet = vec![32u8; sheet_w * size * 3];
+    let mut html = String::from(
+        "<!doctype html><meta charset=utf-8><title>envlight demo</title>\n<style>body{background:#202020;color:#ddd;font:14px sans-serif}figure{display:inline-block;margin:6px}img{width:256px;image-rendering:pixelated}</style>\n<h1>envlight demo: exact radiance convolution</h1>\n<p>Angular maps (+z up at the centre, −z on the rim), one Reinhard exposure for all.</p>\n",
+    );
+    for (t, (stem, caption, map)) in tiles.iter().enumerate() {
+        let mapped = tm.apply(map.data(), &valid);
+        let mut rgb = to_srgb8(&mapped);
+        for p in 0..shape.pixel_count() {
+            if !shape.is_valid(p % shape.width, p / shape.width) {
+                rgb[3 * p..3 * p + 3].copy_from_slice(&[32, 32, 32]);
+            }
+        }
+        dir.write(
+            &format!("{stem}.png"),
+            &encode_png_rgb8(size, size, &rgb).map_err(anyhow::Error::msg)?,
+        )?;
+        for y in 0..size {
+            let dst = (y * sheet_w + t * (size + gap)) * 3;
+            sheet[dst..dst + 3 * size].copy_from_slice(&rgb[y * size * 3..(y + 1) * size * 3]);
+        }
+        html.push_str(&format!(
+            "<figure><img src=\"{stem}.png\"><figcaption>{caption}</figcaption></figure>\n"
+        ));
+    }
+    let r = &out.report;
+    html.push_str(&format!(
+        "<p>{} input pixels × {} output pixels × {} lobes in {:.3} s ({:.3e} lobe-pairs/s, {}, {} threads).</p>\n",
+        r.input_pixels, r.output_pixels, r.lobes, r.wall_seconds, r.lobe_pairs_per_second, r.isa, r.threads
+    ));
+    dir.write(
+        "contact_sheet.png",
+        &encode_png_rgb8(sheet_w, size, &sheet).map_err(anyhow::Error::msg)?,
+    )?;
+    dir.write("index.html", html.as_bytes())?;
+    dir.write("demo.json", b"{\"demo\": true}\n")?;
+    let path = dir.commit()?;
+    println!(
+        "{}: irradiance + {} specular maps ({}×{} angular) in {:.3} s, {:.3e} lobe-pairs/s; open {}/index.html or contact_sheet.png",
+        path.display(),
+        out.maps.specular.len(),
+        size,
+        size,
+        r.wall_seconds,
+        r.lobe_pairs_per_second,
+        path.display()
+    );
+    Ok(())
+}
