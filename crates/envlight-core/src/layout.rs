@@ -194,9 +194,8 @@ fn g_boundary(q: f64) -> f64 {
 /// circle contribute 2·Δφ in closed form.
 pub fn angular_region_solid_angle(u0: f64, u1: f64, v0: f64, v1: f64) -> f64 {
     let corners = [(u0, v0), (u1, v0), (u1, v1), (u0, v1)];
-    // Pieces of the rectangle's boundary (CCW) that lie inside the disc, with flags telling whether
-    // each piece starts/ends on the circle.
-    let mut pieces: Vec<((f64, f64), (f64, f64), bool, bool)> = Vec::with_capacity(4);
+    // Pieces of the rectangle's boundary (CCW) that lie inside the disc.
+    let mut pieces: Vec<((f64, f64), (f64, f64))> = Vec::with_capacity(4);
     for k in 0..4 {
         let p = corners[k];
         let q = corners[(k + 1) % 4];
@@ -215,7 +214,7 @@ pub fn angular_region_solid_angle(u0: f64, u1: f64, v0: f64, v1: f64) -> f64 {
             continue;
         }
         let at = |t: f64| (p.0 + t * d.0, p.1 + t * d.1);
-        pieces.push((at(s0), at(s1), t0 > 0.0, t1 < 1.0));
+        pieces.push((at(s0), at(s1)));
     }
     if pieces.is_empty() {
         // Either the rectangle misses the disc, or it contains the whole disc.
@@ -226,7 +225,7 @@ pub fn angular_region_solid_angle(u0: f64, u1: f64, v0: f64, v1: f64) -> f64 {
         };
     }
     let mut total = 0.0;
-    for (p, q, _, _) in &pieces {
+    for (p, q) in &pieces {
         let d = (q.0 - p.0, q.1 - p.1);
         let gl = gauss_legendre(d.0 * d.0 + d.1 * d.1 > 0.01);
         let cross = p.0 * d.1 - p.1 * d.0;
@@ -243,15 +242,15 @@ pub fn angular_region_solid_angle(u0: f64, u1: f64, v0: f64, v1: f64) -> f64 {
             .sum();
         total += cross * s;
     }
-    // Arcs: from each piece that ends on the circle to the next piece (cyclically), CCW.
+    // Arcs of the unit circle close the boundary wherever one inside piece ends at a different point
+    // from where the next one starts (both are then on the circle), CCW.
     let n = pieces.len();
     for k in 0..n {
-        let (_, end, _, ends_on_circle) = pieces[k];
-        if !ends_on_circle {
+        let end = pieces[k].1;
+        let start = pieces[(k + 1) % n].0;
+        if (end.0 - start.0).abs() + (end.1 - start.1).abs() < 1e-14 {
             continue;
         }
-        let (start, _, starts_on_circle, _) = pieces[(k + 1) % n];
-        debug_assert!(starts_on_circle);
         let mut dphi = start.1.atan2(start.0) - end.1.atan2(end.0);
         if dphi < 0.0 {
             dphi += 2.0 * PI;
@@ -568,24 +567,23 @@ impl MapShape {
                 }
             }
             Layout::Angular => {
+                // Taps outside the image or the disc stand for the continued direction of their
+                // centre (θ = πr > π wraps past −z), which some valid pixel inside the disc holds.
                 let w = self.width as i64;
-                let mut sum = 0.0f64;
+                let wf = self.width as f64;
                 for k in 0..4 {
                     let (i, j) = (x0 + offs[k].0, y0 + offs[k].1);
-                    if (0..w).contains(&i) && (0..w).contains(&j) {
-                        let idx = (j * w + i) as usize;
-                        if valid(idx) {
-                            taps[k] = (idx, ws[k] as f32);
-                            sum += ws[k];
-                        }
-                    }
-                }
-                if sum <= 1e-9 {
-                    let (i, j) = self.nearest_pixel(d);
-                    return [(j * self.width + i, 1.0), (0, 0.0), (0, 0.0), (0, 0.0)];
-                }
-                for t in &mut taps {
-                    t.1 = (t.1 as f64 / sum) as f32;
+                    let inside =
+                        (0..w).contains(&i) && (0..w).contains(&j) && valid((j * w + i) as usize);
+                    let idx = if inside {
+                        (j * w + i) as usize
+                    } else {
+                        let u = 2.0 * (i as f64 + 0.5) / wf - 1.0;
+                        let v = 1.0 - 2.0 * (j as f64 + 0.5) / wf;
+                        let (pi, pj) = self.nearest_pixel(angular_dir(u, v));
+                        pj * self.width + pi
+                    };
+                    taps[k] = (idx, ws[k] as f32);
                 }
             }
         }
