@@ -223,6 +223,15 @@ pub fn read_map_bytes(bytes: &[u8], path: &Path, opts: &ReadOptions) -> Result<L
     })?;
     let mut map = EnvMap::from_data(shape, data).expect("arranged data matches its shape");
     let invalid = map.sanitize();
+    let values = 3 * map.shape().pixel_count() as u64;
+    if invalid.total() == values {
+        return Err(Error::Decode {
+            path: path.to_path_buf(),
+            message: format!(
+                "no usable radiance: every channel value is NaN, Inf or negative ({invalid})"
+            ),
+        });
+    }
     Ok(Loaded {
         map,
         invalid,

@@ -1,0 +1,341 @@
+//! The `envlight` binary end to end: bad input → clear error, exit ≠ 0, no panic, no output; outputs
+//! are atomic and never overwritten without --force; maps.json describes what was written.
+
+use envlight_core::io::{encode_exr, encode_hdr, ExrPrecision};
+use envlight_core::{EnvMap, MapShape};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_envlight"))
+}
+
+fn fixture(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../fixtures")
+        .join(rel)
+}
+
+fn run(args: &[&str]) -> Output {
+    bin().args(args).output().expect("run envlight")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Damaged files, each paired with a word its error message must contain.
+fn bad_corpus(dir: &Path) -> Vec<(PathBuf, &'static str)> {
+    let good = std::fs::read(fixture("hdri/studio.exr")).unwrap();
+    let mut v = vec![];
+    let mut put = |name: &str, bytes: &[u8], word: &'static str| {
+        let p = dir.join(name);
+        std::fs::write(&p, bytes).unwrap();
+        v.push((p, word));
+    };
+    put("truncated.exr", &good[..good.len() * 6 / 10], "EXR");
+    put("header_only.exr", &good[..200], "EXR");
+    // Absurd dimensions: rewrite dataWindow's max corner to 10⁹.
+    let key = b"dataWindow\0box2i\0";
+    let at = good.windows(key.len()).position(|w| w == key).unwrap() + key.len() + 4;
+    let mut huge = good.clone();
+    huge[at + 8..at + 12].copy_from_slice(&1_000_000_000i32.to_le_bytes());
+    huge[at + 12..at + 16].copy_from_slice(&1_000_000_000i32.to_le_bytes());
+    put("huge.exr", &huge, "limit");
+    let mut inverted = good.clone();
+    inverted[at + 8..at + 12].copy_from_slice(&(-5i32).to_le_bytes());
+    put("inverted.exr", &inverted, "dataWindow");
+    put(
+        "dwab.exr",
+        &std::fs::read(fixture("bad/studio_dwab.exr")).unwrap(),
+        "DWAB",
+    );
+    let nan = EnvMap::constant(MapShape::equirect(8), [f32::NAN; 3]);
+    put(
+        "nan.exr",
+        &encode_exr(&nan, ExrPrecision::F32).unwrap(),
+        "NaN",
+    );
+    let hdr = encode_hdr(&EnvMap::constant(MapShape::equirect(16), [1.0; 3])).unwrap();
+    put("truncated.hdr", &hdr[..hdr.len() / 2], "hdr");
+    put(
+        "huge.hdr",
+        b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 1000000000 +X 2000000000\n\x02\x02",
+        "limit",
+    );
+    put("empty.exr", b"", "signature");
+    put(
+        "garbage.png",
+        b"\x89PNG\r\n\x1a\nthis is not a png at all",
+        "png",
+    );
+    put("text.exr", b"hello world", "signature");
+    v
+}
+
+#[test]
+fn bad_files_give_typed_errors_and_no_output() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (path, word) in bad_corpus(tmp.path()) {
+        let out = tmp.path().join(format!(
+            "out_{}",
+            path.file_name().unwrap().to_string_lossy()
+        ));
+        for args in [
+            vec![
+                "convolve",
+                path.to_str().unwrap(),
+                "--size",
+                "8",
+                "--out",
+                out.to_str().unwrap(),
+                "-q",
+            ],
+            vec!["info", path.to_str().unwrap()],
+        ] {
+            let o = run(&args);
+            let err = stderr(&o);
+            assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+            assert!(!err.contains("panicked"), "{args:?}: {err}");
+            assert!(
+                err.contains(path.to_str().unwrap()),
+                "message must name the file: {err}"
+            );
+            assert!(
+                err.to_lowercase().contains(&word.to_lowercase()),
+                "{}: expected '{word}' in: {err}",
+                path.display()
+            );
+            assert!(!out.exists(), "no output for bad input");
+        }
+    }
+    let leftovers: Vec<_> = std::fs::read_dir(tmp.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+}
+
+#[test]
+fn missing_input_and_bad_arguments() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("o");
+    let o = run(&[
+        "convolve",
+        "/no/such/file.exr",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("/no/such/file.exr"));
+    let f = fixture("hdri/venice.exr");
+    for s in ["-1", "abc", "1,nan", "inf"] {
+        let o = run(&[
+            "convolve",
+            f.to_str().unwrap(),
+            "--shininess",
+            s,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_ne!(o.status.code(), Some(0), "shininess {s}");
+        assert!(!stderr(&o).contains("panicked"));
+    }
+    assert!(!out.exists());
+}
+
+#[test]
+fn convolve_writes_maps_and_refuses_to_overwrite() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("maps");
+    let f = fixture("hdri/sky.exr");
+    let args = [
+        "convolve",
+        f.to_str().unwrap(),
+        "--shininess",
+        "1,5,20,60,160",
+        "--size",
+        "16",
+        "--layout",
+        "cube",
+        "--out",
+        out.to_str().unwrap(),
+        "-q",
+    ];
+    let o = run(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // The sky fixture has DWAB ringing: the negatives are counted and reported.
+    assert!(stderr(&o).contains("negative"), "{}", stderr(&o));
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("maps.json")).unwrap()).unwrap();
+    assert_eq!(manifest["output"]["layout"], "cube");
+    assert_eq!(manifest["output"]["width"], 16);
+    assert_eq!(manifest["output"]["height"], 96);
+    assert_eq!(manifest["input"]["layout_source"], "attribute");
+    assert!(
+        manifest["input"]["invalid_values"]["negative"]
+            .as_u64()
+            .unwrap()
+            > 0
+    );
+    let lobes = manifest["lobes"].as_array().unwrap();
+    assert_eq!(lobes.len(), 6);
+    for l in lobes {
+        assert!(out.join(l["file"].as_str().unwrap()).is_file());
+    }
+    assert!(
+        manifest["report"]["lobe_pairs_per_second"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
+    // A written map reads back with its layout from the attribute.
+    let info = run(&["info", out.join("specular_s60.exr").to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&info.stdout).contains("cube (Attribute)"));
+    // Second run: refused, the first output untouched.
+    let before = std::fs::read(out.join("irradiance.exr")).unwrap();
+    let o = run(&args);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("--force"));
+    assert_eq!(std::fs::read(out.join("irradiance.exr")).unwrap(), before);
+    // With --force it is replaced.
+    let mut forced = args.to_vec();
+    forced.push("--force");
+    assert!(run(&forced).status.success());
+    // --force never replaces a folder that is not envlight's.
+    let foreign = tmp.path().join("foreign");
+    std::fs::create_dir(&foreign).unwrap();
+    std::fs::write(foreign.join("precious.txt"), b"keep me").unwrap();
+    let o = run(&[
+        "convolve",
+        f.to_str().unwrap(),
+        "--size",
+        "8",
+        "--out",
+        foreign.to_str().unwrap(),
+        "--force",
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(foreign.join("precious.txt").is_file());
+}
+
+#[test]
+fn equirect_output_and_reference_method_agree() {
+    let tmp = tempfile::tempdir().unwrap();
+    let f = fixture("hdri/hall.exr");
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    for (dir, method) in [(&a, "exact"), (&b, "reference")] {
+        let o = run(&[
+            "convolve",
+            f.to_str().unwrap(),
+            "--shininess",
+            "10",
+            "--size",
+            "8",
+            "--layout",
+            "equirect",
+            "--method",
+            method,
+            "--out",
+            dir.to_str().unwrap(),
+            "-q",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let read = |p: PathBuf| {
+        envlight_core::io::read_map(&p, &Default::default())
+            .unwrap()
+            .map
+    };
+    let (x, y) = (
+        read(a.join("specular_s10.exr")),
+        read(b.join("specular_s10.exr")),
+    );
+    assert_eq!(x.shape(), MapShape::equirect(8));
+    for (p, q) in x.data().iter().zip(y.data()) {
+        for c in 0..3 {
+            assert!((p[c] - q[c]).abs() <= 1e-4 * q[c].abs(), "{p:?} vs {q:?}");
+        }
+    }
+}
+
+#[test]
+fn convert_round_trip_keeps_energy() {
+    let tmp = tempfile::tempdir().unwrap();
+    let f = fixture("hdri/venice.exr");
+    let cube = tmp.path().join("cube.exr");
+    let back = tmp.path().join("back.hdr");
+    let o = run(&[
+        "convert",
+        f.to_str().unwrap(),
+        "--layout",
+        "cube",
+        "--size",
+        "128",
+        "--out",
+        cube.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&[
+        "convert",
+        cube.to_str().unwrap(),
+        "--layout",
+        "equirect",
+        "--size",
+        "128",
+        "--out",
+        back.to_str().unwrap(),
+        "--in-y-up",
+        "--out-y-up",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let read = |p: &Path| {
+        envlight_core::io::read_map(p, &Default::default())
+            .unwrap()
+            .map
+    };
+    let (e0, e1) = (read(&f).energy(), read(&back).energy());
+    for c in 0..3 {
+        // .hdr keeps 8-bit mantissas (≈0.4 %); the resampling itself keeps energy to ~1e-3.
+        assert!(
+            (e1[c] / e0[c] - 1.0).abs() < 1e-2,
+            "channel {c}: {} vs {}",
+            e1[c],
+            e0[c]
+        );
+    }
+    let o = run(&[
+        "convert",
+        f.to_str().unwrap(),
+        "--layout",
+        "cube",
+        "--size",
+        "8",
+        "--out",
+        cube.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "must not overwrite without --force"
+    );
+}
+
+#[test]
+fn demo_runs_on_embedded_default() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("demo");
+    let o = run(&["demo", "--out", out.to_str().unwrap(), "--size", "32", "-q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in [
+        "contact_sheet.png",
+        "index.html",
+        "maps.json",
+        "irradiance.exr",
+        "specular_s160.exr",
+    ] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+}
