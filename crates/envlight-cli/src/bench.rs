@@ -105,7 +105,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
             r.lobe_pairs_per_second,
             100.0 * r.culled_fraction,
             k1.map(|t| format!("{t:.3}")).unwrap_or("–".into()),
-            k1.map(|t| format!("{:.0}×", t / r.wall_seconds))
+            k1.map(|t| format!("{:.1}×", t / r.wall_seconds))
                 .unwrap_or("–".into()),
         );
         last_rate = r.lobe_pairs_per_second;

@@ -10,6 +10,9 @@
 //! The same generic code is instantiated for AVX-512 (16 lanes), AVX2+FMA (8 lanes) and a portable
 //! build (8 lanes, no FMA, also wasm32) and chosen at run time.
 
+// Lane loops index several arrays in step on purpose: that is the shape LLVM vectorises.
+#![allow(clippy::needless_range_loop)]
+
 /// f32 SoA copy of the input nodes with L·Ω premultiplied.
 #[derive(Clone, Debug, Default)]
 pub struct SoaNodes {
@@ -82,7 +85,7 @@ fn log2_fast<const FMA: bool>(x: f32) -> f32 {
     let mut p = fmadd::<FMA>(y2, 0.320_598_5, 0.412_198_57);
     p = fmadd::<FMA>(p, y2, 0.577_078_04);
     p = fmadd::<FMA>(p, y2, 0.961_796_7);
-    p = fmadd::<FMA>(p, y2, 2.885_390_1);
+    p = fmadd::<FMA>(p, y2, 2.885_39);
     fmadd::<FMA>(p, y, e as f32)
 }
 

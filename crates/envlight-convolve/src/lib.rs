@@ -231,12 +231,28 @@ pub fn convolve(
     let out = OutputBlocks::new(opts.output, lanes);
     let t_kernel = now();
     let (sums, culled) = match opts.method {
-        Method::Exact => exact_sums(&nodes, &out, &opts.shininess, isa, progress, cancel)?,
+        Method::Exact => exact_sums(
+            &nodes,
+            &soa(&nodes, false),
+            &out,
+            &opts.shininess,
+            isa,
+            progress,
+            cancel,
+        )?,
         Method::Reference => (reference_sums(&nodes, &out, &lobes, progress, cancel)?, 0.0),
     };
     let kernel_seconds = secs(t_kernel);
     let maps = assemble(opts.output, &out, &lobes, &sums);
-    let quadrature = quadrature_check(&nodes, &out, &lobes, opts.quadrature_probes, map.shape());
+    let quadrature = quadrature_check(
+        &nodes,
+        &out,
+        &opts.shininess,
+        isa,
+        opts.quadrature_probes,
+        map.shape(),
+        cancel,
+    )?;
     let wall_seconds = secs(t0);
     let lobe_pairs = nodes.valid_pixels as f64 * out.valid as f64 * lobes.len() as f64;
     let report = Report {
@@ -326,12 +342,13 @@ fn reference_sums(
     Ok(res)
 }
 
-fn soa(nodes: &InputNodes) -> SoaNodes {
+/// f32 SoA of the nodes with L·Ω premultiplied (`unit`: L = 1, for the quadrature check).
+fn soa(nodes: &InputNodes, unit: bool) -> SoaNodes {
     let mut s = SoaNodes::default();
     for j in 0..nodes.len() {
         let d = nodes.dirs[j];
         let w = nodes.weights[j];
-        let l = nodes.radiance[j];
+        let l = if unit { [1.0; 3] } else { nodes.radiance[j] };
         s.x.push(d.x as f32);
         s.y.push(d.y as f32);
         s.z.push(d.z as f32);
@@ -350,13 +367,13 @@ const BLOCKS_PER_TILE: usize = 8;
 
 fn exact_sums(
     nodes: &InputNodes,
+    soa: &SoaNodes,
     out: &OutputBlocks,
     shininess: &[f64],
     isa: Isa,
     progress: &(dyn Fn(usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<(Sums, f64), ConvolveError> {
-    let soa = soa(nodes);
     let lanes = out.lanes;
     let nblocks = out.blocks.len();
     let ntiles = nblocks.div_ceil(BLOCKS_PER_TILE);
@@ -484,37 +501,45 @@ fn fill_invalid(shape: MapShape, maps: &mut [EnvMap]) {
     }
 }
 
-/// White-furnace check of the quadrature: Σ_j Ω_j·lobe(r·ω_j) at `probes` output directions.
+/// White-furnace check of the quadrature: Σ_j Ω_j·lobe(r·ω_j) at `probes` output directions, by the
+/// f32 kernel on unit radiance (its ~1e-6 error is far below the 1e-3 it reports on).
 fn quadrature_check(
     nodes: &InputNodes,
     out: &OutputBlocks,
-    lobes: &[Lobe],
+    shininess: &[f64],
+    isa: Isa,
     probes: usize,
     input: MapShape,
-) -> Vec<LobeQuadrature> {
+    cancel: &AtomicBool,
+) -> Result<Vec<LobeQuadrature>, ConvolveError> {
+    let lobes = lobes_of(shininess);
     let n = probes.min(out.valid);
-    let step = if n == 0 { 1 } else { out.valid / n };
-    let sums = par_map(n, |p| {
-        let r = out.dirs[p * step];
-        let mut acc = vec![0.0f64; lobes.len()];
-        for j in 0..nodes.len() {
-            let c = r.dot(nodes.dirs[j]);
-            if c > 0.0 {
-                for (k, lobe) in lobes.iter().enumerate() {
-                    acc[k] += nodes.weights[j] * lobe.eval(c);
-                }
-            }
-        }
-        acc
-    });
+    let sums = if n == 0 {
+        vec![]
+    } else {
+        let step = out.valid / n;
+        let dirs: Vec<_> = (0..n).map(|p| out.dirs[p * step]).collect();
+        let probe_blocks = OutputBlocks::from_dirs((0..n).collect(), dirs, isa.lanes());
+        let (mut s, _) = exact_sums(
+            nodes,
+            &soa(nodes, true),
+            &probe_blocks,
+            shininess,
+            isa,
+            &|_, _| {},
+            cancel,
+        )?;
+        s.truncate(n);
+        s
+    };
     let pixel_deg = (4.0 * std::f64::consts::PI / nodes.len().max(1) as f64)
         .sqrt()
         .to_degrees();
-    lobes
+    Ok(lobes
         .iter()
         .enumerate()
         .map(|(k, &lobe)| {
-            let max_error = sums.iter().map(|s| (s[k] - 1.0).abs()).fold(0.0, f64::max);
+            let max_error = sums.iter().map(|s| (s[k][0] * lobe.norm() - 1.0).abs()).fold(0.0, f64::max);
             let hw = lobe.half_width().to_degrees();
             let warning = (max_error > 1e-3).then(|| {
                 let factor = (max_error / 1e-3).sqrt().ceil().clamp(2.0, 16.0) as usize;
@@ -530,5 +555,5 @@ fn quadrature_check(
             });
             LobeQuadrature { lobe, max_error, half_width_deg: hw, warning }
         })
-        .collect()
+        .collect())
 }

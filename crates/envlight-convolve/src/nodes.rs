@@ -179,14 +179,20 @@ impl OutputBlocks {
                 }
             }
         }
-        let valid = pixels.len();
-        while pixels.len() % lanes != 0 {
-            pixels.push(*pixels.last().expect("a map has at least one valid pixel"));
-        }
-        let dirs: Vec<DVec3> = pixels
+        let dirs = pixels
             .iter()
             .map(|&p| shape.pixel_dir(p % shape.width, p / shape.width))
             .collect();
+        OutputBlocks::from_dirs(pixels, dirs, lanes)
+    }
+
+    /// Blocks of arbitrary directions (`pixels` are the caller's labels for them).
+    pub fn from_dirs(mut pixels: Vec<usize>, mut dirs: Vec<DVec3>, lanes: usize) -> OutputBlocks {
+        let valid = pixels.len();
+        while pixels.len() % lanes != 0 {
+            pixels.push(*pixels.last().expect("at least one output direction"));
+            dirs.push(*dirs.last().expect("at least one output direction"));
+        }
         let blocks = (0..pixels.len() / lanes)
             .map(|b| Cone::of(&dirs, b * lanes, (b + 1) * lanes))
             .collect();

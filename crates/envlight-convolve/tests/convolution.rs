@@ -4,6 +4,8 @@
 //! quadrature error of a lobe on a grid is measured by the white furnace and is what the closed-form
 //! tests' tolerances allow for (inputs are chosen fine enough that it is < 3e-5 for the lobes used).
 
+#![allow(clippy::needless_range_loop)]
+
 use envlight_convolve::kernel::Isa;
 use envlight_convolve::{convolve, reference, ConvolveError, ConvolveOptions, Method};
 use envlight_core::io::{read_map, ReadOptions};

@@ -483,14 +483,16 @@ fn decode_with_image(
             message: other.to_string(),
         },
     };
-    let mut reader = image::ImageReader::with_format(Cursor::new(bytes), fmt);
+    // The header alone gives the dimensions (no pixel allocation); check them against our limits
+    // first so the message can name them, then decode under the same limits.
+    let (w, h) = image::ImageReader::with_format(Cursor::new(bytes), fmt)
+        .into_dimensions()
+        .map_err(decode_err)?;
+    limits.check(path, w as u64, h as u64)?;
     let mut lim = image::Limits::default();
     lim.max_image_width = Some(limits.max_dimension.min(u32::MAX as u64) as u32);
     lim.max_image_height = Some(limits.max_dimension.min(u32::MAX as u64) as u32);
     lim.max_alloc = Some(limits.max_pixels.saturating_mul(16));
-    reader.limits(lim.clone());
-    let (w, h) = reader.into_dimensions().map_err(decode_err)?;
-    limits.check(path, w as u64, h as u64)?;
     let mut reader = image::ImageReader::with_format(Cursor::new(bytes), fmt);
     reader.limits(lim);
     let img = reader.decode().map_err(decode_err)?;

@@ -458,7 +458,7 @@ impl MapShape {
             let far = u0.abs().max(u1.abs()).powi(2) + v0.abs().max(v1.abs()).powi(2);
             if far > 1.0 {
                 let mut acc = DVec3::ZERO;
-                self.footprint_samples(i, j, 32, |d, w| acc += d * w);
+                self.footprint_samples(i, j, 16, |d, w| acc += d * w);
                 if acc.length_squared() > 0.0 {
                     return acc.normalize();
                 }

@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# The main job on the embedded default: convolves the bundled "venice" HDRI into an irradiance map and
+# five Phong maps and writes them with a tone-mapped contact sheet to ./envlight-demo (or the next
+# free ./envlight-demo-N). Extra arguments go to `envlight` (e.g. `./run.sh convolve IN --out DIR`).
+set -euo pipefail
+here="$(cd "$(dirname "$0")" && pwd)"
+source "$here/scripts/ensure-tools.sh"
+export PATH="$HOME/.cargo/bin:$PATH"
+cargo build --release --quiet --manifest-path "$here/Cargo.toml" -p envlight-cli
+exec "$here/target/release/envlight" "$@"

@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# All of envlight's tests: formatting, lints, unit/integration tests (release build: the oracles run
+# real convolutions), and the wasm32 build of the core crates. Installs what it needs if missing.
+set -euo pipefail
+cd "$(dirname "$0")"
+source scripts/ensure-tools.sh --wasm
+export PATH="$HOME/.cargo/bin:$PATH"
+echo "== cargo fmt --check"
+cargo fmt --all -- --check
+echo "== cargo clippy --all-targets -- -D warnings"
+cargo clippy --workspace --all-targets -- -D warnings
+echo "== cargo test --workspace --release"
+cargo test --workspace --release
+echo "== wasm32-unknown-unknown build of envlight-core and envlight-convolve (no I/O, no threads)"
+if rustup target list --installed 2>/dev/null | grep -q '^wasm32-unknown-unknown$'; then
+  cargo build --target wasm32-unknown-unknown -p envlight-core -p envlight-convolve --no-default-features
+else
+  echo "wasm32-unknown-unknown target unavailable (no rustup): wasm build check FAILED" >&2
+  exit 1
+fi
+echo "== all tests passed"
