@@ -425,7 +425,7 @@ fn exact_sums(
                     oz: &oz,
                     shininess: sh,
                     ranges: &ranges,
-                    nodes: &soa,
+                    nodes: soa,
                 };
                 isa.run(&job, &mut bo);
                 for l in 0..lanes {
@@ -514,10 +514,7 @@ fn quadrature_check(
 ) -> Result<Vec<LobeQuadrature>, ConvolveError> {
     let lobes = lobes_of(shininess);
     let n = probes.min(out.valid);
-    let sums = if n == 0 {
-        vec![]
-    } else {
-        let step = out.valid / n;
+    let sums = if let Some(step) = out.valid.checked_div(n) {
         let dirs: Vec<_> = (0..n).map(|p| out.dirs[p * step]).collect();
         let probe_blocks = OutputBlocks::from_dirs((0..n).collect(), dirs, isa.lanes());
         let (mut s, _) = exact_sums(
@@ -531,6 +528,8 @@ fn quadrature_check(
         )?;
         s.truncate(n);
         s
+    } else {
+        vec![]
     };
     let pixel_deg = (4.0 * std::f64::consts::PI / nodes.len().max(1) as f64)
         .sqrt()
