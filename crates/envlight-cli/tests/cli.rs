@@ -339,3 +339,37 @@ fn demo_runs_on_embedded_default() {
         assert!(out.join(f).is_file(), "{f}");
     }
 }
+
+#[test]
+fn ctrl_c_leaves_no_output() {
+    // A convolution long enough to interrupt: 512² cube faces from the fixture (≈ 1 min of work).
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("interrupted");
+    let f = fixture("hdri/venice.exr");
+    let mut child = bin()
+        .args([
+            "convolve",
+            f.to_str().unwrap(),
+            "--size",
+            "512",
+            "--layout",
+            "cube",
+            "--out",
+            out.to_str().unwrap(),
+            "-q",
+        ])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let killed = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+    assert!(!out.exists());
+    let left: Vec<_> = std::fs::read_dir(tmp.path()).unwrap().collect();
+    assert!(left.is_empty(), "nothing may be left behind: {left:?}");
+}

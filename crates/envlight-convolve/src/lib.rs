@@ -17,6 +17,8 @@
 //! The only shortcut is exact: pairs of node chunks whose bounding cones are more than 90° apart
 //! contribute exactly zero to every lobe and are skipped.
 
+#![warn(missing_docs)]
+
 pub mod kernel;
 pub mod nodes;
 
