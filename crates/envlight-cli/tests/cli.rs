@@ -346,7 +346,7 @@ fn ctrl_c_leaves_no_output() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("interrupted");
     let f = fixture("hdri/venice.exr");
-    let mut child = bin()
+    let child = bin()
         .args([
             "convolve",
             f.to_str().unwrap(),
