@@ -3,8 +3,7 @@
 //! idea: the cosine c = r·ω and log₂ c are computed once per pair and shared by every lobe).
 //!
 //! Per pair: c by 3 FMAs; the irradiance lobe max(0, c)·L by 3 FMAs; log₂ c once; per Phong lobe
-//! 2^(s·log₂ c) by a degree-5 polynomial with exponent bit assembly (relative error ≤ 8e-8, against
-//! ~1e-6 for the f32 cosine itself), masked to 0 where c ≤ 0, and 3 FMAs. Accumulation is f32 within
+//! 2^(s·log₂ c) by a degree-4 minimax polynomial with exponent bit assembly (relative error ≤ 2.7e-6), masked to 0 where c ≤ 0, and 3 FMAs. Accumulation is f32 within
 //! one input chunk (≤ 256 nodes) and f64 across chunks, so the sum over 10⁶ nodes keeps f32 accuracy.
 //!
 //! The same generic code is instantiated for AVX-512 (16 lanes), AVX2+FMA (8 lanes) and a portable
@@ -90,18 +89,18 @@ fn log2_fast<const FMA: bool>(x: f32) -> f32 {
 }
 
 /// 2^t for t ∈ [−125, 0]: k = t + 1.5·2²³ rounds t to n in k's low mantissa bits, f = t − n ∈ [−½, ½],
-/// a degree-5 fit of 2^f, and 2^n applied by adding n to the result's exponent field (k's bits
-/// shifted left by 23 are n·2²³ modulo 2³², which is all the exponent needs).
+/// a degree-4 minimax fit of 2^f (relative error 2.7e-6, within the 1e-5 the kernel promises; one FMA
+/// fewer per lobe-pair than degree 5, and the kernel is FMA-bound), and 2^n applied by adding n to the
+/// result's exponent field (k's bits shifted left by 23 are n·2²³ modulo 2³²).
 #[inline(always)]
 fn exp2_fast<const FMA: bool>(t: f32) -> f32 {
     let t = t.max(-125.0);
     let k = t + MAGIC;
     let f = t - (k - MAGIC);
-    let mut p = fmadd::<FMA>(f, 0.001_326_698, 0.009_675_469);
-    p = fmadd::<FMA>(p, f, 0.055_507_425);
-    p = fmadd::<FMA>(p, f, 0.240_221_22);
-    p = fmadd::<FMA>(p, f, 0.693_146_94);
-    p = fmadd::<FMA>(p, f, 1.000_000_1);
+    let mut p = fmadd::<FMA>(f, 0.009_570_102, 0.055_917_86);
+    p = fmadd::<FMA>(p, f, 0.240_247_44);
+    p = fmadd::<FMA>(p, f, 0.693_121_8);
+    p = fmadd::<FMA>(p, f, 0.999_999_3);
     f32::from_bits(p.to_bits().wrapping_add(k.to_bits() << 23))
 }
 
@@ -303,7 +302,7 @@ mod tests {
             worst_exp = worst_exp.max((got / want - 1.0).abs());
             t += 0.000_37;
         }
-        assert!(worst_exp < 2e-7, "exp2 error {worst_exp}");
+        assert!(worst_exp < 3e-6, "exp2 error {worst_exp}");
     }
 
     #[test]
