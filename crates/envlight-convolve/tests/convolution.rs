@@ -350,3 +350,22 @@ fn invalid_options_are_errors() {
         ));
     }
 }
+
+#[test]
+fn shading_white_furnace() {
+    // Paper Eq. 4 with a constant environment: Lo = (kd·ao + ks)·L for every normal and reflection.
+    let input = EnvMap::constant(MapShape::cube(64), [2.0; 3]);
+    let maps = run(&input, MapShape::equirect(16), &[20.0], 2);
+    let (kd, ks) = ([0.6f32, 0.5, 0.4], [0.4f32, 0.5, 0.6]);
+    for k in 0..50 {
+        let t = k as f64 * 0.37;
+        let n = DVec3::new(t.cos(), t.sin(), (t * 0.7).cos()).normalize();
+        let wr = DVec3::new((t * 1.3).sin(), (t * 0.4).cos(), t.sin()).normalize();
+        let lo = maps.shade(0, kd, ks, 1.0, n, wr);
+        for c in 0..3 {
+            assert!((lo[c] - 2.0 * (kd[c] + ks[c])).abs() < 2e-4, "{lo:?}");
+        }
+        let lo = maps.shade(0, kd, ks, 0.5, n, wr);
+        assert!((lo[0] - 2.0 * (0.5 * kd[0] + ks[0])).abs() < 2e-4);
+    }
+}
