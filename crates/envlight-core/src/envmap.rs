@@ -4,7 +4,7 @@
 //! Radiance is linear RGB (Rec.709 primaries), f32, in the input's units (W·sr⁻¹·m⁻² or whatever the
 //! capture used); Ed and Es are in the same units, so kd·Ed + ks·Es is outgoing radiance.
 
-use crate::layout::{Frame, Layout, MapShape};
+use crate::layout::{Frame, MapShape};
 use crate::lobe::Lobe;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
@@ -108,15 +108,8 @@ impl EnvMap {
 
     /// Bilinear, seam-free radiance in direction `d` (unit vector, world frame).
     pub fn sample(&self, d: DVec3) -> [f32; 3] {
-        let angular = self.shape.layout == Layout::Angular;
-        let sa = |idx: usize| -> bool {
-            !angular
-                || self
-                    .shape
-                    .is_valid(idx % self.shape.width, idx / self.shape.width)
-        };
         let mut out = [0.0f32; 3];
-        for (idx, w) in self.shape.bilinear_taps(d, sa) {
+        for (idx, w) in self.shape.bilinear_taps(d) {
             if w != 0.0 {
                 let p = self.data[idx];
                 for c in 0..3 {

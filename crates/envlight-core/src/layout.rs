@@ -151,31 +151,29 @@ fn gauss_legendre(long: bool) -> &'static [(f64, f64)] {
 }
 
 fn gauss_legendre_nodes(n: usize) -> Vec<(f64, f64)> {
-    {
-        let mut out = Vec::with_capacity(n);
-        for i in 0..n {
-            let mut x = (PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
-            let mut dp = 1.0;
-            for _ in 0..100 {
-                let (mut p0, mut p1) = (1.0, x);
-                for k in 2..=n {
-                    let k = k as f64;
-                    let p2 = ((2.0 * k - 1.0) * x * p1 - (k - 1.0) * p0) / k;
-                    p0 = p1;
-                    p1 = p2;
-                }
-                dp = n as f64 * (x * p1 - p0) / (x * x - 1.0);
-                let dx = p1 / dp;
-                x -= dx;
-                if dx.abs() < 1e-16 {
-                    break;
-                }
+    let mut out = Vec::with_capacity(n);
+    for i in 0..n {
+        let mut x = (PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
+        let mut dp = 1.0;
+        for _ in 0..100 {
+            let (mut p0, mut p1) = (1.0, x);
+            for k in 2..=n {
+                let k = k as f64;
+                let p2 = ((2.0 * k - 1.0) * x * p1 - (k - 1.0) * p0) / k;
+                p0 = p1;
+                p1 = p2;
             }
-            let w = 2.0 / ((1.0 - x * x) * dp * dp);
-            out.push((0.5 * (x + 1.0), 0.5 * w));
+            dp = n as f64 * (x * p1 - p0) / (x * x - 1.0);
+            let dx = p1 / dp;
+            x -= dx;
+            if dx.abs() < 1e-16 {
+                break;
+            }
         }
-        out
+        let w = 2.0 / ((1.0 - x * x) * dp * dp);
+        out.push((0.5 * (x + 1.0), 0.5 * w));
     }
+    out
 }
 
 /// g(q) = (1 − cos(π√q)) / q, the angular map's solid angle as a boundary form: for any region R,
@@ -348,11 +346,7 @@ impl MapShape {
     pub fn solid_angle(&self, i: usize, j: usize) -> f64 {
         match self.layout {
             Layout::Angular => {
-                let w = self.width as f64;
-                let u0 = 2.0 * i as f64 / w - 1.0;
-                let u1 = 2.0 * (i + 1) as f64 / w - 1.0;
-                let v1 = 1.0 - 2.0 * j as f64 / w;
-                let v0 = 1.0 - 2.0 * (j + 1) as f64 / w;
+                let (u0, u1, v0, v1) = self.angular_square(i, j);
                 angular_region_solid_angle(u0, u1, v0, v1)
             }
             Layout::Equirect => {
@@ -385,15 +379,21 @@ impl MapShape {
         out
     }
 
+    /// The (u, v) square [u0, u1] × [v0, v1] of angular pixel (i, j).
+    fn angular_square(&self, i: usize, j: usize) -> (f64, f64, f64, f64) {
+        let w = self.width as f64;
+        let (u0, u1) = (2.0 * i as f64 / w - 1.0, 2.0 * (i + 1) as f64 / w - 1.0);
+        let (v0, v1) = (1.0 - 2.0 * (j + 1) as f64 / w, 1.0 - 2.0 * j as f64 / w);
+        (u0, u1, v0, v1)
+    }
+
     /// Whether pixel (i, j) carries data (nonzero solid angle); cheap, no integration.
     pub fn is_valid(&self, i: usize, j: usize) -> bool {
         if self.layout != Layout::Angular {
             return true;
         }
         // The square meets the open disc iff its closest point to the origin is inside.
-        let w = self.width as f64;
-        let (u0, u1) = (2.0 * i as f64 / w - 1.0, 2.0 * (i + 1) as f64 / w - 1.0);
-        let (v1, v0) = (1.0 - 2.0 * j as f64 / w, 1.0 - 2.0 * (j + 1) as f64 / w);
+        let (u0, u1, v0, v1) = self.angular_square(i, j);
         let cu = 0.0f64.clamp(u0, u1);
         let cv = 0.0f64.clamp(v0, v1);
         cu * cu + cv * cv < 1.0
@@ -452,9 +452,7 @@ impl MapShape {
     /// it is the solid-angle centroid of the part inside the disc (their centre may lie outside).
     pub fn sample_dir(&self, i: usize, j: usize) -> DVec3 {
         if self.layout == Layout::Angular {
-            let w = self.width as f64;
-            let (u0, u1) = (2.0 * i as f64 / w - 1.0, 2.0 * (i + 1) as f64 / w - 1.0);
-            let (v1, v0) = (1.0 - 2.0 * j as f64 / w, 1.0 - 2.0 * (j + 1) as f64 / w);
+            let (u0, u1, v0, v1) = self.angular_square(i, j);
             let far = u0.abs().max(u1.abs()).powi(2) + v0.abs().max(v1.abs()).powi(2);
             if far > 1.0 {
                 let mut acc = DVec3::ZERO;
@@ -514,9 +512,9 @@ impl MapShape {
 
     /// Bilinear taps (pixel index, weight) for a direction; weights sum to 1. Seam-free: equirect wraps
     /// in φ and continues across the poles, cube taps past a face edge are re-projected onto the
-    /// neighbouring face, and angular taps outside the map or with zero solid angle are dropped (the
-    /// rest renormalised). `valid(index)` tells whether a pixel carries data (angular maps only).
-    pub fn bilinear_taps(&self, d: DVec3, valid: impl Fn(usize) -> bool) -> [(usize, f32); 4] {
+    /// neighbouring face, and angular taps outside the image or the disc are replaced by the valid
+    /// pixel that holds their centre's continued direction.
+    pub fn bilinear_taps(&self, d: DVec3) -> [(usize, f32); 4] {
         let (x, y) = self.dir_to_pixel(d);
         let (x, y) = (x - 0.5, y - 0.5);
         let (x0, y0) = (x.floor(), y.floor());
@@ -573,8 +571,9 @@ impl MapShape {
                 let wf = self.width as f64;
                 for k in 0..4 {
                     let (i, j) = (x0 + offs[k].0, y0 + offs[k].1);
-                    let inside =
-                        (0..w).contains(&i) && (0..w).contains(&j) && valid((j * w + i) as usize);
+                    let inside = (0..w).contains(&i)
+                        && (0..w).contains(&j)
+                        && self.is_valid(i as usize, j as usize);
                     let idx = if inside {
                         (j * w + i) as usize
                     } else {
