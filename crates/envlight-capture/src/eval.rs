@@ -1,0 +1,130 @@
+//! Comparing a reconstruction with the ground truth: per-pixel relative error on covered pixels,
+//! the brightest light's direction, irradiance (convolved) error, orientation error.
+
+use envlight_core::envmap::luminance;
+use envlight_core::{EnvMap, MapShape};
+use glam::{DQuat, DVec3};
+use serde::Serialize;
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct MapErrors {
+    pub covered: usize,
+    /// Scale applied to the reconstruction before comparing (1 unless fitted).
+    pub scale: f64,
+    pub median_rel: f64,
+    pub p90_rel: f64,
+}
+
+/// Relative luminance error |Y_rec − Y_gt| / max(Y_gt, ε) over pixels covered by observations
+/// (coverage G channel > 0), ε = 10⁻³ × the mean luminance (so black pixels do not divide by zero).
+/// With `fit_scale` the reconstruction is first scaled by the median of Y_gt/Y_rec.
+pub fn map_errors(rec: &EnvMap, gt: &EnvMap, coverage: &EnvMap, fit_scale: bool) -> MapErrors {
+    let mean = gt.data().iter().map(|p| luminance(*p) as f64).sum::<f64>() / gt.data().len() as f64;
+    let eps = 1e-3 * mean;
+    let idx: Vec<usize> = (0..rec.data().len())
+        .filter(|&k| coverage.data()[k][1] > 0.0 && coverage.data()[k][2] == 0.0)
+        .collect();
+    let scale = if fit_scale {
+        let mut r: Vec<f64> = idx
+            .iter()
+            .filter_map(|&k| {
+                let (a, b) = (luminance(rec.data()[k]) as f64, luminance(gt.data()[k]) as f64);
+                (a > eps && b > eps).then(|| (b / a).ln())
+            })
+            .collect();
+        crate::median(&mut r).map(f64::exp).unwrap_or(1.0)
+    } else {
+        1.0
+    };
+    let mut e: Vec<f64> = idx
+        .iter()
+        .map(|&k| {
+            let (a, b) = (scale * luminance(rec.data()[k]) as f64, luminance(gt.data()[k]) as f64);
+            (a - b).abs() / b.max(eps)
+        })
+        .collect();
+    let covered = e.len();
+    let median_rel = crate::median(&mut e).unwrap_or(f64::NAN);
+    e.sort_by(|a, b| a.total_cmp(b));
+    let p90_rel = e.get(covered * 9 / 10).copied().unwrap_or(f64::NAN);
+    MapErrors {
+        covered,
+        scale,
+        median_rel,
+        p90_rel,
+    }
+}
+
+/// Direction of the brightest light: the Y·Ω-weighted centroid of the pixels within half of the
+/// maximum luminance (robust to a clipped, flat-topped sun).
+pub fn brightest_direction(map: &EnvMap) -> DVec3 {
+    let s = map.shape();
+    let omega = s.solid_angles();
+    let ymax = map.data().iter().map(|p| luminance(*p)).fold(0.0f32, f32::max);
+    let mut acc = DVec3::ZERO;
+    for j in 0..s.height {
+        for i in 0..s.width {
+            let k = j * s.width + i;
+            let y = luminance(map.data()[k]);
+            if s.is_valid(i, j) && y >= 0.5 * ymax {
+                acc += s.pixel_dir(i, j) * (y as f64 * omega[k]);
+            }
+        }
+    }
+    acc.normalize_or_zero()
+}
+
+/// Irradiance maps of both (angular, `size`²) via the exact convolution; (median, max) relative
+/// difference over all output pixels, after `scale` is applied to `rec`.
+pub fn irradiance_errors(rec: &EnvMap, gt: &EnvMap, size: usize, scale: f64) -> (f64, f64) {
+    use envlight_convolve::{convolve, ConvolveOptions};
+    let opts = ConvolveOptions {
+        quadrature_probes: 0,
+        ..ConvolveOptions::new(MapShape::angular(size), vec![])
+    };
+    let cancel = std::sync::atomic::AtomicBool::new(false);
+    let run = |m: &EnvMap| convolve(m, &opts, &|_, _| {}, &cancel).expect("valid options").maps.irradiance;
+    let (a, b) = (run(rec), run(gt));
+    let s = a.shape();
+    let mut e = Vec::new();
+    for j in 0..s.height {
+        for i in 0..s.width {
+            if !s.is_valid(i, j) {
+                continue;
+            }
+            let k = j * s.width + i;
+            let (x, y) = (scale * luminance(a.data()[k]) as f64, luminance(b.data()[k]) as f64);
+            e.push((x - y).abs() / y.max(1e-12));
+        }
+    }
+    let max = e.iter().copied().fold(0.0, f64::max);
+    (crate::median(&mut e).unwrap_or(f64::NAN), max)
+}
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct OrientationErrors {
+    pub median_deg: f64,
+    pub max_deg: f64,
+    /// After removing the best single global rotation (the gauge the frames cannot observe).
+    pub median_gauge_free_deg: f64,
+}
+
+pub fn orientation_errors(est: &[DQuat], truth: &[DQuat]) -> OrientationErrors {
+    let mut e: Vec<f64> = est.iter().zip(truth).map(|(a, b)| a.angle_between(*b).to_degrees()).collect();
+    let max = e.iter().copied().fold(0.0, f64::max);
+    let median = crate::median(&mut e).unwrap_or(f64::NAN);
+    // Chordal mean of G_i = T_i E_i⁻¹ (sign-aligned quaternions).
+    let mut acc = glam::DVec4::ZERO;
+    for (a, b) in est.iter().zip(truth) {
+        let g = *b * a.inverse();
+        let v = glam::DVec4::new(g.x, g.y, g.z, g.w);
+        acc += if v.w < 0.0 { -v } else { v };
+    }
+    let g = DQuat::from_vec4(acc).normalize();
+    let mut e2: Vec<f64> = est.iter().zip(truth).map(|(a, b)| (g * *a).angle_between(*b).to_degrees()).collect();
+    OrientationErrors {
+        median_deg: median,
+        max_deg: max,
+        median_gauge_free_deg: crate::median(&mut e2).unwrap_or(f64::NAN),
+    }
+}

@@ -1,0 +1,427 @@
+//! A phone-scan simulator (for tests, demos and the evaluation of §3.1).
+//!
+//! It renders what a phone records while a person turns around for ~50 s: a continuous yaw sweep
+//! at several pitches that covers the sphere, a pinhole camera with radial distortion and
+//! vignetting, auto-exposure that follows the scene's log-average with a first-order lag, an
+//! adaptive exposure sweep (when the metered frame has saturated pixels, the next frames of a
+//! 4-frame cycle are taken 4, 8 and 12 EV darker — what our app does where manual exposure exists),
+//! a non-linear response per channel, shot and read noise, 8-bit quantisation, and an orientation
+//! track from a gyro with a random-walk bias (a few degrees of drift over the scan), white noise and
+//! a constant camera-to-IMU calibration error. Everything is seeded.
+//!
+//! Units: the ground truth's radiance; sensor exposure X = L·t·g·V with sensitivity 1 (so the
+//! scene's radiance is what a merge with the true response returns); exposure times in
+//! (simulated) seconds.
+
+use crate::camera::Camera;
+use crate::manifest::{Intrinsics, Manifest, ManifestFrame, Quat, FORMAT};
+use crate::response::Response;
+use envlight_core::EnvMap;
+use glam::{DQuat, DVec3, Vec3};
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
+use rand_pcg::Pcg64Mcg;
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SimConfig {
+    pub width: u32,
+    pub height: u32,
+    pub hfov_deg: f64,
+    pub k1: f64,
+    pub k2: f64,
+    pub vignetting: [f64; 2],
+    pub duration_s: f64,
+    pub fps: f64,
+    /// Pitch of each yaw sweep, degrees, in scan order.
+    pub rows_deg: Vec<f64>,
+    /// Injected gyro drift: the bias's magnitude is chosen to give about this much by the end.
+    pub drift_deg: f64,
+    /// Constant camera-to-IMU misalignment, degrees.
+    pub calibration_error_deg: f64,
+    /// White orientation noise per frame, degrees.
+    pub imu_noise_deg: f64,
+    /// Auto-exposure time constant, seconds.
+    pub ae_lag_s: f64,
+    /// EV steps of the adaptive sweep (empty: plain auto-exposure).
+    pub sweep_ev: Vec<f64>,
+    /// Electrons per unit of sensor exposure (shot noise) and read noise in exposure units.
+    pub electrons_per_unit: f64,
+    pub read_noise: f64,
+    pub min_exposure_s: f64,
+    pub max_exposure_s: f64,
+    pub max_gain: f64,
+    pub seed: u64,
+}
+
+impl Default for SimConfig {
+    fn default() -> SimConfig {
+        SimConfig {
+            width: 640,
+            height: 360,
+            hfov_deg: 65.0,
+            k1: -0.06,
+            k2: 0.01,
+            vignetting: [-0.30, 0.05],
+            duration_s: 52.0,
+            fps: 8.0,
+            rows_deg: vec![-15.0, -45.0, -75.0, 15.0, 45.0, 75.0],
+            drift_deg: 6.0,
+            calibration_error_deg: 0.1,
+            imu_noise_deg: 0.02,
+            ae_lag_s: 0.25,
+            sweep_ev: vec![-4.0, -8.0, -12.0],
+            electrons_per_unit: 3000.0,
+            read_noise: 0.002,
+            min_exposure_s: 2e-5,
+            max_exposure_s: 1.0,
+            max_gain: 8.0,
+            seed: 1,
+        }
+    }
+}
+
+/// The simulator's per-channel response z = 255·g(X/X_sat), g(y) = ((1+σ)y/(y+σ))^(1/γ), with X_sat
+/// chosen so that f⁻¹(128) = 1 (Robertson's normalisation, so calibrated curves are comparable).
+#[derive(Clone, Copy, Debug, Serialize, Deserialize)]
+pub struct TrueResponse {
+    pub gamma: [f64; 3],
+    pub sigma: [f64; 3],
+}
+
+impl Default for TrueResponse {
+    fn default() -> TrueResponse {
+        TrueResponse {
+            gamma: [2.0, 2.2, 2.45],
+            sigma: [0.6, 0.9, 1.3],
+        }
+    }
+}
+
+impl TrueResponse {
+    fn ginv(&self, c: usize, q: f64) -> f64 {
+        let p = q.powf(self.gamma[c]);
+        self.sigma[c] * p / (1.0 + self.sigma[c] - p)
+    }
+    pub fn x_sat(&self, c: usize) -> f64 {
+        1.0 / self.ginv(c, 128.0 / 255.0)
+    }
+    /// Continuous level 255·g(X/X_sat) (not yet quantised).
+    pub fn level(&self, c: usize, x: f64) -> f64 {
+        let y = (x / self.x_sat(c)).clamp(0.0, 1.0);
+        let s = self.sigma[c];
+        255.0 * ((1.0 + s) * y / (y + s)).powf(1.0 / self.gamma[c])
+    }
+    pub fn inverse(&self) -> Response {
+        Response::from_fn("simulator", |c, z| self.x_sat(c) * self.ginv(c, z as f64 / 255.0))
+    }
+}
+
+/// What the simulator knows and the phone does not.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Truth {
+    pub config: SimConfig,
+    pub response: TrueResponse,
+    /// True camera → world orientations per frame.
+    pub orientations: Vec<Quat>,
+    /// True effective exposures (t·g) per frame.
+    pub exposures: Vec<f64>,
+    /// Angle between the reported and the true orientation per frame, degrees.
+    pub imu_error_deg: Vec<f64>,
+}
+
+/// A simulated scan held in memory: the manifest a phone would write, its frames, a static bracket
+/// for calibration, and the truth.
+pub struct Scan {
+    pub manifest: Manifest,
+    pub frames: Vec<Vec<u8>>,
+    pub bracket: Manifest,
+    pub bracket_frames: Vec<Vec<u8>>,
+    pub truth: Truth,
+}
+
+impl Scan {
+    pub fn camera(&self) -> Camera {
+        let [w, h] = self.manifest.image_size;
+        Camera::new(w, h, self.manifest.intrinsics)
+    }
+}
+
+fn smoothstep(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * (3.0 - 2.0 * x)
+}
+
+/// True camera → world orientation at time `t`: yaw about +z, pitch (positive looks up), a small
+/// hand roll and tremor. The camera looks along world +x at yaw = pitch = 0 with image-down = −z.
+pub fn true_orientation(cfg: &SimConfig, t: f64) -> DQuat {
+    let rows = cfg.rows_deg.len().max(1) as f64;
+    let s = (t / cfg.duration_s).clamp(0.0, 1.0) * rows;
+    let row = (s.floor() as usize).min(cfg.rows_deg.len() - 1);
+    let frac = s - row as f64;
+    let next = (row + 1).min(cfg.rows_deg.len() - 1);
+    // Tilt to the next row during the last 12 % of each turn.
+    let pitch = cfg.rows_deg[row]
+        + (cfg.rows_deg[next] - cfg.rows_deg[row]) * smoothstep((frac - 0.88) / 0.12);
+    let yaw = 360.0 * s;
+    let roll = 2.0 * (0.7 * t).sin() + 0.4 * (3.1 * t).sin();
+    let pitch = pitch + 0.5 * (1.3 * t).sin();
+    // Base: camera (x right, y down, z forward) → world with forward = +x, right = −y, down = −z.
+    let base = DQuat::from_mat3(&glam::DMat3::from_cols(
+        DVec3::new(0.0, -1.0, 0.0),
+        DVec3::new(0.0, 0.0, -1.0),
+        DVec3::new(1.0, 0.0, 0.0),
+    ));
+    let q_yaw = DQuat::from_rotation_z(yaw.to_radians());
+    // Pitch up about the camera's right axis (camera +x) is a rotation of −pitch about it.
+    let q_pitch = DQuat::from_rotation_x(-pitch.to_radians());
+    let q_roll = DQuat::from_rotation_z(roll.to_radians());
+    (q_yaw * base * q_pitch * q_roll).normalize()
+}
+
+/// Map view for rendering: bilinear radiance in a world direction.
+fn radiance(gt: &EnvMap, d: Vec3) -> [f32; 3] {
+    gt.sample(DVec3::new(d.x as f64, d.y as f64, d.z as f64))
+}
+
+struct Meter {
+    log_avg: f64,
+    saturated: f64,
+}
+
+fn meter(gt: &EnvMap, cam: &Camera, rays: &[[f32; 3]], vig: &[f32], q: DQuat, t_ae: f64, step: usize) -> Meter {
+    let rot = glam::Mat3::from_quat(q.as_quat());
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let (mut sum, mut n, mut sat) = (0.0, 0.0, 0.0);
+    let x_sat = (0..3).map(|c| TrueResponse::default().x_sat(c)).fold(f64::INFINITY, f64::min);
+    for j in (step / 2..h).step_by(step) {
+        for i in (step / 2..w).step_by(step) {
+            let p = j * w + i;
+            let l = radiance(gt, rot * Vec3::from_array(rays[p]));
+            let y = envlight_core::envmap::luminance(l) as f64 * vig[p] as f64;
+            sum += (y + 1e-4).ln();
+            n += 1.0;
+            if l.iter().any(|&v| v as f64 * vig[p] as f64 * t_ae > x_sat) {
+                sat += 1.0;
+            }
+        }
+    }
+    Meter {
+        log_avg: (sum / n).exp(),
+        saturated: sat / n,
+    }
+}
+
+/// Render one frame's 8-bit values (true orientation and intrinsics, exposure t·g, noise seeded).
+#[allow(clippy::too_many_arguments)]
+fn render_frame(
+    gt: &EnvMap,
+    cam: &Camera,
+    rays: &[[f32; 3]],
+    vig: &[f32],
+    resp: &TrueResponse,
+    cfg: &SimConfig,
+    q: DQuat,
+    exposure: f64,
+    gain: f64,
+    seed: u64,
+) -> Vec<u8> {
+    let rot = glam::Mat3::from_quat(q.as_quat());
+    let mut rng = Pcg64Mcg::seed_from_u64(seed);
+    let n = (cam.width * cam.height) as usize;
+    let mut out = vec![0u8; n * 3];
+    let shot = gain / cfg.electrons_per_unit;
+    let read = cfg.read_noise * gain;
+    for p in 0..n {
+        let l = radiance(gt, rot * Vec3::from_array(rays[p]));
+        for c in 0..3 {
+            let x = l[c] as f64 * exposure * vig[p] as f64;
+            let sd = (shot * x + read * read).sqrt();
+            let g: f64 = StandardNormal.sample(&mut rng);
+            let xn = (x + sd * g).max(0.0);
+            // Dithered rounding is what a real ADC + ISP pipeline gives on average.
+            let z = resp.level(c, xn).round().clamp(0.0, 255.0);
+            out[p * 3 + c] = z as u8;
+        }
+    }
+    out
+}
+
+fn exp_map(v: DVec3) -> DQuat {
+    let a = v.length();
+    if a < 1e-15 {
+        DQuat::IDENTITY
+    } else {
+        DQuat::from_axis_angle(v / a, a)
+    }
+}
+
+fn gauss3(rng: &mut Pcg64Mcg) -> DVec3 {
+    let mut g = || -> f64 { StandardNormal.sample(rng) };
+    DVec3::new(g(), g(), g())
+}
+
+fn random_unit(rng: &mut Pcg64Mcg) -> DVec3 {
+    loop {
+        let v = DVec3::new(
+            StandardNormal.sample(rng),
+            StandardNormal.sample(rng),
+            StandardNormal.sample(rng),
+        );
+        if v.length_squared() > 1e-6 {
+            return v.normalize();
+        }
+    }
+}
+
+/// Simulate a scan of `gt`. `progress` is called with the number of frames rendered.
+pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) + Sync)) -> Scan {
+    let resp = TrueResponse::default();
+    let intr = Intrinsics {
+        k1: cfg.k1,
+        k2: cfg.k2,
+        vignetting: cfg.vignetting,
+        ..Camera::from_hfov(cfg.width, cfg.height, cfg.hfov_deg).intr
+    };
+    let cam = Camera::new(cfg.width, cfg.height, intr);
+    let (rays, vig) = cam.ray_table();
+    let frames_n = ((cfg.duration_s * cfg.fps).round() as usize).max(2);
+    let dt = cfg.duration_s / (frames_n - 1) as f64;
+    let mut rng = Pcg64Mcg::seed_from_u64(cfg.seed);
+
+    // Orientation track: true, and the gyro-integrated one with a random-walk bias. A body-frame
+    // bias partly averages out while the phone turns, so the bias track is scaled to give
+    // `drift_deg` as the largest error over the scan.
+    let mut bias = random_unit(&mut rng);
+    let mut biases = Vec::with_capacity(frames_n);
+    for _ in 0..frames_n {
+        biases.push(bias);
+        bias += gauss3(&mut rng) * (0.5 * (dt / cfg.duration_s).sqrt());
+    }
+    let calib = exp_map(random_unit(&mut rng) * cfg.calibration_error_deg.to_radians());
+    let q_true: Vec<DQuat> = (0..frames_n).map(|k| true_orientation(cfg, k as f64 * dt)).collect();
+    let integrate = |scale: f64| -> Vec<DQuat> {
+        let mut q_imu: Vec<DQuat> = vec![q_true[0]];
+        for k in 1..frames_n {
+            // Body-frame increment from the gyro = true increment + bias·dt.
+            let inc = q_true[k - 1].inverse() * q_true[k];
+            let (axis, ang) = inc.to_axis_angle();
+            let gyro = axis * ang + biases[k - 1] * (scale * dt);
+            q_imu.push((q_imu[k - 1] * exp_map(gyro)).normalize());
+        }
+        q_imu
+    };
+    let worst = |q: &[DQuat]| q.iter().zip(&q_true).map(|(a, b)| a.angle_between(*b)).fold(0.0, f64::max);
+    let unit = worst(&integrate(1e-3)).max(1e-12) / 1e-3;
+    let q_imu = integrate(cfg.drift_deg.to_radians() / unit);
+    let reported: Vec<DQuat> = q_imu
+        .iter()
+        .map(|&q| {
+            let noise = exp_map(gauss3(&mut rng) * cfg.imu_noise_deg.to_radians());
+            (q * calib * noise).normalize()
+        })
+        .collect();
+
+    // Auto-exposure with lag, plus the adaptive sweep.
+    let alpha = 1.0 - (-dt / cfg.ae_lag_s.max(1e-6)).exp();
+    let (t_min, t_max) = (cfg.min_exposure_s, cfg.max_exposure_s * cfg.max_gain);
+    let mut log_t = f64::NAN;
+    let mut exposures = Vec::with_capacity(frames_n);
+    let mut sat_frac = 0.0;
+    let cycle = cfg.sweep_ev.len() + 1;
+    for (k, &q) in q_true.iter().enumerate() {
+        let m0 = meter(gt, &cam, &rays, &vig, q, 1.0, 8);
+        let target = (0.6 / m0.log_avg).clamp(t_min, t_max).ln();
+        log_t = if log_t.is_nan() { target } else { log_t + alpha * (target - log_t) };
+        let t_ae = log_t.exp();
+        let slot = k % cycle;
+        if slot == 0 {
+            sat_frac = meter(gt, &cam, &rays, &vig, q, t_ae, 3).saturated;
+        }
+        let ev = if slot > 0 && sat_frac > 0.0 { cfg.sweep_ev[slot - 1] } else { 0.0 };
+        exposures.push((t_ae * 2f64.powf(ev)).clamp(t_min, t_max));
+    }
+    let split = |e: f64| -> (f64, f64) {
+        if e <= cfg.max_exposure_s {
+            (e, 1.0)
+        } else {
+            (cfg.max_exposure_s, e / cfg.max_exposure_s)
+        }
+    };
+
+    let render = |k: usize| -> Vec<u8> {
+        let (t, g) = split(exposures[k]);
+        let img = render_frame(gt, &cam, &rays, &vig, &resp, cfg, q_true[k], t * g, g, cfg.seed ^ (0x9E37_79B9_7F4A_7C15u64.wrapping_mul(k as u64 + 1)));
+        progress(k, frames_n);
+        img
+    };
+    #[cfg(feature = "parallel")]
+    let frames: Vec<Vec<u8>> = {
+        use rayon::prelude::*;
+        (0..frames_n).into_par_iter().map(render).collect()
+    };
+    #[cfg(not(feature = "parallel"))]
+    let frames: Vec<Vec<u8>> = (0..frames_n).map(render).collect();
+
+    let frame_meta = |k: usize, q: DQuat, e: f64, dir: &str, ext: &str| {
+        let (t, g) = split(e);
+        ManifestFrame {
+            file: format!("{dir}/{k:06}.{ext}"),
+            timestamp: k as f64 * dt,
+            orientation: Quat::from_dquat(q),
+            exposure_s: Some(t),
+            gain: Some(g),
+        }
+    };
+    let manifest = Manifest {
+        format: FORMAT.into(),
+        version: 1,
+        image_size: [cfg.width, cfg.height],
+        intrinsics: intr,
+        response: "response.json".into(),
+        frames: (0..frames_n)
+            .map(|k| frame_meta(k, reported[k], exposures[k], "frames", "png"))
+            .collect(),
+    };
+
+    // A static bracket (tripod-like: one view, 11 exposures) for Robertson calibration.
+    let q_b = true_orientation(cfg, 0.0);
+    let m = meter(gt, &cam, &rays, &vig, q_b, 1.0, 8);
+    let t0 = 0.6 / m.log_avg;
+    let bracket_exp: Vec<f64> = (-7..=3).map(|e| (t0 * 2f64.powi(e)).clamp(t_min, t_max)).collect();
+    let bracket_frames: Vec<Vec<u8>> = bracket_exp
+        .iter()
+        .enumerate()
+        .map(|(i, &e)| {
+            let (t, g) = split(e);
+            render_frame(gt, &cam, &rays, &vig, &resp, cfg, q_b, t * g, g, cfg.seed.wrapping_add(0xB0_0000 + i as u64))
+        })
+        .collect();
+    let bracket = Manifest {
+        frames: bracket_exp
+            .iter()
+            .enumerate()
+            .map(|(i, &e)| frame_meta(i, q_b, e, "frames", "png"))
+            .collect(),
+        response: "linear".into(),
+        ..manifest.clone()
+    };
+    let imu_error_deg = reported
+        .iter()
+        .zip(&q_true)
+        .map(|(a, b)| a.angle_between(*b).to_degrees())
+        .collect();
+    Scan {
+        manifest,
+        frames,
+        bracket,
+        bracket_frames,
+        truth: Truth {
+            config: cfg.clone(),
+            response: resp,
+            orientations: q_true.iter().map(|&q| Quat::from_dquat(q)).collect(),
+            exposures,
+            imu_error_deg,
+        },
+    }
+}
