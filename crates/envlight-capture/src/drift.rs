@@ -36,7 +36,11 @@ pub struct DriftOptions {
     /// Feature images are box-downscaled to at most this width.
     pub feature_width: u32,
     pub fast_threshold: u8,
+    /// Feature-image levels per stop of radiance.
+    pub levels_per_stop: f32,
     pub cell_px: u32,
+    /// Lower the FAST threshold (to 2) until this many corners are found.
+    pub min_corners: usize,
     pub max_hamming: u32,
     pub ratio: f32,
     pub ransac_iters: usize,
@@ -56,7 +60,9 @@ impl Default for DriftOptions {
             max_key_gap_s: 1.0,
             feature_width: 320,
             fast_threshold: 6,
+            levels_per_stop: 24.0,
             cell_px: 8,
+            min_corners: 600,
             max_hamming: 64,
             ratio: 0.8,
             ransac_iters: 300,
@@ -89,26 +95,58 @@ struct Features {
     pos: Vec<(f32, f32)>,
     desc: Vec<BriefDescriptor>,
     scale: f64,
+    /// The log feature image (kept: other key frames are warped into it for matching).
+    img: image::GrayImage,
 }
 
-/// Gray feature image (8-bit luma, box-downscaled by an integer factor) and the factor.
-fn feature_image(rgb: &[u8], w: u32, h: u32, max_w: u32) -> (image::GrayImage, u32) {
+/// Feature image: log-luminance of the linearised frame (`levels_per_stop` 8-bit levels per stop,
+/// the frame's median at 128), box-downscaled by an integer factor. In log space a change of
+/// exposure is a constant offset, to which FAST (differences) and BRIEF (comparisons) are blind, so
+/// frames of different exposures match. Returns the image and the factor.
+fn feature_image(rgb: &[u8], cam: &Camera, lin: &LogLut, max_w: u32) -> (image::GrayImage, u32) {
+    let (w, h) = (cam.width, cam.height);
     let f = w.div_ceil(max_w).max(1);
     let (fw, fh) = (w / f, h / f);
-    let mut img = image::GrayImage::new(fw, fh);
+    let mut logs = vec![0f32; (fw * fh) as usize];
     for y in 0..fh {
         for x in 0..fw {
-            let mut s = 0u32;
+            let mut s = 0f32;
             for dy in 0..f {
                 for dx in 0..f {
                     let p = (((y * f + dy) * w + x * f + dx) * 3) as usize;
-                    s += (rgb[p] as u32 * 54 + rgb[p + 1] as u32 * 183 + rgb[p + 2] as u32 * 19) >> 8;
+                    s += lin.y[0][rgb[p] as usize] + lin.y[1][rgb[p + 1] as usize] + lin.y[2][rgb[p + 2] as usize];
                 }
             }
-            img.put_pixel(x, y, image::Luma([(s / (f * f)) as u8]));
+            logs[(y * fw + x) as usize] = (s / (f * f) as f32).max(1e-6).log2();
         }
     }
+    let mut sorted: Vec<f32> = logs.iter().step_by(7).copied().collect();
+    sorted.sort_by(|a, b| a.total_cmp(b));
+    let med = sorted[sorted.len() / 2];
+    let img = image::GrayImage::from_fn(fw, fh, |x, y| {
+        let v = 128.0 + lin.levels_per_stop * (logs[(y * fw + x) as usize] - med);
+        image::Luma([v.round().clamp(0.0, 255.0) as u8])
+    });
     (img, f)
+}
+
+/// Per-level luminance contributions Y_c·f⁻¹_c(z) for the log feature image.
+pub struct LogLut {
+    y: [[f32; 256]; 3],
+    levels_per_stop: f32,
+}
+
+impl LogLut {
+    pub fn new(resp: &crate::response::Response, levels_per_stop: f32) -> LogLut {
+        let wts = [0.2126f32, 0.7152, 0.0722];
+        let mut y = [[0.0; 256]; 3];
+        for c in 0..3 {
+            for z in 0..=255u8 {
+                y[c][z as usize] = wts[c] * resp.inv(c, z);
+            }
+        }
+        LogLut { y, levels_per_stop }
+    }
 }
 
 /// Fraction of a frame's pixels that are neither near black nor near saturation.
@@ -145,16 +183,33 @@ fn test_pairs(seed: u64) -> Vec<TestPair> {
     out
 }
 
-fn extract(rgb: &[u8], cam: &Camera, opt: &DriftOptions, pairs: &Vec<TestPair>) -> Features {
-    let (img, f) = feature_image(rgb, cam.width, cam.height, opt.feature_width);
+/// FAST-9 corners (best per cell, away from the border and from invalid pixels) with BRIEF
+/// descriptors; positions in the image's own pixel grid.
+fn detect(
+    img: &image::GrayImage,
+    valid: Option<&[bool]>,
+    opt: &DriftOptions,
+    pairs: &Vec<TestPair>,
+) -> (Vec<Point<u32>>, Vec<BriefDescriptor>) {
     let (w, h) = img.dimensions();
-    let corners = imageproc::corners::corners_fast9(&img, opt.fast_threshold);
+    // Adaptive threshold: low-texture views (ceilings, sky) still get enough corners.
+    let mut thr = opt.fast_threshold;
+    let mut corners = imageproc::corners::corners_fast9(img, thr);
+    while corners.len() < opt.min_corners && thr > 2 {
+        thr -= 1;
+        corners = imageproc::corners::corners_fast9(img, thr);
+    }
     let margin = 20;
     let cells_x = w.div_ceil(opt.cell_px) as usize;
     let cells_y = h.div_ceil(opt.cell_px) as usize;
+    let ok = |x: u32, y: u32| valid.is_none_or(|v| v[(y * w + x) as usize]);
     let mut best: Vec<Option<(u32, u32, f32)>> = vec![None; cells_x * cells_y];
     for c in corners {
         if c.x < margin || c.y < margin || c.x + margin >= w || c.y + margin >= h {
+            continue;
+        }
+        let m = margin - 2;
+        if !(ok(c.x - m, c.y - m) && ok(c.x + m, c.y - m) && ok(c.x - m, c.y + m) && ok(c.x + m, c.y + m)) {
             continue;
         }
         let cell = (c.y / opt.cell_px) as usize * cells_x + (c.x / opt.cell_px) as usize;
@@ -163,10 +218,15 @@ fn extract(rgb: &[u8], cam: &Camera, opt: &DriftOptions, pairs: &Vec<TestPair>) 
         }
     }
     let kps: Vec<Point<u32>> = best.iter().flatten().map(|&(x, y, _)| Point::new(x, y)).collect();
-    let desc = match brief(&img, &kps, 256, Some(pairs)) {
-        Ok((d, _)) => d,
-        Err(_) => Vec::new(),
-    };
+    match brief(img, &kps, 256, Some(pairs)) {
+        Ok((d, _)) => (kps, d),
+        Err(_) => (Vec::new(), Vec::new()),
+    }
+}
+
+fn extract(rgb: &[u8], cam: &Camera, lut: &LogLut, opt: &DriftOptions, pairs: &Vec<TestPair>) -> Features {
+    let (img, f) = feature_image(rgb, cam, lut, opt.feature_width);
+    let (kps, desc) = detect(&img, None, opt, pairs);
     let s = f as f64;
     let bearings = kps
         .iter()
@@ -178,7 +238,37 @@ fn extract(rgb: &[u8], cam: &Camera, opt: &DriftOptions, pairs: &Vec<TestPair>) 
         pos,
         desc,
         scale: s,
+        img,
     }
+}
+
+/// Key frame b's feature image warped into key frame a's view by the predicted rotation
+/// (b = M a), with its validity mask. After the warp both views have the same orientation and
+/// scale, so plain BRIEF matches across sweeps and rolls.
+fn warp(fb: &Features, rays_a: &[DVec3], m: DMat3, cam: &Camera) -> (image::GrayImage, Vec<bool>) {
+    let (w, h) = fb.img.dimensions();
+    let mut out = image::GrayImage::new(w, h);
+    let mut valid = vec![false; (w * h) as usize];
+    for y in 0..h {
+        for x in 0..w {
+            let k = (y * w + x) as usize;
+            let Some((u, v)) = cam.project(m * rays_a[k]) else {
+                continue;
+            };
+            let (fx, fy) = (u / fb.scale - 0.5, v / fb.scale - 0.5);
+            if fx < 0.0 || fy < 0.0 || fx >= (w - 1) as f64 || fy >= (h - 1) as f64 {
+                continue;
+            }
+            let (x0, y0) = (fx as u32, fy as u32);
+            let (tx, ty) = (fx - x0 as f64, fy - y0 as f64);
+            let g = |xx: u32, yy: u32| fb.img.get_pixel(xx, yy)[0] as f64;
+            let v = (1.0 - ty) * ((1.0 - tx) * g(x0, y0) + tx * g(x0 + 1, y0))
+                + ty * ((1.0 - tx) * g(x0, y0 + 1) + tx * g(x0 + 1, y0 + 1));
+            out.put_pixel(x, y, image::Luma([v.round() as u8]));
+            valid[k] = true;
+        }
+    }
+    (out, valid)
 }
 
 /// Rotation M with b ≈ M a from two bearing pairs (triad).
@@ -223,45 +313,50 @@ struct Edge {
     inliers: usize,
 }
 
-/// Match key frames `a` → `b` and estimate M_ab (b = M a) robustly.
+/// Match key frames `a` → `b` and estimate M_ab (b = M a) robustly: warp b into a's view by the
+/// predicted rotation, detect there, match by position (within `radius_px`) and descriptor.
 #[allow(clippy::too_many_arguments)]
 fn match_pair(
     fa: &Features,
     fb: &Features,
+    rays_a: &[DVec3],
     predicted: DMat3,
     radius_px: f32,
     cam: &Camera,
     opt: &DriftOptions,
+    pattern: &Vec<TestPair>,
     rng: &mut Pcg64Mcg,
 ) -> Option<(DMat3, usize)> {
-    if fa.desc.len() < opt.min_inliers || fb.desc.len() < opt.min_inliers {
+    if fa.desc.len() < opt.min_inliers {
         return None;
     }
-    // Grid of b's features for the guided search.
-    let cell = radius_px.max(8.0);
-    let gw = ((cam.width as f64 / fb.scale) as f32 / cell).ceil() as usize + 1;
-    let gh = ((cam.height as f64 / fb.scale) as f32 / cell).ceil() as usize + 1;
+    let (wimg, valid) = warp(fb, rays_a, predicted, cam);
+    let (kps, descs) = detect(&wimg, Some(&valid), opt, pattern);
+    if descs.len() < opt.min_inliers {
+        return None;
+    }
+    let (iw, ih) = wimg.dimensions();
+    let cell = radius_px.max(4.0);
+    let gw = (iw as f32 / cell).ceil() as usize + 1;
+    let gh = (ih as f32 / cell).ceil() as usize + 1;
     let mut grid: Vec<Vec<usize>> = vec![Vec::new(); gw * gh];
-    for (k, &(x, y)) in fb.pos.iter().enumerate() {
-        grid[(y / cell) as usize * gw + (x / cell) as usize].push(k);
+    for (k, p) in kps.iter().enumerate() {
+        grid[(p.y as f32 / cell) as usize * gw + (p.x as f32 / cell) as usize].push(k);
     }
     let mut pa = Vec::new();
     let mut pb = Vec::new();
     for (i, da) in fa.desc.iter().enumerate() {
-        let Some((u, v)) = cam.project(predicted * fa.bearings[i]) else {
-            continue;
-        };
-        let (x, y) = ((u / fb.scale - 0.5) as f32, (v / fb.scale - 0.5) as f32);
+        let (x, y) = fa.pos[i];
         let (cx, cy) = ((x / cell) as i64, (y / cell) as i64);
         let (mut best, mut second, mut arg) = (u32::MAX, u32::MAX, usize::MAX);
         for gy in (cy - 1).max(0)..=(cy + 1).min(gh as i64 - 1) {
             for gx in (cx - 1).max(0)..=(cx + 1).min(gw as i64 - 1) {
                 for &k in &grid[gy as usize * gw + gx as usize] {
-                    let (bx, by) = fb.pos[k];
+                    let (bx, by) = (kps[k].x as f32, kps[k].y as f32);
                     if (bx - x).powi(2) + (by - y).powi(2) > radius_px * radius_px {
                         continue;
                     }
-                    let d = da.hamming_distance(&fb.desc[k]);
+                    let d = da.hamming_distance(&descs[k]);
                     if d < best {
                         second = best;
                         best = d;
@@ -273,12 +368,14 @@ fn match_pair(
             }
         }
         if arg != usize::MAX && best <= opt.max_hamming && (best as f32) < opt.ratio * second as f32 {
+            let p = kps[arg];
+            let ray = cam.unproject((p.x as f64 + 0.5) * fa.scale, (p.y as f64 + 0.5) * fa.scale);
             pa.push(fa.bearings[i]);
-            pb.push(fb.bearings[arg]);
+            pb.push((predicted * ray).normalize());
         }
     }
     if std::env::var_os("ENVLIGHT_DEBUG_DRIFT").is_some() {
-        eprintln!("pair: {} / {} feats, {} matches, radius {radius_px}", fa.desc.len(), fb.desc.len(), pa.len());
+        eprintln!("pair: {} / {} feats (warped valid {}), {} matches, radius {radius_px}", fa.desc.len(), descs.len(), valid.iter().filter(|&&v| v).count(), pa.len());
     }
     if pa.len() < opt.min_inliers {
         return None;
@@ -397,6 +494,7 @@ fn solve(rots: &mut [DQuat], edges: &[Edge], anchor: DQuat, anchor_w: f64, iters
 pub fn correct(
     manifest: &Manifest,
     cam: &Camera,
+    response: &crate::response::Response,
     load: &(dyn Fn(usize) -> Result<Vec<u8>> + Sync),
     opt: &DriftOptions,
     cancel: &(dyn Fn() -> bool + Sync),
@@ -429,8 +527,9 @@ pub fn correct(
         Ok(None)
     };
     let pairs_pattern = test_pairs(opt.seed);
+    let lut = LogLut::new(response, opt.levels_per_stop);
     let work = |c: &usize| -> Result<Option<(usize, Features)>> {
-        Ok(pick(*c)?.map(|(i, rgb)| (i, extract(&rgb, cam, opt, &pairs_pattern))))
+        Ok(pick(*c)?.map(|(i, rgb)| (i, extract(&rgb, cam, &lut, opt, &pairs_pattern))))
     };
     #[cfg(feature = "parallel")]
     let loaded: Vec<Result<Option<(usize, Features)>>> = {
@@ -456,11 +555,21 @@ pub fn correct(
         return Ok((imu, report));
     }
     let px_per_rad = 1.0 / cam.pixel_angle();
+    let (fw, fh) = keys[0].1.img.dimensions();
+    let fs = keys[0].1.scale;
+    let rays_feat: Vec<DVec3> = (0..fh)
+        .flat_map(|y| (0..fw).map(move |x| (x, y)))
+        .map(|(x, y)| cam.unproject((x as f64 + 0.5) * fs, (y as f64 + 0.5) * fs))
+        .collect();
     let run = |&(a, b): &(usize, usize), pred: &[DQuat], radius_px: f64| -> Option<Edge> {
         let predicted = DMat3::from_quat(pred[b].inverse() * pred[a]);
         let radius = (radius_px / keys[b].1.scale).min(90.0) as f32;
         let mut rng = Pcg64Mcg::seed_from_u64(opt.seed ^ ((a as u64) << 32 | b as u64));
-        let (m, inl) = match_pair(&keys[a].1, &keys[b].1, predicted, radius, cam, opt, &mut rng)?;
+        let r = match_pair(&keys[a].1, &keys[b].1, &rays_feat, predicted, radius, cam, opt, &pairs_pattern, &mut rng);
+        if std::env::var_os("ENVLIGHT_DEBUG_DRIFT").is_some() {
+            eprintln!("edge {a}-{b} (frames {}-{}): {:?}", keys[a].0, keys[b].0, r.as_ref().map(|x| x.1));
+        }
+        let (m, inl) = r?;
         let sigma = 0.5 * cam.pixel_angle() * keys[b].1.scale;
         Some(Edge {
             a,
@@ -531,6 +640,15 @@ pub fn correct(
     edges.retain(|_| *it.next().expect("same length"));
     report.edges_rejected = before - edges.len();
     let res = solve(&mut rots, &edges, anchor, anchor_w, 8);
+    if std::env::var_os("ENVLIGHT_DEBUG_DRIFT").is_some() {
+        let mut cnt = vec![0; keys.len()];
+        for e in edges.iter().filter(|e| e.vision) {
+            cnt[e.a] += 1;
+            cnt[e.b] += 1;
+        }
+        eprintln!("edges per key frame: {cnt:?}");
+        eprintln!("feats per key frame: {:?}", keys.iter().map(|k| k.1.desc.len()).collect::<Vec<_>>());
+    }
     let vis: Vec<(&Edge, f64)> = edges.iter().zip(res).filter(|(e, _)| e.vision).collect();
     report.edges = vis.len();
     report.inliers_mean = vis.iter().map(|(e, _)| e.inliers as f64).sum::<f64>() / vis.len().max(1) as f64;

@@ -55,23 +55,39 @@ pub fn map_errors(rec: &EnvMap, gt: &EnvMap, coverage: &EnvMap, fit_scale: bool)
     }
 }
 
-/// Direction of the brightest light: the Y·Ω-weighted centroid of the pixels within half of the
-/// maximum luminance (robust to a clipped, flat-topped sun).
-pub fn brightest_direction(map: &EnvMap) -> DVec3 {
+/// The brightest light: the peak-luminance pixel, refined to the Y·Ω-weighted centroid of the
+/// pixels within `cone_deg` of it that are at least 10 % of the peak (robust to a clipped,
+/// flat-topped sun and to other lights elsewhere). Returns the direction and the light's energy
+/// Σ Y·Ω over that cone (no threshold), for comparing intensities.
+pub fn brightest_light(map: &EnvMap, cone_deg: f64) -> (DVec3, f64) {
     let s = map.shape();
     let omega = s.solid_angles();
-    let ymax = map.data().iter().map(|p| luminance(*p)).fold(0.0f32, f32::max);
-    let mut acc = DVec3::ZERO;
+    let mut peak = (0.0f32, DVec3::Z);
     for j in 0..s.height {
         for i in 0..s.width {
-            let k = j * s.width + i;
-            let y = luminance(map.data()[k]);
-            if s.is_valid(i, j) && y >= 0.5 * ymax {
-                acc += s.pixel_dir(i, j) * (y as f64 * omega[k]);
+            let y = luminance(map.data()[j * s.width + i]);
+            if s.is_valid(i, j) && y > peak.0 {
+                peak = (y, s.pixel_dir(i, j));
             }
         }
     }
-    acc.normalize_or_zero()
+    let cos_cone = cone_deg.to_radians().cos();
+    let (mut acc, mut energy) = (DVec3::ZERO, 0.0);
+    for j in 0..s.height {
+        for i in 0..s.width {
+            let k = j * s.width + i;
+            let d = s.pixel_dir(i, j);
+            if !s.is_valid(i, j) || d.dot(peak.1) < cos_cone {
+                continue;
+            }
+            let y = luminance(map.data()[k]);
+            energy += y as f64 * omega[k];
+            if y >= 0.1 * peak.0 {
+                acc += d * (y as f64 * omega[k]);
+            }
+        }
+    }
+    (acc.normalize_or(peak.1), energy)
 }
 
 /// Irradiance maps of both (angular, `size`²) via the exact convolution; (median, max) relative

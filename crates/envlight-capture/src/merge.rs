@@ -177,10 +177,14 @@ impl Scratch {
     }
 }
 
+/// Scratch flag: the footprint holds a pixel on the frame's border.
+const BORDER: u32 = 8;
+
 /// Splat one frame: first sum its pixels per map pixel, then fold each map pixel's footprint into
 /// the planes as one observation. A channel that is saturated anywhere in the footprint is left
 /// out for this frame (it only raises the lower bound): mixing the unsaturated part of a
-/// footprint with the saturated part dropped would bias bright, small lights low.
+/// footprint with the saturated part dropped would bias bright, small lights low. For the same
+/// reason a footprint cut by the frame's border is left out (its mean would be of a part only).
 fn splat(planes: &mut Planes, scr: &mut Scratch, proj: &Projector, ix: Indexer, frame: &FrameRef) {
     let cam = proj.camera;
     let (w, h) = (cam.width as usize, cam.height as usize);
@@ -188,6 +192,8 @@ fn splat(planes: &mut Planes, scr: &mut Scratch, proj: &Projector, ix: Indexer, 
     let rot = Mat3::from_quat(frame.rotation.as_quat());
     let t = frame.exposure as f32;
     for p in 0..w * h {
+        let (pi, pj) = (p % w, p / w);
+        let border = pi == 0 || pj == 0 || pi == w - 1 || pj == h - 1;
         let d = rot * Vec3::from_array(proj.rays[p]);
         let k = ix.index(d);
         let iv = 1.0 / proj.vig[p];
@@ -196,7 +202,7 @@ fn splat(planes: &mut Planes, scr: &mut Scratch, proj: &Projector, ix: Indexer, 
         if x[3] == 0.0 {
             scr.touched.push(k as u32);
         }
-        let mut bits = ww[3] as u32;
+        let mut bits = ww[3] as u32 | if border { BORDER } else { 0 };
         for c in 0..3 {
             let z = zs[c];
             x[c] += proj.response.inv(c, z) * iv;
@@ -212,6 +218,12 @@ fn splat(planes: &mut Planes, scr: &mut Scratch, proj: &Projector, ix: Indexer, 
         let k = k as usize;
         let (x, ww) = (scr.x[k], scr.w[k]);
         let bits = ww[3] as u32;
+        scr.x[k] = [0.0; 4];
+        scr.w[k] = [0.0; 4];
+        if bits & BORDER != 0 {
+            // The frame's edge cuts this footprint: its mean would be of a part only.
+            continue;
+        }
         let (num, den) = (&mut planes.num[k], &mut planes.den[k]);
         let inv_n = 1.0 / x[3];
         let mut wsum = 0.0;
@@ -230,8 +242,6 @@ fn splat(planes: &mut Planes, scr: &mut Scratch, proj: &Projector, ix: Indexer, 
         }
         num[3] += x[3];
         den[3] += wsum;
-        scr.x[k] = [0.0; 4];
-        scr.w[k] = [0.0; 4];
     }
     scr.touched.clear();
 }

@@ -85,7 +85,7 @@ pub fn capture(
     let t0 = now();
     #[cfg(feature = "drift")]
     let (rotations, drift) = if opts.drift {
-        let (r, rep) = crate::drift::correct(manifest, &cam, load, &opts.drift_options, cancel)?;
+        let (r, rep) = crate::drift::correct(manifest, &cam, response, load, &opts.drift_options, cancel)?;
         (r, Some(rep))
     } else {
         ((0..n).map(|i| manifest.rotation(i)).collect(), None)

@@ -3,8 +3,8 @@
 //! It renders what a phone records while a person turns around for ~50 s: a continuous yaw sweep
 //! at several pitches that covers the sphere, a pinhole camera with radial distortion and
 //! vignetting, auto-exposure that follows the scene's log-average with a first-order lag, an
-//! adaptive exposure sweep (when the metered frame has saturated pixels, the next frames of a
-//! 4-frame cycle are taken 4, 8 and 12 EV darker — what our app does where manual exposure exists),
+//! adaptive exposure sweep (while the view still clips, the next frames of a 5-frame cycle are
+//! taken 4, 8, 12 and 16 EV darker — what our app does where manual exposure exists),
 //! a non-linear response per channel, shot and read noise, 8-bit quantisation, and an orientation
 //! track from a gyro with a random-walk bias (a few degrees of drift over the scan), white noise and
 //! a constant camera-to-IMU calibration error. Everything is seeded.
@@ -58,7 +58,7 @@ impl Default for SimConfig {
     fn default() -> SimConfig {
         SimConfig {
             width: 640,
-            height: 360,
+            height: 480,
             hfov_deg: 65.0,
             k1: -0.06,
             k2: 0.01,
@@ -70,7 +70,7 @@ impl Default for SimConfig {
             calibration_error_deg: 0.1,
             imu_noise_deg: 0.02,
             ae_lag_s: 0.25,
-            sweep_ev: vec![-4.0, -8.0, -12.0],
+            sweep_ev: vec![-4.0, -8.0, -12.0, -16.0],
             electrons_per_unit: 3000.0,
             read_noise: 0.002,
             min_exposure_s: 2e-5,
@@ -327,18 +327,25 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
     let (t_min, t_max) = (cfg.min_exposure_s, cfg.max_exposure_s * cfg.max_gain);
     let mut log_t = f64::NAN;
     let mut exposures = Vec::with_capacity(frames_n);
-    let mut sat_frac = 0.0;
     let cycle = cfg.sweep_ev.len() + 1;
     for (k, &q) in q_true.iter().enumerate() {
         let m0 = meter(gt, &cam, &rays, &vig, q, 1.0, 8);
         let target = (0.6 / m0.log_avg).clamp(t_min, t_max).ln();
         log_t = if log_t.is_nan() { target } else { log_t + alpha * (target - log_t) };
         let t_ae = log_t.exp();
+        // Bracket down only while the view still clips (what the app sees in its last frame).
         let slot = k % cycle;
-        if slot == 0 {
-            sat_frac = meter(gt, &cam, &rays, &vig, q, t_ae, 3).saturated;
-        }
-        let ev = if slot > 0 && sat_frac > 0.0 { cfg.sweep_ev[slot - 1] } else { 0.0 };
+        let ev = if slot == 0 {
+            0.0
+        } else {
+            let prev_ev = if slot == 1 { 0.0 } else { cfg.sweep_ev[slot - 2] };
+            let t_prev = (t_ae * 2f64.powf(prev_ev)).clamp(t_min, t_max);
+            if std::env::var_os("ALWAYS_SWEEP").is_some() || meter(gt, &cam, &rays, &vig, q, t_prev, 3).saturated > 0.0 {
+                cfg.sweep_ev[slot - 1]
+            } else {
+                0.0
+            }
+        };
         exposures.push((t_ae * 2f64.powf(ev)).clamp(t_min, t_max));
     }
     let split = |e: f64| -> (f64, f64) {
