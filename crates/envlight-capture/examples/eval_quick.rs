@@ -102,7 +102,7 @@ fn main() {
         let el = t.elapsed().as_secs_f64();
         let me = map_errors(&out.map, &gt_out, &out.coverage, ignore);
         let (im, ix) = irradiance_errors(&out.map, &gt_out, 32, me.scale);
-        let (l1, e1) = brightest_light(&out.map, 5.0); let (l2, e2) = brightest_light(&gt_out, 5.0); let b = l1.angle_between(l2).to_degrees(); println!("   light energy ratio {:.4}", e1 * me.scale / e2);
+        let (l2, e2) = brightest_light(&gt_out, 5.0); let (l1, e1) = light_near(&out.map, l2, 5.0); let b = l1.angle_between(l2).to_degrees(); println!("   light energy ratio {:.4}", e1 * me.scale / e2);
         let oe = orientation_errors(&out.rotations, &truth);
         println!("drift={drift} unknown_t={ignore}: {el:.1}s cov {:.4} sat_only {} | median rel {:.4} p90 {:.4} scale {:.4} | irr med {:.4} max {:.4} | bright {:.3}° | orient med {:.3}° gf {:.3}° max {:.3}°",
             out.stats.coverage, out.stats.saturated_only, me.median_rel, me.p90_rel, me.scale, im, ix, b, oe.median_deg, oe.median_gauge_free_deg, oe.max_deg);

@@ -90,6 +90,29 @@ pub fn brightest_light(map: &EnvMap, cone_deg: f64) -> (DVec3, f64) {
     (acc.normalize_or(peak.1), energy)
 }
 
+/// Where `map` puts a light expected near `around`: the Y·Ω-weighted centroid of its pixels within
+/// `cone_deg` of `around` that are at least 10 % of the peak there, and their energy Σ Y·Ω.
+pub fn light_near(map: &EnvMap, around: DVec3, cone_deg: f64) -> (DVec3, f64) {
+    let s = map.shape();
+    let omega = s.solid_angles();
+    let cos_cone = cone_deg.to_radians().cos();
+    let inside: Vec<(usize, DVec3)> = (0..s.pixel_count())
+        .filter(|&k| s.is_valid(k % s.width, k / s.width))
+        .map(|k| (k, s.pixel_dir(k % s.width, k / s.width)))
+        .filter(|(_, d)| d.dot(around) >= cos_cone)
+        .collect();
+    let peak = inside.iter().map(|&(k, _)| luminance(map.data()[k])).fold(0.0f32, f32::max);
+    let (mut acc, mut energy) = (DVec3::ZERO, 0.0);
+    for &(k, d) in &inside {
+        let y = luminance(map.data()[k]);
+        energy += y as f64 * omega[k];
+        if y >= 0.1 * peak {
+            acc += d * (y as f64 * omega[k]);
+        }
+    }
+    (acc.normalize_or(around), energy)
+}
+
 /// Irradiance maps of both (angular, `size`²) via the exact convolution; (median, max) relative
 /// difference over all output pixels, after `scale` is applied to `rec`.
 pub fn irradiance_errors(rec: &EnvMap, gt: &EnvMap, size: usize, scale: f64) -> (f64, f64) {

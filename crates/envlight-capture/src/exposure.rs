@@ -1,6 +1,6 @@
 //! Unknown exposure (browsers do not report the exposure time in auto mode): each frame's relative
 //! exposure is estimated from its overlap with what is already merged, as the median over
-//! well-exposed overlapping pixels of `Y(f⁻¹(z)/V) / Y(E_merged)` (Y: luminance; a robust ratio that
+//! well-exposed overlapping map pixels of `Y(mean f⁻¹(z)/V) / Y(E_merged)` (Y: luminance; a robust ratio that
 //! ignores the pixels a moving exposure saturates or crushes). The first frame fixes the scale to
 //! t = 1, so the absolute scale of the result is arbitrary. A second pass re-estimates every frame
 //! against the complete first-pass map, which removes the sequential pass's accumulated drift.
@@ -13,34 +13,62 @@ use serde::Serialize;
 /// Levels regarded as well exposed for the ratio.
 const LO: u8 = 20;
 const HI: u8 = 235;
-const MIN_SAMPLES: usize = 100;
+const MIN_SAMPLES: usize = 12;
 
-/// Relative exposure of a frame against `acc`, with the number of pixels used.
-pub fn estimate(acc: &Accumulator, proj: &Projector, rgb: &[u8], rot: DQuat) -> Option<(f64, usize)> {
+/// Relative exposure of a frame against `acc`, with the number of map pixels used. The frame is
+/// compared footprint by footprint (the mean of its linearised pixels over each map pixel, like the
+/// merge), so small bright lights do not bias the ratio; footprints that hold a badly exposed pixel
+/// or touch the frame's border are skipped. `scratch` is a map-sized buffer reused across frames.
+pub fn estimate(
+    acc: &Accumulator,
+    proj: &Projector,
+    rgb: &[u8],
+    rot: DQuat,
+    scratch: &mut Vec<[f32; 4]>,
+) -> Option<(f64, usize)> {
     let cam = proj.camera;
     let (w, h) = (cam.width as usize, cam.height as usize);
     let m = Mat3::from_quat(rot.as_quat());
     let ix = Indexer::new(acc.shape());
-    let mut ratios = Vec::new();
-    for j in (1..h).step_by(3) {
-        for i in (1..w).step_by(3) {
+    scratch.resize(acc.shape().pixel_count(), [0.0; 4]);
+    let mut zsum = std::collections::HashMap::<usize, f32>::new();
+    let mut zsum = ZSum(&mut zsum);
+    let mut touched = Vec::new();
+    for j in 0..h {
+        for i in 0..w {
             let p = j * w + i;
-            let (x, ok) = proj.linear(rgb, p, 1.0, LO, HI);
-            if !ok {
-                continue;
-            }
+            let (x, ok) = proj.linear(rgb, p, 1.0, 0, HI);
             let (ray, _) = proj.ray(p);
             let k = ix.index(m * Vec3::from_array(ray));
-            if acc.confidence_at(k) < 0.5 {
+            let s = &mut scratch[k];
+            if s[3] == 0.0 {
+                touched.push(k);
+            }
+            let border = i == 0 || j == 0 || i == w - 1 || j == h - 1;
+            if !ok || border || s[3] < 0.0 {
+                s[3] = -1.0;
                 continue;
             }
-            let Some(e) = acc.value_at(k) else {
-                continue;
-            };
-            let (ye, yx) = (luminance(e), luminance(x));
-            if ye > 0.0 && yx > 0.0 {
-                ratios.push((yx / ye) as f64);
-            }
+            s[0] += x[0];
+            s[1] += x[1];
+            s[2] += x[2];
+            s[3] += 1.0;
+            zsum[k] += rgb[p * 3 + 1] as f32;
+        }
+    }
+    let mut ratios = Vec::new();
+    for &k in &touched {
+        let s = std::mem::replace(&mut scratch[k], [0.0; 4]);
+        // Footprints without saturation whose mean level is well above the noise floor.
+        if s[3] <= 0.0 || zsum.get(k) / s[3] < LO as f32 || acc.confidence_at(k) < 0.5 {
+            continue;
+        }
+        let Some(e) = acc.value_at(k) else {
+            continue;
+        };
+        let (ye, yx) = (luminance(e), luminance([s[0], s[1], s[2]]) / s[3]);
+        if ye > 0.0 && yx > 0.0 {
+            ratios.push((yx / ye) as f64);
         }
     }
     let n = ratios.len();
@@ -48,6 +76,27 @@ pub fn estimate(acc: &Accumulator, proj: &Projector, rgb: &[u8], rot: DQuat) -> 
         return None;
     }
     crate::median(&mut ratios).map(|r| (r, n))
+}
+
+struct ZSum<'a>(&'a mut std::collections::HashMap<usize, f32>);
+
+impl std::ops::IndexMut<usize> for ZSum<'_> {
+    fn index_mut(&mut self, k: usize) -> &mut f32 {
+        self.0.entry(k).or_insert(0.0)
+    }
+}
+
+impl std::ops::Index<usize> for ZSum<'_> {
+    type Output = f32;
+    fn index(&self, _: usize) -> &f32 {
+        unreachable!("use get")
+    }
+}
+
+impl ZSum<'_> {
+    fn get(&self, k: usize) -> f32 {
+        self.0.get(&k).copied().unwrap_or(0.0)
+    }
 }
 
 #[derive(Clone, Debug, Default, Serialize)]
@@ -83,6 +132,7 @@ pub fn merge_unknown(
         let mut acc = new_acc();
         let mut samples = Vec::new();
         let mut skipped = 0;
+        let mut scratch = Vec::new();
         let batch = acc.workers();
         for start in (0..n).step_by(batch) {
             if cancel() {
@@ -94,7 +144,7 @@ pub fn merge_unknown(
             for (i, rgb) in (start..end).zip(&imgs) {
                 let reference = prev.as_ref().unwrap_or(&acc);
                 let first = pass == 0 && acc.frames() == 0 && refs.is_empty();
-                let t = match estimate(reference, proj, rgb, rotations[i]) {
+                let t = match estimate(reference, proj, rgb, rotations[i], &mut scratch) {
                     Some((t, s)) => {
                         samples.push(s as f64);
                         Some(t)

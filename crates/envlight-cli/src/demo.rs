@@ -1,6 +1,8 @@
 //! The default job: convolve the bundled HDRI (npm `@pmndrs/assets` "venice", CC0, embedded in the
 //! binary) into an irradiance map and five Phong maps, and write them with a tone-mapped contact sheet
-//! (PNG + HTML) to look at.
+//! (PNG + HTML) to look at; then scan the same map with a simulated phone (§3.1), reconstruct it
+//! (Robertson calibration + merge + drift correction), convolve the reconstruction and show ground
+//! truth, reconstruction and error side by side.
 
 use crate::outdir::OutDir;
 use anyhow::Result;
@@ -132,6 +134,41 @@ pub fn run(a: DemoArgs) -> Result<()> {
         "contact_sheet.png",
         &encode_png_rgb8(sheet_w, size, &sheet).map_err(anyhow::Error::msg)?,
     )?;
+    // Capture (paper §3.1): a simulated 52 s phone scan of the same map, reconstructed and convolved.
+    let (_scan, cap) = crate::capture::scan_and_capture(&loaded.map, shape, a.quiet)?;
+    let rec_conv = crate::run_convolution(&cap.map, &opts, a.quiet)?;
+    let me = envlight_capture::eval::map_errors(&cap.map, &input_view, &cap.coverage, false);
+    let (irr_med, irr_max) =
+        envlight_capture::eval::irradiance_errors(&cap.map, &input_view, 32.min(size), 1.0);
+    write_map_into(&dir, "capture_env.exr", &cap.map)?;
+    write_map_into(&dir, "capture_coverage.exr", &cap.coverage)?;
+    write_map_into(&dir, "capture_irradiance.exr", &rec_conv.maps.irradiance)?;
+    let err_rgb = error_heatmap(&cap.map, &input_view);
+    let pairs: Vec<(&str, &str, Vec<u8>)> = vec![
+        ("cap_truth", "ground truth", tone(&tm, &input_view, &valid)),
+        ("cap_recon", "reconstructed from the scan", tone(&tm, &cap.map, &valid)),
+        ("cap_error", "relative error (black 0, white ≥ 10 %)", err_rgb),
+        ("cap_irr_truth", "irradiance of the truth", tone(&tm, &out.maps.irradiance, &valid)),
+        ("cap_irr_recon", "irradiance of the reconstruction", tone(&tm, &rec_conv.maps.irradiance, &valid)),
+    ];
+    let cmp_w = pairs.len() * size + (pairs.len() - 1) * gap;
+    let mut cmp = vec![32u8; cmp_w * size * 3];
+    html.push_str("<h2>Capture (§3.1): simulated phone scan → Robertson merge with drift correction → convolution</h2>\n");
+    for (t, (stem, caption, rgb)) in pairs.iter().enumerate() {
+        dir.write(&format!("{stem}.png"), &encode_png_rgb8(size, size, rgb).map_err(anyhow::Error::msg)?)?;
+        for y in 0..size {
+            let dst = (y * cmp_w + t * (size + gap)) * 3;
+            cmp[dst..dst + 3 * size].copy_from_slice(&rgb[y * size * 3..(y + 1) * size * 3]);
+        }
+        html.push_str(&format!("<figure><img src=\"{stem}.png\"><figcaption>{caption}</figcaption></figure>\n"));
+    }
+    let summary = format!(
+        "{} frames; median relative error {:.2} % on covered pixels (p90 {:.2} %), irradiance median {:.2} % / max {:.2} %, coverage {:.1} %",
+        cap.stats.frames, 100.0 * me.median_rel, 100.0 * me.p90_rel, 100.0 * irr_med, 100.0 * irr_max, 100.0 * cap.stats.coverage_solid_angle
+    );
+    html.push_str(&format!("<p>{summary}</p>\n"));
+    dir.write("capture_comparison.png", &encode_png_rgb8(cmp_w, size, &cmp).map_err(anyhow::Error::msg)?)?;
+    println!("capture: {summary}");
     dir.write("index.html", html.as_bytes())?;
     dir.write("demo.json", b"{\"demo\": true}\n")?;
     let path = dir.commit()?;
@@ -146,4 +183,38 @@ pub fn run(a: DemoArgs) -> Result<()> {
         path.display()
     );
     Ok(())
+}
+
+fn tone(tm: &Reinhard, map: &EnvMap, stats: &[[f32; 3]]) -> Vec<u8> {
+    let shape = map.shape();
+    let mut rgb = to_srgb8(&tm.apply(map.data(), stats));
+    for p in 0..shape.pixel_count() {
+        if !shape.is_valid(p % shape.width, p / shape.width) {
+            rgb[3 * p..3 * p + 3].copy_from_slice(&[32, 32, 32]);
+        }
+    }
+    rgb
+}
+
+/// Relative luminance error as grey levels (0 → black, ≥ 10 % → white).
+fn error_heatmap(rec: &EnvMap, truth: &EnvMap) -> Vec<u8> {
+    use envlight_core::envmap::luminance;
+    let shape = rec.shape();
+    let mean = truth.data().iter().map(|p| luminance(*p)).sum::<f32>() / truth.data().len() as f32;
+    let mut rgb = vec![32u8; shape.pixel_count() * 3];
+    for p in 0..shape.pixel_count() {
+        if !shape.is_valid(p % shape.width, p / shape.width) {
+            continue;
+        }
+        let (a, b) = (luminance(rec.data()[p]), luminance(truth.data()[p]));
+        let e = ((a - b).abs() / b.max(1e-3 * mean) / 0.1).min(1.0);
+        let v = (255.0 * e.sqrt()) as u8;
+        rgb[3 * p..3 * p + 3].copy_from_slice(&[v, v, v]);
+    }
+    rgb
+}
+
+fn write_map_into(dir: &OutDir, name: &str, map: &EnvMap) -> Result<()> {
+    let bytes = envlight_core::io::encode_exr(map, ExrPrecision::F32).map_err(anyhow::Error::msg)?;
+    dir.write(name, &bytes)
 }

@@ -3,6 +3,7 @@
 //! embedded default HDRI.
 
 mod bench;
+mod capture;
 mod demo;
 mod outdir;
 
@@ -39,8 +40,19 @@ enum Cmd {
     Info(InfoArgs),
     /// Benchmark the convolution (the paper's Table 1).
     Bench(bench::BenchArgs),
-    /// The default job: convolve the bundled HDRI and write maps plus a contact sheet.
+    /// The default job: scan the bundled HDRI with a simulated phone, reconstruct it, convolve it,
+    /// and write maps plus a side-by-side comparison.
     Demo(demo::DemoArgs),
+    /// Simulate a phone's rotational scan of an HDR map (frames + capture.json + bracket + truth).
+    SimulateScan(capture::SimulateArgs),
+    /// Calibrate the camera's inverse response (Robertson 2003) from a static bracket.
+    Calibrate(capture::CalibrateArgs),
+    /// Merge a capture folder into an HDR environment map (with drift correction).
+    Capture(capture::CaptureArgs),
+    /// Simulate scans of real HDRIs and print the reconstruction errors (paper §3.1 evaluation).
+    EvalCapture(capture::EvalArgs),
+    /// Capture throughput: 1280×720 frames merged into a 1024² map per second.
+    BenchCapture(capture::BenchCaptureArgs),
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
@@ -188,6 +200,11 @@ fn main() {
         Some(Cmd::Info(a)) => cmd_info(a),
         Some(Cmd::Bench(a)) => bench::run(a),
         Some(Cmd::Demo(a)) => demo::run(a),
+        Some(Cmd::SimulateScan(a)) => capture::simulate_scan(a),
+        Some(Cmd::Calibrate(a)) => capture::cmd_calibrate(a),
+        Some(Cmd::Capture(a)) => capture::cmd_capture(a),
+        Some(Cmd::EvalCapture(a)) => capture::cmd_eval(a),
+        Some(Cmd::BenchCapture(a)) => capture::cmd_bench(a),
         None => demo::run(demo::DemoArgs::default()),
     };
     if let Err(e) = res {

@@ -31,7 +31,9 @@ impl OutDir {
                     target.display()
                 );
             }
-            let ours = target.join("maps.json").is_file() || target.join("demo.json").is_file();
+            let ours = target.join("maps.json").is_file()
+                || target.join("demo.json").is_file()
+                || target.join("truth.json").is_file();
             let empty = target
                 .read_dir()
                 .map(|mut d| d.next().is_none())

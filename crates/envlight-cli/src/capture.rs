@@ -1,0 +1,589 @@
+//! Capture commands (paper §3.1): `simulate-scan`, `calibrate`, `capture`, `eval-capture`,
+//! `bench-capture`. Thin shells over envlight-capture with progress bars, Ctrl-C and atomic output.
+
+use crate::outdir::OutDir;
+use crate::{LayoutArg, CANCEL};
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use envlight_capture::eval::{
+    brightest_light, irradiance_errors, light_near, map_errors, orientation_errors,
+};
+use envlight_capture::folder::{write_scan, CaptureFolder, FrameFormat};
+use envlight_capture::pipeline::{capture, CaptureOptions, CaptureOutput};
+use envlight_capture::response::{calibrate, BracketImage};
+use envlight_capture::simulate::{simulate, Scan, SimConfig};
+use envlight_capture::CaptureError;
+use envlight_core::io::{write_map, ExrPrecision};
+use envlight_core::{EnvMap, Frame, Layout, MapShape};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
+use std::time::Instant;
+
+fn cancelled() -> bool {
+    CANCEL.load(Ordering::Relaxed)
+}
+
+fn bar(quiet: bool, what: &str) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(0);
+    pb.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} frames, {elapsed} (eta {eta})")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    pb.set_message(what.to_string());
+    pb
+}
+
+fn cap_err(e: CaptureError) -> anyhow::Error {
+    match e {
+        CaptureError::Cancelled => anyhow::anyhow!("cancelled"),
+        e => anyhow::anyhow!(e),
+    }
+}
+
+#[derive(Args, Clone)]
+pub struct SimArgs {
+    /// Frame width and height in pixels (4:3, what phone sensors deliver).
+    #[arg(long, default_value_t = 640)]
+    pub width: u32,
+    #[arg(long, default_value_t = 480)]
+    pub height: u32,
+    /// Horizontal field of view, degrees.
+    #[arg(long, default_value_t = 65.0)]
+    pub hfov: f64,
+    /// Scan duration (s) and frame rate kept by the app (frames/s).
+    #[arg(long, default_value_t = 52.0)]
+    pub duration: f64,
+    #[arg(long, default_value_t = 8.0)]
+    pub fps: f64,
+    /// Largest injected gyro drift over the scan, degrees.
+    #[arg(long, default_value_t = 6.0)]
+    pub drift_deg: f64,
+    /// Plain auto-exposure: no bracketing sweep (what a browser without exposure control gives).
+    #[arg(long)]
+    pub no_sweep: bool,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+impl SimArgs {
+    pub fn config(&self) -> Result<SimConfig> {
+        if !(32..=4096).contains(&self.width) || !(32..=4096).contains(&self.height) {
+            bail!("--width/--height must be in 32…4096");
+        }
+        if !(self.hfov > 10.0 && self.hfov < 150.0) {
+            bail!("--hfov must be in (10, 150) degrees");
+        }
+        if !(self.duration > 1.0 && self.duration <= 600.0) || !(self.fps > 0.1 && self.fps <= 60.0) {
+            bail!("--duration must be in (1, 600] s and --fps in (0.1, 60]");
+        }
+        if !(0.0..=45.0).contains(&self.drift_deg) {
+            bail!("--drift-deg must be in 0…45");
+        }
+        let mut c = SimConfig {
+            width: self.width,
+            height: self.height,
+            hfov_deg: self.hfov,
+            duration_s: self.duration,
+            fps: self.fps,
+            drift_deg: self.drift_deg,
+            seed: self.seed,
+            ..SimConfig::default()
+        };
+        if self.no_sweep {
+            c.sweep_ev.clear();
+        }
+        Ok(c)
+    }
+}
+
+#[derive(Args)]
+pub struct SimulateArgs {
+    /// Ground-truth HDR environment map (EXR/HDR, any layout).
+    pub input: PathBuf,
+    /// Output capture folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Frame files: jpeg (what phones write) or png (lossless).
+    #[arg(long, default_value = "jpeg")]
+    pub frames: String,
+    #[arg(long, default_value_t = 95)]
+    pub quality: u8,
+    #[command(flatten)]
+    pub sim: SimArgs,
+    /// Input layout, if the file does not say.
+    #[arg(long, value_enum)]
+    pub in_layout: Option<LayoutArg>,
+    #[arg(long)]
+    pub force: bool,
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+pub fn simulate_scan(a: SimulateArgs) -> Result<()> {
+    let fmt = match a.frames.as_str() {
+        "png" => FrameFormat::Png,
+        "jpeg" | "jpg" => FrameFormat::Jpeg(a.quality.clamp(50, 100)),
+        other => bail!("--frames: expected jpeg or png, got {other:?}"),
+    };
+    let cfg = a.sim.config()?;
+    let dir = OutDir::create(&a.out, a.force)?;
+    let gt = crate::load(&a.input, a.in_layout)?.map;
+    let pb = bar(a.quiet, "rendering frames");
+    let scan = simulate(&gt, &cfg, &|_, n| {
+        pb.set_length(n as u64);
+        pb.inc(1);
+    });
+    pb.finish_and_clear();
+    if cancelled() {
+        bail!("cancelled");
+    }
+    let pb = bar(a.quiet, "writing frames");
+    write_scan(&scan, dir.path(), fmt, &cancelled, &|i, n| {
+        pb.set_length(n as u64);
+        pb.set_position(i as u64);
+    })
+    .map_err(cap_err)?;
+    pb.finish_and_clear();
+    let path = dir.commit()?;
+    let drift = scan.truth.imu_error_deg.iter().copied().fold(0.0, f64::max);
+    println!(
+        "{}: {} frames {}×{} over {:.0} s (+ an {}-shot bracket in bracket/), IMU error up to {:.2}° (truth in truth.json)",
+        path.display(),
+        scan.frames.len(),
+        cfg.width,
+        cfg.height,
+        cfg.duration_s,
+        scan.bracket_frames.len(),
+        drift
+    );
+    println!(
+        "next: envlight calibrate {0}/bracket --out {0}/response.json && envlight capture {0} --out env.exr",
+        path.display()
+    );
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct CalibrateArgs {
+    /// A capture folder holding a static bracket (same view, several exposures).
+    pub bracket: PathBuf,
+    /// Output response file (JSON).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// A true response to compare with (default: ../true_response.json of a simulated scan, if any).
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+    #[arg(long, default_value_t = 20000)]
+    pub samples: usize,
+    #[arg(long)]
+    pub force: bool,
+}
+
+pub fn cmd_calibrate(a: CalibrateArgs) -> Result<()> {
+    if a.out.exists() && !a.force {
+        bail!("{}: already exists (pass --force to replace it)", a.out.display());
+    }
+    let folder = CaptureFolder::open(&a.bracket).map_err(cap_err)?;
+    let m = &folder.manifest;
+    if !m.has_exposures() {
+        bail!(
+            "{}: calibration needs every frame's `exposure_s`",
+            a.bracket.join("capture.json").display()
+        );
+    }
+    let r0 = m.rotation(0);
+    for i in 1..m.frames.len() {
+        let ang = m.rotation(i).angle_between(r0).to_degrees();
+        if ang > 0.5 {
+            eprintln!(
+                "envlight: warning: frame {i} ({}) is rotated {ang:.2}° from frame 0; a bracket should be one static view",
+                m.frames[i].file
+            );
+        }
+    }
+    let imgs: Vec<Vec<u8>> = (0..m.frames.len())
+        .map(|i| folder.load_frame(i))
+        .collect::<std::result::Result<_, _>>()
+        .map_err(cap_err)?;
+    let bracket: Vec<BracketImage> = imgs
+        .iter()
+        .zip(&m.frames)
+        .map(|(rgb, f)| BracketImage {
+            rgb,
+            exposure: f.exposure().expect("checked"),
+        })
+        .collect();
+    let px = (m.image_size[0] * m.image_size[1]) as usize;
+    let t0 = Instant::now();
+    let cal = calibrate(&bracket, px, a.samples, 1e-9, 500).map_err(cap_err)?;
+    println!(
+        "Robertson calibration: {} exposures, {} samples, {} iterations ({}), objective R/G/B {:.3e} {:.3e} {:.3e}, last relative change {:.1e}, {:.2} s",
+        bracket.len(),
+        cal.samples,
+        cal.response.iterations,
+        if cal.response.converged { "converged" } else { "NOT converged" },
+        cal.objective[0],
+        cal.objective[1],
+        cal.objective[2],
+        cal.last_change.iter().copied().fold(0.0, f64::max),
+        t0.elapsed().as_secs_f64()
+    );
+    let truth = a.truth.clone().or_else(|| {
+        let p = a.bracket.join("../true_response.json");
+        p.is_file().then_some(p)
+    });
+    if let Some(t) = truth {
+        let text = std::fs::read_to_string(&t).with_context(|| format!("{}", t.display()))?;
+        let tr = envlight_capture::Response::parse(&text, &t.display().to_string())
+            .map_err(cap_err)?;
+        let (med, max) = cal.response.error_vs(&tr, 32, 224);
+        println!(
+            "vs {}: median relative error {:.3} %, max {:.3} % over levels 32…224",
+            t.display(),
+            100.0 * med,
+            100.0 * max
+        );
+    }
+    envlight_core::io::write_atomic(&a.out, cal.response.to_json().as_bytes(), a.force)?;
+    println!("{}: written", a.out.display());
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct CaptureArgs {
+    /// Capture folder (capture.json + frames).
+    pub input: PathBuf,
+    /// Output HDR map (.exr or .hdr).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Coverage/confidence map (default: OUT with `.coverage.exr`). R: Σ weights, G: observations,
+    /// B: 1 where the value is only a lower bound (saturated everywhere).
+    #[arg(long)]
+    pub coverage: Option<PathBuf>,
+    #[arg(long, value_enum, default_value = "angular")]
+    pub layout: LayoutArg,
+    /// Map size: angular N×N, equirect 2N×N, cube N per face.
+    #[arg(long, default_value_t = 256)]
+    pub size: usize,
+    /// Use the IMU orientations as they are (no feature-based drift correction).
+    #[arg(long)]
+    pub no_drift: bool,
+    /// Fill holes (directions no frame saw) from their neighbours.
+    #[arg(long)]
+    pub fill: bool,
+    /// Ignore the exposure times in the manifest and estimate them (for testing that mode).
+    #[arg(long)]
+    pub ignore_exposures: bool,
+    #[arg(long)]
+    pub force: bool,
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+pub fn cmd_capture(a: CaptureArgs) -> Result<()> {
+    if !(8..=4096).contains(&a.size) {
+        bail!("--size must be in 8…4096");
+    }
+    let cov_path = a.coverage.clone().unwrap_or_else(|| {
+        let stem = a.out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        a.out.with_file_name(format!("{stem}.coverage.exr"))
+    });
+    for p in [&a.out, &cov_path] {
+        if p.exists() && !a.force {
+            bail!("{}: already exists (pass --force to replace it)", p.display());
+        }
+    }
+    let folder = CaptureFolder::open(&a.input).map_err(cap_err)?;
+    let shape = MapShape::with_size(a.layout.into(), a.size);
+    let mut opts = CaptureOptions::new(shape);
+    opts.drift = !a.no_drift;
+    opts.fill_holes = a.fill;
+    opts.ignore_exposures = a.ignore_exposures;
+    let pb = bar(a.quiet, "capture");
+    let out = capture(
+        &folder.manifest,
+        &folder.response,
+        &|i| folder.load_frame(i),
+        &opts,
+        &cancelled,
+        &|what, i, n| {
+            pb.set_message(what.to_string());
+            pb.set_length(n as u64);
+            pb.set_position(i as u64);
+        },
+    )
+    .map_err(cap_err)?;
+    pb.finish_and_clear();
+    print_capture_report(&out, folder.manifest.frames.len());
+    write_map(&a.out, &out.map, ExrPrecision::F32, a.force)?;
+    write_map(&cov_path, &out.coverage, ExrPrecision::F32, a.force)?;
+    println!("{}: map written; {}: coverage", a.out.display(), cov_path.display());
+    Ok(())
+}
+
+fn print_capture_report(out: &CaptureOutput, frames: usize) {
+    let s = &out.stats;
+    if let Some(d) = &out.drift {
+        println!(
+            "drift correction: {} key frames, {:.0} features each, {} of {} pairs matched ({:.0} inliers each, {} rejected), residual {:.3}° rms, largest correction {:.2}°, {:.2} s",
+            d.keyframes, d.features_mean, d.edges, d.pairs_tried, d.inliers_mean, d.edges_rejected,
+            d.residual_rms_deg, d.max_correction_deg, out.timings.drift_s
+        );
+    }
+    if let Some(e) = &out.exposure {
+        println!(
+            "exposures estimated ({} passes, {} frames without usable overlap left out): {}",
+            e.passes, e.skipped, e.note
+        );
+    }
+    println!(
+        "merge: {frames} frames in {:.2} s ({:.1} frames/s); coverage {:.2} % of pixels, {:.2} % of the sphere; {} holes{}; {} pixels saturated in every frame (lower bounds)",
+        out.timings.merge_s,
+        frames as f64 / out.timings.merge_s.max(1e-9),
+        100.0 * s.coverage,
+        100.0 * s.coverage_solid_angle,
+        s.holes,
+        if s.filled > 0 { format!(" ({} filled)", s.filled) } else { String::new() },
+        s.saturated_only
+    );
+}
+
+#[derive(Args)]
+pub struct EvalArgs {
+    /// Ground-truth HDRIs (default: the fixtures sky, esplanade, studio, hall).
+    pub inputs: Vec<PathBuf>,
+    /// Reconstruction size (angular N×N).
+    #[arg(long, default_value_t = 256)]
+    pub size: usize,
+    #[command(flatten)]
+    pub sim: SimArgs,
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// One evaluated configuration.
+pub struct EvalRow {
+    pub mode: &'static str,
+    pub median_rel: f64,
+    pub p90_rel: f64,
+    pub irr_median: f64,
+    pub irr_max: f64,
+    pub light_deg: f64,
+    pub light_energy: f64,
+    pub orient_median: f64,
+    pub orient_gauge_free: f64,
+    pub scale: f64,
+}
+
+/// Evaluate one scan in three modes: IMU only, drift-corrected, drift-corrected with exposures
+/// removed (scale fitted first).
+pub fn evaluate(scan: &Scan, gt: &EnvMap, size: usize) -> Result<Vec<EvalRow>> {
+    let shape = MapShape::angular(size);
+    let gt_out = gt.resample(shape, None, Frame::Z_UP, Frame::Z_UP);
+    let truth: Vec<glam::DQuat> = scan.truth.orientations.iter().map(|q| q.to_dquat()).collect();
+    let resp = scan.truth.response.inverse();
+    let (gt_light, gt_energy) = brightest_light(&gt_out, 5.0);
+    let mut rows = Vec::new();
+    for (mode, drift, unknown) in [
+        ("IMU only", false, false),
+        ("drift-corrected", true, false),
+        ("no exposure times", true, true),
+    ] {
+        let mut o = CaptureOptions::new(shape);
+        o.drift = drift;
+        o.ignore_exposures = unknown;
+        o.fill_holes = true;
+        let out = capture(&scan.manifest, &resp, &|i| Ok(scan.frames[i].clone()), &o, &cancelled, &|_, _, _| {})
+            .map_err(cap_err)?;
+        let me = map_errors(&out.map, &gt_out, &out.coverage, unknown);
+        let (im, ix) = irradiance_errors(&out.map, &gt_out, 32, me.scale);
+        let (l, e) = light_near(&out.map, gt_light, 5.0);
+        let oe = orientation_errors(&out.rotations, &truth);
+        rows.push(EvalRow {
+            mode,
+            median_rel: me.median_rel,
+            p90_rel: me.p90_rel,
+            irr_median: im,
+            irr_max: ix,
+            light_deg: l.angle_between(gt_light).to_degrees(),
+            light_energy: e * me.scale / gt_energy,
+            orient_median: oe.median_deg,
+            orient_gauge_free: oe.median_gauge_free_deg,
+            scale: me.scale,
+        });
+    }
+    Ok(rows)
+}
+
+pub fn cmd_eval(a: EvalArgs) -> Result<()> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let inputs: Vec<PathBuf> = if a.inputs.is_empty() {
+        ["sky", "esplanade", "studio", "hall"]
+            .iter()
+            .map(|n| root.join(format!("fixtures/hdri/{n}.exr")))
+            .collect()
+    } else {
+        a.inputs.clone()
+    };
+    let cfg = a.sim.config()?;
+    println!(
+        "Simulated scans: {}×{} frames, {:.0}° hfov, {:.0} s at {} frames/s, drift {:.1}°, bracket {:?} EV, seed {}; reconstruction {}² angular; irradiance {}² angular.",
+        cfg.width, cfg.height, cfg.hfov_deg, cfg.duration_s, cfg.fps, cfg.drift_deg, cfg.sweep_ev, cfg.seed, a.size, 32
+    );
+    println!("Errors on covered pixels (relative luminance); light = the ground truth's brightest light (5° cone).");
+    println!();
+    println!("| map | mode | median rel. | p90 rel. | irradiance median | irradiance max | light Δ° | light energy | orientation median° (gauge-free) | scale fitted |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for p in &inputs {
+        let gt = crate::load(p, None)?.map;
+        let pb = bar(a.quiet, "simulating");
+        let scan = simulate(&gt, &cfg, &|_, n| {
+            pb.set_length(n as u64);
+            pb.inc(1);
+        });
+        pb.finish_and_clear();
+        // Calibration from the scan's bracket against the simulator's true curve.
+        let px = (cfg.width * cfg.height) as usize;
+        let br: Vec<BracketImage> = scan
+            .bracket_frames
+            .iter()
+            .zip(&scan.bracket.frames)
+            .map(|(rgb, f)| BracketImage { rgb, exposure: f.exposure().expect("simulated") })
+            .collect();
+        let cal = calibrate(&br, px, 20000, 1e-9, 500).map_err(cap_err)?;
+        let (cm, cx) = cal.response.error_vs(&scan.truth.response.inverse(), 32, 224);
+        let name = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        for r in evaluate(&scan, &gt, a.size)? {
+            println!(
+                "| {name} | {} | {:.2} % | {:.2} % | {:.2} % | {:.2} % | {:.3} | {:.3} | {:.3} ({:.3}) | {} |",
+                r.mode,
+                100.0 * r.median_rel,
+                100.0 * r.p90_rel,
+                100.0 * r.irr_median,
+                100.0 * r.irr_max,
+                r.light_deg,
+                r.light_energy,
+                r.orient_median,
+                r.orient_gauge_free,
+                if r.scale == 1.0 { "—".to_string() } else { format!("{:.4}", r.scale) }
+            );
+        }
+        println!(
+            "| {name} | Robertson calibration | median {:.3} %, max {:.3} % vs true curve (levels 32…224), {} iterations | | | | | | | |",
+            100.0 * cm,
+            100.0 * cx,
+            cal.response.iterations
+        );
+        if cancelled() {
+            bail!("cancelled");
+        }
+    }
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct BenchCaptureArgs {
+    /// Frames to merge per measurement.
+    #[arg(long, default_value_t = 60)]
+    pub frames: usize,
+    /// Map size (angular N×N).
+    #[arg(long, default_value_t = 1024)]
+    pub size: usize,
+}
+
+pub fn cmd_bench(a: BenchCaptureArgs) -> Result<()> {
+    let gt = envlight_core::io::read_map_bytes(
+        crate::demo::DEFAULT_HDRI,
+        Path::new("embedded:venice.exr"),
+        &Default::default(),
+    )?
+    .map;
+    let cfg = SimConfig {
+        width: 1280,
+        height: 720,
+        duration_s: a.frames as f64 / 30.0,
+        fps: 30.0,
+        ..SimConfig::default()
+    };
+    println!("simulating {} frames of 1280×720 at 30 frames/s (not timed)…", a.frames);
+    let scan = simulate(&gt, &cfg, &|_, _| {});
+    let n = scan.frames.len();
+    let shape = MapShape::angular(a.size);
+    let resp = scan.truth.response.inverse();
+    let threads = envlight_capture::pipeline::default_workers();
+    println!(
+        "\nCapture throughput: {n} frames 1280×720 → {0}×{0} angular map, {threads} threads",
+        a.size
+    );
+    println!("| stage | time | frames/s | camera pixels/s |");
+    println!("|---|---|---|---|");
+    let row = |what: &str, secs: f64| {
+        println!(
+            "| {what} | {:.3} s | {:.1} | {:.3e} |",
+            secs,
+            n as f64 / secs,
+            n as f64 * 1280.0 * 720.0 / secs
+        );
+    };
+    // JPEG decode, what a folder on disk costs on top.
+    let jpeg: Vec<Vec<u8>> = scan.frames.iter().take(10).map(|f| envlight_capture::folder::encode_frame(f, 1280, 720, FrameFormat::Jpeg(95))).collect::<std::result::Result<_, _>>().map_err(cap_err)?;
+    let t = Instant::now();
+    for j in &jpeg {
+        let _ = image::load_from_memory(j)?.into_rgb8();
+    }
+    let dec = t.elapsed().as_secs_f64() / jpeg.len() as f64 * n as f64;
+    for (what, drift) in [("merge (IMU orientations)", false), ("drift correction + merge", true)] {
+        let mut o = CaptureOptions::new(shape);
+        o.drift = drift;
+        let t = Instant::now();
+        let out = capture(&scan.manifest, &resp, &|i| Ok(scan.frames[i].clone()), &o, &cancelled, &|_, _, _| {})
+            .map_err(cap_err)?;
+        let total = t.elapsed().as_secs_f64();
+        if drift {
+            row("  of which drift correction", out.timings.drift_s);
+        }
+        row(what, total);
+    }
+    row("JPEG decode (q95, one thread, extrapolated)", dec);
+    Ok(())
+}
+
+/// Used by the demo: scan → capture of an in-memory map.
+pub fn scan_and_capture(gt: &EnvMap, shape: MapShape, quiet: bool) -> Result<(Scan, CaptureOutput)> {
+    let cfg = SimConfig::default();
+    let pb = bar(quiet, "simulating a 52 s scan");
+    let scan = simulate(gt, &cfg, &|_, n| {
+        pb.set_length(n as u64);
+        pb.inc(1);
+    });
+    pb.finish_and_clear();
+    if cancelled() {
+        bail!("cancelled");
+    }
+    let px = (cfg.width * cfg.height) as usize;
+    let br: Vec<BracketImage> = scan
+        .bracket_frames
+        .iter()
+        .zip(&scan.bracket.frames)
+        .map(|(rgb, f)| BracketImage { rgb, exposure: f.exposure().expect("simulated") })
+        .collect();
+    let cal = calibrate(&br, px, 20000, 1e-9, 500).map_err(cap_err)?;
+    let mut o = CaptureOptions::new(shape);
+    o.fill_holes = true;
+    let pb = bar(quiet, "capture");
+    let out = capture(&scan.manifest, &cal.response, &|i| Ok(scan.frames[i].clone()), &o, &cancelled, &|w, i, n| {
+        pb.set_message(w.to_string());
+        pb.set_length(n as u64);
+        pb.set_position(i as u64);
+    })
+    .map_err(cap_err)?;
+    pb.finish_and_clear();
+    print_capture_report(&out, scan.frames.len());
+    let _ = Layout::Angular;
+    Ok((scan, out))
+}
