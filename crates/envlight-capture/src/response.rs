@@ -14,6 +14,9 @@
 use crate::{CaptureError, Result};
 use serde::{Deserialize, Serialize};
 
+/// Over-relaxation factor of the f⁻¹ update.
+const RELAX: f64 = 1.9;
+
 /// Levels at and above this are treated as saturated (a lower bound, no weight).
 pub const SATURATED: u8 = 253;
 
@@ -188,7 +191,8 @@ pub fn calibrate(
             .map(|im| idx.iter().map(|&p| im.rgb[p * 3 + c]).collect())
             .collect();
         let t: Vec<f64> = images.iter().map(|im| im.exposure).collect();
-        let mut finv: Vec<f64> = (0..256).map(|m| m as f64 / 128.0).collect();
+        // Start from a gamma-2.2 curve (closer to real responses than a line: faster convergence).
+        let mut finv: Vec<f64> = (0..256).map(|m| (m as f64 / 128.0).powf(2.2)).collect();
         let mut e = vec![0.0f64; idx.len()];
         let mut prev_obj = f64::INFINITY;
         let mut it = 0;
@@ -213,9 +217,13 @@ pub fn calibrate(
                     cnt[zz] += 1;
                 }
             }
+            // Robertson's update, over-relaxed: plain alternation converges very slowly along a
+            // smooth warp of the curve; ω > 1 speeds that mode up without changing the fixed point.
+            let omega = if it > 3 { RELAX } else { 1.0 };
             for m in 0..256 {
                 if cnt[m] > 0 {
-                    finv[m] = sum[m] / cnt[m] as f64;
+                    let upd = sum[m] / cnt[m] as f64;
+                    finv[m] = (finv[m] + omega * (upd - finv[m])).max(0.0);
                 }
             }
             fill_and_monotone(&mut finv, &cnt);
@@ -289,5 +297,69 @@ fn fill_and_monotone(f: &mut [f64], cnt: &[u64; 256]) {
         if f[m] < f[m - 1] {
             f[m] = f[m - 1];
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::simulate::TrueResponse;
+
+    /// Noise-free bracket of log-uniform radiances: Robertson must recover the curve closely.
+    #[test]
+    fn recovers_a_noise_free_curve() {
+        recover(0.0, 0.01);
+    }
+
+    /// With the simulator's noise (shot + read at base gain) the estimate stays within 2 %.
+    #[test]
+    fn recovers_a_noisy_curve() {
+        recover(1.0, 0.02);
+    }
+
+    /// A dark scene with a few bright lights (a studio): most pixels are near black.
+    #[test]
+    fn recovers_a_dark_scene() {
+        recover(-1.0, 0.02);
+    }
+
+    fn recover(noise: f64, tol: f64) {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, StandardNormal};
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(1);
+        let truth = TrueResponse::default();
+        let n = 20000;
+        let radiance: Vec<f64> = (0..n)
+            .map(|j| {
+                let u = ((j * 7919) % n) as f64 / n as f64;
+                if noise < 0.0 {
+                    // 85 % of pixels within 2 stops of 2⁻⁸, the rest bright.
+                    if u < 0.85 { (-9.0 + 2.0 * u / 0.85).exp2() } else { (-2.0 + 6.0 * (u - 0.85) / 0.15).exp2() }
+                } else {
+                    (-6.0 + 9.0 * u).exp2()
+                }
+            })
+            .collect();
+        let noise = noise.abs();
+        let exposures: Vec<f64> = (-5..=5).map(|k| 2f64.powi(k)).collect();
+        let imgs: Vec<Vec<u8>> = exposures
+            .iter()
+            .map(|&t| {
+                let mut out = Vec::with_capacity(n * 3);
+                for &l in &radiance {
+                    for c in 0..3 {
+                        let x = l * t;
+                        let g: f64 = StandardNormal.sample(&mut rng);
+                        let x = (x + noise * g * (x / 3000.0 + 0.002 * 0.002).sqrt()).max(0.0);
+                        out.push(truth.level(c, x).round().clamp(0.0, 255.0) as u8);
+                    }
+                }
+                out
+            })
+            .collect();
+        let br: Vec<BracketImage> = imgs.iter().zip(&exposures).map(|(rgb, &t)| BracketImage { rgb, exposure: t }).collect();
+        let cal = calibrate(&br, n, n, 1e-10, 2000).unwrap();
+        let (med, max) = cal.response.error_vs(&truth.inverse(), 32, 224);
+        assert!(med < tol, "median {med} max {max}, {} iterations", cal.response.iterations);
     }
 }

@@ -392,23 +392,36 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
     };
 
     // A static bracket (tripod-like: one view, 11 exposures) for Robertson calibration.
-    let q_b = true_orientation(cfg, 0.0);
-    let m = meter(gt, &cam, &rays, &vig, q_b, 1.0, 8);
+    // The user points the phone at the brightest part of the room (lights, a window): among a ring
+    // of views, the one with the highest log-average radiance gives the bracket its range.
+    let base = true_orientation(cfg, 0.0);
+    let (q_b, m) = (0..36)
+        .map(|k| {
+            let yaw = DQuat::from_rotation_z((30.0 * (k % 12) as f64).to_radians());
+            let pitch = DQuat::from_rotation_x((-30.0 * ((k / 12) as f64 - 1.0)).to_radians());
+            let q = (yaw * base * pitch).normalize();
+            (q, meter(gt, &cam, &rays, &vig, q, 1.0, 8))
+        })
+        .max_by(|a, b| a.1.log_avg.total_cmp(&b.1.log_avg))
+        .expect("36 views");
+    // Eleven exposures, 2⁻⁷…2³ × auto-exposure, at base gain (calibrate at base ISO: gain noise
+    // biases Robertson's estimate); the phone is on a support, so long exposures are fine.
     let t0 = 0.6 / m.log_avg;
-    let bracket_exp: Vec<f64> = (-7..=3).map(|e| (t0 * 2f64.powi(e)).clamp(t_min, t_max)).collect();
+    let bracket_exp: Vec<f64> = (-7..=3).map(|e| (t0 * 2f64.powi(e)).clamp(t_min, 30.0)).collect();
     let bracket_frames: Vec<Vec<u8>> = bracket_exp
         .iter()
         .enumerate()
-        .map(|(i, &e)| {
-            let (t, g) = split(e);
-            render_frame(gt, &cam, &rays, &vig, &resp, cfg, q_b, t * g, g, cfg.seed.wrapping_add(0xB0_0000 + i as u64))
-        })
+        .map(|(i, &e)| render_frame(gt, &cam, &rays, &vig, &resp, cfg, q_b, e, 1.0, cfg.seed.wrapping_add(0xB0_0000 + i as u64)))
         .collect();
     let bracket = Manifest {
         frames: bracket_exp
             .iter()
             .enumerate()
-            .map(|(i, &e)| frame_meta(i, q_b, e, "frames", "png"))
+            .map(|(i, &e)| ManifestFrame {
+                gain: Some(1.0),
+                exposure_s: Some(e),
+                ..frame_meta(i, q_b, e, "frames", "png")
+            })
             .collect(),
         response: "linear".into(),
         ..manifest.clone()

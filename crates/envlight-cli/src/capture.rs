@@ -220,7 +220,7 @@ pub fn cmd_calibrate(a: CalibrateArgs) -> Result<()> {
         .collect();
     let px = (m.image_size[0] * m.image_size[1]) as usize;
     let t0 = Instant::now();
-    let cal = calibrate(&bracket, px, a.samples, 1e-9, 500).map_err(cap_err)?;
+    let cal = calibrate(&bracket, px, a.samples, 1e-7, 1000).map_err(cap_err)?;
     println!(
         "Robertson calibration: {} exposures, {} samples, {} iterations ({}), objective R/G/B {:.3e} {:.3e} {:.3e}, last relative change {:.1e}, {:.2} s",
         bracket.len(),
@@ -455,7 +455,7 @@ pub fn cmd_eval(a: EvalArgs) -> Result<()> {
             .zip(&scan.bracket.frames)
             .map(|(rgb, f)| BracketImage { rgb, exposure: f.exposure().expect("simulated") })
             .collect();
-        let cal = calibrate(&br, px, 20000, 1e-9, 500).map_err(cap_err)?;
+        let cal = calibrate(&br, px, 20000, 1e-7, 1000).map_err(cap_err)?;
         let (cm, cx) = cal.response.error_vs(&scan.truth.response.inverse(), 32, 224);
         let name = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
         for r in evaluate(&scan, &gt, a.size)? {
@@ -572,7 +572,7 @@ pub fn scan_and_capture(gt: &EnvMap, shape: MapShape, quiet: bool) -> Result<(Sc
         .zip(&scan.bracket.frames)
         .map(|(rgb, f)| BracketImage { rgb, exposure: f.exposure().expect("simulated") })
         .collect();
-    let cal = calibrate(&br, px, 20000, 1e-9, 500).map_err(cap_err)?;
+    let cal = calibrate(&br, px, 20000, 1e-7, 1000).map_err(cap_err)?;
     let mut o = CaptureOptions::new(shape);
     o.fill_holes = true;
     let pb = bar(quiet, "capture");
