@@ -118,10 +118,17 @@ impl Camera {
     /// Half-angle (radians) of a cone around +z holding every pixel's ray.
     pub fn half_angle(&self) -> f64 {
         let (w, h) = (self.width as f64, self.height as f64);
-        [(0.0, 0.0), (w, 0.0), (0.0, h), (w, h), (0.5 * w, 0.0), (0.0, 0.5 * h)]
-            .iter()
-            .map(|&(u, v)| self.unproject(u, v).z.clamp(-1.0, 1.0).acos())
-            .fold(0.0, f64::max)
+        [
+            (0.0, 0.0),
+            (w, 0.0),
+            (0.0, h),
+            (w, h),
+            (0.5 * w, 0.0),
+            (0.0, 0.5 * h),
+        ]
+        .iter()
+        .map(|&(u, v)| self.unproject(u, v).z.clamp(-1.0, 1.0).acos())
+        .fold(0.0, f64::max)
     }
 
     /// Angle subtended by one pixel at the image centre (radians).
@@ -142,7 +149,10 @@ mod tests {
         for &(u, v) in &[(0.5, 0.5), (320.0, 180.0), (639.5, 359.5), (100.25, 300.75)] {
             let d = cam.unproject(u, v);
             let (u2, v2) = cam.project(d).unwrap();
-            assert!((u - u2).abs() < 1e-9 && (v - v2).abs() < 1e-9, "{u},{v} → {u2},{v2}");
+            assert!(
+                (u - u2).abs() < 1e-9 && (v - v2).abs() < 1e-9,
+                "{u},{v} → {u2},{v2}"
+            );
         }
         assert!(cam.project(DVec3::new(0.0, 0.0, -1.0)).is_none());
     }

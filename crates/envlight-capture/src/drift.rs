@@ -114,7 +114,9 @@ fn feature_image(rgb: &[u8], cam: &Camera, lin: &LogLut, max_w: u32) -> (image::
             for dy in 0..f {
                 for dx in 0..f {
                     let p = (((y * f + dy) * w + x * f + dx) * 3) as usize;
-                    s += lin.y[0][rgb[p] as usize] + lin.y[1][rgb[p + 1] as usize] + lin.y[2][rgb[p + 2] as usize];
+                    s += lin.y[0][rgb[p] as usize]
+                        + lin.y[1][rgb[p + 1] as usize]
+                        + lin.y[2][rgb[p + 2] as usize];
                 }
             }
             logs[(y * fw + x) as usize] = (s / (f * f) as f32).max(1e-6).log2();
@@ -209,7 +211,11 @@ fn detect(
             continue;
         }
         let m = margin - 2;
-        if !(ok(c.x - m, c.y - m) && ok(c.x + m, c.y - m) && ok(c.x - m, c.y + m) && ok(c.x + m, c.y + m)) {
+        if !(ok(c.x - m, c.y - m)
+            && ok(c.x + m, c.y - m)
+            && ok(c.x - m, c.y + m)
+            && ok(c.x + m, c.y + m))
+        {
             continue;
         }
         let cell = (c.y / opt.cell_px) as usize * cells_x + (c.x / opt.cell_px) as usize;
@@ -217,14 +223,24 @@ fn detect(
             best[cell] = Some((c.x, c.y, c.score));
         }
     }
-    let kps: Vec<Point<u32>> = best.iter().flatten().map(|&(x, y, _)| Point::new(x, y)).collect();
+    let kps: Vec<Point<u32>> = best
+        .iter()
+        .flatten()
+        .map(|&(x, y, _)| Point::new(x, y))
+        .collect();
     match brief(img, &kps, 256, Some(pairs)) {
         Ok((d, _)) => (kps, d),
         Err(_) => (Vec::new(), Vec::new()),
     }
 }
 
-fn extract(rgb: &[u8], cam: &Camera, lut: &LogLut, opt: &DriftOptions, pairs: &Vec<TestPair>) -> Features {
+fn extract(
+    rgb: &[u8],
+    cam: &Camera,
+    lut: &LogLut,
+    opt: &DriftOptions,
+    pairs: &Vec<TestPair>,
+) -> Features {
     let (img, f) = feature_image(rgb, cam, lut, opt.feature_width);
     let (kps, desc) = detect(&img, None, opt, pairs);
     let s = f as f64;
@@ -291,7 +307,8 @@ fn triad(a1: DVec3, a2: DVec3, b1: DVec3, b2: DVec3) -> Option<DMat3> {
 fn kabsch(a: &[DVec3], b: &[DVec3]) -> DMat3 {
     let mut hm = nalgebra::Matrix3::<f64>::zeros();
     for (p, q) in a.iter().zip(b) {
-        hm += nalgebra::Vector3::new(q.x, q.y, q.z) * nalgebra::Vector3::new(p.x, p.y, p.z).transpose();
+        hm += nalgebra::Vector3::new(q.x, q.y, q.z)
+            * nalgebra::Vector3::new(p.x, p.y, p.z).transpose();
     }
     let svd = hm.svd(true, true);
     let (u, vt) = (svd.u.expect("u"), svd.v_t.expect("v_t"));
@@ -367,7 +384,8 @@ fn match_pair(
                 }
             }
         }
-        if arg != usize::MAX && best <= opt.max_hamming && (best as f32) < opt.ratio * second as f32 {
+        if arg != usize::MAX && best <= opt.max_hamming && (best as f32) < opt.ratio * second as f32
+        {
             let p = kps[arg];
             let ray = cam.unproject((p.x as f64 + 0.5) * fa.scale, (p.y as f64 + 0.5) * fa.scale);
             pa.push(fa.bearings[i]);
@@ -375,14 +393,23 @@ fn match_pair(
         }
     }
     if std::env::var_os("ENVLIGHT_DEBUG_DRIFT").is_some() {
-        eprintln!("pair: {} / {} feats (warped valid {}), {} matches, radius {radius_px}", fa.desc.len(), descs.len(), valid.iter().filter(|&&v| v).count(), pa.len());
+        eprintln!(
+            "pair: {} / {} feats (warped valid {}), {} matches, radius {radius_px}",
+            fa.desc.len(),
+            descs.len(),
+            valid.iter().filter(|&&v| v).count(),
+            pa.len()
+        );
     }
     if pa.len() < opt.min_inliers {
         return None;
     }
     let thr = (opt.inlier_px * cam.pixel_angle() * fb.scale).cos();
     let count = |m: &DMat3| -> Vec<bool> {
-        pa.iter().zip(&pb).map(|(a, b)| (*m * *a).dot(*b) > thr).collect()
+        pa.iter()
+            .zip(&pb)
+            .map(|(a, b)| (*m * *a).dot(*b) > thr)
+            .collect()
     };
     let mut best_in: Vec<bool> = Vec::new();
     let mut best_n = 0;
@@ -440,7 +467,13 @@ fn exp_q(v: DVec3) -> DQuat {
 }
 
 /// Gauss–Newton on the key-frame rotations; returns per-edge residual angles.
-fn solve(rots: &mut [DQuat], edges: &[Edge], anchor: DQuat, anchor_w: f64, iters: usize) -> Vec<f64> {
+fn solve(
+    rots: &mut [DQuat],
+    edges: &[Edge],
+    anchor: DQuat,
+    anchor_w: f64,
+    iters: usize,
+) -> Vec<f64> {
     let k = rots.len();
     for _ in 0..iters {
         let mut h = nalgebra::DMatrix::<f64>::zeros(3 * k, 3 * k);
@@ -468,7 +501,13 @@ fn solve(rots: &mut [DQuat], edges: &[Edge], anchor: DQuat, anchor_w: f64, iters
             let qt = DMat3::from_quat(q).transpose();
             add(e.a, &DMat3::IDENTITY, Some((e.b, -qt)), r0, e.weight);
         }
-        add(0, &DMat3::IDENTITY, None, log_q(anchor.inverse() * rots[0]), anchor_w);
+        add(
+            0,
+            &DMat3::IDENTITY,
+            None,
+            log_q(anchor.inverse() * rots[0]),
+            anchor_w,
+        );
         let Some(ch) = h.cholesky() else {
             break;
         };
@@ -548,7 +587,8 @@ pub fn correct(
     }
     let mut report = DriftReport {
         keyframes: keys.len(),
-        features_mean: keys.iter().map(|(_, f)| f.desc.len() as f64).sum::<f64>() / keys.len().max(1) as f64,
+        features_mean: keys.iter().map(|(_, f)| f.desc.len() as f64).sum::<f64>()
+            / keys.len().max(1) as f64,
         ..Default::default()
     };
     if keys.len() < 2 {
@@ -565,9 +605,24 @@ pub fn correct(
         let predicted = DMat3::from_quat(pred[b].inverse() * pred[a]);
         let radius = (radius_px / keys[b].1.scale).min(90.0) as f32;
         let mut rng = Pcg64Mcg::seed_from_u64(opt.seed ^ ((a as u64) << 32 | b as u64));
-        let r = match_pair(&keys[a].1, &keys[b].1, &rays_feat, predicted, radius, cam, opt, &pairs_pattern, &mut rng);
+        let r = match_pair(
+            &keys[a].1,
+            &keys[b].1,
+            &rays_feat,
+            predicted,
+            radius,
+            cam,
+            opt,
+            &pairs_pattern,
+            &mut rng,
+        );
         if std::env::var_os("ENVLIGHT_DEBUG_DRIFT").is_some() {
-            eprintln!("edge {a}-{b} (frames {}-{}): {:?}", keys[a].0, keys[b].0, r.as_ref().map(|x| x.1));
+            eprintln!(
+                "edge {a}-{b} (frames {}-{}): {:?}",
+                keys[a].0,
+                keys[b].0,
+                r.as_ref().map(|x| x.1)
+            );
         }
         let (m, inl) = r?;
         let sigma = 0.5 * cam.pixel_angle() * keys[b].1.scale;
@@ -610,7 +665,8 @@ pub fn correct(
         .flat_map(|b| [(b.saturating_sub(2), b), (b - 1, b)])
         .filter(|(a, b)| a != b)
         .collect();
-    let seq_radius = 12.0 + 2.0 * opt.gyro_sigma_deg_s.to_radians() * 2.0 * opt.max_key_gap_s * px_per_rad;
+    let seq_radius =
+        12.0 + 2.0 * opt.gyro_sigma_deg_s.to_radians() * 2.0 * opt.max_key_gap_s * px_per_rad;
     edges.extend(run_all(&seq, &imu_keys, seq_radius));
     let anchor = imu_keys[0];
     let anchor_w = 1e12;
@@ -633,9 +689,14 @@ pub fn correct(
     edges.extend(run_all(&loops, &rots, 16.0 * keys[0].1.scale));
     let res = solve(&mut rots, &edges, anchor, anchor_w, 8);
     // Reject vision edges that disagree with the solution (false matches), then re-solve.
-    let limit = (6.0 * opt.inlier_px * cam.pixel_angle() * keys[0].1.scale).max(0.2f64.to_radians());
+    let limit =
+        (6.0 * opt.inlier_px * cam.pixel_angle() * keys[0].1.scale).max(0.2f64.to_radians());
     let before = edges.len();
-    let keep: Vec<bool> = edges.iter().zip(&res).map(|(e, &r)| !e.vision || r < limit).collect();
+    let keep: Vec<bool> = edges
+        .iter()
+        .zip(&res)
+        .map(|(e, &r)| !e.vision || r < limit)
+        .collect();
     let mut it = keep.iter();
     edges.retain(|_| *it.next().expect("same length"));
     report.edges_rejected = before - edges.len();
@@ -647,12 +708,19 @@ pub fn correct(
             cnt[e.b] += 1;
         }
         eprintln!("edges per key frame: {cnt:?}");
-        eprintln!("feats per key frame: {:?}", keys.iter().map(|k| k.1.desc.len()).collect::<Vec<_>>());
+        eprintln!(
+            "feats per key frame: {:?}",
+            keys.iter().map(|k| k.1.desc.len()).collect::<Vec<_>>()
+        );
     }
     let vis: Vec<(&Edge, f64)> = edges.iter().zip(res).filter(|(e, _)| e.vision).collect();
     report.edges = vis.len();
-    report.inliers_mean = vis.iter().map(|(e, _)| e.inliers as f64).sum::<f64>() / vis.len().max(1) as f64;
-    report.residual_rms_deg = (vis.iter().map(|(_, r)| r * r).sum::<f64>() / vis.len().max(1) as f64).sqrt().to_degrees();
+    report.inliers_mean =
+        vis.iter().map(|(e, _)| e.inliers as f64).sum::<f64>() / vis.len().max(1) as f64;
+    report.residual_rms_deg = (vis.iter().map(|(_, r)| r * r).sum::<f64>()
+        / vis.len().max(1) as f64)
+        .sqrt()
+        .to_degrees();
     report.iterations = 8;
     // Interpolate the world-side correction to every frame.
     let corr: Vec<(f64, DQuat)> = keys
@@ -668,9 +736,15 @@ pub fn correct(
         }
         let (t0, c0) = corr[seg];
         let (t1, c1) = corr[(seg + 1).min(corr.len() - 1)];
-        let tau = if t1 > t0 { ((ts[i] - t0) / (t1 - t0)).clamp(0.0, 1.0) } else { 0.0 };
+        let tau = if t1 > t0 {
+            ((ts[i] - t0) / (t1 - t0)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         let c = c0.slerp(c1, tau);
-        report.max_correction_deg = report.max_correction_deg.max(c.angle_between(DQuat::IDENTITY).to_degrees());
+        report.max_correction_deg = report
+            .max_correction_deg
+            .max(c.angle_between(DQuat::IDENTITY).to_degrees());
         out.push((c * imu[i]).normalize());
     }
     Ok((out, report))

@@ -28,7 +28,10 @@ pub fn map_errors(rec: &EnvMap, gt: &EnvMap, coverage: &EnvMap, fit_scale: bool)
         let mut r: Vec<f64> = idx
             .iter()
             .filter_map(|&k| {
-                let (a, b) = (luminance(rec.data()[k]) as f64, luminance(gt.data()[k]) as f64);
+                let (a, b) = (
+                    luminance(rec.data()[k]) as f64,
+                    luminance(gt.data()[k]) as f64,
+                );
                 (a > eps && b > eps).then(|| (b / a).ln())
             })
             .collect();
@@ -39,7 +42,10 @@ pub fn map_errors(rec: &EnvMap, gt: &EnvMap, coverage: &EnvMap, fit_scale: bool)
     let mut e: Vec<f64> = idx
         .iter()
         .map(|&k| {
-            let (a, b) = (scale * luminance(rec.data()[k]) as f64, luminance(gt.data()[k]) as f64);
+            let (a, b) = (
+                scale * luminance(rec.data()[k]) as f64,
+                luminance(gt.data()[k]) as f64,
+            );
             (a - b).abs() / b.max(eps)
         })
         .collect();
@@ -101,7 +107,10 @@ pub fn light_near(map: &EnvMap, around: DVec3, cone_deg: f64) -> (DVec3, f64) {
         .map(|k| (k, s.pixel_dir(k % s.width, k / s.width)))
         .filter(|(_, d)| d.dot(around) >= cos_cone)
         .collect();
-    let peak = inside.iter().map(|&(k, _)| luminance(map.data()[k])).fold(0.0f32, f32::max);
+    let peak = inside
+        .iter()
+        .map(|&(k, _)| luminance(map.data()[k]))
+        .fold(0.0f32, f32::max);
     let (mut acc, mut energy) = (DVec3::ZERO, 0.0);
     for &(k, d) in &inside {
         let y = luminance(map.data()[k]);
@@ -122,7 +131,12 @@ pub fn irradiance_errors(rec: &EnvMap, gt: &EnvMap, size: usize, scale: f64) -> 
         ..ConvolveOptions::new(MapShape::angular(size), vec![])
     };
     let cancel = std::sync::atomic::AtomicBool::new(false);
-    let run = |m: &EnvMap| convolve(m, &opts, &|_, _| {}, &cancel).expect("valid options").maps.irradiance;
+    let run = |m: &EnvMap| {
+        convolve(m, &opts, &|_, _| {}, &cancel)
+            .expect("valid options")
+            .maps
+            .irradiance
+    };
     let (a, b) = (run(rec), run(gt));
     let s = a.shape();
     let mut e = Vec::new();
@@ -132,7 +146,10 @@ pub fn irradiance_errors(rec: &EnvMap, gt: &EnvMap, size: usize, scale: f64) -> 
                 continue;
             }
             let k = j * s.width + i;
-            let (x, y) = (scale * luminance(a.data()[k]) as f64, luminance(b.data()[k]) as f64);
+            let (x, y) = (
+                scale * luminance(a.data()[k]) as f64,
+                luminance(b.data()[k]) as f64,
+            );
             e.push((x - y).abs() / y.max(1e-12));
         }
     }
@@ -149,7 +166,11 @@ pub struct OrientationErrors {
 }
 
 pub fn orientation_errors(est: &[DQuat], truth: &[DQuat]) -> OrientationErrors {
-    let mut e: Vec<f64> = est.iter().zip(truth).map(|(a, b)| a.angle_between(*b).to_degrees()).collect();
+    let mut e: Vec<f64> = est
+        .iter()
+        .zip(truth)
+        .map(|(a, b)| a.angle_between(*b).to_degrees())
+        .collect();
     let max = e.iter().copied().fold(0.0, f64::max);
     let median = crate::median(&mut e).unwrap_or(f64::NAN);
     // Chordal mean of G_i = T_i E_i⁻¹ (sign-aligned quaternions).
@@ -160,7 +181,11 @@ pub fn orientation_errors(est: &[DQuat], truth: &[DQuat]) -> OrientationErrors {
         acc += if v.w < 0.0 { -v } else { v };
     }
     let g = DQuat::from_vec4(acc).normalize();
-    let mut e2: Vec<f64> = est.iter().zip(truth).map(|(a, b)| (g * *a).angle_between(*b).to_degrees()).collect();
+    let mut e2: Vec<f64> = est
+        .iter()
+        .zip(truth)
+        .map(|(a, b)| (g * *a).angle_between(*b).to_degrees())
+        .collect();
     OrientationErrors {
         median_deg: median,
         max_deg: max,

@@ -181,7 +181,11 @@ pub fn write_scan(
     for (i, (f, rgb)) in bracket.frames.iter().zip(&scan.bracket_frames).enumerate() {
         // Calibration wants lossless frames.
         let name = f.file.replace(&format!(".{ext}"), ".png");
-        write(&dir.join("bracket"), &name, &encode_frame(rgb, w, h, FrameFormat::Png)?)?;
+        write(
+            &dir.join("bracket"),
+            &name,
+            &encode_frame(rgb, w, h, FrameFormat::Png)?,
+        )?;
         progress(scan.frames.len() + i + 1, total);
     }
     for f in bracket.frames.iter_mut() {

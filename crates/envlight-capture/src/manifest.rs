@@ -139,9 +139,18 @@ impl Manifest {
             )));
         }
         let k = &self.intrinsics;
-        let finite = [k.fx, k.fy, k.cx, k.cy, k.k1, k.k2, k.vignetting[0], k.vignetting[1]]
-            .iter()
-            .all(|v| v.is_finite());
+        let finite = [
+            k.fx,
+            k.fy,
+            k.cx,
+            k.cy,
+            k.k1,
+            k.k2,
+            k.vignetting[0],
+            k.vignetting[1],
+        ]
+        .iter()
+        .all(|v| v.is_finite());
         if !finite {
             return Err(err("field `intrinsics`: values must be finite".into()));
         }
@@ -158,7 +167,9 @@ impl Manifest {
             )));
         }
         if self.response.trim().is_empty() {
-            return Err(err("field `response`: empty (use a file, \"srgb\" or \"linear\")".into()));
+            return Err(err(
+                "field `response`: empty (use a file, \"srgb\" or \"linear\")".into(),
+            ));
         }
         if self.frames.is_empty() {
             return Err(err("field `frames`: the capture has no frames".into()));
@@ -169,9 +180,17 @@ impl Manifest {
                 self.frames.len()
             )));
         }
-        let with_t = self.frames.iter().filter(|f| f.exposure_s.is_some()).count();
+        let with_t = self
+            .frames
+            .iter()
+            .filter(|f| f.exposure_s.is_some())
+            .count();
         if with_t != 0 && with_t != self.frames.len() {
-            let first = self.frames.iter().position(|f| f.exposure_s.is_none()).unwrap_or(0);
+            let first = self
+                .frames
+                .iter()
+                .position(|f| f.exposure_s.is_none())
+                .unwrap_or(0);
             return Err(err(format!(
                 "frame {first} ({}): field `exposure_s` is missing, but {with_t} of {} frames have one; give it for every frame or for none",
                 self.frames[first].file,

@@ -59,13 +59,13 @@ pub struct Projector {
 impl Projector {
     pub fn new(camera: Camera, response: &Response) -> Projector {
         let (rays, vig) = camera.ray_table();
-        let mut b = [[0.0; 256]; 3];
-        for c in 0..3 {
-            for z in 0..=255u8 {
-                b[c][z as usize] = weight(z);
-            }
-        }
-        let top = [response.inv(0, 255), response.inv(1, 255), response.inv(2, 255)];
+        let row: [f32; 256] = std::array::from_fn(|z| weight(z as u8));
+        let b = [row; 3];
+        let top = [
+            response.inv(0, 255),
+            response.inv(1, 255),
+            response.inv(2, 255),
+        ];
         Projector {
             camera,
             rays,
@@ -130,7 +130,9 @@ impl Indexer {
             let j = (((1.0 - v) * 0.5 * fw) as usize).min(w - 1);
             j * w + i
         } else {
-            let (i, j) = self.shape.nearest_pixel(DVec3::new(d.x as f64, d.y as f64, d.z as f64));
+            let (i, j) = self
+                .shape
+                .nearest_pixel(DVec3::new(d.x as f64, d.y as f64, d.z as f64));
             j * self.shape.width + i
         }
     }
@@ -188,7 +190,11 @@ const BORDER: u32 = 8;
 fn splat(planes: &mut Planes, scr: &mut Scratch, proj: &Projector, ix: Indexer, frame: &FrameRef) {
     let cam = proj.camera;
     let (w, h) = (cam.width as usize, cam.height as usize);
-    assert_eq!(frame.rgb.len(), w * h * 3, "frame size checked by the reader");
+    assert_eq!(
+        frame.rgb.len(),
+        w * h * 3,
+        "frame size checked by the reader"
+    );
     let rot = Mat3::from_quat(frame.rotation.as_quat());
     let t = frame.exposure as f32;
     for p in 0..w * h {
@@ -424,7 +430,16 @@ fn fill_holes(s: MapShape, data: &mut [[f32; 3]], known: &mut [bool]) -> usize {
                 let d = s.pixel_dir(i, j);
                 let (a, b) = d.any_orthonormal_pair();
                 let (mut acc, mut n) = ([0.0f32; 3], 0.0f32);
-                for (da, db) in [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0), (1.0, 1.0), (-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0)] {
+                for (da, db) in [
+                    (1.0, 0.0),
+                    (-1.0, 0.0),
+                    (0.0, 1.0),
+                    (0.0, -1.0),
+                    (1.0, 1.0),
+                    (-1.0, -1.0),
+                    (1.0, -1.0),
+                    (-1.0, 1.0),
+                ] {
                     let q = (d + (a * da + b * db) * step).normalize();
                     let (qi, qj) = s.nearest_pixel(q);
                     let kk = qj * s.width + qi;

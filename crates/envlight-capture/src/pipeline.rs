@@ -85,7 +85,8 @@ pub fn capture(
     let t0 = now();
     #[cfg(feature = "drift")]
     let (rotations, drift) = if opts.drift {
-        let (r, rep) = crate::drift::correct(manifest, &cam, response, load, &opts.drift_options, cancel)?;
+        let (r, rep) =
+            crate::drift::correct(manifest, &cam, response, load, &opts.drift_options, cancel)?;
         (r, Some(rep))
     } else {
         ((0..n).map(|i| manifest.rotation(i)).collect(), None)
@@ -93,7 +94,9 @@ pub fn capture(
     #[cfg(not(feature = "drift"))]
     let rotations: Vec<DQuat> = {
         if opts.drift {
-            return Err(CaptureError::Invalid("drift correction needs the `drift` feature".into()));
+            return Err(CaptureError::Invalid(
+                "drift correction needs the `drift` feature".into(),
+            ));
         }
         (0..n).map(|i| manifest.rotation(i)).collect()
     };

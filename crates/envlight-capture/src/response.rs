@@ -228,7 +228,7 @@ pub fn calibrate(
             }
             fill_and_monotone(&mut finv, &cnt);
             let s = finv[128];
-            if !(s > 0.0) {
+            if s.is_nan() || s <= 0.0 {
                 return Err(CaptureError::Invalid(
                     "calibration failed: no bracket pixel reaches the middle levels; use a wider bracket"
                         .into(),
@@ -334,7 +334,11 @@ mod tests {
                 let u = ((j * 7919) % n) as f64 / n as f64;
                 if noise < 0.0 {
                     // 85 % of pixels within 2 stops of 2⁻⁸, the rest bright.
-                    if u < 0.85 { (-9.0 + 2.0 * u / 0.85).exp2() } else { (-2.0 + 6.0 * (u - 0.85) / 0.15).exp2() }
+                    if u < 0.85 {
+                        (-9.0 + 2.0 * u / 0.85).exp2()
+                    } else {
+                        (-2.0 + 6.0 * (u - 0.85) / 0.15).exp2()
+                    }
                 } else {
                     (-6.0 + 9.0 * u).exp2()
                 }
@@ -357,9 +361,17 @@ mod tests {
                 out
             })
             .collect();
-        let br: Vec<BracketImage> = imgs.iter().zip(&exposures).map(|(rgb, &t)| BracketImage { rgb, exposure: t }).collect();
+        let br: Vec<BracketImage> = imgs
+            .iter()
+            .zip(&exposures)
+            .map(|(rgb, &t)| BracketImage { rgb, exposure: t })
+            .collect();
         let cal = calibrate(&br, n, n, 1e-10, 2000).unwrap();
         let (med, max) = cal.response.error_vs(&truth.inverse(), 32, 224);
-        assert!(med < tol, "median {med} max {max}, {} iterations", cal.response.iterations);
+        assert!(
+            med < tol,
+            "median {med} max {max}, {} iterations",
+            cal.response.iterations
+        );
     }
 }

@@ -113,7 +113,9 @@ impl TrueResponse {
         255.0 * ((1.0 + s) * y / (y + s)).powf(1.0 / self.gamma[c])
     }
     pub fn inverse(&self) -> Response {
-        Response::from_fn("simulator", |c, z| self.x_sat(c) * self.ginv(c, z as f64 / 255.0))
+        Response::from_fn("simulator", |c, z| {
+            self.x_sat(c) * self.ginv(c, z as f64 / 255.0)
+        })
     }
 }
 
@@ -189,11 +191,21 @@ struct Meter {
     saturated: f64,
 }
 
-fn meter(gt: &EnvMap, cam: &Camera, rays: &[[f32; 3]], vig: &[f32], q: DQuat, t_ae: f64, step: usize) -> Meter {
+fn meter(
+    gt: &EnvMap,
+    cam: &Camera,
+    rays: &[[f32; 3]],
+    vig: &[f32],
+    q: DQuat,
+    t_ae: f64,
+    step: usize,
+) -> Meter {
     let rot = glam::Mat3::from_quat(q.as_quat());
     let (w, h) = (cam.width as usize, cam.height as usize);
     let (mut sum, mut n, mut sat) = (0.0, 0.0, 0.0);
-    let x_sat = (0..3).map(|c| TrueResponse::default().x_sat(c)).fold(f64::INFINITY, f64::min);
+    let x_sat = (0..3)
+        .map(|c| TrueResponse::default().x_sat(c))
+        .fold(f64::INFINITY, f64::min);
     for j in (step / 2..h).step_by(step) {
         for i in (step / 2..w).step_by(step) {
             let p = j * w + i;
@@ -299,7 +311,9 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
         bias += gauss3(&mut rng) * (0.5 * (dt / cfg.duration_s).sqrt());
     }
     let calib = exp_map(random_unit(&mut rng) * cfg.calibration_error_deg.to_radians());
-    let q_true: Vec<DQuat> = (0..frames_n).map(|k| true_orientation(cfg, k as f64 * dt)).collect();
+    let q_true: Vec<DQuat> = (0..frames_n)
+        .map(|k| true_orientation(cfg, k as f64 * dt))
+        .collect();
     let integrate = |scale: f64| -> Vec<DQuat> {
         let mut q_imu: Vec<DQuat> = vec![q_true[0]];
         for k in 1..frames_n {
@@ -311,7 +325,12 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
         }
         q_imu
     };
-    let worst = |q: &[DQuat]| q.iter().zip(&q_true).map(|(a, b)| a.angle_between(*b)).fold(0.0, f64::max);
+    let worst = |q: &[DQuat]| {
+        q.iter()
+            .zip(&q_true)
+            .map(|(a, b)| a.angle_between(*b))
+            .fold(0.0, f64::max)
+    };
     let unit = worst(&integrate(1e-3)).max(1e-12) / 1e-3;
     let q_imu = integrate(cfg.drift_deg.to_radians() / unit);
     let reported: Vec<DQuat> = q_imu
@@ -331,16 +350,26 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
     for (k, &q) in q_true.iter().enumerate() {
         let m0 = meter(gt, &cam, &rays, &vig, q, 1.0, 8);
         let target = (0.6 / m0.log_avg).clamp(t_min, t_max).ln();
-        log_t = if log_t.is_nan() { target } else { log_t + alpha * (target - log_t) };
+        log_t = if log_t.is_nan() {
+            target
+        } else {
+            log_t + alpha * (target - log_t)
+        };
         let t_ae = log_t.exp();
         // Bracket down only while the view still clips (what the app sees in its last frame).
         let slot = k % cycle;
         let ev = if slot == 0 {
             0.0
         } else {
-            let prev_ev = if slot == 1 { 0.0 } else { cfg.sweep_ev[slot - 2] };
+            let prev_ev = if slot == 1 {
+                0.0
+            } else {
+                cfg.sweep_ev[slot - 2]
+            };
             let t_prev = (t_ae * 2f64.powf(prev_ev)).clamp(t_min, t_max);
-            if std::env::var_os("ALWAYS_SWEEP").is_some() || meter(gt, &cam, &rays, &vig, q, t_prev, 3).saturated > 0.0 {
+            if std::env::var_os("ALWAYS_SWEEP").is_some()
+                || meter(gt, &cam, &rays, &vig, q, t_prev, 3).saturated > 0.0
+            {
                 cfg.sweep_ev[slot - 1]
             } else {
                 0.0
@@ -358,7 +387,18 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
 
     let render = |k: usize| -> Vec<u8> {
         let (t, g) = split(exposures[k]);
-        let img = render_frame(gt, &cam, &rays, &vig, &resp, cfg, q_true[k], t * g, g, cfg.seed ^ (0x9E37_79B9_7F4A_7C15u64.wrapping_mul(k as u64 + 1)));
+        let img = render_frame(
+            gt,
+            &cam,
+            &rays,
+            &vig,
+            &resp,
+            cfg,
+            q_true[k],
+            t * g,
+            g,
+            cfg.seed ^ (0x9E37_79B9_7F4A_7C15u64.wrapping_mul(k as u64 + 1)),
+        );
         progress(k, frames_n);
         img
     };
@@ -407,11 +447,26 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
     // Eleven exposures, 2⁻⁷…2³ × auto-exposure, at base gain (calibrate at base ISO: gain noise
     // biases Robertson's estimate); the phone is on a support, so long exposures are fine.
     let t0 = 0.6 / m.log_avg;
-    let bracket_exp: Vec<f64> = (-7..=3).map(|e| (t0 * 2f64.powi(e)).clamp(t_min, 30.0)).collect();
+    let bracket_exp: Vec<f64> = (-7..=3)
+        .map(|e| (t0 * 2f64.powi(e)).clamp(t_min, 30.0))
+        .collect();
     let bracket_frames: Vec<Vec<u8>> = bracket_exp
         .iter()
         .enumerate()
-        .map(|(i, &e)| render_frame(gt, &cam, &rays, &vig, &resp, cfg, q_b, e, 1.0, cfg.seed.wrapping_add(0xB0_0000 + i as u64)))
+        .map(|(i, &e)| {
+            render_frame(
+                gt,
+                &cam,
+                &rays,
+                &vig,
+                &resp,
+                cfg,
+                q_b,
+                e,
+                1.0,
+                cfg.seed.wrapping_add(0xB0_0000 + i as u64),
+            )
+        })
         .collect();
     let bracket = Manifest {
         frames: bracket_exp

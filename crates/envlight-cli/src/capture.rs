@@ -78,7 +78,9 @@ impl SimArgs {
         if !(self.hfov > 10.0 && self.hfov < 150.0) {
             bail!("--hfov must be in (10, 150) degrees");
         }
-        if !(self.duration > 1.0 && self.duration <= 600.0) || !(self.fps > 0.1 && self.fps <= 60.0) {
+        let duration_ok = self.duration > 1.0 && self.duration <= 600.0;
+        let fps_ok = self.fps > 0.1 && self.fps <= 60.0;
+        if !(duration_ok && fps_ok) {
             bail!("--duration must be in (1, 600] s and --fps in (0.1, 60]");
         }
         if !(0.0..=45.0).contains(&self.drift_deg) {
@@ -186,7 +188,10 @@ pub struct CalibrateArgs {
 
 pub fn cmd_calibrate(a: CalibrateArgs) -> Result<()> {
     if a.out.exists() && !a.force {
-        bail!("{}: already exists (pass --force to replace it)", a.out.display());
+        bail!(
+            "{}: already exists (pass --force to replace it)",
+            a.out.display()
+        );
     }
     let folder = CaptureFolder::open(&a.bracket).map_err(cap_err)?;
     let m = &folder.manifest;
@@ -239,8 +244,8 @@ pub fn cmd_calibrate(a: CalibrateArgs) -> Result<()> {
     });
     if let Some(t) = truth {
         let text = std::fs::read_to_string(&t).with_context(|| format!("{}", t.display()))?;
-        let tr = envlight_capture::Response::parse(&text, &t.display().to_string())
-            .map_err(cap_err)?;
+        let tr =
+            envlight_capture::Response::parse(&text, &t.display().to_string()).map_err(cap_err)?;
         let (med, max) = cal.response.error_vs(&tr, 32, 224);
         println!(
             "vs {}: median relative error {:.3} %, max {:.3} % over levels 32…224",
@@ -290,12 +295,19 @@ pub fn cmd_capture(a: CaptureArgs) -> Result<()> {
         bail!("--size must be in 8…4096");
     }
     let cov_path = a.coverage.clone().unwrap_or_else(|| {
-        let stem = a.out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let stem = a
+            .out
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
         a.out.with_file_name(format!("{stem}.coverage.exr"))
     });
     for p in [&a.out, &cov_path] {
         if p.exists() && !a.force {
-            bail!("{}: already exists (pass --force to replace it)", p.display());
+            bail!(
+                "{}: already exists (pass --force to replace it)",
+                p.display()
+            );
         }
     }
     let folder = CaptureFolder::open(&a.input).map_err(cap_err)?;
@@ -322,7 +334,11 @@ pub fn cmd_capture(a: CaptureArgs) -> Result<()> {
     print_capture_report(&out, folder.manifest.frames.len());
     write_map(&a.out, &out.map, ExrPrecision::F32, a.force)?;
     write_map(&cov_path, &out.coverage, ExrPrecision::F32, a.force)?;
-    println!("{}: map written; {}: coverage", a.out.display(), cov_path.display());
+    println!(
+        "{}: map written; {}: coverage",
+        a.out.display(),
+        cov_path.display()
+    );
     Ok(())
 }
 
@@ -385,7 +401,12 @@ pub struct EvalRow {
 pub fn evaluate(scan: &Scan, gt: &EnvMap, size: usize) -> Result<Vec<EvalRow>> {
     let shape = MapShape::angular(size);
     let gt_out = gt.resample(shape, None, Frame::Z_UP, Frame::Z_UP);
-    let truth: Vec<glam::DQuat> = scan.truth.orientations.iter().map(|q| q.to_dquat()).collect();
+    let truth: Vec<glam::DQuat> = scan
+        .truth
+        .orientations
+        .iter()
+        .map(|q| q.to_dquat())
+        .collect();
     let resp = scan.truth.response.inverse();
     let (gt_light, gt_energy) = brightest_light(&gt_out, 5.0);
     let mut rows = Vec::new();
@@ -398,8 +419,15 @@ pub fn evaluate(scan: &Scan, gt: &EnvMap, size: usize) -> Result<Vec<EvalRow>> {
         o.drift = drift;
         o.ignore_exposures = unknown;
         o.fill_holes = true;
-        let out = capture(&scan.manifest, &resp, &|i| Ok(scan.frames[i].clone()), &o, &cancelled, &|_, _, _| {})
-            .map_err(cap_err)?;
+        let out = capture(
+            &scan.manifest,
+            &resp,
+            &|i| Ok(scan.frames[i].clone()),
+            &o,
+            &cancelled,
+            &|_, _, _| {},
+        )
+        .map_err(cap_err)?;
         let me = map_errors(&out.map, &gt_out, &out.coverage, unknown);
         let (im, ix) = irradiance_errors(&out.map, &gt_out, 32, me.scale);
         let (l, e) = light_near(&out.map, gt_light, 5.0);
@@ -453,11 +481,19 @@ pub fn cmd_eval(a: EvalArgs) -> Result<()> {
             .bracket_frames
             .iter()
             .zip(&scan.bracket.frames)
-            .map(|(rgb, f)| BracketImage { rgb, exposure: f.exposure().expect("simulated") })
+            .map(|(rgb, f)| BracketImage {
+                rgb,
+                exposure: f.exposure().expect("simulated"),
+            })
             .collect();
         let cal = calibrate(&br, px, 20000, 1e-7, 1000).map_err(cap_err)?;
-        let (cm, cx) = cal.response.error_vs(&scan.truth.response.inverse(), 32, 224);
-        let name = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let (cm, cx) = cal
+            .response
+            .error_vs(&scan.truth.response.inverse(), 32, 224);
+        let name = p
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
         for r in evaluate(&scan, &gt, a.size)? {
             println!(
                 "| {name} | {} | {:.2} % | {:.2} % | {:.2} % | {:.2} % | {:.3} | {:.3} | {:.3} ({:.3}) | {} |",
@@ -510,7 +546,10 @@ pub fn cmd_bench(a: BenchCaptureArgs) -> Result<()> {
         fps: 30.0,
         ..SimConfig::default()
     };
-    println!("simulating {} frames of 1280×720 at 30 frames/s (not timed)…", a.frames);
+    println!(
+        "simulating {} frames of 1280×720 at 30 frames/s (not timed)…",
+        a.frames
+    );
     let scan = simulate(&gt, &cfg, &|_, _| {});
     let n = scan.frames.len();
     let shape = MapShape::angular(a.size);
@@ -531,18 +570,34 @@ pub fn cmd_bench(a: BenchCaptureArgs) -> Result<()> {
         );
     };
     // JPEG decode, what a folder on disk costs on top.
-    let jpeg: Vec<Vec<u8>> = scan.frames.iter().take(10).map(|f| envlight_capture::folder::encode_frame(f, 1280, 720, FrameFormat::Jpeg(95))).collect::<std::result::Result<_, _>>().map_err(cap_err)?;
+    let jpeg: Vec<Vec<u8>> = scan
+        .frames
+        .iter()
+        .take(10)
+        .map(|f| envlight_capture::folder::encode_frame(f, 1280, 720, FrameFormat::Jpeg(95)))
+        .collect::<std::result::Result<_, _>>()
+        .map_err(cap_err)?;
     let t = Instant::now();
     for j in &jpeg {
         let _ = image::load_from_memory(j)?.into_rgb8();
     }
     let dec = t.elapsed().as_secs_f64() / jpeg.len() as f64 * n as f64;
-    for (what, drift) in [("merge (IMU orientations)", false), ("drift correction + merge", true)] {
+    for (what, drift) in [
+        ("merge (IMU orientations)", false),
+        ("drift correction + merge", true),
+    ] {
         let mut o = CaptureOptions::new(shape);
         o.drift = drift;
         let t = Instant::now();
-        let out = capture(&scan.manifest, &resp, &|i| Ok(scan.frames[i].clone()), &o, &cancelled, &|_, _, _| {})
-            .map_err(cap_err)?;
+        let out = capture(
+            &scan.manifest,
+            &resp,
+            &|i| Ok(scan.frames[i].clone()),
+            &o,
+            &cancelled,
+            &|_, _, _| {},
+        )
+        .map_err(cap_err)?;
         let total = t.elapsed().as_secs_f64();
         if drift {
             row("  of which drift correction", out.timings.drift_s);
@@ -554,7 +609,11 @@ pub fn cmd_bench(a: BenchCaptureArgs) -> Result<()> {
 }
 
 /// Used by the demo: scan → capture of an in-memory map.
-pub fn scan_and_capture(gt: &EnvMap, shape: MapShape, quiet: bool) -> Result<(Scan, CaptureOutput)> {
+pub fn scan_and_capture(
+    gt: &EnvMap,
+    shape: MapShape,
+    quiet: bool,
+) -> Result<(Scan, CaptureOutput)> {
     let cfg = SimConfig::default();
     let pb = bar(quiet, "simulating a 52 s scan");
     let scan = simulate(gt, &cfg, &|_, n| {
@@ -570,17 +629,27 @@ pub fn scan_and_capture(gt: &EnvMap, shape: MapShape, quiet: bool) -> Result<(Sc
         .bracket_frames
         .iter()
         .zip(&scan.bracket.frames)
-        .map(|(rgb, f)| BracketImage { rgb, exposure: f.exposure().expect("simulated") })
+        .map(|(rgb, f)| BracketImage {
+            rgb,
+            exposure: f.exposure().expect("simulated"),
+        })
         .collect();
     let cal = calibrate(&br, px, 20000, 1e-7, 1000).map_err(cap_err)?;
     let mut o = CaptureOptions::new(shape);
     o.fill_holes = true;
     let pb = bar(quiet, "capture");
-    let out = capture(&scan.manifest, &cal.response, &|i| Ok(scan.frames[i].clone()), &o, &cancelled, &|w, i, n| {
-        pb.set_message(w.to_string());
-        pb.set_length(n as u64);
-        pb.set_position(i as u64);
-    })
+    let out = capture(
+        &scan.manifest,
+        &cal.response,
+        &|i| Ok(scan.frames[i].clone()),
+        &o,
+        &cancelled,
+        &|w, i, n| {
+            pb.set_message(w.to_string());
+            pb.set_length(n as u64);
+            pb.set_position(i as u64);
+        },
+    )
     .map_err(cap_err)?;
     pb.finish_and_clear();
     print_capture_report(&out, scan.frames.len());

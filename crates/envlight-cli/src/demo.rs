@@ -146,28 +146,52 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let err_rgb = error_heatmap(&cap.map, &input_view);
     let pairs: Vec<(&str, &str, Vec<u8>)> = vec![
         ("cap_truth", "ground truth", tone(&tm, &input_view, &valid)),
-        ("cap_recon", "reconstructed from the scan", tone(&tm, &cap.map, &valid)),
-        ("cap_error", "relative error (black 0, white ≥ 10 %)", err_rgb),
-        ("cap_irr_truth", "irradiance of the truth", tone(&tm, &out.maps.irradiance, &valid)),
-        ("cap_irr_recon", "irradiance of the reconstruction", tone(&tm, &rec_conv.maps.irradiance, &valid)),
+        (
+            "cap_recon",
+            "reconstructed from the scan",
+            tone(&tm, &cap.map, &valid),
+        ),
+        (
+            "cap_error",
+            "relative error (black 0, white ≥ 10 %)",
+            err_rgb,
+        ),
+        (
+            "cap_irr_truth",
+            "irradiance of the truth",
+            tone(&tm, &out.maps.irradiance, &valid),
+        ),
+        (
+            "cap_irr_recon",
+            "irradiance of the reconstruction",
+            tone(&tm, &rec_conv.maps.irradiance, &valid),
+        ),
     ];
     let cmp_w = pairs.len() * size + (pairs.len() - 1) * gap;
     let mut cmp = vec![32u8; cmp_w * size * 3];
     html.push_str("<h2>Capture (§3.1): simulated phone scan → Robertson merge with drift correction → convolution</h2>\n");
     for (t, (stem, caption, rgb)) in pairs.iter().enumerate() {
-        dir.write(&format!("{stem}.png"), &encode_png_rgb8(size, size, rgb).map_err(anyhow::Error::msg)?)?;
+        dir.write(
+            &format!("{stem}.png"),
+            &encode_png_rgb8(size, size, rgb).map_err(anyhow::Error::msg)?,
+        )?;
         for y in 0..size {
             let dst = (y * cmp_w + t * (size + gap)) * 3;
             cmp[dst..dst + 3 * size].copy_from_slice(&rgb[y * size * 3..(y + 1) * size * 3]);
         }
-        html.push_str(&format!("<figure><img src=\"{stem}.png\"><figcaption>{caption}</figcaption></figure>\n"));
+        html.push_str(&format!(
+            "<figure><img src=\"{stem}.png\"><figcaption>{caption}</figcaption></figure>\n"
+        ));
     }
     let summary = format!(
         "{} frames; median relative error {:.2} % on covered pixels (p90 {:.2} %), irradiance median {:.2} % / max {:.2} %, coverage {:.1} %",
         cap.stats.frames, 100.0 * me.median_rel, 100.0 * me.p90_rel, 100.0 * irr_med, 100.0 * irr_max, 100.0 * cap.stats.coverage_solid_angle
     );
     html.push_str(&format!("<p>{summary}</p>\n"));
-    dir.write("capture_comparison.png", &encode_png_rgb8(cmp_w, size, &cmp).map_err(anyhow::Error::msg)?)?;
+    dir.write(
+        "capture_comparison.png",
+        &encode_png_rgb8(cmp_w, size, &cmp).map_err(anyhow::Error::msg)?,
+    )?;
     println!("capture: {summary}");
     dir.write("index.html", html.as_bytes())?;
     dir.write("demo.json", b"{\"demo\": true}\n")?;
@@ -215,6 +239,7 @@ fn error_heatmap(rec: &EnvMap, truth: &EnvMap) -> Vec<u8> {
 }
 
 fn write_map_into(dir: &OutDir, name: &str, map: &EnvMap) -> Result<()> {
-    let bytes = envlight_core::io::encode_exr(map, ExrPrecision::F32).map_err(anyhow::Error::msg)?;
+    let bytes =
+        envlight_core::io::encode_exr(map, ExrPrecision::F32).map_err(anyhow::Error::msg)?;
     dir.write(name, &bytes)
 }

@@ -373,3 +373,191 @@ fn ctrl_c_leaves_no_output() {
     let left: Vec<_> = std::fs::read_dir(tmp.path()).unwrap().collect();
     assert!(left.is_empty(), "nothing may be left behind: {left:?}");
 }
+
+/// Simulate a small scan on disk (PNG frames), calibrate, capture: the §3.1 pipeline through files.
+fn small_scan(dir: &Path) -> PathBuf {
+    let scan = dir.join("scan");
+    let o = run(&[
+        "simulate-scan",
+        fixture("hdri/venice.exr").to_str().unwrap(),
+        "--out",
+        scan.to_str().unwrap(),
+        "--width",
+        "160",
+        "--height",
+        "120",
+        "--duration",
+        "6",
+        "--fps",
+        "4",
+        "--frames",
+        "png",
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    scan
+}
+
+#[test]
+fn scan_calibrate_capture_through_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scan = small_scan(tmp.path());
+    for f in [
+        "capture.json",
+        "truth.json",
+        "true_response.json",
+        "bracket/capture.json",
+        "frames/000000.png",
+    ] {
+        assert!(scan.join(f).is_file(), "{f} missing");
+    }
+    // Before calibration the manifest's response file does not exist: a clear error.
+    let env = tmp.path().join("env.exr");
+    let o = run(&[
+        "capture",
+        scan.to_str().unwrap(),
+        "--out",
+        env.to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("response"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!env.exists());
+    let resp = scan.join("response.json");
+    let o = run(&[
+        "calibrate",
+        scan.join("bracket").to_str().unwrap(),
+        "--out",
+        resp.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(text.contains("median relative error"), "{text}");
+    let o = run(&[
+        "capture",
+        scan.to_str().unwrap(),
+        "--out",
+        env.to_str().unwrap(),
+        "--size",
+        "32",
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(env.is_file() && tmp.path().join("env.coverage.exr").is_file());
+    // Never overwrite without --force.
+    let o = run(&[
+        "capture",
+        scan.to_str().unwrap(),
+        "--out",
+        env.to_str().unwrap(),
+        "--size",
+        "32",
+        "-q",
+    ]);
+    assert!(!o.status.success() && stderr(&o).contains("--force"));
+    let o = run(&[
+        "capture",
+        scan.to_str().unwrap(),
+        "--out",
+        env.to_str().unwrap(),
+        "--size",
+        "32",
+        "-q",
+        "--force",
+        "--no-drift",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&["info", env.to_str().unwrap()]);
+    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("angular"));
+}
+
+/// Bad captures: each a clear error naming the frame and the field; nothing written.
+#[test]
+fn bad_captures_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scan = small_scan(tmp.path());
+    std::fs::write(
+        scan.join("response.json"),
+        std::fs::read(scan.join("true_response.json")).unwrap(),
+    )
+    .unwrap();
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(scan.join("capture.json")).unwrap()).unwrap();
+    let variant = |name: &str, edit: &dyn Fn(&mut serde_json::Value)| -> PathBuf {
+        let d = tmp.path().join(name);
+        std::fs::create_dir_all(&d).unwrap();
+        let mut m = manifest.clone();
+        edit(&mut m);
+        std::fs::write(
+            d.join("capture.json"),
+            serde_json::to_vec_pretty(&m).unwrap(),
+        )
+        .unwrap();
+        std::fs::write(
+            d.join("response.json"),
+            std::fs::read(scan.join("response.json")).unwrap(),
+        )
+        .unwrap();
+        let frames = d.join("frames");
+        std::fs::create_dir_all(&frames).unwrap();
+        for e in std::fs::read_dir(scan.join("frames")).unwrap() {
+            let e = e.unwrap();
+            std::fs::copy(e.path(), frames.join(e.file_name())).unwrap();
+        }
+        d
+    };
+    let empty = tmp.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let missing = variant("missing", &|m| {
+        m["frames"][3]["file"] = "frames/nope.png".into()
+    });
+    let quat = variant("quat", &|m| m["frames"][2]["orientation"]["w"] = 2.0.into());
+    let zero = variant("zero", &|m| m["frames"][5]["exposure_s"] = 0.0.into());
+    let neg = variant("neg", &|m| m["frames"][1]["exposure_s"] = (-0.01).into());
+    let size = variant("size", &|m| m["image_size"] = serde_json::json!([320, 240]));
+    let mixed = variant("mixed", &|m| {
+        m["frames"][4].as_object_mut().unwrap().remove("exposure_s");
+    });
+    let nojson = variant("nojson", &|_| {});
+    std::fs::write(nojson.join("capture.json"), b"{ not json").unwrap();
+    let noframes = variant("noframes", &|m| m["frames"] = serde_json::json!([]));
+    let cases: Vec<(&Path, &[&str])> = vec![
+        (&empty, &["capture.json"]),
+        (&missing, &["frame 3", "`file`"]),
+        (&quat, &["frame 2", "`orientation`", "unit quaternion"]),
+        (&zero, &["frame 5", "`exposure_s`"]),
+        (&neg, &["frame 1", "`exposure_s`"]),
+        (&size, &["frame 0", "image_size"]),
+        (&mixed, &["frame 4", "`exposure_s`"]),
+        (&nojson, &["capture.json", "not a valid capture manifest"]),
+        (&noframes, &["`frames`", "no frames"]),
+    ];
+    for (dir, words) in cases {
+        let out = dir.join("env.exr");
+        let o = run(&[
+            "capture",
+            dir.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "-q",
+        ]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{}: {err}", dir.display());
+        assert!(!err.contains("panicked"), "{err}");
+        for w in words {
+            assert!(
+                err.contains(w),
+                "{}: message {err:?} lacks {w:?}",
+                dir.display()
+            );
+        }
+        assert!(
+            !out.exists() && !dir.join("env.coverage.exr").exists(),
+            "output written for {}",
+            dir.display()
+        );
+    }
+}
