@@ -10,10 +10,11 @@ use envlight_core::envmap::luminance;
 use glam::{DQuat, Mat3, Vec3};
 use serde::Serialize;
 
-/// Levels regarded as well exposed for the ratio.
-const LO: u8 = 20;
 const HI: u8 = 235;
-const MIN_SAMPLES: usize = 12;
+const MIN_SAMPLES: usize = 4;
+/// Smallest mean level of a footprint used for the ratio (a mean over ~10² pixels is precise well
+/// below the level a single pixel needs; deep bracket frames show only their lights' cores).
+const FOOTPRINT_LO: f32 = 6.0;
 
 /// Relative exposure of a frame against `acc`, with the number of map pixels used. The frame is
 /// compared footprint by footprint (the mean of its linearised pixels over each map pixel, like the
@@ -60,7 +61,7 @@ pub fn estimate(
     for &k in &touched {
         let s = std::mem::replace(&mut scratch[k], [0.0; 4]);
         // Footprints without saturation whose mean level is well above the noise floor.
-        if s[3] <= 0.0 || zsum.get(k) / s[3] < LO as f32 || acc.confidence_at(k) < 0.5 {
+        if s[3] <= 0.0 || zsum.get(k) / s[3] < FOOTPRINT_LO || acc.confidence_at(k) < 0.5 {
             continue;
         }
         let Some(e) = acc.value_at(k) else {

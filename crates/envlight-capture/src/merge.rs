@@ -122,7 +122,7 @@ impl Indexer {
         if self.shape.layout == Layout::Angular {
             let w = self.shape.width;
             let rho = (d.x * d.x + d.y * d.y).sqrt();
-            let r = rho.atan2(d.z) / PI;
+            let r = atan2_pos(rho, d.z) / PI;
             let s = if rho > 0.0 { r / rho } else { 0.0 };
             let (u, v) = (d.x * s, d.y * s);
             let fw = w as f32;
@@ -138,7 +138,45 @@ impl Indexer {
     }
 }
 
+/// atan2(y, x) for y ≥ 0 (result in [0, π]) with a degree-9 odd minimax polynomial: |error| <
+/// 1.2e-5 rad, 0.2 % of a 1024² angular pixel, far cheaper than libm (it is the splat's
+/// hot spot).
+#[inline]
+fn atan2_pos(y: f32, x: f32) -> f32 {
+    let (ax, ay) = (x.abs(), y);
+    let (num, den) = if ay > ax { (ax, ay) } else { (ay, ax) };
+    if den == 0.0 {
+        return 0.0;
+    }
+    let t = num / den;
+    let t2 = t * t;
+    let mut a = t
+        * (0.999_866
+            + t2 * (-0.330_299_5 + t2 * (0.180_141 + t2 * (-0.085_133 + t2 * 0.020_835_1))));
+    if ay > ax {
+        a = std::f32::consts::FRAC_PI_2 - a;
+    }
+    if x < 0.0 {
+        a = PI - a;
+    }
+    a
+}
+
 /// Coverage figures of a finished merge.
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn fast_atan2_is_accurate() {
+        let mut worst = 0.0f64;
+        for i in 0..=2000 {
+            let a = std::f64::consts::PI * i as f64 / 2000.0;
+            let (y, x) = (a.sin() as f32, a.cos() as f32);
+            worst = worst.max((super::atan2_pos(y, x) as f64 - (y as f64).atan2(x as f64)).abs());
+        }
+        assert!(worst < 2e-5, "worst {worst}");
+    }
+}
+
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct MergeStats {
     pub frames: usize,

@@ -582,9 +582,33 @@ pub fn cmd_bench(a: BenchCaptureArgs) -> Result<()> {
         let _ = image::load_from_memory(j)?.into_rgb8();
     }
     let dec = t.elapsed().as_secs_f64() / jpeg.len() as f64 * n as f64;
+    // Streaming accumulation alone: what a phone does per frame while the user turns.
+    let proj = envlight_capture::merge::Projector::new(scan.camera(), &resp);
+    let mut acc = envlight_capture::Accumulator::new(shape, threads);
+    let t = Instant::now();
+    for start in (0..n).step_by(threads) {
+        let refs: Vec<envlight_capture::merge::FrameRef> = (start..(start + threads).min(n))
+            .map(|i| envlight_capture::merge::FrameRef {
+                rgb: &scan.frames[i],
+                rotation: scan.manifest.rotation(i),
+                exposure: scan.manifest.frames[i].exposure().expect("simulated"),
+            })
+            .collect();
+        acc.add_batch(&proj, &refs);
+    }
+    row(
+        "accumulate (per-frame projection + Robertson sums)",
+        t.elapsed().as_secs_f64(),
+    );
+    let t = Instant::now();
+    let _ = acc.finish(false);
+    println!(
+        "| finish (once per capture: divide, coverage) | {:.3} s | | |",
+        t.elapsed().as_secs_f64()
+    );
     for (what, drift) in [
-        ("merge (IMU orientations)", false),
-        ("drift correction + merge", true),
+        ("whole pipeline, IMU orientations", false),
+        ("whole pipeline with drift correction", true),
     ] {
         let mut o = CaptureOptions::new(shape);
         o.drift = drift;
@@ -600,7 +624,10 @@ pub fn cmd_bench(a: BenchCaptureArgs) -> Result<()> {
         .map_err(cap_err)?;
         let total = t.elapsed().as_secs_f64();
         if drift {
-            row("  of which drift correction", out.timings.drift_s);
+            row(
+                "  of which drift correction (key frames: features, matching, pose graph)",
+                out.timings.drift_s,
+            );
         }
         row(what, total);
     }
