@@ -87,7 +87,6 @@ pub struct DriftReport {
     pub max_correction_deg: f64,
     /// RMS residual of the vision edges after the solve, degrees.
     pub residual_rms_deg: f64,
-    pub iterations: usize,
 }
 
 struct Features {
@@ -392,15 +391,6 @@ fn match_pair(
             pb.push((predicted * ray).normalize());
         }
     }
-    if std::env::var_os("ENVLIGHT_DEBUG_DRIFT").is_some() {
-        eprintln!(
-            "pair: {} / {} feats (warped valid {}), {} matches, radius {radius_px}",
-            fa.desc.len(),
-            descs.len(),
-            valid.iter().filter(|&&v| v).count(),
-            pa.len()
-        );
-    }
     if pa.len() < opt.min_inliers {
         return None;
     }
@@ -428,9 +418,6 @@ fn match_pair(
             best_n = n;
             best_in = inl;
         }
-    }
-    if std::env::var_os("ENVLIGHT_DEBUG_DRIFT").is_some() {
-        eprintln!("   ransac best {best_n} of {}", pa.len());
     }
     if best_n < opt.min_inliers || (best_n as f64) < 0.3 * pa.len() as f64 {
         return None;
@@ -616,14 +603,6 @@ pub fn correct(
             &pairs_pattern,
             &mut rng,
         );
-        if std::env::var_os("ENVLIGHT_DEBUG_DRIFT").is_some() {
-            eprintln!(
-                "edge {a}-{b} (frames {}-{}): {:?}",
-                keys[a].0,
-                keys[b].0,
-                r.as_ref().map(|x| x.1)
-            );
-        }
         let (m, inl) = r?;
         let sigma = 0.5 * cam.pixel_angle() * keys[b].1.scale;
         Some(Edge {
@@ -701,18 +680,6 @@ pub fn correct(
     edges.retain(|_| *it.next().expect("same length"));
     report.edges_rejected = before - edges.len();
     let res = solve(&mut rots, &edges, anchor, anchor_w, 8);
-    if std::env::var_os("ENVLIGHT_DEBUG_DRIFT").is_some() {
-        let mut cnt = vec![0; keys.len()];
-        for e in edges.iter().filter(|e| e.vision) {
-            cnt[e.a] += 1;
-            cnt[e.b] += 1;
-        }
-        eprintln!("edges per key frame: {cnt:?}");
-        eprintln!(
-            "feats per key frame: {:?}",
-            keys.iter().map(|k| k.1.desc.len()).collect::<Vec<_>>()
-        );
-    }
     let vis: Vec<(&Edge, f64)> = edges.iter().zip(res).filter(|(e, _)| e.vision).collect();
     report.edges = vis.len();
     report.inliers_mean =
@@ -721,7 +688,6 @@ pub fn correct(
         / vis.len().max(1) as f64)
         .sqrt()
         .to_degrees();
-    report.iterations = 8;
     // Interpolate the world-side correction to every frame.
     let corr: Vec<(f64, DQuat)> = keys
         .iter()

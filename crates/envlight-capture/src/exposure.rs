@@ -1,6 +1,7 @@
 //! Unknown exposure (browsers do not report the exposure time in auto mode): each frame's relative
 //! exposure is estimated from its overlap with what is already merged, as the median over
-//! well-exposed overlapping map pixels of `Y(mean f⁻¹(z)/V) / Y(E_merged)` (Y: luminance; a robust ratio that
+//! overlapping map-pixel footprints (no saturated pixel, not cut by the frame's border, mean level
+//! ≥ 20, or ≥ 6 where a frame has fewer than 50 such footprints) of `Y(mean f⁻¹(z)/V) / Y(E_merged)` (Y: luminance; a robust ratio that
 //! ignores the pixels a moving exposure saturates or crushes). The first frame fixes the scale to
 //! t = 1, so the absolute scale of the result is arbitrary. A second pass re-estimates every frame
 //! against the complete first-pass map, which removes the sequential pass's accumulated drift.
@@ -11,10 +12,13 @@ use glam::{DQuat, Mat3, Vec3};
 use serde::Serialize;
 
 const HI: u8 = 235;
-const MIN_SAMPLES: usize = 4;
+const MIN_SAMPLES: usize = 8;
 /// Smallest mean level of a footprint used for the ratio (a mean over ~10² pixels is precise well
 /// below the level a single pixel needs; deep bracket frames show only their lights' cores).
 const FOOTPRINT_LO: f32 = 6.0;
+/// Mean level of a well-exposed footprint, and how many of them make the dim ones unnecessary.
+const FOOTPRINT_GOOD: f32 = 20.0;
+const ENOUGH_GOOD: usize = 50;
 
 /// Relative exposure of a frame against `acc`, with the number of map pixels used. The frame is
 /// compared footprint by footprint (the mean of its linearised pixels over each map pixel, like the
@@ -25,15 +29,14 @@ pub fn estimate(
     proj: &Projector,
     rgb: &[u8],
     rot: DQuat,
-    scratch: &mut Vec<[f32; 4]>,
+    scratch: &mut Vec<[f32; 5]>,
 ) -> Option<(f64, usize)> {
     let cam = proj.camera;
     let (w, h) = (cam.width as usize, cam.height as usize);
     let m = Mat3::from_quat(rot.as_quat());
     let ix = Indexer::new(acc.shape());
-    scratch.resize(acc.shape().pixel_count(), [0.0; 4]);
-    let mut zsum = std::collections::HashMap::<usize, f32>::new();
-    let mut zsum = ZSum(&mut zsum);
+    // Per footprint: Σ f⁻¹(z)/V (rgb), count (−1: unusable), Σ z (green) for the mean level.
+    scratch.resize(acc.shape().pixel_count(), [0.0; 5]);
     let mut touched = Vec::new();
     for j in 0..h {
         for i in 0..w {
@@ -54,14 +57,15 @@ pub fn estimate(
             s[1] += x[1];
             s[2] += x[2];
             s[3] += 1.0;
-            zsum[k] += rgb[p * 3 + 1] as f32;
+            s[4] += rgb[p * 3 + 1] as f32;
         }
     }
     let mut ratios = Vec::new();
     for &k in &touched {
-        let s = std::mem::replace(&mut scratch[k], [0.0; 4]);
-        // Footprints without saturation whose mean level is well above the noise floor.
-        if s[3] <= 0.0 || zsum.get(k) / s[3] < FOOTPRINT_LO || acc.confidence_at(k) < 0.5 {
+        let s = std::mem::replace(&mut scratch[k], [0.0; 5]);
+        // Footprints without saturation whose mean level is above the noise floor.
+        let level = s[4] / s[3];
+        if s[3] <= 0.0 || level < FOOTPRINT_LO || acc.confidence_at(k) < 0.5 {
             continue;
         }
         let Some(e) = acc.value_at(k) else {
@@ -69,35 +73,26 @@ pub fn estimate(
         };
         let (ye, yx) = (luminance(e), luminance([s[0], s[1], s[2]]) / s[3]);
         if ye > 0.0 && yx > 0.0 {
-            ratios.push((yx / ye) as f64);
+            ratios.push(((yx / ye) as f64, level));
         }
     }
+    // Prefer well-exposed footprints; dim ones only where a frame has few (deep bracket frames
+    // show little but their lights' cores).
+    let strict: Vec<f64> = ratios
+        .iter()
+        .filter(|r| r.1 >= FOOTPRINT_GOOD)
+        .map(|r| r.0)
+        .collect();
+    let mut ratios: Vec<f64> = if strict.len() >= ENOUGH_GOOD {
+        strict
+    } else {
+        ratios.iter().map(|r| r.0).collect()
+    };
     let n = ratios.len();
     if n < MIN_SAMPLES {
         return None;
     }
     crate::median(&mut ratios).map(|r| (r, n))
-}
-
-struct ZSum<'a>(&'a mut std::collections::HashMap<usize, f32>);
-
-impl std::ops::IndexMut<usize> for ZSum<'_> {
-    fn index_mut(&mut self, k: usize) -> &mut f32 {
-        self.0.entry(k).or_insert(0.0)
-    }
-}
-
-impl std::ops::Index<usize> for ZSum<'_> {
-    type Output = f32;
-    fn index(&self, _: usize) -> &f32 {
-        unreachable!("use get")
-    }
-}
-
-impl ZSum<'_> {
-    fn get(&self, k: usize) -> f32 {
-        self.0.get(&k).copied().unwrap_or(0.0)
-    }
 }
 
 #[derive(Clone, Debug, Default, Serialize)]

@@ -367,9 +367,7 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
                 cfg.sweep_ev[slot - 2]
             };
             let t_prev = (t_ae * 2f64.powf(prev_ev)).clamp(t_min, t_max);
-            if std::env::var_os("ALWAYS_SWEEP").is_some()
-                || meter(gt, &cam, &rays, &vig, q, t_prev, 3).saturated > 0.0
-            {
+            if meter(gt, &cam, &rays, &vig, q, t_prev, 3).saturated > 0.0 {
                 cfg.sweep_ev[slot - 1]
             } else {
                 0.0

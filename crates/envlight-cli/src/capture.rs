@@ -14,7 +14,7 @@ use envlight_capture::response::{calibrate, BracketImage};
 use envlight_capture::simulate::{simulate, Scan, SimConfig};
 use envlight_capture::CaptureError;
 use envlight_core::io::{write_map, ExrPrecision};
-use envlight_core::{EnvMap, Frame, Layout, MapShape};
+use envlight_core::{EnvMap, Frame, MapShape};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
@@ -680,6 +680,5 @@ pub fn scan_and_capture(
     .map_err(cap_err)?;
     pb.finish_and_clear();
     print_capture_report(&out, scan.frames.len());
-    let _ = Layout::Angular;
     Ok((scan, out))
 }
