@@ -112,9 +112,21 @@ impl TrueResponse {
         let s = self.sigma[c];
         255.0 * ((1.0 + s) * y / (y + s)).powf(1.0 / self.gamma[c])
     }
+    /// The inverse response an 8-bit camera really has: the mean sensor exposure over each level's
+    /// quantisation interval (uniform in level), not the value at the level's centre — f⁻¹ is
+    /// convex, so at dark levels the two differ by several per cent (Jensen), and Robertson's
+    /// estimate is such a bin mean too.
     pub fn inverse(&self) -> Response {
         Response::from_fn("simulator", |c, z| {
-            self.x_sat(c) * self.ginv(c, z as f64 / 255.0)
+            let (lo, hi) = ((z as f64 - 0.5).max(0.0), (z as f64 + 0.5).min(255.0));
+            let n = 64;
+            (0..n)
+                .map(|k| {
+                    let q = lo + (hi - lo) * (k as f64 + 0.5) / n as f64;
+                    self.x_sat(c) * self.ginv(c, q / 255.0)
+                })
+                .sum::<f64>()
+                / n as f64
         })
     }
 }
