@@ -284,6 +284,9 @@ pub struct CaptureArgs {
     /// Ignore the exposure times in the manifest and estimate them (for testing that mode).
     #[arg(long)]
     pub ignore_exposures: bool,
+    /// A ground-truth map to compare the reconstruction with (e.g. the one a scan was simulated from).
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
     #[arg(long)]
     pub force: bool,
     #[arg(long, short)]
@@ -332,6 +335,27 @@ pub fn cmd_capture(a: CaptureArgs) -> Result<()> {
     .map_err(cap_err)?;
     pb.finish_and_clear();
     print_capture_report(&out, folder.manifest.frames.len());
+    if let Some(t) = &a.truth {
+        let gt = crate::load(t, None)?
+            .map
+            .resample(shape, None, Frame::Z_UP, Frame::Z_UP);
+        let unknown = out.exposure.is_some();
+        let me = map_errors(&out.map, &gt, &out.coverage, unknown);
+        let (im, ix) = irradiance_errors(&out.map, &gt, 32, me.scale);
+        let (light, energy) = brightest_light(&gt, 5.0);
+        let (l, e) = light_near(&out.map, light, 5.0);
+        println!(
+            "vs {}: median relative error {:.2} % (p90 {:.2} %) on covered pixels{}, irradiance median {:.2} % / max {:.2} %, brightest light {:.3}° off with {:.3}× its energy",
+            t.display(),
+            100.0 * me.median_rel,
+            100.0 * me.p90_rel,
+            if unknown { format!(" after fitting the scale ({:.4})", me.scale) } else { String::new() },
+            100.0 * im,
+            100.0 * ix,
+            l.angle_between(light).to_degrees(),
+            e * me.scale / energy
+        );
+    }
     write_map(&a.out, &out.map, ExrPrecision::F32, a.force)?;
     write_map(&cov_path, &out.coverage, ExrPrecision::F32, a.force)?;
     println!(

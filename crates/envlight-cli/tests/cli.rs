@@ -444,9 +444,16 @@ fn scan_calibrate_capture_through_files() {
         "--size",
         "32",
         "-q",
+        "--truth",
+        fixture("hdri/venice.exr").to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(env.is_file() && tmp.path().join("env.coverage.exr").is_file());
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        text.contains("median relative error") && text.contains("brightest light"),
+        "{text}"
+    );
     // Never overwrite without --force.
     let o = run(&[
         "capture",
