@@ -444,15 +444,6 @@ fn log_q(q: DQuat) -> DVec3 {
     axis * ang
 }
 
-fn exp_q(v: DVec3) -> DQuat {
-    let a = v.length();
-    if a < 1e-15 {
-        DQuat::IDENTITY
-    } else {
-        DQuat::from_axis_angle(v / a, a)
-    }
-}
-
 /// Gauss–Newton on the key-frame rotations; returns per-edge residual angles.
 fn solve(
     rots: &mut [DQuat],
@@ -503,7 +494,7 @@ fn solve(
         for (i, r) in rots.iter_mut().enumerate() {
             let d = DVec3::new(dx[3 * i], dx[3 * i + 1], dx[3 * i + 2]);
             step = step.max(d.length());
-            *r = (*r * exp_q(d)).normalize();
+            *r = (*r * crate::exp_so3(d)).normalize();
         }
         if step < 1e-10 {
             break;

@@ -57,6 +57,16 @@ pub enum CaptureError {
 
 pub type Result<T> = std::result::Result<T, CaptureError>;
 
+/// Rotation of the axis-angle vector `v` (radians): the exponential map of SO(3).
+pub(crate) fn exp_so3(v: glam::DVec3) -> glam::DQuat {
+    let a = v.length();
+    if a < 1e-15 {
+        glam::DQuat::IDENTITY
+    } else {
+        glam::DQuat::from_axis_angle(v / a, a)
+    }
+}
+
 /// Small deterministic helpers shared by the modules.
 pub(crate) fn median(v: &mut [f64]) -> Option<f64> {
     if v.is_empty() {

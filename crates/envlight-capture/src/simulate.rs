@@ -155,6 +155,21 @@ pub struct Scan {
 }
 
 impl Scan {
+    /// Robertson calibration from the scan's own bracket (what `envlight calibrate` does on disk).
+    pub fn calibrate(&self) -> crate::Result<crate::response::Calibration> {
+        let [w, h] = self.manifest.image_size;
+        let bracket: Vec<crate::response::BracketImage> = self
+            .bracket_frames
+            .iter()
+            .zip(&self.bracket.frames)
+            .map(|(rgb, f)| crate::response::BracketImage {
+                rgb,
+                exposure: f.exposure().expect("simulated brackets have exposures"),
+            })
+            .collect();
+        crate::response::calibrate(&bracket, (w * h) as usize, 20_000, 1e-7, 1000)
+    }
+
     pub fn camera(&self) -> Camera {
         let [w, h] = self.manifest.image_size;
         Camera::new(w, h, self.manifest.intrinsics)
@@ -271,15 +286,6 @@ fn render_frame(
     out
 }
 
-fn exp_map(v: DVec3) -> DQuat {
-    let a = v.length();
-    if a < 1e-15 {
-        DQuat::IDENTITY
-    } else {
-        DQuat::from_axis_angle(v / a, a)
-    }
-}
-
 fn gauss3(rng: &mut Pcg64Mcg) -> DVec3 {
     let mut g = || -> f64 { StandardNormal.sample(rng) };
     DVec3::new(g(), g(), g())
@@ -322,7 +328,7 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
         biases.push(bias);
         bias += gauss3(&mut rng) * (0.5 * (dt / cfg.duration_s).sqrt());
     }
-    let calib = exp_map(random_unit(&mut rng) * cfg.calibration_error_deg.to_radians());
+    let calib = crate::exp_so3(random_unit(&mut rng) * cfg.calibration_error_deg.to_radians());
     let q_true: Vec<DQuat> = (0..frames_n)
         .map(|k| true_orientation(cfg, k as f64 * dt))
         .collect();
@@ -333,7 +339,7 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
             let inc = q_true[k - 1].inverse() * q_true[k];
             let (axis, ang) = inc.to_axis_angle();
             let gyro = axis * ang + biases[k - 1] * (scale * dt);
-            q_imu.push((q_imu[k - 1] * exp_map(gyro)).normalize());
+            q_imu.push((q_imu[k - 1] * crate::exp_so3(gyro)).normalize());
         }
         q_imu
     };
@@ -348,7 +354,7 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
     let reported: Vec<DQuat> = q_imu
         .iter()
         .map(|&q| {
-            let noise = exp_map(gauss3(&mut rng) * cfg.imu_noise_deg.to_radians());
+            let noise = crate::exp_so3(gauss3(&mut rng) * cfg.imu_noise_deg.to_radians());
             (q * calib * noise).normalize()
         })
         .collect();

@@ -5,7 +5,6 @@ use envlight_capture::eval::{
 };
 use envlight_capture::merge::{Accumulator, FrameRef, Projector};
 use envlight_capture::pipeline::{capture, CaptureOptions};
-use envlight_capture::response::{calibrate, BracketImage};
 use envlight_capture::simulate::{simulate, Scan, SimConfig};
 use envlight_core::io::{read_map, ReadOptions};
 use envlight_core::{EnvMap, Frame, MapShape};
@@ -132,17 +131,7 @@ fn robertson_recovers_the_simulated_response() {
         },
         &|_, _| {},
     );
-    let px = (scan.manifest.image_size[0] * scan.manifest.image_size[1]) as usize;
-    let br: Vec<BracketImage> = scan
-        .bracket_frames
-        .iter()
-        .zip(&scan.bracket.frames)
-        .map(|(rgb, f)| BracketImage {
-            rgb,
-            exposure: f.exposure().unwrap(),
-        })
-        .collect();
-    let cal = calibrate(&br, px, 20000, 1e-7, 1000).unwrap();
+    let cal = scan.calibrate().unwrap();
     assert!(
         cal.response.converged,
         "did not converge in {} iterations",

@@ -500,17 +500,7 @@ pub fn cmd_eval(a: EvalArgs) -> Result<()> {
         });
         pb.finish_and_clear();
         // Calibration from the scan's bracket against the simulator's true curve.
-        let px = (cfg.width * cfg.height) as usize;
-        let br: Vec<BracketImage> = scan
-            .bracket_frames
-            .iter()
-            .zip(&scan.bracket.frames)
-            .map(|(rgb, f)| BracketImage {
-                rgb,
-                exposure: f.exposure().expect("simulated"),
-            })
-            .collect();
-        let cal = calibrate(&br, px, 20000, 1e-7, 1000).map_err(cap_err)?;
+        let cal = scan.calibrate().map_err(cap_err)?;
         let (cm, cx) = cal
             .response
             .error_vs(&scan.truth.response.inverse(), 32, 224);
@@ -675,17 +665,7 @@ pub fn scan_and_capture(
     if cancelled() {
         bail!("cancelled");
     }
-    let px = (cfg.width * cfg.height) as usize;
-    let br: Vec<BracketImage> = scan
-        .bracket_frames
-        .iter()
-        .zip(&scan.bracket.frames)
-        .map(|(rgb, f)| BracketImage {
-            rgb,
-            exposure: f.exposure().expect("simulated"),
-        })
-        .collect();
-    let cal = calibrate(&br, px, 20000, 1e-7, 1000).map_err(cap_err)?;
+    let cal = scan.calibrate().map_err(cap_err)?;
     let mut o = CaptureOptions::new(shape);
     o.fill_holes = true;
     let pb = bar(quiet, "capture");
