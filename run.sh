@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The main job on the embedded default: convolves the bundled "venice" HDRI into an irradiance map and
-# five Phong maps and writes them with a tone-mapped contact sheet to ./envlight-demo (or the next
-# free ./envlight-demo-N). Extra arguments go to `envlight` (e.g. `./run.sh convolve IN --out DIR`).
+# five Phong maps, then scans it with a simulated phone (§3.1), reconstructs and convolves the scan,
+# and writes maps, a contact sheet and a truth | reconstruction | error comparison to ./envlight-demo
+# (or the next free ./envlight-demo-N). Extra arguments go to `envlight` (e.g. `./run.sh convolve IN --out DIR`).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 source "$here/scripts/ensure-tools.sh"
