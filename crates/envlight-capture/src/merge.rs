@@ -76,14 +76,6 @@ impl Projector {
         }
     }
 
-    pub fn response(&self) -> &Response {
-        &self.response
-    }
-
-    pub fn pixels(&self) -> usize {
-        self.rays.len()
-    }
-
     /// Camera ray (camera frame) and vignetting of pixel `p`.
     #[inline]
     pub fn ray(&self, p: usize) -> ([f32; 3], f32) {
@@ -312,11 +304,6 @@ impl Accumulator {
 
     pub fn workers(&self) -> usize {
         self.parts.len()
-    }
-
-    /// Bytes held by the planes and the per-frame scratch.
-    pub fn bytes(&self) -> usize {
-        self.parts.len() * 5 * 16 * self.shape.pixel_count()
     }
 
     /// Add one frame (streaming).

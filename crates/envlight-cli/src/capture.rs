@@ -45,6 +45,39 @@ fn cap_err(e: CaptureError) -> anyhow::Error {
     }
 }
 
+/// Simulate a scan with a progress bar; Ctrl-C stops after the rendering.
+fn simulate_with_bar(gt: &EnvMap, cfg: &SimConfig, quiet: bool, what: &str) -> Result<Scan> {
+    let pb = bar(quiet, what);
+    let scan = simulate(gt, cfg, &|_, n| {
+        pb.set_length(n as u64);
+        pb.inc(1);
+    });
+    pb.finish_and_clear();
+    if cancelled() {
+        bail!("cancelled");
+    }
+    Ok(scan)
+}
+
+/// The capture pipeline with a progress bar and Ctrl-C.
+fn run_capture(
+    manifest: &envlight_capture::Manifest,
+    response: &envlight_capture::Response,
+    load: &(dyn Fn(usize) -> envlight_capture::Result<Vec<u8>> + Sync),
+    opts: &CaptureOptions,
+    quiet: bool,
+) -> Result<CaptureOutput> {
+    let pb = bar(quiet, "capture");
+    let out = capture(manifest, response, load, opts, &cancelled, &|what, i, n| {
+        pb.set_message(what.to_string());
+        pb.set_length(n as u64);
+        pb.set_position(i as u64);
+    })
+    .map_err(cap_err);
+    pb.finish_and_clear();
+    out
+}
+
 #[derive(Args, Clone)]
 pub struct SimArgs {
     /// Frame width and height in pixels (4:3, what phone sensors deliver).
@@ -135,15 +168,7 @@ pub fn simulate_scan(a: SimulateArgs) -> Result<()> {
     let cfg = a.sim.config()?;
     let dir = OutDir::create(&a.out, a.force)?;
     let gt = crate::load(&a.input, a.in_layout)?.map;
-    let pb = bar(a.quiet, "rendering frames");
-    let scan = simulate(&gt, &cfg, &|_, n| {
-        pb.set_length(n as u64);
-        pb.inc(1);
-    });
-    pb.finish_and_clear();
-    if cancelled() {
-        bail!("cancelled");
-    }
+    let scan = simulate_with_bar(&gt, &cfg, a.quiet, "rendering frames")?;
     let pb = bar(a.quiet, "writing frames");
     write_scan(&scan, dir.path(), fmt, &cancelled, &|i, n| {
         pb.set_length(n as u64);
@@ -319,21 +344,13 @@ pub fn cmd_capture(a: CaptureArgs) -> Result<()> {
     opts.drift = !a.no_drift;
     opts.fill_holes = a.fill;
     opts.ignore_exposures = a.ignore_exposures;
-    let pb = bar(a.quiet, "capture");
-    let out = capture(
+    let out = run_capture(
         &folder.manifest,
         &folder.response,
         &|i| folder.load_frame(i),
         &opts,
-        &cancelled,
-        &|what, i, n| {
-            pb.set_message(what.to_string());
-            pb.set_length(n as u64);
-            pb.set_position(i as u64);
-        },
-    )
-    .map_err(cap_err)?;
-    pb.finish_and_clear();
+        a.quiet,
+    )?;
     print_capture_report(&out, folder.manifest.frames.len());
     if let Some(t) = &a.truth {
         let gt = crate::load(t, None)?
@@ -443,15 +460,13 @@ pub fn evaluate(scan: &Scan, gt: &EnvMap, size: usize) -> Result<Vec<EvalRow>> {
         o.drift = drift;
         o.ignore_exposures = unknown;
         o.fill_holes = true;
-        let out = capture(
+        let out = run_capture(
             &scan.manifest,
             &resp,
             &|i| Ok(scan.frames[i].clone()),
             &o,
-            &cancelled,
-            &|_, _, _| {},
-        )
-        .map_err(cap_err)?;
+            true,
+        )?;
         let me = map_errors(&out.map, &gt_out, &out.coverage, unknown);
         let (im, ix) = irradiance_errors(&out.map, &gt_out, 32, me.scale);
         let (l, e) = light_near(&out.map, gt_light, 5.0);
@@ -493,12 +508,7 @@ pub fn cmd_eval(a: EvalArgs) -> Result<()> {
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for p in &inputs {
         let gt = crate::load(p, None)?.map;
-        let pb = bar(a.quiet, "simulating");
-        let scan = simulate(&gt, &cfg, &|_, n| {
-            pb.set_length(n as u64);
-            pb.inc(1);
-        });
-        pb.finish_and_clear();
+        let scan = simulate_with_bar(&gt, &cfg, a.quiet, "simulating")?;
         // Calibration from the scan's bracket against the simulator's true curve.
         let cal = scan.calibrate().map_err(cap_err)?;
         let (cm, cx) = cal
@@ -627,15 +637,13 @@ pub fn cmd_bench(a: BenchCaptureArgs) -> Result<()> {
         let mut o = CaptureOptions::new(shape);
         o.drift = drift;
         let t = Instant::now();
-        let out = capture(
+        let out = run_capture(
             &scan.manifest,
             &resp,
             &|i| Ok(scan.frames[i].clone()),
             &o,
-            &cancelled,
-            &|_, _, _| {},
-        )
-        .map_err(cap_err)?;
+            true,
+        )?;
         let total = t.elapsed().as_secs_f64();
         if drift {
             row(
@@ -656,33 +664,17 @@ pub fn scan_and_capture(
     quiet: bool,
 ) -> Result<(Scan, CaptureOutput)> {
     let cfg = SimConfig::default();
-    let pb = bar(quiet, "simulating a 52 s scan");
-    let scan = simulate(gt, &cfg, &|_, n| {
-        pb.set_length(n as u64);
-        pb.inc(1);
-    });
-    pb.finish_and_clear();
-    if cancelled() {
-        bail!("cancelled");
-    }
+    let scan = simulate_with_bar(gt, &cfg, quiet, "simulating a 52 s scan")?;
     let cal = scan.calibrate().map_err(cap_err)?;
     let mut o = CaptureOptions::new(shape);
     o.fill_holes = true;
-    let pb = bar(quiet, "capture");
-    let out = capture(
+    let out = run_capture(
         &scan.manifest,
         &cal.response,
         &|i| Ok(scan.frames[i].clone()),
         &o,
-        &cancelled,
-        &|w, i, n| {
-            pb.set_message(w.to_string());
-            pb.set_length(n as u64);
-            pb.set_position(i as u64);
-        },
-    )
-    .map_err(cap_err)?;
-    pb.finish_and_clear();
+        quiet,
+    )?;
     print_capture_report(&out, scan.frames.len());
     Ok((scan, out))
 }

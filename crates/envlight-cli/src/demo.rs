@@ -100,31 +100,14 @@ pub fn run(a: DemoArgs) -> Result<()> {
         .collect();
     let tm = Reinhard::default();
     let gap = 8;
-    let sheet_w = tiles.len() * size + (tiles.len() - 1) * gap;
-    let mut sheet = vec![32u8; sheet_w * size * 3];
     let mut html = String::from(
         "<!doctype html><meta charset=utf-8><title>envlight demo</title>\n<style>body{background:#202020;color:#ddd;font:14px sans-serif}figure{display:inline-block;margin:6px}img{width:256px;image-rendering:pixelated}</style>\n<h1>envlight demo: exact radiance convolution</h1>\n<p>Angular maps (+z up at the centre, −z on the rim), one Reinhard exposure for all.</p>\n",
     );
-    for (t, (stem, caption, map)) in tiles.iter().enumerate() {
-        let mapped = tm.apply(map.data(), &valid);
-        let mut rgb = to_srgb8(&mapped);
-        for p in 0..shape.pixel_count() {
-            if !shape.is_valid(p % shape.width, p / shape.width) {
-                rgb[3 * p..3 * p + 3].copy_from_slice(&[32, 32, 32]);
-            }
-        }
-        dir.write(
-            &format!("{stem}.png"),
-            &encode_png_rgb8(size, size, &rgb).map_err(anyhow::Error::msg)?,
-        )?;
-        for y in 0..size {
-            let dst = (y * sheet_w + t * (size + gap)) * 3;
-            sheet[dst..dst + 3 * size].copy_from_slice(&rgb[y * size * 3..(y + 1) * size * 3]);
-        }
-        html.push_str(&format!(
-            "<figure><img src=\"{stem}.png\"><figcaption>{caption}</figcaption></figure>\n"
-        ));
-    }
+    let toned: Vec<(String, String, Vec<u8>)> = tiles
+        .iter()
+        .map(|(stem, caption, map)| (stem.clone(), caption.clone(), tone(&tm, map, &valid)))
+        .collect();
+    let (sheet_w, sheet) = write_strip(&dir, &toned, size, gap, &mut html)?;
     let r = &out.report;
     html.push_str(&format!(
         "<p>{} input pixels × {} output pixels × {} lobes in {:.3} s ({:.3e} lobe-pairs/s, {}, {} threads).</p>\n",
@@ -144,7 +127,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
     write_map_into(&dir, "capture_coverage.exr", &cap.coverage)?;
     write_map_into(&dir, "capture_irradiance.exr", &rec_conv.maps.irradiance)?;
     let err_rgb = error_heatmap(&cap.map, &input_view);
-    let pairs: Vec<(&str, &str, Vec<u8>)> = vec![
+    let pairs: Vec<(String, String, Vec<u8>)> = [
         ("cap_truth", "ground truth", tone(&tm, &input_view, &valid)),
         (
             "cap_recon",
@@ -166,23 +149,12 @@ pub fn run(a: DemoArgs) -> Result<()> {
             "irradiance of the reconstruction",
             tone(&tm, &rec_conv.maps.irradiance, &valid),
         ),
-    ];
-    let cmp_w = pairs.len() * size + (pairs.len() - 1) * gap;
-    let mut cmp = vec![32u8; cmp_w * size * 3];
+    ]
+    .into_iter()
+    .map(|(stem, caption, rgb)| (stem.to_string(), caption.to_string(), rgb))
+    .collect();
     html.push_str("<h2>Capture (§3.1): simulated phone scan → Robertson merge with drift correction → convolution</h2>\n");
-    for (t, (stem, caption, rgb)) in pairs.iter().enumerate() {
-        dir.write(
-            &format!("{stem}.png"),
-            &encode_png_rgb8(size, size, rgb).map_err(anyhow::Error::msg)?,
-        )?;
-        for y in 0..size {
-            let dst = (y * cmp_w + t * (size + gap)) * 3;
-            cmp[dst..dst + 3 * size].copy_from_slice(&rgb[y * size * 3..(y + 1) * size * 3]);
-        }
-        html.push_str(&format!(
-            "<figure><img src=\"{stem}.png\"><figcaption>{caption}</figcaption></figure>\n"
-        ));
-    }
+    let (cmp_w, cmp) = write_strip(&dir, &pairs, size, gap, &mut html)?;
     let summary = format!(
         "{} frames; median relative error {:.2} % on covered pixels (p90 {:.2} %), irradiance median {:.2} % / max {:.2} %, coverage {:.1} %",
         cap.stats.frames, 100.0 * me.median_rel, 100.0 * me.p90_rel, 100.0 * irr_med, 100.0 * irr_max, 100.0 * cap.stats.coverage_solid_angle
@@ -207,6 +179,33 @@ pub fn run(a: DemoArgs) -> Result<()> {
         path.display()
     );
     Ok(())
+}
+
+/// Write each tile as `STEM.png`, add its figure to `html`, and return the tiles side by side
+/// (width, RGB) for one overview PNG.
+fn write_strip(
+    dir: &OutDir,
+    tiles: &[(String, String, Vec<u8>)],
+    size: usize,
+    gap: usize,
+    html: &mut String,
+) -> Result<(usize, Vec<u8>)> {
+    let w = tiles.len() * size + (tiles.len() - 1) * gap;
+    let mut strip = vec![32u8; w * size * 3];
+    for (t, (stem, caption, rgb)) in tiles.iter().enumerate() {
+        dir.write(
+            &format!("{stem}.png"),
+            &encode_png_rgb8(size, size, rgb).map_err(anyhow::Error::msg)?,
+        )?;
+        for y in 0..size {
+            let dst = (y * w + t * (size + gap)) * 3;
+            strip[dst..dst + 3 * size].copy_from_slice(&rgb[y * size * 3..(y + 1) * size * 3]);
+        }
+        html.push_str(&format!(
+            "<figure><img src=\"{stem}.png\"><figcaption>{caption}</figcaption></figure>\n"
+        ));
+    }
+    Ok((w, strip))
 }
 
 fn tone(tm: &Reinhard, map: &EnvMap, stats: &[[f32; 3]]) -> Vec<u8> {
