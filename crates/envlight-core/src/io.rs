@@ -517,20 +517,41 @@ pub enum ExrPrecision {
 
 /// Encodes a map as a ZIP-compressed (lossless) EXR with the `envlight:layout` attribute.
 pub fn encode_exr(map: &EnvMap, precision: ExrPrecision) -> std::result::Result<Vec<u8>, String> {
-    use exr::prelude::*;
     let shape = map.shape();
-    let data = map.data();
+    encode_exr_rgb(
+        shape.width,
+        shape.height,
+        map.data(),
+        precision,
+        Some(shape.layout),
+    )
+}
+
+/// Encodes linear RGB pixels (row-major, `w`×`h`) as a ZIP-compressed EXR; `layout` adds the
+/// `envlight:layout` attribute (maps), `None` writes a plain image (renders).
+pub fn encode_exr_rgb(
+    w: usize,
+    h: usize,
+    data: &[[f32; 3]],
+    precision: ExrPrecision,
+    layout: Option<Layout>,
+) -> std::result::Result<Vec<u8>, String> {
+    use exr::prelude::*;
+    if data.len() != w * h || data.is_empty() {
+        return Err(format!("{} pixels do not make a {w}×{h} image", data.len()));
+    }
     let mut attrs = LayerAttributes::named("rgb");
-    attrs.other.insert(
-        Text::from(LAYOUT_ATTRIBUTE),
-        AttributeValue::Text(Text::from(shape.layout.name())),
-    );
+    if let Some(l) = layout {
+        attrs.other.insert(
+            Text::from(LAYOUT_ATTRIBUTE),
+            AttributeValue::Text(Text::from(l.name())),
+        );
+    }
     let enc = Encoding {
         compression: Compression::ZIP16,
         ..Encoding::FAST_LOSSLESS
     };
-    let w = shape.width;
-    let size = (shape.width, shape.height);
+    let size = (w, h);
     let mut buf = Cursor::new(Vec::new());
     let res = match precision {
         ExrPrecision::F32 => {
@@ -561,6 +582,72 @@ pub fn encode_exr(map: &EnvMap, precision: ExrPrecision) -> std::result::Result<
     };
     res.map_err(|e| e.to_string())?;
     Ok(buf.into_inner())
+}
+
+/// Reads a plain image (a background photo): EXR, `.hdr`, PNG or JPEG → (width, height, linear RGB).
+/// PNG/JPEG are sRGB-decoded; NaN/Inf/negative values become 0 and are counted in the stats.
+pub fn read_image(
+    path: &Path,
+    limits: &Limits,
+) -> Result<(usize, usize, Vec<[f32; 3]>, SanitizeStats)> {
+    let io_err = |source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let len = std::fs::metadata(path).map_err(io_err)?.len();
+    if len > limits.max_file_bytes {
+        return Err(Error::TooLarge {
+            path: path.to_path_buf(),
+            width: 0,
+            height: 0,
+            limit: format!(
+                "file of {len} bytes is larger than {} bytes",
+                limits.max_file_bytes
+            ),
+        });
+    }
+    let bytes = std::fs::read(path).map_err(io_err)?;
+    let decode_err = |message: String| Error::Decode {
+        path: path.to_path_buf(),
+        message,
+    };
+    let format = sniff(&bytes).ok_or_else(|| {
+        decode_err("not an EXR, Radiance .hdr, PNG or JPEG file (unrecognised signature)".into())
+    })?;
+    let (w, h, mut data) = match format {
+        FileFormat::Exr => {
+            let hdr =
+                exr_prescan(&bytes).map_err(|m| decode_err(format!("damaged EXR header: {m}")))?;
+            if hdr.compression >= 8 {
+                return Err(Error::UnsupportedCompression {
+                    path: path.to_path_buf(),
+                    compression: compression_name(hdr.compression).to_string(),
+                });
+            }
+            if hdr.deep {
+                return Err(decode_err("deep EXR images are not supported".into()));
+            }
+            limits.check(path, hdr.width, hdr.height)?;
+            decode_exr(&bytes).map_err(decode_err)?
+        }
+        _ => decode_with_image(&bytes, path, format, limits)?,
+    };
+    let mut st = SanitizeStats::default();
+    for p in &mut data {
+        for c in p.iter_mut() {
+            if c.is_nan() {
+                st.nan += 1;
+                *c = 0.0;
+            } else if c.is_infinite() {
+                st.inf += 1;
+                *c = 0.0;
+            } else if *c < 0.0 {
+                st.negative += 1;
+                *c = 0.0;
+            }
+        }
+    }
+    Ok((w, h, data, st))
 }
 
 /// Encodes a map as Radiance RGBE (`.hdr`); the layout is implied by the shape (cube: 1:6 strip).

@@ -1,0 +1,374 @@
+//! Mesh files: glTF 2.0 (`.gltf`/`.glb`, the `gltf` crate; TEXCOORD_1 becomes the lightmap UV set),
+//! Wavefront OBJ (`tobj`) and PLY, ASCII or binary, optionally gzipped (`ply-rs-bw`, `flate2`).
+//!
+//! Allocation limits: the file size is checked before reading (and the gzip stream is read with a
+//! cap), PLY headers and glTF accessors are checked against [`crate::mesh::MAX_VERTICES`] /
+//! [`crate::mesh::MAX_TRIANGLES`] before their elements are read. Every error names the file.
+
+use crate::mesh::{Mesh, MeshError, MeshReport, MAX_TRIANGLES, MAX_VERTICES};
+use glam::{Mat4, Vec2, Vec3};
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+/// Largest mesh file accepted (compressed or not), and largest decompressed PLY.
+pub const MAX_FILE_BYTES: u64 = 2 << 30;
+
+/// A mesh file could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum MeshFileError {
+    /// The OS refused.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// The file is not a mesh in a format we read, or is damaged.
+    #[error("{path}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// The mesh in it is invalid.
+    #[error("{path}: {source}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        source: MeshError,
+    },
+}
+
+fn parse_err(path: &Path, m: impl std::fmt::Display) -> MeshFileError {
+    MeshFileError::Parse {
+        path: path.to_path_buf(),
+        message: m.to_string(),
+    }
+}
+
+/// Loads a mesh file (format from the extension: .obj, .ply, .ply.gz, .gltf, .glb).
+pub fn load_mesh(path: &Path) -> Result<(Mesh, MeshReport), MeshFileError> {
+    let io = |source| MeshFileError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let len = std::fs::metadata(path).map_err(io)?.len();
+    if len > MAX_FILE_BYTES {
+        return Err(parse_err(
+            path,
+            format!("file of {len} bytes exceeds the limit of {MAX_FILE_BYTES} bytes"),
+        ));
+    }
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    let raw = if name.ends_with(".obj") {
+        read_obj(path)?
+    } else if name.ends_with(".ply") || name.ends_with(".ply.gz") {
+        let mut bytes = Vec::new();
+        let f = std::fs::File::open(path).map_err(io)?;
+        if name.ends_with(".gz") {
+            flate2::read::GzDecoder::new(f)
+                .take(MAX_FILE_BYTES + 1)
+                .read_to_end(&mut bytes)
+                .map_err(|e| parse_err(path, format!("bad gzip data: {e}")))?;
+            if bytes.len() as u64 > MAX_FILE_BYTES {
+                return Err(parse_err(path, "decompresses to more than 2 GiB"));
+            }
+        } else {
+            std::io::BufReader::new(f)
+                .read_to_end(&mut bytes)
+                .map_err(io)?;
+        }
+        read_ply(path, &bytes)?
+    } else if name.ends_with(".gltf") || name.ends_with(".glb") {
+        read_gltf(path)?
+    } else {
+        return Err(parse_err(
+            path,
+            "unknown mesh format (use .obj, .ply, .ply.gz, .gltf or .glb)",
+        ));
+    };
+    Mesh::new(raw.positions, raw.normals, raw.uv2, raw.indices).map_err(|source| {
+        MeshFileError::Invalid {
+            path: path.to_path_buf(),
+            source,
+        }
+    })
+}
+
+struct Raw {
+    positions: Vec<Vec3>,
+    normals: Option<Vec<Vec3>>,
+    uv2: Option<Vec<Vec2>>,
+    indices: Vec<[u64; 3]>,
+}
+
+fn read_obj(path: &Path) -> Result<Raw, MeshFileError> {
+    let opts = tobj::LoadOptions {
+        triangulate: true,
+        single_index: true,
+        ignore_points: true,
+        ignore_lines: true,
+    };
+    let (models, _) = tobj::load_obj(path, &opts).map_err(|e| parse_err(path, e))?;
+    let mut raw = Raw {
+        positions: Vec::new(),
+        normals: Some(Vec::new()),
+        uv2: None,
+        indices: Vec::new(),
+    };
+    for m in models {
+        let m = m.mesh;
+        let base = raw.positions.len() as u64;
+        let nv = m.positions.len() / 3;
+        raw.positions.extend(
+            m.positions
+                .chunks_exact(3)
+                .map(|p| Vec3::new(p[0], p[1], p[2])),
+        );
+        match (&mut raw.normals, m.normals.len() == 3 * nv && nv > 0) {
+            (Some(n), true) => n.extend(
+                m.normals
+                    .chunks_exact(3)
+                    .map(|p| Vec3::new(p[0], p[1], p[2])),
+            ),
+            (n, _) => *n = None,
+        }
+        raw.indices.extend(
+            m.indices
+                .chunks_exact(3)
+                .map(|t| [base + t[0] as u64, base + t[1] as u64, base + t[2] as u64]),
+        );
+    }
+    Ok(raw)
+}
+
+fn read_ply(path: &Path, bytes: &[u8]) -> Result<Raw, MeshFileError> {
+    use ply_rs_bw::parser::Parser;
+    use ply_rs_bw::ply::{DefaultElement, Property};
+    // Counts from the header first: refuse before ply-rs allocates per element.
+    let head_len = bytes
+        .windows(10)
+        .position(|w| w == b"end_header")
+        .ok_or_else(|| parse_err(path, "not a PLY file (no end_header)"))?;
+    let head = String::from_utf8_lossy(&bytes[..head_len]);
+    if !head.starts_with("ply") {
+        return Err(parse_err(path, "not a PLY file (no 'ply' magic)"));
+    }
+    for line in head.lines() {
+        let w: Vec<&str> = line.split_whitespace().collect();
+        if w.len() == 3 && w[0] == "element" {
+            let n: u64 = w[2]
+                .parse()
+                .map_err(|_| parse_err(path, format!("bad element count in '{line}'")))?;
+            let limit = if w[1] == "face" {
+                MAX_TRIANGLES
+            } else {
+                MAX_VERTICES
+            } as u64;
+            if n > limit {
+                return Err(MeshFileError::Invalid {
+                    path: path.to_path_buf(),
+                    source: MeshError::TooLarge {
+                        what: if w[1] == "face" {
+                            "PLY faces"
+                        } else {
+                            "PLY vertices"
+                        },
+                        count: n,
+                        limit,
+                    },
+                });
+            }
+        }
+    }
+    let parser = Parser::<DefaultElement>::new();
+    let mut cur = std::io::Cursor::new(bytes);
+    let ply = parser
+        .read_ply(&mut cur)
+        .map_err(|e| parse_err(path, format!("damaged PLY: {e}")))?;
+    let num = |p: Option<&Property>| -> Option<f64> {
+        Some(match p? {
+            Property::Float(v) => *v as f64,
+            Property::Double(v) => *v,
+            Property::Int(v) => *v as f64,
+            Property::UInt(v) => *v as f64,
+            Property::Short(v) => *v as f64,
+            Property::UShort(v) => *v as f64,
+            Property::Char(v) => *v as f64,
+            Property::UChar(v) => *v as f64,
+            _ => return None,
+        })
+    };
+    let verts = ply
+        .payload
+        .get("vertex")
+        .ok_or_else(|| parse_err(path, "PLY has no vertex element"))?;
+    let mut positions = Vec::with_capacity(verts.len());
+    let mut normals = Vec::with_capacity(verts.len());
+    let mut has_normals = true;
+    for (i, v) in verts.iter().enumerate() {
+        let c = |k: &str| num(v.get(k));
+        let (Some(x), Some(y), Some(z)) = (c("x"), c("y"), c("z")) else {
+            return Err(parse_err(path, format!("vertex {i} lacks numeric x, y, z")));
+        };
+        positions.push(Vec3::new(x as f32, y as f32, z as f32));
+        match (c("nx"), c("ny"), c("nz")) {
+            (Some(a), Some(b), Some(d)) => normals.push(Vec3::new(a as f32, b as f32, d as f32)),
+            _ => has_normals = false,
+        }
+    }
+    let faces = ply
+        .payload
+        .get("face")
+        .ok_or_else(|| parse_err(path, "PLY has no face element"))?;
+    let mut indices = Vec::with_capacity(faces.len());
+    for (f, face) in faces.iter().enumerate() {
+        let list: Vec<u64> = match face
+            .get("vertex_indices")
+            .or_else(|| face.get("vertex_index"))
+        {
+            Some(Property::ListInt(l)) => l.iter().map(|&i| i.max(-1) as i64 as u64).collect(),
+            Some(Property::ListUInt(l)) => l.iter().map(|&i| i as u64).collect(),
+            Some(Property::ListShort(l)) => l.iter().map(|&i| i.max(-1) as i64 as u64).collect(),
+            Some(Property::ListUShort(l)) => l.iter().map(|&i| i as u64).collect(),
+            Some(Property::ListUChar(l)) => l.iter().map(|&i| i as u64).collect(),
+            Some(Property::ListChar(l)) => l.iter().map(|&i| i.max(-1) as i64 as u64).collect(),
+            _ => {
+                return Err(parse_err(
+                    path,
+                    format!("face {f} has no vertex_indices list"),
+                ))
+            }
+        };
+        if list.len() < 3 {
+            return Err(parse_err(
+                path,
+                format!("face {f} has {} vertices", list.len()),
+            ));
+        }
+        if indices.len() + list.len() - 2 > MAX_TRIANGLES {
+            return Err(MeshFileError::Invalid {
+                path: path.to_path_buf(),
+                source: MeshError::TooLarge {
+                    what: "triangles",
+                    count: (indices.len() + list.len()) as u64,
+                    limit: MAX_TRIANGLES as u64,
+                },
+            });
+        }
+        for k in 1..list.len() - 1 {
+            indices.push([list[0], list[k], list[k + 1]]); // fan: PLY polygons are convex
+        }
+    }
+    Ok(Raw {
+        positions,
+        normals: has_normals.then_some(normals),
+        uv2: None,
+        indices,
+    })
+}
+
+fn read_gltf(path: &Path) -> Result<Raw, MeshFileError> {
+    let (doc, buffers, _) = gltf::import(path).map_err(|e| parse_err(path, e))?;
+    let mut raw = Raw {
+        positions: Vec::new(),
+        normals: Some(Vec::new()),
+        uv2: Some(Vec::new()),
+        indices: Vec::new(),
+    };
+    let scene = doc
+        .default_scene()
+        .or_else(|| doc.scenes().next())
+        .ok_or_else(|| parse_err(path, "glTF has no scene"))?;
+    let mut stack: Vec<(gltf::Node, Mat4)> = scene.nodes().map(|n| (n, Mat4::IDENTITY)).collect();
+    let mut depth_guard = 0usize;
+    while let Some((node, parent)) = stack.pop() {
+        depth_guard += 1;
+        if depth_guard > 1_000_000 {
+            return Err(parse_err(path, "glTF node hierarchy too large or cyclic"));
+        }
+        let m = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
+        for c in node.children() {
+            stack.push((c, m));
+        }
+        let Some(mesh) = node.mesh() else { continue };
+        let nm = Mat4::from_mat3(glam::Mat3::from_mat4(m).inverse().transpose());
+        for prim in mesh.primitives() {
+            if prim.mode() != gltf::mesh::Mode::Triangles {
+                continue;
+            }
+            for (sem, acc) in prim.attributes() {
+                if acc.count() > MAX_VERTICES || raw.positions.len() + acc.count() > MAX_VERTICES {
+                    return Err(MeshFileError::Invalid {
+                        path: path.to_path_buf(),
+                        source: MeshError::TooLarge {
+                            what: "glTF vertices",
+                            count: acc.count() as u64,
+                            limit: MAX_VERTICES as u64,
+                        },
+                    });
+                }
+                let _ = sem;
+            }
+            let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+            let pos: Vec<Vec3> = reader
+                .read_positions()
+                .ok_or_else(|| parse_err(path, "primitive without POSITION"))?
+                .map(|p| m.transform_point3(Vec3::from(p)))
+                .collect();
+            let base = raw.positions.len() as u64;
+            let nv = pos.len();
+            match (&mut raw.normals, reader.read_normals()) {
+                (Some(n), Some(it)) => {
+                    let before = n.len();
+                    n.extend(it.map(|v| nm.transform_vector3(Vec3::from(v))));
+                    if n.len() - before != nv {
+                        raw.normals = None;
+                    }
+                }
+                (n, _) => *n = None,
+            }
+            match (&mut raw.uv2, reader.read_tex_coords(1)) {
+                (Some(u), Some(it)) => {
+                    let before = u.len();
+                    u.extend(it.into_f32().map(Vec2::from));
+                    if u.len() - before != nv {
+                        raw.uv2 = None;
+                    }
+                }
+                (u, _) => *u = None,
+            }
+            raw.positions.extend(pos);
+            match reader.read_indices() {
+                Some(ix) => {
+                    let ix: Vec<u64> = ix.into_u32().map(|i| base + i as u64).collect();
+                    if ix.len() / 3 + raw.indices.len() > MAX_TRIANGLES {
+                        return Err(MeshFileError::Invalid {
+                            path: path.to_path_buf(),
+                            source: MeshError::TooLarge {
+                                what: "glTF triangles",
+                                count: (ix.len() / 3) as u64,
+                                limit: MAX_TRIANGLES as u64,
+                            },
+                        });
+                    }
+                    raw.indices
+                        .extend(ix.chunks_exact(3).map(|t| [t[0], t[1], t[2]]));
+                }
+                None => raw.indices.extend(
+                    (0..nv as u64 / 3).map(|t| [base + 3 * t, base + 3 * t + 1, base + 3 * t + 2]),
+                ),
+            }
+        }
+    }
+    if raw.positions.is_empty() {
+        return Err(parse_err(path, "glTF scene has no triangle meshes"));
+    }
+    Ok(raw)
+}

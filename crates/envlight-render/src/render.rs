@@ -1,0 +1,226 @@
+//! The paper's renderer (§3.3–3.5): two map lookups per shading point,
+//! Lo = kd·AO·Ed(n) + ks·Es_s(ωr), with AO from the baked lightmaps / vertex AO. Real proxies are not
+//! drawn: where a camera ray hits one, the background photo is multiplied by the proxy's shadow ratio
+//! A/A_real (contact shadows of virtual objects on the real table, §3.4). Without a photo the
+//! background is synthesised from the environment (and the proxies shaded with their own material
+//! and A_real), so the output is a complete "AR picture".
+//!
+//! Antialiasing: k×k stratified jittered samples per pixel (deterministic per pixel). Output is
+//! linear radiance in the environment's units, plus per-pixel coverage of virtual objects.
+
+use crate::ao::AoBake;
+use crate::sampling::Rng;
+use crate::world::{reflect, World};
+use envlight_core::{EnvMap, ReflectionMaps};
+use glam::Vec3;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+/// The two lookups the shading needs, by whatever method they were made.
+pub trait Lighting: Sync {
+    /// Ed(n).
+    fn irradiance(&self, n: Vec3) -> [f32; 3];
+    /// Es_s(ωr) for the world's `lobe`-th shininess.
+    fn specular(&self, lobe: usize, r: Vec3) -> [f32; 3];
+}
+
+impl Lighting for ReflectionMaps {
+    fn irradiance(&self, n: Vec3) -> [f32; 3] {
+        self.irradiance.sample(n.as_dvec3())
+    }
+    fn specular(&self, lobe: usize, r: Vec3) -> [f32; 3] {
+        self.specular[lobe].map.sample(r.as_dvec3())
+    }
+}
+
+/// A linear RGB image, row-major, with the fraction of each pixel covered by virtual objects.
+#[derive(Clone, Debug)]
+pub struct Image {
+    /// Width.
+    pub width: usize,
+    /// Height.
+    pub height: usize,
+    /// Linear RGB.
+    pub data: Vec<[f32; 3]>,
+    /// Coverage of virtual objects in [0, 1] (an alpha for compositing elsewhere).
+    pub coverage: Vec<f32>,
+}
+
+/// What is behind the virtual objects.
+pub enum Background<'a> {
+    /// The environment map seen through the camera (bilinear), with real proxies shaded.
+    Environment(&'a EnvMap),
+    /// A photo (linear RGB), sampled at the image position (any resolution; bilinear).
+    Photo {
+        /// Width.
+        width: usize,
+        /// Height.
+        height: usize,
+        /// Linear RGB pixels.
+        data: &'a [[f32; 3]],
+    },
+}
+
+impl Background<'_> {
+    /// Background radiance for image position (x, y) in [0,1]² and camera direction d.
+    pub fn at(&self, x: f32, y: f32, d: Vec3) -> [f32; 3] {
+        match self {
+            Background::Environment(m) => m.sample(d.as_dvec3()),
+            Background::Photo {
+                width,
+                height,
+                data,
+            } => {
+                let fx = (x * *width as f32 - 0.5).clamp(0.0, (*width - 1) as f32);
+                let fy = (y * *height as f32 - 0.5).clamp(0.0, (*height - 1) as f32);
+                let (x0, y0) = (fx as usize, fy as usize);
+                let (x1, y1) = ((x0 + 1).min(width - 1), (y0 + 1).min(height - 1));
+                let (ax, ay) = (fx - x0 as f32, fy - y0 as f32);
+                let p = |i: usize, j: usize| data[j * width + i];
+                let mut out = [0.0; 3];
+                for (c, o) in out.iter_mut().enumerate() {
+                    *o = (p(x0, y0)[c] * (1.0 - ax) + p(x1, y0)[c] * ax) * (1.0 - ay)
+                        + (p(x0, y1)[c] * (1.0 - ax) + p(x1, y1)[c] * ax) * ay;
+                }
+                out
+            }
+        }
+    }
+}
+
+/// Render settings.
+#[derive(Clone, Copy, Debug)]
+pub struct RenderSettings {
+    /// k: k×k samples per pixel.
+    pub aa: usize,
+    /// Seed of the jitter.
+    pub seed: u64,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        RenderSettings { aa: 2, seed: 1 }
+    }
+}
+
+/// Radiance along one camera ray (x, y in [0,1]² image coordinates) and whether it hit a virtual object.
+pub fn trace_primary(
+    world: &World,
+    lighting: &dyn Lighting,
+    ao: &AoBake,
+    bg: &Background,
+    x: f32,
+    y: f32,
+    o: Vec3,
+    d: Vec3,
+) -> ([f32; 3], bool) {
+    let Some(hit) = world.accel.intersect(o, d, 0.0, f32::INFINITY) else {
+        return (bg.at(x, y, d), false);
+    };
+    let inst = hit.instance as usize;
+    let i = &world.instances[inst];
+    let sp = world.surface(&hit, d);
+    if i.real {
+        let base = match bg {
+            Background::Environment(_) => {
+                let a = ao.real_ao(inst, sp.uv);
+                shade(lighting, i.material, i.lobe, a, sp.ns, reflect(d, sp.ns))
+            }
+            Background::Photo { .. } => bg.at(x, y, d),
+        };
+        let k = ao.shadow(inst, sp.uv);
+        return (base.map(|c| c * k), false);
+    }
+    let a = ao.at(world, inst, hit.triangle, hit.b1, hit.b2, sp.uv);
+    (
+        shade(lighting, i.material, i.lobe, a, sp.ns, reflect(d, sp.ns)),
+        true,
+    )
+}
+
+/// The paper's Eq. 4 with the AO factor: kd·AO·Ed(n) + ks·Es_s(ωr).
+pub fn shade(
+    lighting: &dyn Lighting,
+    m: crate::world::Material,
+    lobe: usize,
+    ao: f32,
+    n: Vec3,
+    r: Vec3,
+) -> [f32; 3] {
+    let ed = lighting.irradiance(n);
+    let es = lighting.specular(lobe, r);
+    [0, 1, 2].map(|c| m.kd[c] * ao * ed[c] + m.ks[c] * es[c])
+}
+
+/// Renders the camera's image. `progress(rows done, rows)`; `cancel` stops it (returns `None`).
+pub fn render(
+    world: &World,
+    camera: &crate::world::Camera,
+    lighting: &dyn Lighting,
+    ao: &AoBake,
+    bg: &Background,
+    settings: &RenderSettings,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Option<Image> {
+    let (w, h) = (camera.width, camera.height);
+    let k = settings.aa.max(1);
+    let rows_done = AtomicUsize::new(0);
+    let row = |j: usize| -> Option<Vec<([f32; 3], f32)>> {
+        if cancel.load(Ordering::Relaxed) {
+            return None;
+        }
+        let out = (0..w)
+            .map(|i| {
+                let mut rng = Rng::new(settings.seed, (j * w + i) as u64, 0);
+                let mut acc = [0.0f32; 3];
+                let mut cov = 0.0f32;
+                for a in 0..k {
+                    for b in 0..k {
+                        let px = i as f32 + (a as f32 + rng.f32()) / k as f32;
+                        let py = j as f32 + (b as f32 + rng.f32()) / k as f32;
+                        let d = camera.ray(px, py);
+                        let (l, virt) = trace_primary(
+                            world,
+                            lighting,
+                            ao,
+                            bg,
+                            px / w as f32,
+                            py / h as f32,
+                            camera.position,
+                            d,
+                        );
+                        for c in 0..3 {
+                            acc[c] += l[c];
+                        }
+                        cov += virt as u32 as f32;
+                    }
+                }
+                let n = (k * k) as f32;
+                (acc.map(|v| v / n), cov / n)
+            })
+            .collect();
+        let d = rows_done.fetch_add(1, Ordering::Relaxed) + 1;
+        progress(d, h);
+        Some(out)
+    };
+    #[cfg(feature = "parallel")]
+    let rows: Option<Vec<_>> = {
+        use rayon::prelude::*;
+        (0..h).into_par_iter().map(row).collect()
+    };
+    #[cfg(not(feature = "parallel"))]
+    let rows: Option<Vec<_>> = (0..h).map(row).collect();
+    let rows = rows?;
+    let mut data = Vec::with_capacity(w * h);
+    let mut coverage = Vec::with_capacity(w * h);
+    for (l, c) in rows.into_iter().flatten() {
+        data.push(l);
+        coverage.push(c);
+    }
+    Some(Image {
+        width: w,
+        height: h,
+        data,
+        coverage,
+    })
+}
