@@ -38,7 +38,7 @@ pub struct BenchArgs {
     sizes: Option<String>,
 }
 
-fn cpu_name() -> String {
+pub fn cpu_name() -> String {
     std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|s| {

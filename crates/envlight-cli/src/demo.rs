@@ -165,6 +165,15 @@ pub fn run(a: DemoArgs) -> Result<()> {
         &encode_png_rgb8(cmp_w, size, &cmp).map_err(anyhow::Error::msg)?,
     )?;
     println!("capture: {summary}");
+    // Rendering (§3.3–3.5): a virtual teapot on a real proxy table, lit by the maps, with its
+    // contact shadow from the baked AO, tone mapped with Reinhard 2002.
+    let (ar_png, ar_exr, ar_summary) = crate::render::ar_picture(&loaded.map, &out.maps, a.quiet)?;
+    dir.write("ar_teapot.png", &ar_png)?;
+    dir.write("ar_teapot.exr", &ar_exr)?;
+    html.push_str(&format!(
+        "<h2>Rendering (§3.3–3.5): two map lookups per pixel, AO lightmaps, contact shadow on the real table</h2>\n<figure><img src=\"ar_teapot.png\" style=\"width:960px\"><figcaption>{ar_summary}</figcaption></figure>\n"
+    ));
+    println!("render: {ar_summary}; ar_teapot.png");
     dir.write("index.html", html.as_bytes())?;
     dir.write("demo.json", b"{\"demo\": true}\n")?;
     let path = dir.commit()?;

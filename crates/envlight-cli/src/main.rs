@@ -6,6 +6,7 @@ mod bench;
 mod capture;
 mod demo;
 mod outdir;
+mod render;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -53,6 +54,14 @@ enum Cmd {
     EvalCapture(capture::EvalArgs),
     /// Capture throughput: 1280×720 frames merged into a 1024² map per second.
     BenchCapture(capture::BenchCaptureArgs),
+    /// Bake ambient occlusion (lightmaps / per vertex) for a scene's objects and proxies.
+    BakeAo(render::BakeArgs),
+    /// Render a scene: Lo = kd·AO·Ed(n) + ks·Es(ωr) from the maps (or the MIP baseline, or path tracing).
+    Render(render::RenderArgs),
+    /// The paper's Fig. 4 as numbers: teapot, ours vs MIP-mapping vs a path-traced reference.
+    Compare(render::CompareArgs),
+    /// The paper's Table 2: render time per Full HD frame, AO bake and path tracer times.
+    BenchRender(render::BenchRenderArgs),
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
@@ -205,6 +214,10 @@ fn main() {
         Some(Cmd::Capture(a)) => capture::cmd_capture(a),
         Some(Cmd::EvalCapture(a)) => capture::cmd_eval(a),
         Some(Cmd::BenchCapture(a)) => capture::cmd_bench(a),
+        Some(Cmd::BakeAo(a)) => render::cmd_bake(a),
+        Some(Cmd::Render(a)) => render::cmd_render(a),
+        Some(Cmd::Compare(a)) => render::cmd_compare(a),
+        Some(Cmd::BenchRender(a)) => render::cmd_bench_render(a),
         None => demo::run(demo::DemoArgs::default()),
     };
     if let Err(e) = res {

@@ -33,7 +33,9 @@ impl OutDir {
             }
             let ours = target.join("maps.json").is_file()
                 || target.join("demo.json").is_file()
-                || target.join("truth.json").is_file();
+                || target.join("truth.json").is_file()
+                || target.join("ao.json").is_file()
+                || target.join("compare.json").is_file();
             let empty = target
                 .read_dir()
                 .map(|mut d| d.next().is_none())

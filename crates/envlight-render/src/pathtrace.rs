@@ -11,8 +11,9 @@
 //! exactly what the convolution integrates. Primary-ray misses show the map bilinearly, as in the
 //! map renderer, so backgrounds agree pixel for pixel.
 //!
-//! Convergence: passes of `batch` samples per pixel until the mean relative standard error of the
-//! pixel means over pixels that see an object is ≤ `target_noise` (or `max_spp`).
+//! Convergence: passes of `batch` samples per pixel until the noise — the RMS standard error of the
+//! pixel means over pixels that see an object, divided by their mean luminance — is ≤ `target_noise`
+//! (or `max_spp`). It is the floor a relative RMSE against the reference cannot go below.
 
 use crate::sampling::{cosine_hemisphere, phong_lobe, phong_pdf, EnvLight, Rng};
 use crate::world::{reflect, Camera, Material, World};
@@ -29,7 +30,7 @@ pub struct PtSettings {
     pub batch: usize,
     /// Stop after this many samples per pixel.
     pub max_spp: usize,
-    /// Stop when the mean relative standard error over object pixels is at most this.
+    /// Stop when the RMS standard error over object pixels, relative to their mean, is at most this.
     pub target_noise: f32,
     /// Maximum path length (bounces).
     pub max_depth: usize,
@@ -57,7 +58,7 @@ pub struct PtImage {
     pub std_error: Vec<f32>,
     /// Samples per pixel taken.
     pub spp: usize,
-    /// Mean relative standard error over object pixels at the end.
+    /// RMS standard error over object pixels relative to their mean luminance, at the end.
     pub noise: f32,
     /// Seconds.
     pub seconds: f64,
@@ -253,8 +254,9 @@ pub fn path_trace(
             hits[k] += r.3;
         }
         spp += n_this;
-        // Mean relative standard error of the pixel means over pixels that see an object.
-        let (mut acc, mut cnt) = (0.0f64, 0usize);
+        // RMS standard error of the pixel means over pixels that see an object, relative to their
+        // mean luminance: the noise floor of a relative RMSE against this image.
+        let (mut var_sum, mut y_sum, mut cnt) = (0.0f64, 0.0f64, 0usize);
         let nn = spp as f64;
         for k in 0..npx {
             if hits[k] == 0 {
@@ -262,13 +264,12 @@ pub fn path_trace(
             }
             let mean = sum_y[k] / nn;
             let var = (sum_y2[k] / nn - mean * mean).max(0.0) * nn / (nn - 1.0).max(1.0);
-            if mean > 0.0 {
-                acc += (var / nn).sqrt() / mean;
-                cnt += 1;
-            }
+            var_sum += var / nn;
+            y_sum += mean;
+            cnt += 1;
         }
-        noise = if cnt > 0 {
-            (acc / cnt as f64) as f32
+        noise = if cnt > 0 && y_sum > 0.0 {
+            ((var_sum / cnt as f64).sqrt() / (y_sum / cnt as f64)) as f32
         } else {
             0.0
         };

@@ -1,0 +1,1238 @@
+//! `envlight bake-ao`, `render`, `compare` (Fig. 4 as numbers) and `bench-render` (Table 2), and the
+//! AR picture of the default job. The math is in `envlight-render`; this is loading, progress bars,
+//! Ctrl-C and atomic output.
+
+use crate::outdir::OutDir;
+use crate::CANCEL;
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use envlight_convolve::ConvolveOptions;
+use envlight_core::io::{encode_exr_rgb, encode_png_rgb8, write_atomic, ExrPrecision};
+use envlight_core::tonemap::{to_srgb8, Reinhard};
+use envlight_core::{EnvMap, Lobe, LobeMap, MapShape, ReflectionMaps};
+use envlight_render::ao::{bake, AoBake, AoData, AoSettings};
+use envlight_render::mesh::MeshReport;
+use envlight_render::mip::MipMaps;
+use envlight_render::pathtrace::{path_trace, PtImage, PtSettings};
+use envlight_render::render::{render, Background, Image, Lighting, RenderSettings};
+use envlight_render::scene::SceneFile;
+use envlight_render::{Camera, Instance, Material, Mesh, World};
+use glam::Vec3;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+fn bar(quiet: bool, what: &str, unit: &str) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(0);
+    pb.set_style(
+        ProgressStyle::with_template(&format!(
+            "{{msg}} [{{bar:40}}] {{pos}}/{{len}} {unit}, {{elapsed}} (eta {{eta}})"
+        ))
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    pb.set_message(what.to_string());
+    pb
+}
+
+/// Bakes AO with a progress bar; Ctrl-C → error "cancelled".
+pub fn bake_ao(world: &World, s: &AoSettings, quiet: bool) -> Result<AoBake> {
+    let pb = bar(quiet, "baking AO", "points");
+    let r = bake(
+        world,
+        s,
+        &|d, t| {
+            pb.set_length(t as u64);
+            pb.set_position(d as u64);
+        },
+        &CANCEL,
+    );
+    pb.finish_and_clear();
+    Ok(r?)
+}
+
+/// Renders with a progress bar.
+pub fn render_image(
+    world: &World,
+    cam: &Camera,
+    lighting: &dyn Lighting,
+    ao: &AoBake,
+    bg: &Background,
+    s: &RenderSettings,
+    quiet: bool,
+) -> Result<Image> {
+    let pb = bar(quiet, "rendering", "rows");
+    let r = render(
+        world,
+        cam,
+        lighting,
+        ao,
+        bg,
+        s,
+        &|d, t| {
+            pb.set_length(t as u64);
+            pb.set_position(d as u64);
+        },
+        &CANCEL,
+    );
+    pb.finish_and_clear();
+    r.ok_or_else(|| anyhow::anyhow!("cancelled"))
+}
+
+/// Path traces with a progress bar (samples per pixel and the current noise).
+pub fn path_trace_image(
+    world: &World,
+    cam: &Camera,
+    env: &EnvMap,
+    s: &PtSettings,
+    quiet: bool,
+) -> Result<PtImage> {
+    let pb = bar(quiet, "path tracing", "spp");
+    let r = path_trace(
+        world,
+        cam,
+        env,
+        s,
+        &|d, t, noise| {
+            pb.set_length(t as u64);
+            pb.set_position(d as u64);
+            pb.set_message(format!("path tracing (noise {:.2} %)", 100.0 * noise));
+        },
+        &CANCEL,
+    );
+    pb.finish_and_clear();
+    r.ok_or_else(|| anyhow::anyhow!("cancelled"))
+}
+
+/// Picks the maps for `shininess` (in that order) out of a convolution's output.
+pub fn select_lobes(maps: &ReflectionMaps, shininess: &[f64]) -> Option<ReflectionMaps> {
+    let specular = shininess
+        .iter()
+        .map(|&s| {
+            maps.specular
+                .iter()
+                .find(|m| m.lobe == Lobe::Phong { shininess: s })
+                .cloned()
+        })
+        .collect::<Option<Vec<LobeMap>>>()?;
+    Some(ReflectionMaps {
+        irradiance: maps.irradiance.clone(),
+        specular,
+    })
+}
+
+/// Convolves `env` for the world's shininess values (cube faces of `size`).
+pub fn maps_for(
+    env: &EnvMap,
+    shininess: &[f64],
+    size: usize,
+    quiet: bool,
+) -> Result<ReflectionMaps> {
+    let opts = ConvolveOptions::new(MapShape::cube(size), shininess.to_vec());
+    let out = crate::run_convolution(env, &opts, quiet)?;
+    for q in &out.report.quadrature {
+        if let Some(w) = &q.warning {
+            eprintln!("envlight: warning: {w}");
+        }
+    }
+    Ok(out.maps)
+}
+
+/// Reads a folder written by `envlight convolve` and returns the maps for `shininess`.
+fn read_maps_dir(dir: &Path, shininess: &[f64]) -> Result<ReflectionMaps> {
+    let mj = dir.join("maps.json");
+    let text =
+        std::fs::read_to_string(&mj).with_context(|| format!("{}: cannot read", mj.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not valid JSON", mj.display()))?;
+    let lobes = v["lobes"]
+        .as_array()
+        .with_context(|| format!("{}: no \"lobes\" list", mj.display()))?;
+    let mut irradiance = None;
+    let mut spec: Vec<LobeMap> = Vec::new();
+    for l in lobes {
+        let lobe: Lobe = serde_json::from_value(l["lobe"].clone())
+            .with_context(|| format!("{}: bad lobe entry {l}", mj.display()))?;
+        let file = l["file"]
+            .as_str()
+            .with_context(|| format!("{}: lobe without \"file\"", mj.display()))?;
+        if file.contains('/') || file.contains('\\') || file.contains("..") {
+            bail!(
+                "{}: lobe file '{file}' must be a plain name in the folder",
+                mj.display()
+            );
+        }
+        let want = match lobe {
+            Lobe::Irradiance => true,
+            Lobe::Phong { shininess: s } => shininess.contains(&s),
+        };
+        if !want {
+            continue;
+        }
+        let map = crate::load(&dir.join(file), None)?.map;
+        match lobe {
+            Lobe::Irradiance => irradiance = Some(map),
+            p => spec.push(LobeMap { lobe: p, map }),
+        }
+    }
+    let irradiance = irradiance.with_context(|| format!("{}: no irradiance map", mj.display()))?;
+    let all = ReflectionMaps {
+        irradiance,
+        specular: spec,
+    };
+    select_lobes(&all, shininess).with_context(|| {
+        let have: Vec<String> = all
+            .specular
+            .iter()
+            .map(|m| envlight_core::lobe::fmt_shininess(m.lobe.exponent()))
+            .collect();
+        format!(
+            "{}: the scene's materials need shininess {:?}, the folder has {:?}; convolve with --shininess including them",
+            dir.display(),
+            shininess,
+            have
+        )
+    })
+}
+
+/// A scene with everything the renderers need.
+pub struct LoadedScene {
+    pub scene: SceneFile,
+    pub world: World,
+    pub env: Option<EnvMap>,
+    pub maps: ReflectionMaps,
+    pub photo: Option<(usize, usize, Vec<[f32; 3]>)>,
+    pub reports: Vec<(String, MeshReport)>,
+}
+
+impl LoadedScene {
+    pub fn background(&self) -> Result<Background<'_>> {
+        match (&self.photo, &self.env) {
+            (Some((w, h, d)), _) => Ok(Background::Photo {
+                width: *w,
+                height: *h,
+                data: d,
+            }),
+            (None, Some(e)) => Ok(Background::Environment(e)),
+            (None, None) => bail!(
+                "{}: no background photo and no environment map to show behind the objects; add background.photo or environment.map",
+                self.scene.path.display()
+            ),
+        }
+    }
+}
+
+pub fn load_scene(path: &Path, quiet: bool) -> Result<LoadedScene> {
+    let scene = SceneFile::load(path)?;
+    let placed = scene.instances()?;
+    let mut reports = Vec::new();
+    let mut instances = Vec::new();
+    for (inst, rep) in placed {
+        if rep.degenerate_dropped > 0 || rep.normals_repaired > 0 {
+            eprintln!(
+                "envlight: {}: object '{}': {} degenerate triangles dropped, {} normals repaired",
+                path.display(),
+                inst.name,
+                rep.degenerate_dropped,
+                rep.normals_repaired
+            );
+        }
+        reports.push((inst.name.clone(), rep));
+        instances.push(inst);
+    }
+    let world = World::new(instances);
+    let e = &scene.environment;
+    let env = match &e.map {
+        Some(p) => {
+            let layout = match e.layout.as_deref() {
+                None => None,
+                Some(s) => Some(envlight_core::Layout::parse(s).with_context(|| {
+                    format!(
+                        "{}: environment.layout '{s}' is not angular, equirect or cube",
+                        path.display()
+                    )
+                })?),
+            };
+            let opts = envlight_core::io::ReadOptions {
+                layout,
+                ..Default::default()
+            };
+            let p = scene.resolve(p);
+            let l = envlight_core::io::read_map(&p, &opts)?;
+            if l.invalid.total() > 0 {
+                eprintln!("envlight: {}: {}", p.display(), l.invalid);
+            }
+            Some(l.map)
+        }
+        None => None,
+    };
+    let maps = match (&e.maps, &env) {
+        (Some(dir), _) => read_maps_dir(&scene.resolve(dir), &world.shininess)?,
+        (None, Some(env)) => maps_for(env, &world.shininess, e.size.unwrap_or(64), quiet)?,
+        (None, None) => unreachable!("validated"),
+    };
+    let photo = match &scene.background.photo {
+        Some(p) => {
+            let p = scene.resolve(p);
+            let (w, h, d, st) = envlight_core::io::read_image(&p, &Default::default())?;
+            if st.total() > 0 {
+                eprintln!("envlight: {}: {st}", p.display());
+            }
+            Some((w, h, d))
+        }
+        None => None,
+    };
+    Ok(LoadedScene {
+        scene,
+        world,
+        env,
+        maps,
+        photo,
+        reports,
+    })
+}
+
+/// Tone maps linear pixels with `stats` setting the key (Reinhard 2002) → sRGB8.
+pub fn tone(tm: &Reinhard, px: &[[f32; 3]], stats: &[[f32; 3]]) -> Vec<u8> {
+    to_srgb8(&tm.apply(px, stats))
+}
+
+fn display(tm: &Reinhard, px: &[[f32; 3]], stats: &[[f32; 3]]) -> Vec<[f32; 3]> {
+    tm.apply(px, stats)
+        .into_iter()
+        .map(|p| p.map(envlight_core::tonemap::srgb_encode))
+        .collect()
+}
+
+// ---------------------------------------------------------------------------------------------
+// bake-ao
+
+#[derive(Args)]
+pub struct BakeArgs {
+    /// Scene file (JSON).
+    scene: PathBuf,
+    /// Output folder (ao.json + per object NAME.ao.exr lightmaps or NAME.ao.json vertex AO).
+    #[arg(long)]
+    out: PathBuf,
+    /// Directions per point (overrides the scene).
+    #[arg(long)]
+    samples: Option<usize>,
+    /// Seed (overrides the scene).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Lightmap size (overrides the scene).
+    #[arg(long)]
+    lightmap_size: Option<usize>,
+    /// Occlusion distance in scene units (overrides the scene).
+    #[arg(long)]
+    max_distance: Option<f32>,
+    /// Replace the output folder.
+    #[arg(long)]
+    force: bool,
+    /// No progress bar.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+fn ao_settings(
+    mut s: AoSettings,
+    samples: Option<usize>,
+    seed: Option<u64>,
+    lm: Option<usize>,
+    md: Option<f32>,
+) -> AoSettings {
+    if let Some(v) = samples {
+        s.samples = v;
+    }
+    if let Some(v) = seed {
+        s.seed = v;
+    }
+    if let Some(v) = lm {
+        s.lightmap_size = v;
+    }
+    if md.is_some() {
+        s.max_distance = md;
+    }
+    s
+}
+
+pub fn cmd_bake(a: BakeArgs) -> Result<()> {
+    let dir = OutDir::create(&a.out, a.force)?;
+    let scene = SceneFile::load(&a.scene)?;
+    let world = World::new(scene.instances()?.into_iter().map(|(i, _)| i).collect());
+    let s = ao_settings(scene.ao, a.samples, a.seed, a.lightmap_size, a.max_distance);
+    let ao = bake_ao(&world, &s, a.quiet)?;
+    let mut objects = Vec::new();
+    for (k, inst) in world.instances.iter().enumerate() {
+        let (pts, mean_se, max_se) = ao.noise[k];
+        let mut entry = serde_json::json!({
+            "name": inst.name, "real": inst.real, "points": pts,
+            "std_error_mean": mean_se, "std_error_max": max_se,
+        });
+        match &ao.data[k] {
+            AoData::Vertex(v) => {
+                let f = format!("{}.ao.json", inst.name);
+                dir.write(
+                    &f,
+                    serde_json::to_string(&serde_json::json!({ "vertices": v.len(), "ao": v }))?
+                        .as_bytes(),
+                )?;
+                entry["kind"] = "vertex".into();
+                entry["file"] = f.into();
+            }
+            AoData::Lightmap {
+                size,
+                ao: lm,
+                ao_real,
+            } => {
+                let grey = |v: &[f32]| v.iter().map(|&x| [x; 3]).collect::<Vec<_>>();
+                let f = format!("{}.ao.exr", inst.name);
+                dir.write(
+                    &f,
+                    &encode_exr_rgb(*size, *size, &grey(lm), ExrPrecision::F32, None)
+                        .map_err(anyhow::Error::msg)?,
+                )?;
+                entry["kind"] = "lightmap".into();
+                entry["file"] = f.into();
+                entry["size"] = (*size).into();
+                if let Some(r) = ao_real {
+                    let fr = format!("{}.ao_real.exr", inst.name);
+                    dir.write(
+                        &fr,
+                        &encode_exr_rgb(*size, *size, &grey(r), ExrPrecision::F32, None)
+                            .map_err(anyhow::Error::msg)?,
+                    )?;
+                    let ratio: Vec<f32> = lm
+                        .iter()
+                        .zip(r)
+                        .map(|(&a, &b)| {
+                            if b <= 1e-3 {
+                                1.0
+                            } else {
+                                (a / b).clamp(0.0, 1.0)
+                            }
+                        })
+                        .collect();
+                    let fs = format!("{}.shadow.exr", inst.name);
+                    dir.write(
+                        &fs,
+                        &encode_exr_rgb(*size, *size, &grey(&ratio), ExrPrecision::F32, None)
+                            .map_err(anyhow::Error::msg)?,
+                    )?;
+                    let png = to_srgb8(&ratio.iter().map(|&x| [x; 3]).collect::<Vec<_>>());
+                    dir.write(
+                        &format!("{}.shadow.png", inst.name),
+                        &encode_png_rgb8(*size, *size, &png).map_err(anyhow::Error::msg)?,
+                    )?;
+                    entry["ao_real_file"] = fr.into();
+                    entry["shadow_file"] = fs.into();
+                }
+            }
+        }
+        println!(
+            "{:>12}: {} {} points, {} directions each, std. error mean {:.4} / max {:.4}",
+            inst.name,
+            match ao.data[k] {
+                AoData::Vertex(_) => "per-vertex",
+                AoData::Lightmap { .. } => "lightmap",
+            },
+            pts,
+            ao.samples,
+            mean_se,
+            max_se
+        );
+        objects.push(entry);
+    }
+    let json = serde_json::json!({
+        "envlight_version": env!("CARGO_PKG_VERSION"),
+        "scene": a.scene.display().to_string(),
+        "samples": ao.samples, "max_distance": ao.max_distance, "seed": s.seed,
+        "lightmap_size": s.lightmap_size, "seconds": ao.seconds, "objects": objects,
+        "definition": "A = fraction of cosine-weighted directions with no occluder within max_distance; shadow = A / A_real (real proxies)",
+    });
+    dir.write("ao.json", serde_json::to_string_pretty(&json)?.as_bytes())?;
+    let path = dir.commit()?;
+    println!(
+        "{}: AO of {} objects in {:.2} s ({} triangles, {} directions per point, max distance {:.3})",
+        path.display(),
+        world.instances.len(),
+        ao.seconds,
+        world.accel.triangles(),
+        ao.samples,
+        ao.max_distance
+    );
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// render
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum MethodArg {
+    /// The paper's exact reflection maps.
+    Ours,
+    /// MIP-mapped reflection maps (the common approach).
+    Mip,
+    /// Path-traced reference.
+    Path,
+}
+
+#[derive(Args)]
+pub struct RenderArgs {
+    /// Scene file (JSON).
+    scene: PathBuf,
+    /// Output PNG (tone-mapped); the linear EXR is written beside it (same name, .exr).
+    #[arg(long)]
+    out: PathBuf,
+    /// Which lighting.
+    #[arg(long, value_enum, default_value_t = MethodArg::Ours)]
+    method: MethodArg,
+    /// Override the camera's width (height follows the aspect unless given).
+    #[arg(long)]
+    width: Option<usize>,
+    /// Override the camera's height.
+    #[arg(long)]
+    height: Option<usize>,
+    /// k×k samples per pixel (map renderers).
+    #[arg(long)]
+    aa: Option<usize>,
+    /// AO directions per point (overrides the scene).
+    #[arg(long)]
+    ao_samples: Option<usize>,
+    /// Path tracer: target mean relative noise (standard error) over object pixels.
+    #[arg(long, default_value_t = 0.01)]
+    noise: f32,
+    /// Path tracer: cap on samples per pixel.
+    #[arg(long, default_value_t = 4096)]
+    max_spp: usize,
+    /// Overwrite existing outputs.
+    #[arg(long)]
+    force: bool,
+    /// No progress bar.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+fn sized_camera(cam: Camera, w: Option<usize>, h: Option<usize>) -> Result<Camera> {
+    let (w, h) = match (w, h) {
+        (None, None) => return Ok(cam),
+        (Some(w), None) => (
+            w,
+            ((w * cam.height) as f64 / cam.width as f64)
+                .round()
+                .max(1.0) as usize,
+        ),
+        (None, Some(h)) => (
+            ((h * cam.width) as f64 / cam.height as f64)
+                .round()
+                .max(1.0) as usize,
+            h,
+        ),
+        (Some(w), Some(h)) => (w, h),
+    };
+    if !(1..=16384).contains(&w) || !(1..=16384).contains(&h) {
+        bail!("image size {w}×{h} must be 1…16384 per side");
+    }
+    Ok(cam.resized(w, h))
+}
+
+pub fn cmd_render(a: RenderArgs) -> Result<()> {
+    let png = a.out.clone();
+    let ext = png
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    if ext != "png" {
+        bail!(
+            "{}: --out must name a .png (the linear .exr is written beside it)",
+            png.display()
+        );
+    }
+    let exr = png.with_extension("exr");
+    for p in [&png, &exr] {
+        if p.exists() && !a.force {
+            bail!(
+                "{}: already exists (pass --force to overwrite)",
+                p.display()
+            );
+        }
+    }
+    let t0 = Instant::now();
+    let ls = load_scene(&a.scene, a.quiet)?;
+    let cam = sized_camera(ls.scene.camera(), a.width, a.height)?;
+    if !a.quiet {
+        for (name, r) in &ls.reports {
+            eprintln!(
+                "envlight: {name}: {} vertices, {} triangles{}{}",
+                r.vertices,
+                r.triangles,
+                if r.normals_computed {
+                    ", normals computed"
+                } else {
+                    ""
+                },
+                if r.has_lightmap_uv {
+                    ", lightmap UVs"
+                } else {
+                    ", per-vertex AO"
+                }
+            );
+        }
+    }
+    let tm = Reinhard {
+        key: ls.scene.tonemap.key,
+        white: ls.scene.tonemap.white,
+    };
+    let (img, what) = match a.method {
+        MethodArg::Ours | MethodArg::Mip => {
+            let s = ao_settings(ls.scene.ao, a.ao_samples, None, None, None);
+            let ao = bake_ao(&ls.world, &s, a.quiet)?;
+            let rs = RenderSettings {
+                aa: a.aa.unwrap_or(ls.scene.render.aa),
+                seed: ls.scene.render.seed,
+            };
+            let bg = ls.background()?;
+            let t = Instant::now();
+            let img = if a.method == MethodArg::Ours {
+                render_image(&ls.world, &cam, &ls.maps, &ao, &bg, &rs, a.quiet)?
+            } else {
+                let env = ls.env.as_ref().with_context(|| {
+                    format!(
+                        "{}: the MIP baseline needs environment.map",
+                        a.scene.display()
+                    )
+                })?;
+                let mip = MipMaps::new(env, 128, &ls.world.shininess);
+                render_image(&ls.world, &cam, &mip, &ao, &bg, &rs, a.quiet)?
+            };
+            (
+                img,
+                format!(
+                    "{}×{} spp, render {:.2} s, AO {:.2} s",
+                    rs.aa,
+                    rs.aa,
+                    t.elapsed().as_secs_f64(),
+                    ao.seconds
+                ),
+            )
+        }
+        MethodArg::Path => {
+            let env = ls.env.as_ref().with_context(|| {
+                format!(
+                    "{}: the path tracer needs environment.map",
+                    a.scene.display()
+                )
+            })?;
+            if ls.photo.is_some() {
+                eprintln!("envlight: note: the path tracer renders the whole scene (real proxies shaded with their materials); the background photo is not used");
+            }
+            let s = PtSettings {
+                target_noise: a.noise,
+                max_spp: a.max_spp.max(1),
+                ..Default::default()
+            };
+            let pt = path_trace_image(&ls.world, &cam, env, &s, a.quiet)?;
+            let what = format!(
+                "{} spp, noise {:.2} %, {:.1} s",
+                pt.spp,
+                100.0 * pt.noise,
+                pt.seconds
+            );
+            (pt.image, what)
+        }
+    };
+    let rgb = tone(&tm, &img.data, &img.data);
+    write_atomic(
+        &png,
+        &encode_png_rgb8(img.width, img.height, &rgb).map_err(anyhow::Error::msg)?,
+        a.force,
+    )?;
+    write_atomic(
+        &exr,
+        &encode_exr_rgb(img.width, img.height, &img.data, ExrPrecision::F32, None)
+            .map_err(anyhow::Error::msg)?,
+        a.force,
+    )?;
+    println!(
+        "{} (+ {}): {}×{} {:?}, {} triangles, {what}; total {:.2} s",
+        png.display(),
+        exr.file_name().unwrap_or_default().to_string_lossy(),
+        img.width,
+        img.height,
+        a.method,
+        ls.world.accel.triangles(),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// compare (Fig. 4)
+
+#[derive(Args)]
+pub struct CompareArgs {
+    /// HDRIs: names of bundled fixtures (sky, esplanade, studio, hall, venice) or paths, comma-separated.
+    #[arg(long, default_value = "sky,esplanade,studio,hall,venice")]
+    hdri: String,
+    /// Output folder.
+    #[arg(long, default_value = "envlight-compare")]
+    out: PathBuf,
+    /// Image width.
+    #[arg(long, default_value_t = 400)]
+    width: usize,
+    /// Image height.
+    #[arg(long, default_value_t = 300)]
+    height: usize,
+    /// Phong shininess of the teapot (Fig. 4: 60).
+    #[arg(long, default_value_t = 60.0)]
+    shininess: f64,
+    /// Path tracer: target mean relative standard error over object pixels.
+    #[arg(long, default_value_t = 0.01)]
+    noise: f32,
+    /// Path tracer: cap on samples per pixel.
+    #[arg(long, default_value_t = 2048)]
+    max_spp: usize,
+    /// Replace the output folder.
+    #[arg(long)]
+    force: bool,
+    /// No progress bars.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+/// The bundled HDRIs by name.
+pub fn bundled_hdri(name: &str) -> Option<&'static [u8]> {
+    Some(match name {
+        "sky" => include_bytes!("../../../fixtures/hdri/sky.exr"),
+        "esplanade" => include_bytes!("../../../fixtures/hdri/esplanade.exr"),
+        "studio" => include_bytes!("../../../fixtures/hdri/studio.exr"),
+        "hall" => include_bytes!("../../../fixtures/hdri/hall.exr"),
+        "venice" => crate::demo::DEFAULT_HDRI,
+        _ => return None,
+    })
+}
+
+fn load_hdri(spec: &str) -> Result<(String, EnvMap)> {
+    let opts = envlight_core::io::ReadOptions::default();
+    if let Some(b) = bundled_hdri(spec) {
+        let l = envlight_core::io::read_map_bytes(
+            b,
+            Path::new(&format!("embedded:{spec}.exr")),
+            &opts,
+        )?;
+        return Ok((spec.to_string(), l.map));
+    }
+    let p = Path::new(spec);
+    let l = crate::load(p, None)?;
+    let stem = p
+        .file_stem()
+        .map(|s| {
+            s.to_string_lossy()
+                .replace(|c: char| !c.is_ascii_alphanumeric(), "_")
+        })
+        .unwrap_or_else(|| "map".into());
+    Ok((stem, l.map))
+}
+
+/// The Fig. 4 scene: the teapot (15 872 triangles), glossy, seen from slightly above.
+pub fn teapot_world(shininess: f64) -> World {
+    let (m, _) = envlight_render::scene::teapot();
+    let spec = envlight_render::scene::ObjectSpec {
+        name: Some("teapot".into()),
+        mesh: None,
+        shape: None,
+        y_up: false,
+        fit: Some(1.0),
+        subdivide: 2,
+        transform: Default::default(),
+        material: Material {
+            kd: [0.45, 0.32, 0.22],
+            ks: [0.45, 0.45, 0.45],
+            shininess,
+        },
+        real: false,
+    };
+    World::new(vec![envlight_render::scene::place(
+        m,
+        &spec,
+        "teapot".into(),
+    )])
+}
+
+/// Paste RGB8 tiles into a grid image (all tiles w×h; `None` stays dark grey).
+fn grid(
+    tiles: &[Option<&[u8]>],
+    cols: usize,
+    w: usize,
+    h: usize,
+    gap: usize,
+) -> (usize, usize, Vec<u8>) {
+    let rows = tiles.len().div_ceil(cols);
+    let (gw, gh) = (cols * w + (cols - 1) * gap, rows * h + (rows - 1) * gap);
+    let mut out = vec![24u8; gw * gh * 3];
+    for (t, tile) in tiles.iter().enumerate() {
+        let Some(rgb) = tile else { continue };
+        let (cx, cy) = ((t % cols) * (w + gap), (t / cols) * (h + gap));
+        for y in 0..h {
+            let dst = ((cy + y) * gw + cx) * 3;
+            out[dst..dst + 3 * w].copy_from_slice(&rgb[y * w * 3..(y + 1) * w * 3]);
+        }
+    }
+    (gw, gh, out)
+}
+
+pub fn cmd_compare(a: CompareArgs) -> Result<()> {
+    if !(16..=4096).contains(&a.width) || !(16..=4096).contains(&a.height) {
+        bail!("--width/--height must be 16…4096");
+    }
+    let specs: Vec<&str> = a
+        .hdri
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .collect();
+    if specs.is_empty() {
+        bail!("--hdri lists no maps");
+    }
+    let dir = OutDir::create(&a.out, a.force)?;
+    let hdris = specs
+        .iter()
+        .map(|s| load_hdri(s))
+        .collect::<Result<Vec<_>>>()?;
+    let world = teapot_world(a.shininess);
+    let cam = Camera::look_at(
+        a.width,
+        a.height,
+        26.0,
+        Vec3::new(0.0, -2.3, 0.95),
+        Vec3::new(0.0, 0.0, 0.31),
+        Vec3::Z,
+    );
+    let ao = bake_ao(
+        &world,
+        &AoSettings {
+            samples: 256,
+            ..Default::default()
+        },
+        a.quiet,
+    )?;
+    let tm = Reinhard::default();
+    let mut rows = Vec::new();
+    println!(
+        "Fig. 4 as numbers: teapot ({} triangles), s = {}, {}×{}; errors against the path-traced reference on object pixels",
+        world.accel.triangles(),
+        a.shininess,
+        a.width,
+        a.height
+    );
+    println!("| HDRI | ours rel. RMSE | MIP rel. RMSE | ours sRGB RMSE | MIP sRGB RMSE | ours SSIM | MIP SSIM | reference spp (noise) | closer |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    let mut all_ours_closer = true;
+    for (name, env) in &hdris {
+        let maps = maps_for(env, &world.shininess, 64, a.quiet)?;
+        let mip = MipMaps::new(env, 128, &world.shininess);
+        let bg = Background::Environment(env);
+        let rs = RenderSettings { aa: 4, seed: 1 };
+        let ours = render_image(&world, &cam, &maps, &ao, &bg, &rs, a.quiet)?;
+        let mipimg = render_image(&world, &cam, &mip, &ao, &bg, &rs, a.quiet)?;
+        let pt = path_trace_image(
+            &world,
+            &cam,
+            env,
+            &PtSettings {
+                target_noise: a.noise,
+                max_spp: a.max_spp,
+                ..Default::default()
+            },
+            a.quiet,
+        )?;
+        let mask: Vec<bool> = (0..a.width * a.height)
+            .map(|k| ours.coverage[k] >= 1.0 && pt.image.coverage[k] >= 1.0)
+            .collect();
+        let stats = &pt.image.data;
+        let (d_ours, d_mip, d_ref) = (
+            display(&tm, &ours.data, stats),
+            display(&tm, &mipimg.data, stats),
+            display(&tm, &pt.image.data, stats),
+        );
+        let m = |img: &Image, d: &[[f32; 3]]| {
+            (
+                envlight_render::metrics::relative_rmse(&img.data, &pt.image.data, &mask),
+                envlight_render::metrics::rmse(d, &d_ref, &mask),
+                envlight_render::metrics::ssim(d, &d_ref, a.width, a.height, &mask),
+            )
+        };
+        let (o, mp) = (m(&ours, &d_ours), m(&mipimg, &d_mip));
+        let closer = o.0 < mp.0 && o.1 < mp.1 && o.2 > mp.2;
+        all_ours_closer &= closer;
+        println!(
+            "| {name} | {:.2} % | {:.2} % | {:.4} | {:.4} | {:.4} | {:.4} | {} ({:.2} %) | {} |",
+            100.0 * o.0,
+            100.0 * mp.0,
+            o.1,
+            mp.1,
+            o.2,
+            mp.2,
+            pt.spp,
+            100.0 * pt.noise,
+            if closer { "ours" } else { "NOT ours" }
+        );
+        // Images.
+        let to8 = |d: &[[f32; 3]]| -> Vec<u8> {
+            d.iter()
+                .flat_map(|p| p.map(|c| (c.clamp(0.0, 1.0) * 255.0 + 0.5) as u8))
+                .collect()
+        };
+        let (r_ours, r_mip, r_ref) = (to8(&d_ours), to8(&d_mip), to8(&d_ref));
+        let gain = 5.0;
+        let diff_o = to8(&envlight_render::metrics::difference_image(
+            &d_ours, &d_ref, gain,
+        ));
+        let diff_m = to8(&envlight_render::metrics::difference_image(
+            &d_mip, &d_ref, gain,
+        ));
+        // Bottom row of Fig. 4: the s-map of ours and of MIP, as equirect views.
+        let (mw, mh) = (a.width, a.width / 2);
+        let eq = MapShape::equirect(mh);
+        let ours_map =
+            maps.specular[0]
+                .map
+                .resample(eq, Some(2), Default::default(), Default::default());
+        let mip_map = mip.as_map(eq, mip.specular_lod[0]);
+        let mstats: Vec<[f32; 3]> = ours_map.data().to_vec();
+        let map_o = tone(&tm, ours_map.data(), &mstats);
+        let map_m = tone(&tm, mip_map.data(), &mstats);
+        let (gw, gh, fig) = grid(
+            &[
+                Some(&r_ours),
+                Some(&r_mip),
+                Some(&r_ref),
+                Some(&diff_o),
+                Some(&diff_m),
+                None,
+            ],
+            3,
+            a.width,
+            a.height,
+            6,
+        );
+        let (mgw, mgh, maps_fig) = grid(&[Some(&map_o), Some(&map_m)], 2, mw, mh, 6);
+        let sub = |f: &str| format!("{name}_{f}");
+        for (f, w, h, rgb) in [
+            ("ours.png", a.width, a.height, &r_ours),
+            ("mip.png", a.width, a.height, &r_mip),
+            ("reference.png", a.width, a.height, &r_ref),
+            ("diff_ours.png", a.width, a.height, &diff_o),
+            ("diff_mip.png", a.width, a.height, &diff_m),
+            ("figure.png", gw, gh, &fig),
+            ("maps.png", mgw, mgh, &maps_fig),
+        ] {
+            dir.write(
+                &sub(f),
+                &encode_png_rgb8(w, h, rgb).map_err(anyhow::Error::msg)?,
+            )?;
+        }
+        for (f, img) in [
+            ("ours.exr", &ours),
+            ("mip.exr", &mipimg),
+            ("reference.exr", &pt.image),
+        ] {
+            dir.write(
+                &sub(f),
+                &encode_exr_rgb(img.width, img.height, &img.data, ExrPrecision::F32, None)
+                    .map_err(anyhow::Error::msg)?,
+            )?;
+        }
+        rows.push(serde_json::json!({
+            "hdri": name,
+            "ours": { "relative_rmse": o.0, "srgb_rmse": o.1, "ssim": o.2 },
+            "mip": { "relative_rmse": mp.0, "srgb_rmse": mp.1, "ssim": mp.2, "irradiance_lod": mip.irradiance_lod, "specular_lod": mip.specular_lod[0] },
+            "reference": { "spp": pt.spp, "noise": pt.noise, "seconds": pt.seconds },
+            "object_pixels": mask.iter().filter(|&&m| m).count(),
+            "ours_closer": closer,
+        }));
+    }
+    let json = serde_json::json!({
+        "envlight_version": env!("CARGO_PKG_VERSION"),
+        "scene": { "object": "Utah teapot, 2× subdivided", "triangles": world.accel.triangles(),
+                    "material": world.instances[0].material, "width": a.width, "height": a.height },
+        "metrics": "relative_rmse: linear RMSE / mean reference luminance; srgb_rmse and ssim on Reinhard-tone-mapped sRGB (key from the reference); object pixels only",
+        "rows": rows,
+    });
+    dir.write(
+        "compare.json",
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )?;
+    let path = dir.commit()?;
+    println!(
+        "{}: <hdri>_figure.png (ours | MIP | reference / |ours − ref| | |MIP − ref| ×5), <hdri>_maps.png (Es_{} ours | MIP); {}",
+        path.display(),
+        envlight_core::lobe::fmt_shininess(a.shininess),
+        if all_ours_closer { "ours is closer to the reference on every map" } else { "ours is NOT closer on every map" }
+    );
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// bench-render (Table 2)
+
+#[derive(Args)]
+pub struct BenchRenderArgs {
+    /// Dragon mesh (default: the bundled Stanford dragon, res2, 202 520 triangles).
+    #[arg(long)]
+    dragon: Option<PathBuf>,
+    /// Frame width.
+    #[arg(long, default_value_t = 1920)]
+    width: usize,
+    /// Frame height.
+    #[arg(long, default_value_t = 1080)]
+    height: usize,
+    /// Frames timed per model.
+    #[arg(long, default_value_t = 5)]
+    frames: usize,
+    /// AO directions per point for the bake timing.
+    #[arg(long, default_value_t = 64)]
+    ao_samples: usize,
+}
+
+/// Paper Table 2 (NVIDIA Shield, Full HD): model, triangles, frames per second.
+const PAPER_TABLE2: [(&str, usize, f64); 3] = [
+    ("cup", 25_600, 29.0),
+    ("teapot", 15_704, 30.0),
+    ("dragon", 229_236, 13.0),
+];
+
+pub const DRAGON_PLY_GZ: &[u8] = include_bytes!("../../../fixtures/meshes/dragon_vrip_res2.ply.gz");
+
+pub fn cmd_bench_render(a: BenchRenderArgs) -> Result<()> {
+    let dragon = match &a.dragon {
+        Some(p) => envlight_render::meshio::load_mesh(p)?.0,
+        None => {
+            let tmp = tempfile::Builder::new().suffix(".ply.gz").tempfile()?;
+            std::fs::write(tmp.path(), DRAGON_PLY_GZ)?;
+            envlight_render::meshio::load_mesh(tmp.path())?.0
+        }
+    };
+    let (env, _) = (
+        envlight_core::io::read_map_bytes(
+            crate::demo::DEFAULT_HDRI,
+            Path::new("embedded:venice.exr"),
+            &Default::default(),
+        )?
+        .map,
+        (),
+    );
+    let models: Vec<(&str, Mesh)> = vec![
+        ("cup", Mesh::cup(envlight_render::mesh::CUP_SEGMENTS)),
+        ("teapot", envlight_render::scene::teapot().0.subdivided(2)),
+        ("dragon", dragon),
+    ];
+    let maps = maps_for(&env, &[60.0, 20.0], 64, true)?;
+    println!(
+        "Table 2 on this machine: {} ({} threads), {}×{}, one map-shaded sample per pixel (the paper's rasteriser shades one fragment per pixel); object on a real proxy table",
+        crate::bench::cpu_name(),
+        envlight_convolve::threads(),
+        a.width,
+        a.height
+    );
+    println!("| model | triangles | BVH build | AO bake ({} dirs, per vertex + table lightmap) | render 1 spp | fps | render 2×2 spp | path tracer, 1 spp pass | paper fps (Tegra K1) |", a.ao_samples);
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for (name, mesh) in models {
+        let spec = envlight_render::scene::ObjectSpec {
+            name: Some(name.into()),
+            mesh: None,
+            shape: None,
+            y_up: name == "dragon" && a.dragon.is_none(),
+            fit: Some(0.5),
+            subdivide: 0,
+            transform: Default::default(),
+            material: Material {
+                kd: [0.5, 0.45, 0.4],
+                ks: [0.4; 3],
+                shininess: 60.0,
+            },
+            real: false,
+        };
+        let obj = envlight_render::scene::place(mesh, &spec, name.into());
+        let tris = obj.mesh.indices.len();
+        let table = Instance {
+            name: "table".into(),
+            mesh: Mesh::cuboid(Vec3::new(1.6, 1.0, 0.04), false, 1).transformed(
+                &glam::Affine3A::from_translation(Vec3::new(0.0, 0.0, -0.02)),
+            ),
+            material: Material {
+                kd: [0.5, 0.4, 0.3],
+                ks: [0.05; 3],
+                shininess: 20.0,
+            },
+            real: true,
+            lobe: 0,
+        };
+        let t = Instant::now();
+        let world = World::new(vec![obj, table]);
+        let t_bvh = t.elapsed().as_secs_f64();
+        let ao = bake(
+            &world,
+            &AoSettings {
+                samples: a.ao_samples,
+                lightmap_size: 256,
+                ..Default::default()
+            },
+            &|_, _| {},
+            &CANCEL,
+        )?;
+        let cam = Camera::look_at(
+            a.width,
+            a.height,
+            40.0,
+            Vec3::new(0.0, -1.2, 0.55),
+            Vec3::new(0.0, 0.0, 0.15),
+            Vec3::Z,
+        );
+        let bg = Background::Environment(&env);
+        let time_render = |aa: usize| -> Result<f64> {
+            let mut best = f64::INFINITY;
+            for f in 0..a.frames.max(1) {
+                let t = Instant::now();
+                render(
+                    &world,
+                    &cam,
+                    &maps,
+                    &ao,
+                    &bg,
+                    &RenderSettings { aa, seed: f as u64 },
+                    &|_, _| {},
+                    &CANCEL,
+                )
+                .ok_or_else(|| anyhow::anyhow!("cancelled"))?;
+                best = best.min(t.elapsed().as_secs_f64());
+            }
+            Ok(best)
+        };
+        let r1 = time_render(1)?;
+        let r2 = time_render(2)?;
+        let pt = path_trace(
+            &world,
+            &cam,
+            &env,
+            &PtSettings {
+                batch: 1,
+                max_spp: 1,
+                ..Default::default()
+            },
+            &|_, _, _| {},
+            &CANCEL,
+        )
+        .ok_or_else(|| anyhow::anyhow!("cancelled"))?;
+        let paper = PAPER_TABLE2
+            .iter()
+            .find(|p| p.0 == name)
+            .map(|p| format!("{} fps ({} tris)", p.2, p.1))
+            .unwrap_or_default();
+        println!(
+            "| {name} | {tris} | {:.3} s | {:.2} s | {:.1} ms | {:.1} | {:.1} ms | {:.2} s | {paper} |",
+            t_bvh,
+            ao.seconds,
+            1e3 * r1,
+            1.0 / r1,
+            1e3 * r2,
+            pt.seconds
+        );
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// The default job's AR picture.
+
+/// Renders the AR picture of the default job: a teapot on a real proxy table, lit by `maps`
+/// (which must include s = 60 and 20), with its contact shadow; returns (png, exr, summary).
+pub fn ar_picture(
+    env: &EnvMap,
+    maps: &ReflectionMaps,
+    quiet: bool,
+) -> Result<(Vec<u8>, Vec<u8>, String)> {
+    let (m, _) = envlight_render::scene::teapot();
+    let spec = envlight_render::scene::ObjectSpec {
+        name: Some("teapot".into()),
+        mesh: None,
+        shape: None,
+        y_up: false,
+        fit: Some(0.42),
+        subdivide: 2,
+        transform: envlight_render::scene::TransformSpec {
+            translate: [0.0, 0.05, 0.0],
+            rotate_deg: [0.0, 0.0, -25.0],
+            scale: 1.0,
+        },
+        material: Material {
+            kd: [0.55, 0.12, 0.08],
+            ks: [0.35; 3],
+            shininess: 60.0,
+        },
+        real: false,
+    };
+    let teapot = envlight_render::scene::place(m, &spec, "teapot".into());
+    let table = Instance {
+        name: "table".into(),
+        mesh: Mesh::cuboid(Vec3::new(1.8, 1.1, 0.05), false, 1).transformed(
+            &glam::Affine3A::from_translation(Vec3::new(0.0, 0.1, -0.025)),
+        ),
+        material: Material {
+            kd: [0.46, 0.28, 0.14],
+            ks: [0.03; 3],
+            shininess: 20.0,
+        },
+        real: true,
+        lobe: 0,
+    };
+    let world = World::new(vec![teapot, table]);
+    let lighting =
+        select_lobes(maps, &world.shininess).context("the demo's maps lack s = 60 or s = 20")?;
+    let ao = bake_ao(
+        &world,
+        &AoSettings {
+            samples: 256,
+            lightmap_size: 256,
+            max_distance: Some(0.5),
+            seed: 1,
+        },
+        quiet,
+    )?;
+    let cam = Camera::look_at(
+        1920,
+        1080,
+        34.0,
+        Vec3::new(0.2, -1.05, 0.48),
+        Vec3::new(0.0, 0.05, 0.14),
+        Vec3::Z,
+    );
+    let t = Instant::now();
+    let img = render_image(
+        &world,
+        &cam,
+        &lighting,
+        &ao,
+        &Background::Environment(env),
+        &RenderSettings { aa: 2, seed: 1 },
+        quiet,
+    )?;
+    let secs = t.elapsed().as_secs_f64();
+    let rgb = tone(&Reinhard::default(), &img.data, &img.data);
+    let png = encode_png_rgb8(img.width, img.height, &rgb).map_err(anyhow::Error::msg)?;
+    let exr = encode_exr_rgb(img.width, img.height, &img.data, ExrPrecision::F32, None)
+        .map_err(anyhow::Error::msg)?;
+    let summary = format!(
+        "AR picture: teapot ({} triangles) on a real proxy table, 1920×1080, 2×2 samples, rendered in {:.2} s; AO baked in {:.2} s ({} directions, std. error mean {:.4})",
+        world.instances[0].mesh.indices.len(),
+        secs,
+        ao.seconds,
+        ao.samples,
+        ao.noise[0].1
+    );
+    Ok((png, exr, summary))
+}
