@@ -11,9 +11,9 @@ echo "== cargo clippy --all-targets -- -D warnings"
 cargo clippy --workspace --all-targets -- -D warnings
 echo "== cargo test --workspace --release"
 cargo test --workspace --release
-echo "== wasm32-unknown-unknown build of envlight-core, envlight-convolve and envlight-capture (no I/O, no threads)"
+echo "== wasm32-unknown-unknown build of envlight-core, envlight-convolve, envlight-capture and envlight-render (no I/O, no threads)"
 if rustup target list --installed 2>/dev/null | grep -q '^wasm32-unknown-unknown$'; then
-  cargo build --target wasm32-unknown-unknown -p envlight-core -p envlight-convolve -p envlight-capture --no-default-features
+  cargo build --target wasm32-unknown-unknown -p envlight-core -p envlight-convolve -p envlight-capture -p envlight-render --no-default-features
   cargo build --target wasm32-unknown-unknown -p envlight-capture --no-default-features --features drift
 else
   echo "wasm32-unknown-unknown target unavailable (no rustup): wasm build check FAILED" >&2

@@ -228,8 +228,8 @@ pub fn path_trace(
                     &mut rng,
                 );
                 let yl = luminance(l) as f64;
-                for c in 0..3 {
-                    acc.0[c] += l[c] as f64;
+                for (a, v) in acc.0.iter_mut().zip(l) {
+                    *a += v as f64;
                 }
                 acc.1 += yl;
                 acc.2 += yl * yl;
@@ -246,8 +246,8 @@ pub fn path_trace(
         let res: Option<Vec<_>> = (0..npx).map(px).collect();
         let res = res?;
         for (k, r) in res.into_iter().enumerate() {
-            for c in 0..3 {
-                sum[k][c] += r.0[c];
+            for (a, v) in sum[k].iter_mut().zip(r.0) {
+                *a += v;
             }
             sum_y[k] += r.1;
             sum_y2[k] += r.2;

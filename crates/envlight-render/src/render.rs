@@ -102,6 +102,8 @@ impl Default for RenderSettings {
     }
 }
 
+// The scene parts are separate arguments (not a bundle) so callers can mix lighting methods freely.
+#[allow(clippy::too_many_arguments)]
 /// Radiance along one camera ray (x, y in [0,1]² image coordinates) and whether it hit a virtual object.
 pub fn trace_primary(
     world: &World,
@@ -151,6 +153,7 @@ pub fn shade(
     [0, 1, 2].map(|c| m.kd[c] * ao * ed[c] + m.ks[c] * es[c])
 }
 
+#[allow(clippy::too_many_arguments)]
 /// Renders the camera's image. `progress(rows done, rows)`; `cancel` stops it (returns `None`).
 pub fn render(
     world: &World,
