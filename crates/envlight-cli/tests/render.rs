@@ -247,3 +247,42 @@ fn ours_is_closer_to_the_path_traced_reference_than_mip_on_three_hdris() {
         assert!(out.join(f).is_file(), "{f}");
     }
 }
+
+#[test]
+fn a_proxy_mesh_without_uvs_still_gets_a_lightmap_and_a_shadow() {
+    let dir = tempfile::tempdir().unwrap();
+    // A 2 m floor as an OBJ quad (no UVs), a ball resting on it.
+    std::fs::write(
+        dir.path().join("floor.obj"),
+        "v -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nf 1 2 3\nf 1 3 4\n",
+    )
+    .unwrap();
+    let s = scene(
+        dir.path(),
+        "s.json",
+        r#"{ "name": "ball", "shape": { "kind": "sphere", "radius": 0.2 }, "transform": { "translate": [0, 0, 0.2] } },
+           { "name": "floor", "mesh": "floor.obj", "real": true }"#,
+        "",
+    );
+    let ao = dir.path().join("ao");
+    let o = run(&[
+        "bake-ao",
+        s.to_str().unwrap(),
+        "--out",
+        ao.to_str().unwrap(),
+        "--lightmap-size",
+        "64",
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(ao.join("ao.json")).unwrap()).unwrap();
+    assert_eq!(j["objects"][1]["kind"], "lightmap");
+    let (_, _, shadow, _) =
+        envlight_core::io::read_image(&ao.join("floor.shadow.exr"), &Default::default()).unwrap();
+    let darkest = shadow.iter().map(|p| p[0]).fold(1.0f32, f32::min);
+    assert!(
+        darkest < 0.5,
+        "no contact shadow under the ball (darkest {darkest})"
+    );
+}

@@ -311,6 +311,54 @@ impl Mesh {
         m
     }
 
+    /// A lightmap UV set for a mesh without one: every triangle gets its own half of a grid cell
+    /// (two per cell, inset by 12 % of the cell so charts do not touch), vertices unshared. Texel
+    /// density varies with triangle size; meant for real proxies (few, large triangles), which must
+    /// always carry a lightmap for their shadow ratio.
+    pub fn with_triangle_atlas(&self) -> Mesh {
+        let t = self.indices.len();
+        let cells = t.div_ceil(2).max(1);
+        let side = (cells as f64).sqrt().ceil() as usize;
+        let cell = 1.0 / side as f32;
+        let inset = 0.12 * cell;
+        let mut positions = Vec::with_capacity(3 * t);
+        let mut normals = Vec::with_capacity(3 * t);
+        let mut uv = Vec::with_capacity(3 * t);
+        let mut indices = Vec::with_capacity(t);
+        for (k, tri) in self.indices.iter().enumerate() {
+            let c = k / 2;
+            let (x0, y0) = ((c % side) as f32 * cell, (c / side) as f32 * cell);
+            let (lo, hi) = (inset, cell - inset);
+            // Lower-left and upper-right halves, each a right triangle with a gap along the diagonal.
+            let corners = if k % 2 == 0 {
+                [
+                    Vec2::new(lo, lo),
+                    Vec2::new(hi - inset, lo),
+                    Vec2::new(lo, hi - inset),
+                ]
+            } else {
+                [
+                    Vec2::new(hi, hi),
+                    Vec2::new(lo + inset, hi),
+                    Vec2::new(hi, lo + inset),
+                ]
+            };
+            let base = positions.len() as u32;
+            for (v, corner) in tri.iter().zip(corners) {
+                positions.push(self.positions[*v as usize]);
+                normals.push(self.normals[*v as usize]);
+                uv.push(Vec2::new(x0, y0) + corner);
+            }
+            indices.push([base, base + 1, base + 2]);
+        }
+        Mesh {
+            positions,
+            normals,
+            lightmap_uv: Some(uv),
+            indices,
+        }
+    }
+
     /// Total surface area.
     pub fn area(&self) -> f64 {
         self.indices
@@ -590,6 +638,12 @@ mod tests {
         let n = Mesh::cup(CUP_SEGMENTS).indices.len();
         assert_eq!(n, 74 * CUP_SEGMENTS + 48 * (CUP_SEGMENTS / 2));
         assert!((n as f64 / 25_600.0 - 1.0).abs() < 0.01, "{n}");
+        let a = Mesh::sphere(1.0, 8).with_triangle_atlas();
+        let uv = a.lightmap_uv.as_ref().unwrap();
+        assert!(uv
+            .iter()
+            .all(|p| p.x > 0.0 && p.x < 1.0 && p.y > 0.0 && p.y < 1.0));
+        assert!((a.area() - Mesh::sphere(1.0, 8).area()).abs() < 1e-9);
         let t = Mesh::plane(1.0, 1.0, 1).subdivided(2);
         assert_eq!(t.indices.len(), 32);
         assert!((t.area() - 1.0).abs() < 1e-6);

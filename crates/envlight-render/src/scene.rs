@@ -512,6 +512,9 @@ pub fn place(mut mesh: Mesh, o: &ObjectSpec, name: String) -> Instance {
         mesh = mesh
             .transformed(&(Affine3A::from_scale(Vec3::splat(s)) * Affine3A::from_translation(-c)));
     }
+    if o.real && mesh.lightmap_uv.is_none() {
+        mesh = mesh.with_triangle_atlas(); // proxies always get a lightmap (shadow ratio)
+    }
     let t = &o.transform;
     let r = t.rotate_deg.map(f32::to_radians);
     let q = Quat::from_euler(EulerRot::ZYX, r[2], r[1], r[0]);
