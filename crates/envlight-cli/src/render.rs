@@ -741,21 +741,16 @@ fn load_hdri(spec: &str) -> Result<(String, EnvMap)> {
 /// The Fig. 4 scene: the teapot (15 872 triangles), glossy, seen from slightly above.
 pub fn teapot_world(shininess: f64) -> World {
     let (m, _) = envlight_render::scene::teapot();
-    let spec = envlight_render::scene::ObjectSpec {
-        name: Some("teapot".into()),
-        mesh: None,
-        shape: None,
-        y_up: false,
-        fit: Some(1.0),
-        subdivide: 2,
-        transform: Default::default(),
-        material: Material {
+    let spec = envlight_render::scene::ObjectSpec::fitted(
+        "teapot",
+        1.0,
+        2,
+        Material {
             kd: [0.45, 0.32, 0.22],
             ks: [0.45, 0.45, 0.45],
             shininess,
         },
-        real: false,
-    };
+    );
     World::new(vec![envlight_render::scene::place(
         m,
         &spec,
@@ -1043,19 +1038,17 @@ pub fn cmd_bench_render(a: BenchRenderArgs) -> Result<()> {
     println!("|---|---|---|---|---|---|---|---|---|");
     for (name, mesh) in models {
         let spec = envlight_render::scene::ObjectSpec {
-            name: Some(name.into()),
-            mesh: None,
-            shape: None,
             y_up: name == "dragon" && a.dragon.is_none(),
-            fit: Some(0.5),
-            subdivide: 0,
-            transform: Default::default(),
-            material: Material {
-                kd: [0.5, 0.45, 0.4],
-                ks: [0.4; 3],
-                shininess: 60.0,
-            },
-            real: false,
+            ..envlight_render::scene::ObjectSpec::fitted(
+                name,
+                0.5,
+                0,
+                Material {
+                    kd: [0.5, 0.45, 0.4],
+                    ks: [0.4; 3],
+                    shininess: 60.0,
+                },
+            )
         };
         let obj = envlight_render::scene::place(mesh, &spec, name.into());
         let tris = obj.mesh.indices.len();
@@ -1158,23 +1151,21 @@ pub fn ar_picture(
 ) -> Result<(Vec<u8>, Vec<u8>, String)> {
     let (m, _) = envlight_render::scene::teapot();
     let spec = envlight_render::scene::ObjectSpec {
-        name: Some("teapot".into()),
-        mesh: None,
-        shape: None,
-        y_up: false,
-        fit: Some(0.42),
-        subdivide: 2,
         transform: envlight_render::scene::TransformSpec {
             translate: [0.0, 0.05, 0.0],
             rotate_deg: [0.0, 0.0, -25.0],
             scale: 1.0,
         },
-        material: Material {
-            kd: [0.55, 0.12, 0.08],
-            ks: [0.35; 3],
-            shininess: 60.0,
-        },
-        real: false,
+        ..envlight_render::scene::ObjectSpec::fitted(
+            "teapot",
+            0.42,
+            2,
+            Material {
+                kd: [0.55, 0.12, 0.08],
+                ks: [0.35; 3],
+                shininess: 60.0,
+            },
+        )
     };
     let teapot = envlight_render::scene::place(m, &spec, "teapot".into());
     let table = Instance {

@@ -37,6 +37,24 @@ impl std::fmt::Display for SanitizeStats {
     }
 }
 
+/// Replaces NaN, ±Inf and negative channel values of any pixel buffer by 0 and counts them.
+pub fn sanitize_pixels(px: &mut [[f32; 3]]) -> SanitizeStats {
+    let mut st = SanitizeStats::default();
+    for c in px.iter_mut().flatten() {
+        if c.is_nan() {
+            st.nan += 1;
+            *c = 0.0;
+        } else if c.is_infinite() {
+            st.inf += 1;
+            *c = 0.0;
+        } else if *c < 0.0 {
+            st.negative += 1;
+            *c = 0.0;
+        }
+    }
+    st
+}
+
 /// An environment map: RGB radiance per pixel of a [`MapShape`], row-major.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EnvMap {
@@ -88,22 +106,7 @@ impl EnvMap {
 
     /// Replaces NaN, ±Inf and negative channel values by 0 and counts them.
     pub fn sanitize(&mut self) -> SanitizeStats {
-        let mut st = SanitizeStats::default();
-        for px in &mut self.data {
-            for c in px.iter_mut() {
-                if c.is_nan() {
-                    st.nan += 1;
-                    *c = 0.0;
-                } else if c.is_infinite() {
-                    st.inf += 1;
-                    *c = 0.0;
-                } else if *c < 0.0 {
-                    st.negative += 1;
-                    *c = 0.0;
-                }
-            }
-        }
-        st
+        sanitize_pixels(&mut self.data)
     }
 
     /// Bilinear, seam-free radiance in direction `d` (unit vector, world frame).

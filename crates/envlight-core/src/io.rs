@@ -126,24 +126,29 @@ pub struct Loaded {
 
 /// Reads a map from a file.
 pub fn read_map(path: &Path, opts: &ReadOptions) -> Result<Loaded> {
+    let bytes = read_limited(path, &opts.limits)?;
+    read_map_bytes(&bytes, path, opts)
+}
+
+/// Reads a whole file after checking its size against the limits.
+fn read_limited(path: &Path, limits: &Limits) -> Result<Vec<u8>> {
     let io_err = |source| Error::Io {
         path: path.to_path_buf(),
         source,
     };
     let len = std::fs::metadata(path).map_err(io_err)?.len();
-    if len > opts.limits.max_file_bytes {
+    if len > limits.max_file_bytes {
         return Err(Error::TooLarge {
             path: path.to_path_buf(),
             width: 0,
             height: 0,
             limit: format!(
                 "file of {len} bytes is larger than {} bytes",
-                opts.limits.max_file_bytes
+                limits.max_file_bytes
             ),
         });
     }
-    let bytes = std::fs::read(path).map_err(io_err)?;
-    read_map_bytes(&bytes, path, opts)
+    std::fs::read(path).map_err(io_err)
 }
 
 /// Reads a map from bytes; `path` names it in messages.
@@ -590,23 +595,7 @@ pub fn read_image(
     path: &Path,
     limits: &Limits,
 ) -> Result<(usize, usize, Vec<[f32; 3]>, SanitizeStats)> {
-    let io_err = |source| Error::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let len = std::fs::metadata(path).map_err(io_err)?.len();
-    if len > limits.max_file_bytes {
-        return Err(Error::TooLarge {
-            path: path.to_path_buf(),
-            width: 0,
-            height: 0,
-            limit: format!(
-                "file of {len} bytes is larger than {} bytes",
-                limits.max_file_bytes
-            ),
-        });
-    }
-    let bytes = std::fs::read(path).map_err(io_err)?;
+    let bytes = read_limited(path, limits)?;
     let decode_err = |message: String| Error::Decode {
         path: path.to_path_buf(),
         message,
@@ -632,21 +621,7 @@ pub fn read_image(
         }
         _ => decode_with_image(&bytes, path, format, limits)?,
     };
-    let mut st = SanitizeStats::default();
-    for p in &mut data {
-        for c in p.iter_mut() {
-            if c.is_nan() {
-                st.nan += 1;
-                *c = 0.0;
-            } else if c.is_infinite() {
-                st.inf += 1;
-                *c = 0.0;
-            } else if *c < 0.0 {
-                st.negative += 1;
-                *c = 0.0;
-            }
-        }
-    }
+    let st = crate::envmap::sanitize_pixels(&mut data);
     Ok((w, h, data, st))
 }
 

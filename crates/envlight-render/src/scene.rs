@@ -164,6 +164,23 @@ pub struct ObjectSpec {
     pub real: bool,
 }
 
+impl ObjectSpec {
+    /// A virtual object with a mesh given in code: scaled to `fit`, subdivided, no other placement.
+    pub fn fitted(name: &str, fit: f32, subdivide: u32, material: Material) -> ObjectSpec {
+        ObjectSpec {
+            name: Some(name.into()),
+            mesh: None,
+            shape: None,
+            y_up: false,
+            fit: Some(fit),
+            subdivide,
+            transform: TransformSpec::default(),
+            material,
+            real: false,
+        }
+    }
+}
+
 /// Tone mapping (Reinhard 2002).
 #[derive(Clone, Copy, Debug, Deserialize)]
 #[serde(deny_unknown_fields, default)]
