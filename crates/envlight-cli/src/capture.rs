@@ -15,7 +15,7 @@ use envlight_capture::simulate::{simulate, Scan, SimConfig};
 use envlight_capture::CaptureError;
 use envlight_core::io::{write_map, ExrPrecision};
 use envlight_core::{EnvMap, Frame, MapShape};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::time::Instant;
@@ -25,17 +25,7 @@ fn cancelled() -> bool {
 }
 
 fn bar(quiet: bool, what: &str) -> ProgressBar {
-    if quiet {
-        return ProgressBar::hidden();
-    }
-    let pb = ProgressBar::new(0);
-    pb.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} frames, {elapsed} (eta {eta})")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    pb.set_message(what.to_string());
-    pb
+    crate::progress_bar(quiet, what, "frames")
 }
 
 fn cap_err(e: CaptureError) -> anyhow::Error {

@@ -246,15 +246,19 @@ pub fn load(path: &Path, in_layout: Option<LayoutArg>) -> Result<Loaded> {
     Ok(loaded)
 }
 
-fn progress_bar(total: u64, quiet: bool, what: &str) -> ProgressBar {
+/// The one progress-bar style of the CLI: "what [=====>    ] done/total unit, elapsed (eta)".
+/// Hidden when `quiet`; the length is set by the work's progress callback.
+pub fn progress_bar(quiet: bool, what: &str, unit: &str) -> ProgressBar {
     if quiet {
         return ProgressBar::hidden();
     }
-    let pb = ProgressBar::new(total);
+    let pb = ProgressBar::new(0);
     pb.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} tiles, {elapsed} (eta {eta})")
-            .expect("valid template")
-            .progress_chars("=> "),
+        ProgressStyle::with_template(&format!(
+            "{{msg}} [{{bar:40}}] {{pos}}/{{len}} {unit}, {{elapsed}} (eta {{eta}})"
+        ))
+        .expect("valid template")
+        .progress_chars("=> "),
     );
     pb.set_message(what.to_string());
     pb
@@ -262,7 +266,7 @@ fn progress_bar(total: u64, quiet: bool, what: &str) -> ProgressBar {
 
 /// Runs the convolution with a progress bar and Ctrl-C support.
 pub fn run_convolution(input: &EnvMap, opts: &ConvolveOptions, quiet: bool) -> Result<Convolved> {
-    let pb = progress_bar(0, quiet, "convolving");
+    let pb = progress_bar(quiet, "convolving", "tiles");
     let res = convolve(
         input,
         opts,

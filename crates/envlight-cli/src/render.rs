@@ -18,29 +18,12 @@ use envlight_render::render::{render, Background, Image, Lighting, RenderSetting
 use envlight_render::scene::SceneFile;
 use envlight_render::{Camera, Instance, Material, Mesh, World};
 use glam::Vec3;
-use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-fn bar(quiet: bool, what: &str, unit: &str) -> ProgressBar {
-    if quiet {
-        return ProgressBar::hidden();
-    }
-    let pb = ProgressBar::new(0);
-    pb.set_style(
-        ProgressStyle::with_template(&format!(
-            "{{msg}} [{{bar:40}}] {{pos}}/{{len}} {unit}, {{elapsed}} (eta {{eta}})"
-        ))
-        .expect("valid template")
-        .progress_chars("=> "),
-    );
-    pb.set_message(what.to_string());
-    pb
-}
-
 /// Bakes AO with a progress bar; Ctrl-C → error "cancelled".
 pub fn bake_ao(world: &World, s: &AoSettings, quiet: bool) -> Result<AoBake> {
-    let pb = bar(quiet, "baking AO", "points");
+    let pb = crate::progress_bar(quiet, "baking AO", "points");
     let r = bake(
         world,
         s,
@@ -64,7 +47,7 @@ pub fn render_image(
     s: &RenderSettings,
     quiet: bool,
 ) -> Result<Image> {
-    let pb = bar(quiet, "rendering", "rows");
+    let pb = crate::progress_bar(quiet, "rendering", "rows");
     let r = render(
         world,
         cam,
@@ -90,7 +73,7 @@ pub fn path_trace_image(
     s: &PtSettings,
     quiet: bool,
 ) -> Result<PtImage> {
-    let pb = bar(quiet, "path tracing", "spp");
+    let pb = crate::progress_bar(quiet, "path tracing", "spp");
     let r = path_trace(
         world,
         cam,
@@ -1007,20 +990,19 @@ pub fn cmd_bench_render(a: BenchRenderArgs) -> Result<()> {
     let dragon = match &a.dragon {
         Some(p) => envlight_render::meshio::load_mesh(p)?.0,
         None => {
-            let tmp = tempfile::Builder::new().suffix(".ply.gz").tempfile()?;
-            std::fs::write(tmp.path(), DRAGON_PLY_GZ)?;
-            envlight_render::meshio::load_mesh(tmp.path())?.0
+            envlight_render::meshio::load_ply_bytes(
+                Path::new("embedded:fixtures/meshes/dragon_vrip_res2.ply.gz"),
+                DRAGON_PLY_GZ,
+            )?
+            .0
         }
     };
-    let (env, _) = (
-        envlight_core::io::read_map_bytes(
-            crate::demo::DEFAULT_HDRI,
-            Path::new("embedded:venice.exr"),
-            &Default::default(),
-        )?
-        .map,
-        (),
-    );
+    let env = envlight_core::io::read_map_bytes(
+        crate::demo::DEFAULT_HDRI,
+        Path::new("embedded:venice.exr"),
+        &Default::default(),
+    )?
+    .map;
     let models: Vec<(&str, Mesh)> = vec![
         ("cup", Mesh::cup(envlight_render::mesh::CUP_SEGMENTS)),
         ("teapot", envlight_render::scene::teapot().0.subdivided(2)),

@@ -60,7 +60,7 @@ pub enum AoData {
 pub struct AoBake {
     /// Same order as the world's instances.
     pub data: Vec<AoData>,
-    /// Settings used (max distance resolved).
+    /// Directions per point actually used (N rounded up to a square).
     pub samples: usize,
     /// Resolved max distance.
     pub max_distance: f32,
@@ -147,7 +147,6 @@ pub fn bilinear(tex: &[f32], size: usize, uv: Vec2) -> f32 {
 }
 
 /// AO at one point: (A with everything, A with real proxies only). `k` = √N.
-#[allow(clippy::too_many_arguments)]
 pub fn ao_point(
     world: &World,
     p: Vec3,

@@ -69,22 +69,8 @@ pub fn load_mesh(path: &Path) -> Result<(Mesh, MeshReport), MeshFileError> {
     let raw = if name.ends_with(".obj") {
         read_obj(path)?
     } else if name.ends_with(".ply") || name.ends_with(".ply.gz") {
-        let mut bytes = Vec::new();
-        let f = std::fs::File::open(path).map_err(io)?;
-        if name.ends_with(".gz") {
-            flate2::read::GzDecoder::new(f)
-                .take(MAX_FILE_BYTES + 1)
-                .read_to_end(&mut bytes)
-                .map_err(|e| parse_err(path, format!("bad gzip data: {e}")))?;
-            if bytes.len() as u64 > MAX_FILE_BYTES {
-                return Err(parse_err(path, "decompresses to more than 2 GiB"));
-            }
-        } else {
-            std::io::BufReader::new(f)
-                .read_to_end(&mut bytes)
-                .map_err(io)?;
-        }
-        read_ply(path, &bytes)?
+        let bytes = std::fs::read(path).map_err(io)?;
+        return load_ply_bytes(path, &bytes);
     } else if name.ends_with(".gltf") || name.ends_with(".glb") {
         read_gltf(path)?
     } else {
@@ -93,6 +79,33 @@ pub fn load_mesh(path: &Path) -> Result<(Mesh, MeshReport), MeshFileError> {
             "unknown mesh format (use .obj, .ply, .ply.gz, .gltf or .glb)",
         ));
     };
+    validate(path, raw)
+}
+
+/// Loads a PLY (ASCII or binary, gzipped or not — told by the gzip magic) from memory; `path`
+/// names it in messages.
+pub fn load_ply_bytes(path: &Path, bytes: &[u8]) -> Result<(Mesh, MeshReport), MeshFileError> {
+    let raw = if bytes.starts_with(&[0x1f, 0x8b]) {
+        let mut plain = Vec::new();
+        flate2::read::GzDecoder::new(bytes)
+            .take(MAX_FILE_BYTES + 1)
+            .read_to_end(&mut plain)
+            .map_err(|e| parse_err(path, format!("bad gzip data: {e}")))?;
+        if plain.len() as u64 > MAX_FILE_BYTES {
+            return Err(parse_err(path, "decompresses to more than 2 GiB"));
+        }
+        read_ply(path, &plain)?
+    } else {
+        let name = path.to_string_lossy().to_ascii_lowercase();
+        if name.ends_with(".gz") {
+            return Err(parse_err(path, "bad gzip data: no gzip header"));
+        }
+        read_ply(path, bytes)?
+    };
+    validate(path, raw)
+}
+
+fn validate(path: &Path, raw: Raw) -> Result<(Mesh, MeshReport), MeshFileError> {
     Mesh::new(raw.positions, raw.normals, raw.uv2, raw.indices).map_err(|source| {
         MeshFileError::Invalid {
             path: path.to_path_buf(),
@@ -303,7 +316,7 @@ fn read_gltf(path: &Path) -> Result<Raw, MeshFileError> {
             if prim.mode() != gltf::mesh::Mode::Triangles {
                 continue;
             }
-            for (sem, acc) in prim.attributes() {
+            for (_, acc) in prim.attributes() {
                 if acc.count() > MAX_VERTICES || raw.positions.len() + acc.count() > MAX_VERTICES {
                     return Err(MeshFileError::Invalid {
                         path: path.to_path_buf(),
@@ -314,7 +327,6 @@ fn read_gltf(path: &Path) -> Result<Raw, MeshFileError> {
                         },
                     });
                 }
-                let _ = sem;
             }
             let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
             let pos: Vec<Vec3> = reader

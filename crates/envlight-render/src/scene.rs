@@ -263,12 +263,8 @@ impl SceneFile {
             return Err(err(format!("scene file of {len} bytes is too large")));
         }
         let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
-        let mut s: SceneFile =
-            serde_json::from_str(&text).map_err(|e| err(format!("invalid scene: {e}")))?;
-        s.base = path.parent().map(Path::to_path_buf).unwrap_or_default();
-        s.path = path.to_path_buf();
-        s.validate()?;
-        Ok(s)
+        let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        SceneFile::from_str(&text, path, &base)
     }
 
     /// Parses a scene from text (paths relative to `base`).
