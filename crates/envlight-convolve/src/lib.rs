@@ -140,6 +140,71 @@ pub fn lobes_of(shininess: &[f64]) -> Vec<Lobe> {
         .collect()
 }
 
+impl ConvolveOptions {
+    /// Checks the options (shininess finite and ≥ 0, non-empty output, supersample in 1..=64).
+    pub fn validate(&self) -> Result<(), ConvolveError> {
+        validate(self)
+    }
+}
+
+/// The quadrature nodes of `map` as every back end sees them: one node per valid pixel (k×k with
+/// supersampling) in spatially coherent chunks of about `chunk` nodes.
+pub fn input_nodes(map: &EnvMap, supersample: usize, chunk: usize) -> InputNodes {
+    let ishape = map.shape();
+    let omega: Vec<f64> = par_map(ishape.height, |j| {
+        (0..ishape.width)
+            .map(|i| ishape.solid_angle(i, j))
+            .collect::<Vec<_>>()
+    })
+    .concat();
+    InputNodes::new(map, supersample, chunk, &omega)
+}
+
+/// The white-furnace quadrature check of [`convolve`] for nodes built by another back end.
+pub fn quadrature_of(
+    nodes: &InputNodes,
+    input: MapShape,
+    opts: &ConvolveOptions,
+    cancel: &AtomicBool,
+) -> Result<Vec<LobeQuadrature>, ConvolveError> {
+    let isa = Isa::detect();
+    let out = OutputBlocks::new(opts.output, isa.lanes());
+    quadrature_check(
+        nodes,
+        &out,
+        &opts.shininess,
+        isa,
+        opts.quadrature_probes,
+        input,
+        cancel,
+    )
+}
+
+/// Maps from unnormalised per-pixel sums (`sums(lobe, pixel)` = Σ_j L_j Ω_j lobe-kernel, without the
+/// lobe's normalisation), normalised in f64 and with the angular rim filled as [`convolve`] does.
+pub fn maps_from_sums(
+    shape: MapShape,
+    lobes: &[Lobe],
+    sums: impl Fn(usize, usize) -> [f64; 3],
+) -> ReflectionMaps {
+    let pixels: Vec<usize> = (0..shape.pixel_count())
+        .filter(|&p| shape.is_valid(p % shape.width, p / shape.width))
+        .collect();
+    let per_slot: Sums = pixels
+        .iter()
+        .map(|&p| (0..lobes.len()).map(|k| sums(k, p)).collect())
+        .collect();
+    let valid = pixels.len();
+    let out = OutputBlocks {
+        pixels,
+        dirs: vec![],
+        blocks: vec![],
+        lanes: 1,
+        valid,
+    };
+    assemble(shape, &out, lobes, &per_slot)
+}
+
 fn validate(opts: &ConvolveOptions) -> Result<(), ConvolveError> {
     if let Some(s) = opts.shininess.iter().find(|s| !s.is_finite() || **s < 0.0) {
         return Err(ConvolveError::Invalid(format!(
@@ -216,14 +281,7 @@ pub fn convolve(
             isa.name()
         )));
     }
-    let ishape = map.shape();
-    let omega: Vec<f64> = par_map(ishape.height, |j| {
-        (0..ishape.width)
-            .map(|i| ishape.solid_angle(i, j))
-            .collect::<Vec<_>>()
-    })
-    .concat();
-    let nodes = InputNodes::new(map, opts.supersample, 16, &omega);
+    let nodes = input_nodes(map, opts.supersample, 16);
     let lobes = lobes_of(&opts.shininess);
     let lanes = if opts.method == Method::Exact {
         isa.lanes()
