@@ -1,7 +1,8 @@
-//! `envlight bench`: the paper's Table 1 on this CPU — reflection maps for output sizes 32…512
-//! (1024 with `--full`), 8 Phong lobes + irradiance in one pass, from a 256² angular input made from a
-//! bundled HDRI — with the Tegra K1 times the paper reports beside each row, and a naive
-//! scalar baseline (f32 `powf` per pair, one thread) measured in the same run for the ratio.
+//! `envlight bench`: the paper's Table 1 — reflection maps for output sizes 32…512 (1024 with
+//! `--full`), 8 Phong lobes + irradiance in one pass, from an angular input made from a bundled HDRI
+//! (256² on the CPU, 1024² on a GPU) — with the Tegra K1 times the paper reports beside each row.
+//! On the CPU a naive scalar baseline (f32 `powf` per pair, one thread) is measured in the same run
+//! for the ratio; on a GPU the CPU kernel on the 32² row is.
 
 use anyhow::Result;
 use clap::Args;
@@ -27,15 +28,17 @@ pub struct BenchArgs {
     /// Include the 1024² row.
     #[arg(long)]
     full: bool,
-    /// Input size (angular N×N, resampled from the bundled HDRI).
-    #[arg(long, default_value_t = 256)]
-    input_size: usize,
+    /// Input size (angular N×N, resampled from the bundled HDRI); default 256 on the CPU, 1024 on a GPU.
+    #[arg(long)]
+    input_size: Option<usize>,
     /// Phong shininess values (8 by default, as in the paper).
     #[arg(long, default_value = "1,5,10,20,40,60,100,160")]
     shininess: String,
     /// Output sizes to run (default 32,64,128,256,512).
     #[arg(long)]
     sizes: Option<String>,
+    #[command(flatten)]
+    device: crate::gpu::GpuArgs,
 }
 
 pub fn cpu_name() -> String {
@@ -57,8 +60,14 @@ pub fn run(a: BenchArgs) -> Result<()> {
         Path::new("embedded:venice.exr"),
         &ReadOptions::default(),
     )?;
+    let device = crate::gpu::open(&a.device, envlight_convolve::Method::Exact, false)?;
+    let on_gpu = matches!(device, crate::gpu::Device::Gpu(_));
+    let input_size = a.input_size.unwrap_or(if on_gpu { 1024 } else { 256 });
+    if !(8..=4096).contains(&input_size) {
+        anyhow::bail!("--input-size must be between 8 and 4096");
+    }
     let input = loaded.map.resample(
-        MapShape::angular(a.input_size),
+        MapShape::angular(input_size),
         None,
         Frame::Z_UP,
         Frame::Z_UP,
@@ -73,6 +82,9 @@ pub fn run(a: BenchArgs) -> Result<()> {
     if a.full && !sizes.contains(&1024) {
         sizes.push(1024);
     }
+    if let crate::gpu::Device::Gpu(ctx) = &device {
+        return gpu_table(ctx, &a, &input, &shininess, &sizes);
+    }
     let isa = envlight_convolve::kernel::Isa::detect();
     println!("envlight bench — paper Table 1 analogue");
     println!(
@@ -80,7 +92,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         cpu_name(),
         envlight_convolve::threads(),
         isa.name(),
-        a.input_size,
+        input_size,
         shininess.len(),
         a.shininess
     );
@@ -151,5 +163,84 @@ pub fn run(a: BenchArgs) -> Result<()> {
         base_rate,
         last_rate / base_rate
     );
+    Ok(())
+}
+
+/// Table 1 on a GPU, with the adapter in the header and the CPU kernel's rate (32² row, same run)
+/// as the baseline.
+fn gpu_table(
+    ctx: &envlight_gpu::GpuContext,
+    a: &BenchArgs,
+    input: &envlight_core::EnvMap,
+    shininess: &[f64],
+    sizes: &[usize],
+) -> Result<()> {
+    let rep = &ctx.report;
+    println!("envlight bench --backend gpu — paper Table 1 analogue");
+    println!(
+        "GPU: {} | driver {} | {} colour attachments, {} B/sample | compute: {}",
+        rep.headline(),
+        rep.chosen.driver,
+        rep.max_color_attachments,
+        rep.max_color_attachment_bytes_per_sample,
+        rep.compute
+    );
+    if rep.is_cpu {
+        println!(
+            "(a software rasteriser: these are CPU timings through the GPU code path, not a GPU's)"
+        );
+    }
+    println!(
+        "input: venice (bundled) → {}² angular | lobes: irradiance + {} Phong (s = {}) | wall = whole convolve() call incl. upload, shader compile, read-back, quadrature check",
+        input.shape().width,
+        shininess.len(),
+        a.shininess
+    );
+    let g = a.device.options();
+    // CPU kernel on the smallest size, same input and lobes: the same-run baseline.
+    let cpu_opts = ConvolveOptions::new(MapShape::angular(32), shininess.to_vec());
+    let cpu = crate::run_convolution(input, &cpu_opts, true)?;
+    let cpu_rate = cpu.report.lobe_pairs_per_second;
+    println!(
+        "baseline: CPU kernel ({}, {} threads, {}) on 32²: {:.3} s, {:.3e} lobe-pairs/s",
+        cpu_name(),
+        envlight_convolve::threads(),
+        cpu.report.isa,
+        cpu.report.wall_seconds,
+        cpu_rate
+    );
+    // Warm-up (driver start-up, and auto's calibration, which is cached in the context).
+    let warm = ConvolveOptions::new(MapShape::angular(8), shininess.to_vec());
+    let (_, w) =
+        envlight_gpu::convolve::convolve(ctx, input, &warm, &g, &|_, _| {}, &crate::CANCEL)?;
+    if let Some(why) = &w.auto_choice {
+        println!("variant: {why}");
+    }
+    println!();
+    println!("| output | valid in px | valid out px | lobe-pairs | wall (s) | lobe-pairs/s | variant | lobes/pass | submissions | longest (ms) | Tegra K1 (s, paper) | vs K1 | vs CPU kernel |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for &n in sizes {
+        let opts = ConvolveOptions::new(MapShape::angular(n), shininess.to_vec());
+        let (out, r) =
+            envlight_gpu::convolve::convolve(ctx, input, &opts, &g, &|_, _| {}, &crate::CANCEL)?;
+        let s = &out.report;
+        let k1 = TEGRA_K1.iter().find(|(sz, _)| *sz == n).map(|(_, t)| *t);
+        println!(
+            "| {n}² | {} | {} | {:.3e} | {:.3} | {:.3e} | {} | {} | {} | {:.1} | {} | {} | {:.3}× |",
+            s.input_pixels,
+            s.output_pixels,
+            s.lobe_pairs,
+            s.wall_seconds,
+            s.lobe_pairs_per_second,
+            r.variant.name(),
+            r.lobes_per_pass,
+            r.submissions,
+            r.longest_submission_ms,
+            k1.map(|t| format!("{t:.3}")).unwrap_or("–".into()),
+            k1.map(|t| format!("{:.1}×", t / s.wall_seconds))
+                .unwrap_or("–".into()),
+            s.lobe_pairs_per_second / cpu_rate
+        );
+    }
     Ok(())
 }

@@ -5,6 +5,7 @@
 mod bench;
 mod capture;
 mod demo;
+mod gpu;
 mod outdir;
 mod render;
 
@@ -132,6 +133,8 @@ struct ConvolveArgs {
     /// Write half-float EXRs (smaller; refused if a value exceeds 65504).
     #[arg(long)]
     half: bool,
+    #[command(flatten)]
+    device: gpu::GpuArgs,
     /// No progress bar.
     #[arg(long, short)]
     quiet: bool,
@@ -326,7 +329,8 @@ fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
         IsaArg::Avx2 => Some(Isa::Avx2),
         IsaArg::Portable => Some(Isa::Portable),
     };
-    let out = run_convolution(&loaded.map, &opts, a.quiet)?;
+    let device = gpu::open(&a.device, opts.method, a.quiet)?;
+    let (out, gpu_report) = gpu::convolve(&device, &a.device, &loaded.map, &opts, a.quiet)?;
     for q in &out.report.quadrature {
         if let Some(w) = &q.warning {
             eprintln!("envlight: warning: {w}");
@@ -346,6 +350,8 @@ fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
         "lobes": json,
         "supersample": supersample,
         "method": out.report.method,
+        "backend": if gpu_report.is_some() { "gpu" } else { "cpu" },
+        "gpu": gpu_report,
         "report": out.report,
     });
     dir.write(

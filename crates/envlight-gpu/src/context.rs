@@ -2,7 +2,7 @@
 //!
 //! Native: every adapter wgpu finds (Vulkan, Metal, DX12, GL; `WGPU_BACKEND` narrows them) is ranked
 //! by kind — discrete GPU, integrated GPU, virtual GPU, then CPU rasterisers such as lavapipe — then by
-//! back end (Vulkan/Metal/DX12 before GL). `ENVLIGHT_GPU` (or [`GpuOptions::adapter`]) picks by name
+//! back end (Vulkan/Metal/DX12 before GL; GL is only probed when the others offer no adapter). `ENVLIGHT_GPU` (or [`GpuOptions::adapter`]) picks by name
 //! substring instead. The device is requested with the adapter's own limits: the default WebGPU limits
 //! allow only 32 bytes of colour attachments per sample (2 × Rgba32Float), most adapters offer more.
 
@@ -96,7 +96,9 @@ fn summary(info: &wgpu::AdapterInfo) -> AdapterSummary {
             wgpu::DeviceType::Other => "other",
         }
         .into(),
-        driver: format!("{} {}", info.driver, info.driver_info).trim().into(),
+        driver: format!("{} {}", info.driver, info.driver_info)
+            .trim()
+            .into(),
     }
 }
 
@@ -127,8 +129,24 @@ impl GpuContext {
     /// Picks an adapter among all native back ends and opens a device.
     #[cfg(not(target_arch = "wasm32"))]
     pub async fn new_async(opts: &GpuOptions) -> Result<GpuContext, GpuError> {
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-        let adapters = instance.enumerate_adapters(wgpu::Backends::all()).await;
+        // GL only where Vulkan/Metal/DX12 offer no adapter at all (or WGPU_BACKEND asks for it):
+        // creating a GL instance initialises EGL, which is slow and noisy on headless machines.
+        let from_env = std::env::var_os("WGPU_BACKEND").is_some();
+        let instance_for = |backends: wgpu::Backends| {
+            let mut d = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+            if !from_env {
+                d.backends = backends;
+            }
+            wgpu::Instance::new(d)
+        };
+        let mut adapters = instance_for(wgpu::Backends::PRIMARY)
+            .enumerate_adapters(wgpu::Backends::all())
+            .await;
+        if adapters.is_empty() && !from_env {
+            adapters = instance_for(wgpu::Backends::GL)
+                .enumerate_adapters(wgpu::Backends::all())
+                .await;
+        }
         let infos: Vec<wgpu::AdapterInfo> = adapters.iter().map(|a| a.get_info()).collect();
         let candidates: Vec<AdapterSummary> = infos.iter().map(summary).collect();
         let wanted = opts
@@ -142,7 +160,12 @@ impl GpuContext {
             let i = (0..infos.len())
                 .filter(|&i| usable(i) && infos[i].name.to_lowercase().contains(&w))
                 .max_by_key(|&i| rank(&infos[i]))
-                .ok_or_else(|| GpuError::NoAdapter(format!("no adapter's name contains {w:?} (found: {})", names(&candidates))))?;
+                .ok_or_else(|| {
+                    GpuError::NoAdapter(format!(
+                        "no adapter's name contains {w:?} (found: {})",
+                        names(&candidates)
+                    ))
+                })?;
             (i, format!("its name contains {w:?} (ENVLIGHT_GPU / --gpu)"))
         } else {
             let i = (0..infos.len())
@@ -237,7 +260,10 @@ impl GpuContext {
     pub fn check(&self) -> Result<(), GpuError> {
         let mut g = self.errors.lock().unwrap_or_else(|p| p.into_inner());
         match g.take() {
-            Some(m) => Err(GpuError::Device(format!("{}: {m}", self.report.chosen.name))),
+            Some(m) => Err(GpuError::Device(format!(
+                "{}: {m}",
+                self.report.chosen.name
+            ))),
             None => Ok(()),
         }
     }
@@ -252,7 +278,10 @@ impl GpuContext {
     }
 
     /// Polls the device until `flag` is set by a callback.
-    pub(crate) async fn wait_for(&self, flag: &std::sync::atomic::AtomicBool) -> Result<(), GpuError> {
+    pub(crate) async fn wait_for(
+        &self,
+        flag: &std::sync::atomic::AtomicBool,
+    ) -> Result<(), GpuError> {
         use std::sync::atomic::Ordering;
         #[cfg(not(target_arch = "wasm32"))]
         {

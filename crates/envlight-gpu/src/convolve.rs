@@ -123,7 +123,10 @@ fn now_ms() -> f64 {
     {
         use std::sync::OnceLock;
         static T0: OnceLock<std::time::Instant> = OnceLock::new();
-        T0.get_or_init(std::time::Instant::now).elapsed().as_secs_f64() * 1e3
+        T0.get_or_init(std::time::Instant::now)
+            .elapsed()
+            .as_secs_f64()
+            * 1e3
     }
     #[cfg(target_arch = "wasm32")]
     {
@@ -150,9 +153,8 @@ pub fn render_shader(k: u32) -> String {
             }
         } else if line.ends_with("// @STORE") {
             for i in 0..k {
-                s += &format!(
-                    "    o.l{i} = textureLoad(prev{i}, p, 0) + vec4<f32>(s[{i}], 0.0);\n"
-                );
+                s +=
+                    &format!("    o.l{i} = textureLoad(prev{i}, p, 0) + vec4<f32>(s[{i}], 0.0);\n");
             }
         } else {
             s += line;
@@ -201,7 +203,8 @@ pub async fn convolve_async(
     progress: &dyn Fn(usize, usize),
     cancel: &AtomicBool,
 ) -> Result<(Convolved, GpuReport), GpuError> {
-    opts.validate().map_err(|e| GpuError::Invalid(e.to_string()))?;
+    opts.validate()
+        .map_err(|e| GpuError::Invalid(e.to_string()))?;
     if opts.method != Method::Exact {
         return Err(GpuError::Invalid(
             "the GPU back end runs the exact f32 kernel; the f64 reference is CPU-only".into(),
@@ -498,7 +501,8 @@ impl<'a> Run<'a> {
         let backing = match variant {
             Variant::Compute => {
                 let bytes = n as u64 * F4;
-                let max = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
+                let max =
+                    (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
                 if bytes > max || tile_bytes * per_pass as u64 > max {
                     return Err(GpuError::Unsupported(format!(
                         "{} input nodes need {bytes} bytes per storage buffer; {} allows {max}",
@@ -642,16 +646,18 @@ impl<'a> Run<'a> {
                 upload(&node_tex[1], &nlw, node_width, rows);
                 let s = side as u32;
                 let out_dir = make("envlight tile dirs", s, s, sampled);
-                let set_usage = float_rt
-                    | wgpu::TextureUsages::TEXTURE_BINDING
-                    | wgpu::TextureUsages::COPY_SRC;
+                let set_usage =
+                    float_rt | wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_SRC;
                 let sets: [Vec<wgpu::Texture>; 2] = std::array::from_fn(|_| {
                     (0..per_pass)
                         .map(|_| make("envlight totals", s, s, set_usage))
                         .collect()
                 });
                 let views: [Vec<wgpu::TextureView>; 2] = std::array::from_fn(|i| {
-                    sets[i].iter().map(|t| t.create_view(&Default::default())).collect()
+                    sets[i]
+                        .iter()
+                        .map(|t| t.create_view(&Default::default()))
+                        .collect()
                 });
                 let node_views = [
                     node_tex[0].create_view(&Default::default()),
@@ -933,7 +939,11 @@ impl<'a> Run<'a> {
                         });
                         pass.set_pipeline(pipe);
                         pass.set_bind_group(0, bg, &[offset]);
-                        pass.dispatch_workgroups(((self.side * self.side) as u32).div_ceil(64), 1, 1);
+                        pass.dispatch_workgroups(
+                            ((self.side * self.side) as u32).div_ceil(64),
+                            1,
+                            1,
+                        );
                     }
                 }
                 self.draws += 1;
@@ -996,7 +1006,11 @@ impl<'a> Run<'a> {
         self.submissions += 1;
         self.longest_ms = self.longest_ms.max(ms);
         // Rescale from submissions big enough to time (native; the web clock is coarse).
-        if self.target_ms > 0.0 && pairs >= self.budget * 0.25 && ms > 0.5 && !cfg!(target_arch = "wasm32") {
+        if self.target_ms > 0.0
+            && pairs >= self.budget * 0.25
+            && ms > 0.5
+            && !cfg!(target_arch = "wasm32")
+        {
             let want = pairs / ms * self.target_ms;
             self.budget = want
                 .clamp(self.budget * 0.25, self.budget * 4.0)

@@ -10,8 +10,8 @@
 //! installed Mesa's drivers) a missing adapter fails them instead.
 
 use envlight_convolve::{convolve as cpu, ConvolveOptions};
-use envlight_core::Frame;
 use envlight_core::io::{read_map, ReadOptions};
+use envlight_core::Frame;
 use envlight_core::{EnvMap, Layout, MapShape, ReflectionMaps};
 use envlight_gpu::convolve::{compute_shader, convolve as gpu, render_shader, MAX_COMPUTE_LOBES};
 use envlight_gpu::{GpuContext, GpuConvolveOptions, GpuError, GpuOptions, Variant};
@@ -39,7 +39,11 @@ fn context() -> Option<&'static GpuContext> {
 
 fn all(m: &ReflectionMaps) -> Vec<(String, &EnvMap)> {
     std::iter::once(("irradiance".to_string(), &m.irradiance))
-        .chain(m.specular.iter().map(|l| (format!("s={}", l.lobe.exponent()), &l.map)))
+        .chain(
+            m.specular
+                .iter()
+                .map(|l| (format!("s={}", l.lobe.exponent()), &l.map)),
+        )
         .collect()
 }
 
@@ -49,7 +53,11 @@ fn max_rel(g: &ReflectionMaps, c: &ReflectionMaps) -> (f64, String) {
     assert_eq!(g.specular.len(), c.specular.len());
     for ((name, mg), (_, mc)) in all(g).into_iter().zip(all(c)) {
         let s = mc.shape();
-        let peak = mc.data().iter().flatten().fold(0.0f32, |a, &b| a.max(b.abs())) as f64;
+        let peak = mc
+            .data()
+            .iter()
+            .flatten()
+            .fold(0.0f32, |a, &b| a.max(b.abs())) as f64;
         for (p, (a, b)) in mg.data().iter().zip(mc.data()).enumerate() {
             if !s.is_valid(p % s.width, p / s.width) {
                 continue;
@@ -138,7 +146,12 @@ fn real_hdris_hall_and_studio() {
 
 #[test]
 fn real_hdri_nine_lobes_cube_output() {
-    let map = fixture("venice.exr").resample(MapShape::angular(96), Some(2), Frame::default(), Frame::default());
+    let map = fixture("venice.exr").resample(
+        MapShape::angular(96),
+        Some(2),
+        Frame::default(),
+        Frame::default(),
+    );
     for g in variants() {
         let o = ConvolveOptions::new(MapShape::with_size(Layout::Cube, 12), NINE.to_vec());
         check("venice 96² → cube 12", &map, &o, &g);
@@ -149,7 +162,12 @@ fn real_hdri_nine_lobes_cube_output() {
 fn tiled_output_partial_tiles_and_many_chunks() {
     // 40² output in 16² tiles (edge tiles 8 wide), a fixed budget of 2^20 lobe-pairs per
     // submission: many draws per tile and many submissions, same sums.
-    let map = fixture("sky.exr").resample(MapShape::angular(80), Some(2), Frame::default(), Frame::default());
+    let map = fixture("sky.exr").resample(
+        MapShape::angular(80),
+        Some(2),
+        Frame::default(),
+        Frame::default(),
+    );
     for mut g in variants() {
         g.tile = 16;
         g.pairs_per_submit = (1u64 << 20) as f64;
@@ -162,25 +180,45 @@ fn tiled_output_partial_tiles_and_many_chunks() {
 #[test]
 fn render_two_lobes_per_pass_like_the_32_byte_default() {
     // 9 lobes at 2 per pass (what the WebGPU default of 32 bytes per sample allows): 5 passes.
-    let map = fixture("hall.exr").resample(MapShape::angular(64), Some(2), Frame::default(), Frame::default());
+    let map = fixture("hall.exr").resample(
+        MapShape::angular(64),
+        Some(2),
+        Frame::default(),
+        Frame::default(),
+    );
     let g = GpuConvolveOptions {
         variant: Variant::Render,
         max_lobes_per_pass: Some(2),
         tile: 16,
         ..Default::default()
     };
-    check("hall, 2 lobes per pass", &map, &ConvolveOptions::new(MapShape::angular(24), NINE.to_vec()), &g);
+    check(
+        "hall, 2 lobes per pass",
+        &map,
+        &ConvolveOptions::new(MapShape::angular(24), NINE.to_vec()),
+        &g,
+    );
     let g = GpuConvolveOptions {
         variant: Variant::Compute,
         max_lobes_per_pass: Some(4),
         ..Default::default()
     };
-    check("hall, compute 4 per pass", &map, &ConvolveOptions::new(MapShape::angular(24), NINE.to_vec()), &g);
+    check(
+        "hall, compute 4 per pass",
+        &map,
+        &ConvolveOptions::new(MapShape::angular(24), NINE.to_vec()),
+        &g,
+    );
 }
 
 #[test]
 fn supersampled_input_matches() {
-    let map = fixture("studio.exr").resample(MapShape::angular(48), Some(2), Frame::default(), Frame::default());
+    let map = fixture("studio.exr").resample(
+        MapShape::angular(48),
+        Some(2),
+        Frame::default(),
+        Frame::default(),
+    );
     let mut o = ConvolveOptions::new(MapShape::equirect(32), vec![10.0, 100.0]);
     o.supersample = 3;
     for g in variants() {
@@ -193,14 +231,41 @@ fn auto_reports_its_choice_and_cancel_stops() {
     let Some(ctx) = context() else { return };
     let map = EnvMap::constant(MapShape::angular(32), [1.0; 3]);
     let o = ConvolveOptions::new(MapShape::angular(16), vec![8.0]);
-    let (_, r) = gpu(ctx, &map, &o, &GpuConvolveOptions::default(), &|_, _| {}, &AtomicBool::new(false)).expect("auto");
+    let (_, r) = gpu(
+        ctx,
+        &map,
+        &o,
+        &GpuConvolveOptions::default(),
+        &|_, _| {},
+        &AtomicBool::new(false),
+    )
+    .expect("auto");
     let why = r.auto_choice.expect("auto explains its choice");
-    assert!(why.contains("render") && why.contains(r.variant.name()), "{why}");
-    let err = gpu(ctx, &map, &o, &variants()[0], &|_, _| {}, &AtomicBool::new(true)).err();
+    assert!(
+        why.contains("render") && why.contains(r.variant.name()),
+        "{why}"
+    );
+    let err = gpu(
+        ctx,
+        &map,
+        &o,
+        &variants()[0],
+        &|_, _| {},
+        &AtomicBool::new(true),
+    )
+    .err();
     assert!(matches!(err, Some(GpuError::Cancelled)), "{err:?}");
     let mut bad = o.clone();
     bad.shininess = vec![f64::NAN];
-    let err = gpu(ctx, &map, &bad, &variants()[0], &|_, _| {}, &AtomicBool::new(false)).err();
+    let err = gpu(
+        ctx,
+        &map,
+        &bad,
+        &variants()[0],
+        &|_, _| {},
+        &AtomicBool::new(false),
+    )
+    .err();
     assert!(matches!(err, Some(GpuError::Invalid(_))), "{err:?}");
 }
 
@@ -211,9 +276,12 @@ fn shaders_validate_with_naga() {
         for (name, src) in [("render", render_shader(k)), ("compute", compute_shader(k))] {
             let module = naga::front::wgsl::parse_str(&src)
                 .unwrap_or_else(|e| panic!("{name} {k}: {}", e.emit_to_string(&src)));
-            naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty())
-                .validate(&module)
-                .unwrap_or_else(|e| panic!("{name} {k}: {e:?}"));
+            naga::valid::Validator::new(
+                naga::valid::ValidationFlags::all(),
+                naga::valid::Capabilities::empty(),
+            )
+            .validate(&module)
+            .unwrap_or_else(|e| panic!("{name} {k}: {e:?}"));
         }
     }
 }
