@@ -76,6 +76,16 @@ impl Projector {
         }
     }
 
+    /// The per-pixel camera rays (camera frame) and vignetting factors, row-major.
+    pub fn tables(&self) -> (&[[f32; 3]], &[f32]) {
+        (&self.rays, &self.vig)
+    }
+
+    /// The inverse response (what the merge linearises with) and f⁻¹(255) per channel.
+    pub fn response(&self) -> (&Response, [f32; 3]) {
+        (&self.response, self.top)
+    }
+
     /// Camera ray (camera frame) and vignetting of pixel `p`.
     #[inline]
     pub fn ray(&self, p: usize) -> ([f32; 3], f32) {
@@ -340,6 +350,35 @@ impl Accumulator {
             .enumerate()
             .for_each(work);
         self.frames += frames.len();
+    }
+
+    /// An accumulator holding planes computed elsewhere (the GPU merge): per map pixel
+    /// `num` = (Σ w·t·x̄ per channel, observations), `den` = (Σ w·t² per channel, Σ w),
+    /// `sat` = (saturation lower bound per channel, saturated observations). `None` if a plane's
+    /// length is not the map's pixel count.
+    pub fn from_planes(
+        shape: MapShape,
+        num: Vec<[f32; 4]>,
+        den: Vec<[f32; 4]>,
+        sat: Vec<[f32; 4]>,
+        frames: usize,
+    ) -> Option<Accumulator> {
+        let n = shape.pixel_count();
+        if num.len() != n || den.len() != n || sat.len() != n {
+            return None;
+        }
+        Some(Accumulator {
+            shape,
+            parts: vec![Planes { num, den, sat }],
+            scratch: Vec::new(),
+            frames,
+        })
+    }
+
+    /// The planes summed over workers: (num, den, sat) as in [`Accumulator::from_planes`].
+    pub fn planes(&self) -> (Vec<[f32; 4]>, Vec<[f32; 4]>, Vec<[f32; 4]>) {
+        let p = self.reduce();
+        (p.num, p.den, p.sat)
     }
 
     /// Current merged radiance at map pixel `k`, if it has weight in every channel.

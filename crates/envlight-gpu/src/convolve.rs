@@ -1090,7 +1090,7 @@ fn uniform_binding(b: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
     }
 }
 
-fn whole(binding: u32, b: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
+pub(crate) fn whole(binding: u32, b: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
     wgpu::BindGroupEntry {
         binding,
         resource: b.as_entire_binding(),
