@@ -544,6 +544,13 @@ pub struct BenchCaptureArgs {
     /// Map size (angular N×N).
     #[arg(long, default_value_t = 1024)]
     pub size: usize,
+    /// Also time the GPU merge: auto = on a hardware GPU if there is one, gpu = on any adapter
+    /// (software rasterisers included), cpu = skip it.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub backend: crate::gpu::BackendArg,
+    /// Pick the GPU adapter whose name contains this.
+    #[arg(long)]
+    pub gpu: Option<String>,
 }
 
 pub fn cmd_bench(a: BenchCaptureArgs) -> Result<()> {
@@ -615,11 +622,51 @@ pub fn cmd_bench(a: BenchCaptureArgs) -> Result<()> {
         t.elapsed().as_secs_f64(),
     );
     let t = Instant::now();
-    let _ = acc.finish(false);
+    let (cpu_map, _, cpu_stats) = acc.finish(false);
     println!(
         "| finish (once per capture: divide, coverage) | {:.3} s | | |",
         t.elapsed().as_secs_f64()
     );
+    let gargs = crate::gpu::GpuArgs {
+        backend: a.backend,
+        gpu: a.gpu.clone(),
+        gpu_variant: crate::gpu::VariantArg::Auto,
+        gpu_tile: 128,
+    };
+    if let crate::gpu::Device::Gpu(ctx) =
+        crate::gpu::open(&gargs, envlight_convolve::Method::Exact, true)?
+    {
+        let mut m = envlight_gpu::capture::GpuMerge::new(&ctx, shape, &proj)?;
+        let t = Instant::now();
+        for i in 0..n {
+            m.add(&envlight_capture::merge::FrameRef {
+                rgb: &scan.frames[i],
+                rotation: scan.manifest.rotation(i),
+                exposure: scan.manifest.frames[i].exposure().expect("simulated"),
+            })?;
+        }
+        let gacc = m.read()?;
+        row(
+            &format!(
+                "accumulate on the GPU, {} (upload, merge, one read-back)",
+                ctx.report.headline()
+            ),
+            t.elapsed().as_secs_f64(),
+        );
+        let (gpu_map, _, gpu_stats) = gacc.finish(false);
+        let mut close = 0usize;
+        for (g, c) in gpu_map.data().iter().zip(cpu_map.data()) {
+            if (0..3).all(|ch| (g[ch] - c[ch]).abs() <= 1e-3 * c[ch].abs()) {
+                close += 1;
+            }
+        }
+        println!(
+            "GPU vs CPU merge: covered {} vs {} pixels; {:.3}% of all map pixels within 1e-3 relative",
+            gpu_stats.covered_pixels,
+            cpu_stats.covered_pixels,
+            100.0 * close as f64 / gpu_map.data().len() as f64
+        );
+    }
     for (what, drift) in [
         ("whole pipeline, IMU orientations", false),
         ("whole pipeline with drift correction", true),

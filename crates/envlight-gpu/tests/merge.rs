@@ -70,8 +70,10 @@ fn gpu_merge_matches_cpu_merge_on_a_simulated_scan() {
     let (cm, ccov, cst) = cpu.finish(false);
     let (gm, gcov, gst) = gacc.finish(false);
     eprintln!("{} frames; CPU {cst:?}\nGPU {gst:?}", frames.len());
-    assert_eq!(cst.covered_pixels, gst.covered_pixels);
-    assert_eq!(cst.saturated_only, gst.saturated_only);
+    // A pixel seen by a single edge camera pixel can flip (see above): allow 0.01 %.
+    let tol = (cst.covered_pixels / 10_000).max(1) as i64;
+    assert!((cst.covered_pixels as i64 - gst.covered_pixels as i64).abs() <= tol);
+    assert!((cst.saturated_only as i64 - gst.saturated_only as i64).abs() <= tol);
     assert!(cst.coverage > 0.5, "the scan covers most of the map");
     // Pixels whose footprints hold the same camera pixels (same observation count) must agree to
     // 1e-3 (on lavapipe they are bit-identical); where a camera pixel's ray sat within rounding of
