@@ -3,7 +3,9 @@
 # real convolutions), and the wasm32 build of the core crates. Installs what it needs if missing.
 set -euo pipefail
 cd "$(dirname "$0")"
-source scripts/ensure-tools.sh --wasm
+source scripts/ensure-tools.sh --wasm --gpu
+# With lavapipe installed the GPU tests must run: a missing adapter is then a failure, not a skip.
+if ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1; then export ENVLIGHT_REQUIRE_GPU=1; fi
 export PATH="$HOME/.cargo/bin:$PATH"
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
@@ -15,6 +17,8 @@ echo "== wasm32-unknown-unknown build of envlight-core, envlight-convolve, envli
 if rustup target list --installed 2>/dev/null | grep -q '^wasm32-unknown-unknown$'; then
   cargo build --target wasm32-unknown-unknown -p envlight-core -p envlight-convolve -p envlight-capture -p envlight-render --no-default-features
   cargo build --target wasm32-unknown-unknown -p envlight-capture --no-default-features --features drift
+  echo "== wasm32-unknown-unknown build of envlight-gpu with wgpu's WebGPU and WebGL2 back ends"
+  cargo build --target wasm32-unknown-unknown -p envlight-gpu --no-default-features --features web
 else
   echo "wasm32-unknown-unknown target unavailable (no rustup): wasm build check FAILED" >&2
   exit 1

@@ -375,12 +375,6 @@ impl Accumulator {
         })
     }
 
-    /// The planes summed over workers: (num, den, sat) as in [`Accumulator::from_planes`].
-    pub fn planes(&self) -> (Vec<[f32; 4]>, Vec<[f32; 4]>, Vec<[f32; 4]>) {
-        let p = self.reduce();
-        (p.num, p.den, p.sat)
-    }
-
     /// Current merged radiance at map pixel `k`, if it has weight in every channel.
     pub fn value_at(&self, k: usize) -> Option<[f32; 3]> {
         let (mut num, mut den) = ([0.0f32; 3], [0.0f32; 3]);

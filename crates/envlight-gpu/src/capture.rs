@@ -147,7 +147,9 @@ impl<'a> GpuMerge<'a> {
             ctx.queue.write_buffer(&b, 0, bytes);
             b
         };
-        let max = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
+        let max = limits
+            .max_storage_buffer_binding_size
+            .min(limits.max_buffer_size);
         let n = mw * mh;
         if (n as u64) * 16 > max || (w * h) as u64 * 16 > max {
             return Err(GpuError::Unsupported(format!(

@@ -82,9 +82,11 @@ pub struct GpuContext {
     pub report: AdapterReport,
     errors: Arc<Mutex<Option<String>>>,
     auto: Mutex<Option<(crate::Variant, Option<String>)>>,
+    // The web GL back end's context belongs to its canvas surface.
+    _surface: Option<wgpu::Surface<'static>>,
 }
 
-fn summary(info: &wgpu::AdapterInfo) -> AdapterSummary {
+pub(crate) fn summary(info: &wgpu::AdapterInfo) -> AdapterSummary {
     AdapterSummary {
         name: info.name.clone(),
         backend: format!("{:?}", info.backend),
@@ -102,6 +104,7 @@ fn summary(info: &wgpu::AdapterInfo) -> AdapterSummary {
     }
 }
 
+#[cfg(not(target_arch = "wasm32"))]
 fn rank(info: &wgpu::AdapterInfo) -> (u32, u32) {
     let kind = match info.device_type {
         wgpu::DeviceType::DiscreteGpu => 4,
@@ -233,7 +236,7 @@ impl GpuContext {
             max_color_attachment_bytes_per_sample: limits.max_color_attachment_bytes_per_sample,
             max_texture_dimension_2d: limits.max_texture_dimension_2d,
             max_storage_buffer_binding_size: if compute {
-                limits.max_storage_buffer_binding_size as u64
+                limits.max_storage_buffer_binding_size
             } else {
                 0
             },
@@ -245,7 +248,13 @@ impl GpuContext {
             report,
             errors,
             auto: Mutex::new(None),
+            _surface: None,
         })
+    }
+
+    #[cfg(target_arch = "wasm32")]
+    pub(crate) fn keep_alive(&mut self, s: Option<wgpu::Surface<'static>>) {
+        self._surface = s;
     }
 
     pub(crate) fn auto_cache(&self) -> Option<(crate::Variant, Option<String>)> {
@@ -308,6 +317,7 @@ impl GpuContext {
     }
 }
 
+#[cfg(not(target_arch = "wasm32"))]
 fn names(c: &[AdapterSummary]) -> String {
     c.iter()
         .map(|a| format!("{} [{}]", a.name, a.backend))

@@ -340,6 +340,8 @@ struct Tile {
     ranges: Vec<(u32, u32)>,
 }
 
+// One of each per run: the size difference between the variants does not matter.
+#[allow(clippy::large_enum_variant)]
 enum Backing {
     Render {
         node_width: u32,
@@ -501,8 +503,9 @@ impl<'a> Run<'a> {
         let backing = match variant {
             Variant::Compute => {
                 let bytes = n as u64 * F4;
-                let max =
-                    (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
+                let max = limits
+                    .max_storage_buffer_binding_size
+                    .min(limits.max_buffer_size);
                 if bytes > max || tile_bytes * per_pass as u64 > max {
                     return Err(GpuError::Unsupported(format!(
                         "{} input nodes need {bytes} bytes per storage buffer; {} allows {max}",
@@ -964,9 +967,9 @@ impl<'a> Run<'a> {
         match &self.backing {
             Backing::Render { sets, .. } => {
                 let side = self.side as u32;
-                for i in 0..k as usize {
+                for (i, tex) in sets[cur].iter().take(k as usize).enumerate() {
                     enc.copy_texture_to_buffer(
-                        sets[cur][i].as_image_copy(),
+                        tex.as_image_copy(),
                         wgpu::TexelCopyBufferInfo {
                             buffer: &self.readback,
                             layout: wgpu::TexelCopyBufferLayout {

@@ -18,7 +18,7 @@ pub mod capture;
 pub mod context;
 pub mod convolve;
 #[cfg(target_arch = "wasm32")]
-mod web;
+pub mod web;
 
 pub use context::{AdapterReport, GpuContext, GpuOptions};
 pub use convolve::{GpuConvolveOptions, GpuReport, Variant};
