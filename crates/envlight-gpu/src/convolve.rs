@@ -29,7 +29,6 @@ use envlight_convolve::{
 };
 use envlight_core::{EnvMap, Lobe};
 use serde::Serialize;
-use std::collections::HashMap;
 use std::sync::atomic::AtomicBool;
 
 const COMMON: &str = include_str!("shaders/common.wgsl");
@@ -134,13 +133,43 @@ fn now_ms() -> f64 {
     }
 }
 
-/// WGSL of the render variant for `k` lobes per pass (k attachments, k previous-total textures).
-pub fn render_shader(k: u32) -> String {
+fn wgsl_f32(x: f32) -> String {
+    // `{:?}` always writes a decimal point or an exponent: a valid WGSL float literal.
+    format!("{x:?}")
+}
+
+/// The common WGSL with `exps` (the lobes of one pass) written in, one statement per lobe.
+fn common_for(exps: &[f32]) -> String {
     let mut s = String::new();
-    for line in format!("{COMMON}\n{RENDER}").lines() {
+    for line in COMMON.lines() {
         if line.starts_with("const LOBES") {
-            s += &format!("const LOBES: u32 = {k}u;\n");
-        } else if line.ends_with("// @PREV") {
+            s += &format!("const LOBES: u32 = {}u;\n", exps.len());
+        } else if line.ends_with("// @LOBES") {
+            for (k, &e) in exps.iter().enumerate() {
+                if e == 1.0 {
+                    s += &format!("        (*part)[{k}] += c * lw;\n");
+                } else {
+                    s += &format!(
+                        "        (*part)[{k}] += exp2(max({} * lc, -126.0)) * lw;\n",
+                        wgsl_f32(e)
+                    );
+                }
+            }
+        } else {
+            s += line;
+            s.push('\n');
+        }
+    }
+    s
+}
+
+/// WGSL of the render variant for the lobes `exps` of one pass (one attachment and one
+/// previous-total texture each).
+pub fn render_shader(exps: &[f32]) -> String {
+    let k = exps.len();
+    let mut s = common_for(exps);
+    for line in RENDER.lines() {
+        if line.ends_with("// @PREV") {
             for i in 0..k {
                 s += &format!(
                     "@group(0) @binding({}) var prev{i}: texture_2d<f32>;\n",
@@ -164,12 +193,9 @@ pub fn render_shader(k: u32) -> String {
     s
 }
 
-/// WGSL of the compute variant for `k` lobes per pass.
-pub fn compute_shader(k: u32) -> String {
-    format!("{COMMON}\n{COMPUTE}").replace(
-        "const LOBES: u32 = 1u; // replaced per pipeline",
-        &format!("const LOBES: u32 = {k}u;"),
-    )
+/// WGSL of the compute variant for the lobes `exps` of one pass.
+pub fn compute_shader(exps: &[f32]) -> String {
+    format!("{}\n{COMPUTE}", common_for(exps))
 }
 
 /// Lobes per pass the render variant can use on this device.
@@ -349,13 +375,14 @@ enum Backing {
         out_dir: wgpu::Texture,
         sets: [Vec<wgpu::Texture>; 2],
         views: [Vec<wgpu::TextureView>; 2],
-        /// Per lobe count: pipeline and bind groups (prev = set 0, prev = set 1).
-        pipes: HashMap<u32, (wgpu::RenderPipeline, [wgpu::BindGroup; 2])>,
+        /// Per lobe group: pipeline and bind groups (prev = set 0, prev = set 1).
+        pipes: Vec<(wgpu::RenderPipeline, [wgpu::BindGroup; 2])>,
     },
     Compute {
         out_dir: wgpu::Buffer,
         acc: wgpu::Buffer,
-        pipes: HashMap<u32, (wgpu::ComputePipeline, wgpu::BindGroup)>,
+        /// Per lobe group.
+        pipes: Vec<(wgpu::ComputePipeline, wgpu::BindGroup)>,
     },
 }
 
@@ -382,7 +409,7 @@ struct Run<'a> {
 
 const F4: u64 = 16;
 /// Size of the WGSL `Params` block.
-const PARAMS_BYTES: u64 = 12 * 16 + 16;
+const PARAMS_BYTES: u64 = 16;
 
 impl<'a> Run<'a> {
     fn new(
@@ -536,11 +563,11 @@ impl<'a> Run<'a> {
                     &vec![[0.0; 4]; side * side * per_pass as usize],
                     wgpu::BufferUsages::COPY_SRC,
                 );
-                let mut pipes = HashMap::new();
-                for k in group_sizes(lobes.len() as u32, per_pass) {
+                let mut pipes = Vec::new();
+                for group in exps.chunks(per_pass as usize) {
                     let module = dev.create_shader_module(wgpu::ShaderModuleDescriptor {
                         label: Some("envlight convolve compute"),
-                        source: wgpu::ShaderSource::Wgsl(compute_shader(k).into()),
+                        source: wgpu::ShaderSource::Wgsl(compute_shader(group).into()),
                     });
                     let ro = |b: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
                         binding: b,
@@ -586,7 +613,7 @@ impl<'a> Run<'a> {
                             whole(4, &acc),
                         ],
                     });
-                    pipes.insert(k, (pipe, bg));
+                    pipes.push((pipe, bg));
                 }
                 Backing::Compute {
                     out_dir,
@@ -667,11 +694,12 @@ impl<'a> Run<'a> {
                     node_tex[1].create_view(&Default::default()),
                 ];
                 let out_view = out_dir.create_view(&Default::default());
-                let mut pipes = HashMap::new();
-                for k in group_sizes(lobes.len() as u32, per_pass) {
+                let mut pipes = Vec::new();
+                for group in exps.chunks(per_pass as usize) {
+                    let k = group.len() as u32;
                     let module = dev.create_shader_module(wgpu::ShaderModuleDescriptor {
                         label: Some("envlight convolve render"),
-                        source: wgpu::ShaderSource::Wgsl(render_shader(k).into()),
+                        source: wgpu::ShaderSource::Wgsl(render_shader(group).into()),
                     });
                     let tex = |b: u32| wgpu::BindGroupLayoutEntry {
                         binding: b,
@@ -754,7 +782,7 @@ impl<'a> Run<'a> {
                             entries: &e,
                         })
                     });
-                    pipes.insert(k, (pipe, bgs));
+                    pipes.push((pipe, bgs));
                 }
                 Backing::Render {
                     node_width,
@@ -852,17 +880,13 @@ impl<'a> Run<'a> {
         Ok(sums)
     }
 
-    fn params(&self, l0: usize, l1: usize, start: u32, end: u32) -> Vec<u8> {
-        let mut e = [0.0f32; 48];
-        for (i, &x) in self.exps[l0..l1].iter().enumerate() {
-            e[4 * i] = x;
-        }
+    fn params(&self, start: u32, end: u32) -> Vec<u8> {
         let width = match &self.backing {
             Backing::Render { node_width, .. } => *node_width,
             Backing::Compute { .. } => 0,
         };
         let pixels = (self.side * self.side) as u32;
-        let mut b: Vec<u8> = bytemuck::cast_slice(&e).to_vec();
+        let mut b: Vec<u8> = Vec::with_capacity(self.align);
         for v in [start, end, width, pixels] {
             b.extend_from_slice(&v.to_le_bytes());
         }
@@ -880,6 +904,7 @@ impl<'a> Run<'a> {
         cancel: &AtomicBool,
     ) -> Result<(), GpuError> {
         let k = (l1 - l0) as u32;
+        let gi = l0 / self.per_pass as usize;
         let np = self.tiles[ti].pixels.len() as f64;
         let pairs_per_node = np * k as f64;
         let dev = &self.ctx.device;
@@ -913,12 +938,25 @@ impl<'a> Run<'a> {
             while a < e {
                 let max_nodes = ((self.budget / pairs_per_node) as u32).max(64);
                 let b = e.min(a.saturating_add(max_nodes));
+                let draw_pairs = pairs_per_node * (b - a) as f64;
+                // Submit what is queued first if this draw would take the submission over budget.
+                if pairs_in > 0.0
+                    && (pairs_in + draw_pairs > self.budget || staged.len() / self.align == SLOTS)
+                {
+                    let full = std::mem::replace(&mut enc, new_encoder());
+                    self.submit(full, &staged, pairs_in).await?;
+                    staged.clear();
+                    pairs_in = 0.0;
+                    if cancel.load(std::sync::atomic::Ordering::Relaxed) {
+                        return Err(GpuError::Cancelled);
+                    }
+                }
                 let slot = staged.len() / self.align;
-                staged.extend(self.params(l0, l1, a, b));
+                staged.extend(self.params(a, b));
                 let offset = (slot * self.align) as u32;
                 match &self.backing {
                     Backing::Render { views, pipes, .. } => {
-                        let (pipe, bgs) = &pipes[&k];
+                        let (pipe, bgs) = &pipes[gi];
                         let att = attachments(&views[1 - cur][..k as usize]);
                         let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                             label: Some("envlight convolve"),
@@ -935,7 +973,7 @@ impl<'a> Run<'a> {
                         cur = 1 - cur;
                     }
                     Backing::Compute { pipes, .. } => {
-                        let (pipe, bg) = &pipes[&k];
+                        let (pipe, bg) = &pipes[gi];
                         let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                             label: Some("envlight convolve"),
                             timestamp_writes: None,
@@ -950,17 +988,8 @@ impl<'a> Run<'a> {
                     }
                 }
                 self.draws += 1;
-                pairs_in += pairs_per_node * (b - a) as f64;
+                pairs_in += draw_pairs;
                 a = b;
-                if pairs_in >= self.budget || staged.len() / self.align == SLOTS {
-                    let full = std::mem::replace(&mut enc, new_encoder());
-                    self.submit(full, &staged, pairs_in).await?;
-                    staged.clear();
-                    pairs_in = 0.0;
-                    if cancel.load(std::sync::atomic::Ordering::Relaxed) {
-                        return Err(GpuError::Cancelled);
-                    }
-                }
             }
         }
         let tex_bytes = (self.side * self.side) as u64 * F4;
@@ -1008,6 +1037,12 @@ impl<'a> Run<'a> {
         let ms = now_ms() - t;
         self.submissions += 1;
         self.longest_ms = self.longest_ms.max(ms);
+        if std::env::var_os("ENVLIGHT_GPU_DEBUG").is_some() {
+            eprintln!(
+                "submission {}: {pairs:.3e} pairs in {ms:.1} ms (budget {:.3e})",
+                self.submissions, self.budget
+            );
+        }
         // Rescale from submissions big enough to time (native; the web clock is coarse).
         if self.target_ms > 0.0
             && pairs >= self.budget * 0.25
@@ -1042,14 +1077,6 @@ impl<'a> Run<'a> {
         self.readback.unmap();
         Ok(data)
     }
-}
-
-fn group_sizes(lobes: u32, per_pass: u32) -> Vec<u32> {
-    let mut v = vec![per_pass.min(lobes)];
-    if lobes % per_pass != 0 && lobes > per_pass {
-        v.push(lobes % per_pass);
-    }
-    v
 }
 
 fn attachments(views: &[wgpu::TextureView]) -> Vec<Option<wgpu::RenderPassColorAttachment<'_>>> {

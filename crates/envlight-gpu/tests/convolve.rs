@@ -272,8 +272,13 @@ fn auto_reports_its_choice_and_cancel_stops() {
 #[test]
 fn shaders_validate_with_naga() {
     // Independent of any adapter: every generated shader parses and validates.
-    for k in 1..=MAX_COMPUTE_LOBES {
-        for (name, src) in [("render", render_shader(k)), ("compute", compute_shader(k))] {
+    let exps: Vec<f32> = std::iter::once(1.0)
+        .chain((1..MAX_COMPUTE_LOBES).map(|i| 0.37 * (i * i * i) as f32))
+        .chain([0.0, 1e-7, 3.5e6])
+        .collect();
+    for k in 1..=exps.len() {
+        let e = &exps[exps.len() - k..];
+        for (name, src) in [("render", render_shader(e)), ("compute", compute_shader(e))] {
             let module = naga::front::wgsl::parse_str(&src)
                 .unwrap_or_else(|e| panic!("{name} {k}: {}", e.emit_to_string(&src)));
             naga::valid::Validator::new(

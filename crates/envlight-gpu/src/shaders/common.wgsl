@@ -1,4 +1,6 @@
-// Shared by both convolution variants (paper §3.2, Eq. 1–4). Sums are unnormalised:
+// Shared by both convolution variants (paper §3.2, Eq. 1–4). The lobes' exponents are written into
+// the source per pipeline (the `// @LOBES` line), so each lobe is straight-line code with its
+// exponent a constant and irradiance (exponent 1) costs no exp2. Sums are unnormalised:
 //   irradiance (exponent exactly 1): Σ_j L_j Ω_j max(0, r·ω_j)
 //   Phong lobe s:                     Σ_j L_j Ω_j max(0, r·ω_j)^s
 // the lobe normalisation (1/π, (s+1)/2π) is applied in f64 after read-back. f32 sums run over at most
@@ -9,9 +11,6 @@ const LOBES: u32 = 1u; // replaced per pipeline
 const BLOCK: u32 = 256u;
 
 struct Params {
-    // Exponents of this pass's lobes in .x (one vector each: dynamic indexing of vector
-    // components miscompiled on llvmpipe).
-    exps: array<vec4<f32>, 12>,
     // Node range [start, end) of this draw or dispatch.
     start: u32,
     end: u32,
@@ -22,20 +21,13 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> params: Params;
 
-fn exponent(k: u32) -> f32 {
-    return params.exps[k].x;
-}
-
 // Adds one node to the partial sums: c = r·ω once, log₂ c once, 2^(s·log₂ c) per lobe.
 fn add_node(part: ptr<function, array<vec3<f32>, LOBES>>, r: vec3<f32>, d: vec3<f32>, lw: vec3<f32>) {
     let c = dot(r, d);
     if (c > 0.0) {
         let lc = log2(c);
-        for (var k = 0u; k < LOBES; k++) {
-            let s = exponent(k);
-            // Clamped: some drivers' exp2 (llvmpipe's) returns garbage far below 2^-126.
-            let v = select(exp2(max(s * lc, -126.0)), c, s == 1.0);
-            (*part)[k] += v * lw;
-        }
+        // Exponents clamped to the normal range: no driver's exp2 meets denormals or -inf.
+        (*part)[0] += c * lw; // @LOBES
+
     }
 }
