@@ -13,6 +13,8 @@ echo "== cargo clippy --all-targets -- -D warnings"
 cargo clippy --workspace --all-targets -- -D warnings
 echo "== cargo test --workspace --release"
 cargo test --workspace --release
+echo "== the GPU tests again on wgpu's GL back end (Mesa llvmpipe through EGL; skipped loudly if absent)"
+WGPU_BACKEND=gl ENVLIGHT_REQUIRE_GPU=0 cargo test --release -p envlight-gpu
 echo "== wasm32-unknown-unknown build of envlight-core, envlight-convolve, envlight-capture and envlight-render (no I/O, no threads)"
 if rustup target list --installed 2>/dev/null | grep -q '^wasm32-unknown-unknown$'; then
   cargo build --target wasm32-unknown-unknown -p envlight-core -p envlight-convolve -p envlight-capture -p envlight-render --no-default-features

@@ -43,6 +43,9 @@ pub struct AdapterReport {
     pub candidates: Vec<AdapterSummary>,
     /// Compute shaders available (false on WebGL2).
     pub compute: bool,
+    /// Rgba32Float render targets available (the render variant needs them; WebGL2 without
+    /// EXT_color_buffer_float, e.g. iOS, has none).
+    pub float_targets: bool,
     /// Colour attachments per render pass.
     pub max_color_attachments: u32,
     /// Bytes of colour attachments per sample.
@@ -208,9 +211,18 @@ impl GpuContext {
             .contains(wgpu::DownlevelFlags::COMPUTE_SHADERS)
             && limits.max_storage_buffers_per_shader_stage >= 4
             && limits.max_compute_invocations_per_workgroup >= 64;
+        // On downlevel back ends (GL, WebGL2) Rgba32Float render targets are an adapter-specific
+        // format feature (EXT_color_buffer_float), only usable when this feature is requested.
+        let required_features =
+            adapter.features() & wgpu::Features::TEXTURE_ADAPTER_SPECIFIC_FORMAT_FEATURES;
+        let float_targets = adapter
+            .get_texture_format_features(wgpu::TextureFormat::Rgba32Float)
+            .allowed_usages
+            .contains(wgpu::TextureUsages::RENDER_ATTACHMENT);
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("envlight"),
+                required_features,
                 required_limits: limits.clone(),
                 ..Default::default()
             })
@@ -232,6 +244,7 @@ impl GpuContext {
             reason,
             candidates,
             compute,
+            float_targets,
             max_color_attachments: limits.max_color_attachments,
             max_color_attachment_bytes_per_sample: limits.max_color_attachment_bytes_per_sample,
             max_texture_dimension_2d: limits.max_texture_dimension_2d,

@@ -247,6 +247,12 @@ pub async fn convolve_async(
         Variant::Auto => pick_variant(ctx, opts.shininess.len() + 1).await?,
         v => (v, None),
     };
+    if variant == Variant::Render && !ctx.report.float_targets {
+        return Err(GpuError::Unsupported(format!(
+            "{} cannot render to Rgba32Float targets (no EXT_color_buffer_float?)",
+            ctx.report.chosen.name
+        )));
+    }
     if variant == Variant::Compute && !ctx.report.compute {
         return Err(GpuError::Unsupported(format!(
             "{} has no compute shaders (WebGL2?): use the render variant",
@@ -312,6 +318,12 @@ async fn pick_variant(
         return Ok((
             Variant::Render,
             Some("render: the adapter has no compute shaders".into()),
+        ));
+    }
+    if !ctx.report.float_targets {
+        return Ok((
+            Variant::Compute,
+            Some("compute: the adapter has no Rgba32Float render targets".into()),
         ));
     }
     if let Some(c) = ctx.auto_cache() {

@@ -93,11 +93,28 @@ fn check(label: &str, map: &EnvMap, opts: &ConvolveOptions, g: &GpuConvolveOptio
     assert_eq!(m.report.output_pixels, c.report.output_pixels);
 }
 
-fn variants() -> [GpuConvolveOptions; 2] {
-    [Variant::Render, Variant::Compute].map(|variant| GpuConvolveOptions {
-        variant,
-        ..Default::default()
-    })
+/// The variants this adapter can run (a missing one is reported, not silently dropped).
+fn variants() -> Vec<GpuConvolveOptions> {
+    let mut v = Vec::new();
+    let Some(ctx) = context() else { return v };
+    for (variant, ok) in [
+        (Variant::Render, ctx.report.float_targets),
+        (Variant::Compute, ctx.report.compute),
+    ] {
+        if ok {
+            v.push(GpuConvolveOptions {
+                variant,
+                ..Default::default()
+            });
+        } else {
+            eprintln!(
+                "*** {}: no {} variant on this adapter ***",
+                ctx.report.headline(),
+                variant.name()
+            );
+        }
+    }
+    v
 }
 
 fn fixture(name: &str) -> EnvMap {
@@ -179,6 +196,10 @@ fn tiled_output_partial_tiles_and_many_chunks() {
 
 #[test]
 fn render_two_lobes_per_pass_like_the_32_byte_default() {
+    if !context().is_some_and(|c| c.report.float_targets) {
+        eprintln!("*** no render variant on this adapter: 2-lobes-per-pass check not run ***");
+        return;
+    }
     // 9 lobes at 2 per pass (what the WebGPU default of 32 bytes per sample allows): 5 passes.
     let map = fixture("hall.exr").resample(
         MapShape::angular(64),
@@ -249,7 +270,7 @@ fn auto_reports_its_choice_and_cancel_stops() {
         ctx,
         &map,
         &o,
-        &variants()[0],
+        &variants()[variants().len() - 1],
         &|_, _| {},
         &AtomicBool::new(true),
     )
@@ -261,7 +282,7 @@ fn auto_reports_its_choice_and_cancel_stops() {
         ctx,
         &map,
         &bad,
-        &variants()[0],
+        &variants()[variants().len() - 1],
         &|_, _| {},
         &AtomicBool::new(false),
     )
