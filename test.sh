@@ -20,9 +20,13 @@ if rustup target list --installed 2>/dev/null | grep -q '^wasm32-unknown-unknown
   cargo build --target wasm32-unknown-unknown -p envlight-core -p envlight-convolve -p envlight-capture -p envlight-render --no-default-features
   cargo build --target wasm32-unknown-unknown -p envlight-capture --no-default-features --features drift
   echo "== wasm32-unknown-unknown build of envlight-gpu with wgpu's WebGPU and WebGL2 back ends"
-  cargo build --target wasm32-unknown-unknown -p envlight-gpu --no-default-features --features web
+  cargo build --profile web --target wasm32-unknown-unknown -p envlight-gpu --no-default-features --features web
+  echo "== clippy -D warnings on the wasm32 code (envlight-gpu's web module, envlight-wasm's bindings)"
+  cargo clippy --profile web --target wasm32-unknown-unknown -p envlight-wasm -p envlight-gpu --no-default-features --features envlight-gpu/web -- -D warnings
 else
   echo "wasm32-unknown-unknown target unavailable (no rustup): wasm build check FAILED" >&2
   exit 1
 fi
+echo "== web app: wasm package, Vite build, browser tests in headless Chromium (WebGL2 and WebGPU on SwiftShader)"
+bash web/test.sh
 echo "== all tests passed"

@@ -1,0 +1,230 @@
+//! wasm-bindgen surface. JS names are camelCase; errors are thrown as `Error` with the message of
+//! the Rust error (they name the file where there is one).
+
+use crate::core;
+use envlight_core::EnvMap;
+use envlight_gpu::web::WebBackend;
+use envlight_gpu::{GpuContext, GpuConvolveOptions, Variant};
+use std::rc::Rc;
+use std::sync::atomic::AtomicBool;
+use wasm_bindgen::prelude::*;
+
+fn err(e: impl std::fmt::Display) -> JsError {
+    JsError::new(&e.to_string())
+}
+
+/// An environment map: linear RGB, interleaved, row-major.
+#[wasm_bindgen]
+pub struct Map {
+    map: EnvMap,
+    note: String,
+}
+
+#[wasm_bindgen]
+impl Map {
+    /// A map from interleaved RGB values (NaN/Inf/negative set to 0).
+    #[wasm_bindgen(constructor)]
+    pub fn new(layout: &str, width: usize, height: usize, rgb: &[f32]) -> Result<Map, JsError> {
+        Ok(Map {
+            map: core::map_from(layout, width, height, rgb).map_err(err)?,
+            note: String::new(),
+        })
+    }
+    /// "angular", "equirect" or "cube".
+    #[wasm_bindgen(getter)]
+    pub fn layout(&self) -> String {
+        self.map.shape().layout.to_string()
+    }
+    /// Width in pixels.
+    #[wasm_bindgen(getter)]
+    pub fn width(&self) -> usize {
+        self.map.shape().width
+    }
+    /// Height in pixels.
+    #[wasm_bindgen(getter)]
+    pub fn height(&self) -> usize {
+        self.map.shape().height
+    }
+    /// A copy of the pixels (RGB interleaved).
+    #[wasm_bindgen(getter)]
+    pub fn rgb(&self) -> Vec<f32> {
+        core::rgb_of(&self.map)
+    }
+    /// What reading repaired or warned about ("" if nothing).
+    #[wasm_bindgen(getter)]
+    pub fn note(&self) -> String {
+        self.note.clone()
+    }
+    /// The map resampled to `layout` at `size` (N×N angular/cube faces, 2N×N equirect), with
+    /// k×k supersampling chosen from the sizes.
+    pub fn resample(&self, layout: &str, size: usize) -> Result<Map, JsError> {
+        Ok(Map {
+            map: core::resample(&self.map, layout, size).map_err(err)?,
+            note: String::new(),
+        })
+    }
+    /// A lossless EXR file of the map (f32, or f16 with `half`).
+    #[wasm_bindgen(js_name = toExr)]
+    pub fn to_exr(&self, half: bool) -> Result<Vec<u8>, JsError> {
+        core::exr(&self.map, half).map_err(err)
+    }
+}
+
+/// Reads an EXR, Radiance .hdr, PNG or JPEG file from its bytes.
+#[wasm_bindgen(js_name = readMap)]
+pub fn read_map(bytes: &[u8], name: &str) -> Result<Map, JsError> {
+    let (map, note) = core::read(bytes, name).map_err(err)?;
+    Ok(Map { map, note })
+}
+
+/// The result of a convolution: irradiance first, then one map per shininess.
+#[wasm_bindgen]
+pub struct Maps {
+    maps: Vec<EnvMap>,
+    exponents: Vec<f64>,
+    files: Vec<String>,
+    json: String,
+}
+
+#[wasm_bindgen]
+impl Maps {
+    /// Number of maps (irradiance + shininess values).
+    #[wasm_bindgen(getter)]
+    pub fn count(&self) -> usize {
+        self.maps.len()
+    }
+    /// Map `i` (0: irradiance).
+    pub fn map(&self, i: usize) -> Result<Map, JsError> {
+        let m = self.maps.get(i).ok_or_else(|| err(format!("no map {i}")))?;
+        Ok(Map {
+            map: m.clone(),
+            note: String::new(),
+        })
+    }
+    /// Lobe exponent of map `i` (1 for irradiance).
+    pub fn exponent(&self, i: usize) -> f64 {
+        self.exponents.get(i).copied().unwrap_or(f64::NAN)
+    }
+    /// The file name `envlight convolve` gives map `i` (irradiance.exr, specular_s<S>.exr).
+    #[wasm_bindgen(js_name = fileName)]
+    pub fn file_name(&self, i: usize) -> String {
+        self.files.get(i).cloned().unwrap_or_default()
+    }
+    /// The `maps.json` the CLI would write for these maps.
+    #[wasm_bindgen(js_name = mapsJson)]
+    pub fn maps_json(&self) -> String {
+        self.json.clone()
+    }
+}
+
+fn maps_of(c: envlight_convolve::Convolved, backend: &str, gpu: Option<serde_json::Value>) -> Maps {
+    let json = core::maps_json(&c, backend, gpu);
+    let mut maps = vec![c.maps.irradiance];
+    let mut exponents = vec![1.0];
+    let mut files = vec!["irradiance.exr".to_string()];
+    for l in c.maps.specular {
+        exponents.push(l.lobe.exponent());
+        files.push(format!("{}.exr", l.lobe.file_stem()));
+        maps.push(l.map);
+    }
+    Maps {
+        maps,
+        exponents,
+        files,
+        json,
+    }
+}
+
+/// The CPU convolution (blocks: call it from a worker).
+#[wasm_bindgen(js_name = convolveCpu)]
+pub fn convolve_cpu(
+    map: &Map,
+    out_layout: &str,
+    out_size: usize,
+    shininess: &[f64],
+) -> Result<Maps, JsError> {
+    let o = core::options(out_layout, out_size, shininess).map_err(err)?;
+    Ok(maps_of(
+        core::convolve_cpu(&map.map, &o).map_err(err)?,
+        "cpu",
+        None,
+    ))
+}
+
+/// A GPU device: WebGPU or WebGL2.
+#[wasm_bindgen]
+pub struct Gpu {
+    ctx: Rc<GpuContext>,
+}
+
+#[wasm_bindgen]
+impl Gpu {
+    /// Opens "webgpu" or "webgl2". Rejects with a message when the browser has neither.
+    pub async fn open(backend: String) -> Result<Gpu, JsError> {
+        let b = match backend.as_str() {
+            "webgpu" => WebBackend::WebGpu,
+            "webgl2" => WebBackend::WebGl2,
+            o => {
+                return Err(err(format!(
+                    "unknown GPU back end {o:?} (webgpu or webgl2)"
+                )))
+            }
+        };
+        let ctx = GpuContext::new_web(b).await.map_err(err)?;
+        Ok(Gpu { ctx: Rc::new(ctx) })
+    }
+
+    /// The adapter report (JSON).
+    pub fn report(&self) -> String {
+        serde_json::to_string(&self.ctx.report).unwrap_or_default()
+    }
+
+    /// Convolves `map` (copied) on this device; `variant` is "auto", "render" or "compute";
+    /// `progress(done, total)` is called as tile passes finish.
+    pub fn convolve(
+        &self,
+        map: &Map,
+        out_layout: &str,
+        out_size: usize,
+        shininess: Vec<f64>,
+        variant: &str,
+        progress: Option<js_sys::Function>,
+    ) -> Result<js_sys::Promise, JsError> {
+        let o = core::options(out_layout, out_size, &shininess).map_err(err)?;
+        let variant = match variant {
+            "auto" => Variant::Auto,
+            "render" => Variant::Render,
+            "compute" => Variant::Compute,
+            v => return Err(err(format!("unknown variant {v:?}"))),
+        };
+        let ctx = self.ctx.clone();
+        let input = map.map.clone();
+        Ok(wasm_bindgen_futures::future_to_promise(async move {
+            let g = GpuConvolveOptions {
+                variant,
+                ..Default::default()
+            };
+            let cb = |d: usize, t: usize| {
+                if let Some(f) = &progress {
+                    let _ = f.call2(
+                        &JsValue::NULL,
+                        &JsValue::from(d as u32),
+                        &JsValue::from(t as u32),
+                    );
+                }
+            };
+            let (c, r) = envlight_gpu::convolve::convolve_async(
+                &ctx,
+                &input,
+                &o,
+                &g,
+                &cb,
+                &AtomicBool::new(false),
+            )
+            .await
+            .map_err(|e| JsValue::from(JsError::new(&e.to_string())))?;
+            let gpu = serde_json::to_value(&r).ok();
+            Ok(JsValue::from(maps_of(c, "gpu", gpu)))
+        }))
+    }
+}

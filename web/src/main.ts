@@ -1,0 +1,190 @@
+// The replay page: an HDRI (bundled or the user's file) → exact reflection maps computed in the
+// browser (WebGPU, WebGL2 or the CPU) → a model shaded with the paper's two lookups.
+import * as THREE from 'three';
+import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
+import { TeapotGeometry } from 'three/examples/jsm/geometries/TeapotGeometry.js';
+import { zipSync } from 'fflate';
+import { wasm, convolve, type Backend, type Result } from './envlight';
+import { paperMaterial, backgroundMaterial, mapTexture, reinhardParams } from './material';
+import type * as Pkg from './pkg/envlight_wasm.js';
+
+const $ = <T extends HTMLElement>(id: string) => document.getElementById(id) as T;
+const status = (s: string) => ($('status').textContent = s);
+const fail = (s: string) => ($('error').textContent = s);
+
+const HDRIS = ['venice', 'hall', 'sky', 'studio', 'esplanade'];
+for (const h of HDRIS) $<HTMLSelectElement>('hdri').add(new Option(h, h));
+
+const canvas = $<HTMLCanvasElement>('view');
+const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
+renderer.setPixelRatio(Math.min(devicePixelRatio, 2));
+const gl = renderer.getContext() as WebGL2RenderingContext;
+const floatLinear = !!gl.getExtension('OES_texture_float_linear');
+const scene = new THREE.Scene();
+const camera = new THREE.PerspectiveCamera(45, 1, 0.05, 100);
+camera.position.set(0, 0.9, 3.2);
+const controls = new OrbitControls(camera, canvas);
+controls.target.set(0, 0.35, 0);
+const material = paperMaterial();
+const background = backgroundMaterial();
+scene.add(new THREE.Mesh(new THREE.BoxGeometry(50, 50, 50), background));
+const models: Record<string, THREE.BufferGeometry> = {
+  teapot: new TeapotGeometry(0.5, 12).translate(0, 0.375, 0),
+  sphere: new THREE.SphereGeometry(0.6, 96, 48).translate(0, 0.6, 0),
+};
+const mesh = new THREE.Mesh(models.teapot, material);
+scene.add(mesh);
+
+function resize() {
+  renderer.setSize(innerWidth, innerHeight, false);
+  camera.aspect = innerWidth / innerHeight;
+  camera.updateProjectionMatrix();
+}
+addEventListener('resize', resize);
+resize();
+renderer.setAnimationLoop(() => {
+  controls.update();
+  renderer.render(scene, camera);
+});
+
+let env: Pkg.Map | null = null;
+let envName = '';
+let result: Result | null = null;
+
+async function loadEnv(bytes: Uint8Array, name: string) {
+  const w = await wasm();
+  const m = w.readMap(bytes, name);
+  if (m.note) status(m.note);
+  env = m;
+  envName = name;
+  const ang = m.layout === 'angular' && m.width <= 1024 ? m : m.resample('angular', 512);
+  const rgb = ang.rgb;
+  const tm = reinhardParams(rgb);
+  background.uniforms.env.value = mapTexture(rgb, ang.width, ang.height, floatLinear);
+  for (const mat of [material, background]) {
+    mat.uniforms.scale.value = tm.scale;
+    mat.uniforms.white2.value = tm.white2;
+  }
+}
+
+async function loadBundled(name: string) {
+  const r = await fetch(`./hdri/${name}.exr`);
+  if (!r.ok) throw new Error(`hdri/${name}.exr: HTTP ${r.status}`);
+  await loadEnv(new Uint8Array(await r.arrayBuffer()), `${name}.exr`);
+}
+
+function useLobe() {
+  if (!result) return;
+  const i = Number($<HTMLSelectElement>('lobe').value || 1);
+  const maps = result.maps;
+  const tex = (k: number) => {
+    const m = maps.map(k);
+    return mapTexture(m.rgb, m.width, m.height, floatLinear);
+  };
+  material.uniforms.irradiance.value = tex(0);
+  material.uniforms.specular.value = tex(Math.min(i, maps.count - 1));
+}
+
+function parseShininess(): number[] {
+  const s = $<HTMLInputElement>('shininess').value.split(',').map((v) => Number(v.trim()));
+  if (s.some((v) => !Number.isFinite(v) || v < 0) || s.length === 0 || s.length > 8) {
+    throw new Error('shininess: 1 to 8 numbers ≥ 0, comma separated');
+  }
+  return s;
+}
+
+async function compute() {
+  fail('');
+  if (!env) throw new Error('no environment loaded');
+  const size = Number($<HTMLSelectElement>('size').value);
+  const shininess = parseShininess();
+  status('computing maps…');
+  result = await convolve(env, size, shininess, $<HTMLSelectElement>('backend').value as Backend, (d, t) =>
+    status(`computing maps… ${d}/${t} tile passes`),
+  );
+  const lobe = $<HTMLSelectElement>('lobe');
+  lobe.innerHTML = '';
+  for (let i = 1; i < result.maps.count; i++) lobe.add(new Option(`s = ${result.maps.exponent(i)}`, String(i)));
+  useLobe();
+  status(`${result.maps.count} maps ${size}² from ${envName} in ${result.seconds.toFixed(2)} s on ${result.backend}: ${result.adapter}`);
+}
+
+function exportMaps() {
+  if (!result) throw new Error('compute maps first');
+  const files: Record<string, Uint8Array> = {};
+  for (let i = 0; i < result.maps.count; i++) files[result.maps.fileName(i)] = result.maps.map(i).toExr(false);
+  files['maps.json'] = new TextEncoder().encode(result.maps.mapsJson());
+  const zip = zipSync(files, { level: 0 });
+  const a = document.createElement('a');
+  a.href = URL.createObjectURL(new Blob([zip], { type: 'application/zip' }));
+  a.download = 'envlight-maps.zip';
+  a.click();
+}
+
+const guard = (f: () => unknown) => async () => {
+  try {
+    await f();
+  } catch (e) {
+    fail(String((e as Error).message ?? e));
+  }
+};
+$('go').onclick = guard(compute);
+$('export').onclick = guard(exportMaps);
+$<HTMLSelectElement>('lobe').onchange = useLobe;
+$<HTMLSelectElement>('hdri').onchange = guard(async () => {
+  await loadBundled($<HTMLSelectElement>('hdri').value);
+  await compute();
+});
+$<HTMLInputElement>('file').onchange = guard(async () => {
+  const f = $<HTMLInputElement>('file').files?.[0];
+  if (!f) return;
+  await loadEnv(new Uint8Array(await f.arrayBuffer()), f.name);
+  await compute();
+});
+$<HTMLSelectElement>('model').onchange = () => (mesh.geometry = models[$<HTMLSelectElement>('model').value]);
+for (const k of ['kd', 'ks'] as const) {
+  $<HTMLInputElement>(k).oninput = () => (material.uniforms[k].value = Number($<HTMLInputElement>(k).value));
+}
+
+// Test hooks (Playwright): the same convolution as the UI, compared in the page with maps the CLI
+// wrote, by the GPU tests' metric: |gpu − cli| / max(|cli|, 1e-6 · peak of that map).
+async function compareWithCli(o: { input: string; cli: string; size: number; shininess: number[]; backend: Backend }) {
+  const w = await wasm();
+  const bytes = new Uint8Array(await (await fetch(o.input)).arrayBuffer());
+  const map = w.readMap(bytes, o.input.split('/').pop()!);
+  const r = await convolve(map, o.size, o.shininess, o.backend);
+  let maxRel = 0;
+  let at = '';
+  for (let i = 0; i < r.maps.count; i++) {
+    const name = r.maps.fileName(i);
+    const resp = await fetch(`${o.cli}/${name}`);
+    if (!resp.ok) throw new Error(`${o.cli}/${name}: HTTP ${resp.status}`);
+    const ref = w.readMap(new Uint8Array(await resp.arrayBuffer()), name).rgb;
+    const got = r.maps.map(i).rgb;
+    if (ref.length !== got.length) throw new Error(`${name}: ${got.length} values, the CLI's has ${ref.length}`);
+    let peak = 0;
+    for (const v of ref) peak = Math.max(peak, Math.abs(v));
+    for (let k = 0; k < ref.length; k++) {
+      const e = Math.abs(got[k] - ref[k]) / Math.max(Math.abs(ref[k]), 1e-6 * peak, 1e-30);
+      if (e > maxRel || Number.isNaN(e)) {
+        maxRel = e;
+        at = `${name} value ${k}: browser ${got[k]} cli ${ref[k]}`;
+      }
+    }
+  }
+  return { maxRel, at, backend: r.backend, adapter: r.adapter, seconds: r.seconds, maps: r.maps.count };
+}
+
+const params = new URLSearchParams(location.search);
+if (params.has('size')) $<HTMLSelectElement>('size').value = params.get('size')!;
+if (params.has('backend')) $<HTMLSelectElement>('backend').value = params.get('backend')!;
+
+const ready = (async () => {
+  status('loading the wasm package…');
+  await wasm();
+  await loadBundled('venice');
+  if (!params.has('test')) await compute();
+  else status('ready (test mode)');
+})().catch((e) => fail(String(e?.message ?? e)));
+
+(window as unknown as { envlight: unknown }).envlight = { ready, compareWithCli, compute, state: () => ({ result: !!result, status: $('status').textContent, error: $('error').textContent }) };

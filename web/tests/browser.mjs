@@ -1,0 +1,121 @@
+// Browser tests in headless Chromium (Debian's, driven by playwright-core): maps computed in the
+// page — forced once to WebGL2 and once to WebGPU, both on SwiftShader here — must match what
+// `envlight convolve` writes for the same input within 1e-3 (max relative error, the GPU tests'
+// metric). Serves web/dist, the fixtures and the CLI's output from one local server.
+//
+//   node tests/browser.mjs            (after `npm run build` and a release build of the CLI)
+import { chromium } from 'playwright-core';
+import { createServer } from 'node:http';
+import { readFile, mkdir, rm, writeFile } from 'node:fs/promises';
+import { existsSync } from 'node:fs';
+import { execFileSync } from 'node:child_process';
+import { join, resolve, extname } from 'node:path';
+
+const web = resolve(import.meta.dirname, '..');
+const root = resolve(web, '..');
+const out = join(web, 'test-output');
+const envlight = join(root, 'target/release/envlight');
+const chromiumPath = process.env.CHROMIUM ?? '/usr/bin/chromium';
+let failures = 0;
+
+function check(ok, what) {
+  console.log(`${ok ? 'ok  ' : 'FAIL'} ${what}`);
+  if (!ok) failures++;
+}
+
+await rm(out, { recursive: true, force: true });
+await mkdir(out, { recursive: true });
+// The reference: the CLI on a 64² angular version of a bundled HDRI.
+const input = join(out, 'hall64.exr');
+const shininess = [4, 32, 256];
+execFileSync(envlight, ['convert', join(root, 'fixtures/hdri/hall.exr'), '--layout', 'angular', '--size', '64', '--out', input], { stdio: 'pipe' });
+execFileSync(envlight, ['convolve', input, '--size', '32', '--shininess', shininess.join(','), '--backend', 'cpu', '--out', join(out, 'cli'), '-q'], { stdio: 'pipe' });
+
+const types = { '.html': 'text/html', '.js': 'text/javascript', '.wasm': 'application/wasm', '.exr': 'image/x-exr', '.json': 'application/json', '.css': 'text/css' };
+const server = createServer(async (req, res) => {
+  const url = new URL(req.url, 'http://x');
+  let p = decodeURIComponent(url.pathname);
+  const file = p.startsWith('/test-output/') ? join(out, p.slice('/test-output/'.length)) : join(web, 'dist', p === '/' ? 'index.html' : p);
+  if (!file.startsWith(web) || !existsSync(file)) {
+    res.writeHead(404).end();
+    return;
+  }
+  res.writeHead(200, { 'content-type': types[extname(file)] ?? 'application/octet-stream' });
+  res.end(await readFile(file));
+});
+await new Promise((r) => server.listen(0, '127.0.0.1', r));
+const base = `http://127.0.0.1:${server.address().port}`;
+
+const browser = await chromium.launch({
+  executablePath: chromiumPath,
+  args: ['--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--enable-unsafe-webgpu', '--ignore-gpu-blocklist'],
+});
+try {
+  const page = await browser.newPage({ viewport: { width: 960, height: 540 } });
+  const logs = [];
+  page.on('console', (m) => logs.push(m.text()));
+  page.on('pageerror', (e) => logs.push(`pageerror: ${e.message}`));
+  await page.goto(`${base}/?test`);
+  await page.evaluate(() => window.envlight.ready);
+  const state = await page.evaluate(() => window.envlight.state());
+  check(!state.error, `page loads the wasm package and the bundled HDRI (${state.status}${state.error ? ', error: ' + state.error : ''})`);
+  for (const backend of ['webgl2', 'webgpu']) {
+    try {
+      const r = await page.evaluate(
+        (o) => window.envlight.compareWithCli(o),
+        { input: '/test-output/hall64.exr', cli: '/test-output/cli', size: 32, shininess, backend },
+      );
+      check(r.backend === backend && r.maxRel <= 1e-3, `${backend}: ${r.maps} maps on ${r.adapter} in ${r.seconds.toFixed(2)} s, max relative error vs envlight convolve ${r.maxRel.toExponential(2)} (${r.at})`);
+    } catch (e) {
+      check(false, `${backend}: ${e.message.split('\n')[0]}`);
+    }
+  }
+  await page.screenshot({ path: join(out, 'replay_test_mode.png') });
+
+  // The flow a person uses on the desktop: open → maps computed (auto back end) → the model is lit
+  // by them → change the material → export the maps.
+  const app = await browser.newPage({ viewport: { width: 960, height: 540 } });
+  app.on('console', (m) => logs.push(m.text()));
+  app.on('pageerror', (e) => logs.push(`pageerror: ${e.message}`));
+  await app.goto(`${base}/?size=32`);
+  await app.waitForFunction(() => window.envlight?.state().result || window.envlight?.state().error, null, { timeout: 180000 });
+  const st = await app.evaluate(() => window.envlight.state());
+  check(st.result && !st.error, `opening the app computes maps: ${st.status}${st.error ? ' — error: ' + st.error : ''}`);
+  const pixel = () =>
+    app.evaluate(async () => {
+      await new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)));
+      const c = document.getElementById('view');
+      const img = new Image();
+      img.src = c.toDataURL();
+      await img.decode();
+      const o = new OffscreenCanvas(img.width, img.height);
+      const g = o.getContext('2d');
+      g.drawImage(img, 0, 0);
+      // The teapot's body, right of its centre (the default camera frames it there).
+      const d = g.getImageData(Math.round(img.width * 0.56), Math.round(img.height * 0.55), 1, 1).data;
+      return [d[0], d[1], d[2]];
+    });
+  const lit = await pixel();
+  check(lit.some((v) => v > 20), `the teapot is lit by the maps (pixel ${lit})`);
+  await app.evaluate(() => {
+    const kd = document.getElementById('kd');
+    kd.value = '0';
+    kd.dispatchEvent(new Event('input'));
+  });
+  const dark = await pixel();
+  check(dark[0] + dark[1] + dark[2] < lit[0] + lit[1] + lit[2], `kd = 0 darkens the diffuse teapot (pixel ${lit} → ${dark})`);
+  await app.screenshot({ path: join(out, 'replay.png') });
+  const [download] = await Promise.all([app.waitForEvent('download'), app.click('#export')]);
+  const zip = await readFile(await download.path());
+  const names = ['maps.json', 'irradiance.exr', 'specular_s10.exr', 'specular_s60.exr', 'specular_s300.exr'];
+  check(
+    download.suggestedFilename() === 'envlight-maps.zip' && names.every((n) => zip.includes(Buffer.from(n))),
+    `export downloads ${download.suggestedFilename()} (${zip.length} bytes) holding ${names.join(', ')}`,
+  );
+  await writeFile(join(out, 'console.log'), logs.join('\n'));
+} finally {
+  await browser.close();
+  server.close();
+}
+console.log(failures ? `${failures} browser test(s) failed (console in web/test-output/console.log)` : 'browser tests passed');
+process.exit(failures ? 1 : 0);
