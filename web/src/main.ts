@@ -4,7 +4,7 @@ import * as THREE from 'three';
 import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
 import { TeapotGeometry } from 'three/examples/jsm/geometries/TeapotGeometry.js';
 import { zipSync } from 'fflate';
-import { wasm, convolve, type Backend, type Result } from './envlight';
+import { wasm, gpu, convolve, type Backend, type Result } from './envlight';
 import { paperMaterial, backgroundMaterial, mapTexture, reinhardParams } from './material';
 import type * as Pkg from './pkg/envlight_wasm.js';
 
@@ -175,6 +175,51 @@ async function compareWithCli(o: { input: string; cli: string; size: number; shi
   return { maxRel, at, backend: r.backend, adapter: r.adapter, seconds: r.seconds, maps: r.maps.count };
 }
 
+// A capture folder (capture.json, its response file and frames) merged in the page — on WebGPU or
+// the CPU — and compared with what `envlight capture` wrote: per covered pixel, relative error where
+// both merges saw the same camera pixels (same observation count), and how many pixels differ
+// because a camera pixel within rounding of a map-pixel edge went the other way on the GPU.
+async function compareCaptureWithCli(o: { scan: string; cliMap: string; cliCoverage: string; size: number; backend: 'webgpu' | 'cpu' }) {
+  const w = await wasm();
+  const get = async (u: string) => {
+    const r = await fetch(u);
+    if (!r.ok) throw new Error(`${u}: HTTP ${r.status}`);
+    return new Uint8Array(await r.arrayBuffer());
+  };
+  const manifest = new TextDecoder().decode(await get(`${o.scan}/capture.json`));
+  const respName = JSON.parse(manifest).response as string;
+  const resp = respName === 'srgb' || respName === 'linear' ? undefined : new TextDecoder().decode(await get(`${o.scan}/${respName}`));
+  const scan = new w.Scan(manifest, resp);
+  const merger = o.backend === 'cpu' ? w.Merger.cpu(scan, o.size) : w.Merger.gpu(scan, o.size, await gpu('webgpu'));
+  const files: Uint8Array[] = [];
+  for (let i = 0; i < scan.frames; i++) files.push(await get(`${o.scan}/${scan.frameFile(i)}`));
+  const t0 = performance.now();
+  for (let i = 0; i < files.length; i++) merger.add(i, files[i]);
+  const merged = (await merger.finish()) as Pkg.Merged;
+  const seconds = (performance.now() - t0) / 1e3;
+  const ref = w.readMap(await get(o.cliMap), 'cli.exr').rgb;
+  const refCov = w.readMap(await get(o.cliCoverage), 'cli_coverage.exr').rgb;
+  const got = merged.map.rgb;
+  const cov = merged.coverage.rgb;
+  let covered = 0, flipped = 0, maxSame = 0, maxFlipped = 0, sq = 0, at = '';
+  for (let k = 0; k < ref.length / 3; k++) {
+    if (refCov[3 * k + 1] === 0) continue;
+    covered++;
+    const same = cov[3 * k + 1] === refCov[3 * k + 1];
+    if (!same) flipped++;
+    for (let c = 0; c < 3; c++) {
+      const e = Math.abs(got[3 * k + c] - ref[3 * k + c]) / Math.max(Math.abs(ref[3 * k + c]), 1e-12);
+      sq += (e * e) / 3;
+      if (!same) maxFlipped = Math.max(maxFlipped, e);
+      else if (e > maxSame || Number.isNaN(e)) {
+        maxSame = e;
+        at = `pixel ${k} ch ${c}: browser ${got[3 * k + c]} cli ${ref[3 * k + c]}`;
+      }
+    }
+  }
+  return { frames: files.length, seconds, covered, flipped, maxSame, maxFlipped, rms: Math.sqrt(sq / Math.max(covered, 1)), at, stats: JSON.parse(merged.stats) };
+}
+
 const params = new URLSearchParams(location.search);
 if (params.has('size')) $<HTMLSelectElement>('size').value = params.get('size')!;
 if (params.has('backend')) $<HTMLSelectElement>('backend').value = params.get('backend')!;
@@ -187,4 +232,4 @@ const ready = (async () => {
   else status('ready (test mode)');
 })().catch((e) => fail(String(e?.message ?? e)));
 
-(window as unknown as { envlight: unknown }).envlight = { ready, compareWithCli, compute, state: () => ({ result: !!result, status: $('status').textContent, error: $('error').textContent }) };
+(window as unknown as { envlight: unknown }).envlight = { ready, compareWithCli, compareCaptureWithCli, compute, state: () => ({ result: !!result, status: $('status').textContent, error: $('error').textContent }) };

@@ -31,6 +31,12 @@ const shininess = [4, 32, 256];
 execFileSync(envlight, ['convert', join(root, 'fixtures/hdri/hall.exr'), '--layout', 'angular', '--size', '64', '--out', input], { stdio: 'pipe' });
 execFileSync(envlight, ['convolve', input, '--size', '32', '--shininess', shininess.join(','), '--backend', 'cpu', '--out', join(out, 'cli'), '-q'], { stdio: 'pipe' });
 
+// A simulated scan (lossless frames), calibrated, merged by the CLI without drift correction.
+const scanDir = join(out, 'scan');
+execFileSync(envlight, ['simulate-scan', join(root, 'fixtures/hdri/hall.exr'), '--out', scanDir, '--width', '320', '--height', '240', '--duration', '13', '--fps', '4', '--frames', 'png', '--drift-deg', '0'], { stdio: 'pipe' });
+execFileSync(envlight, ['calibrate', join(scanDir, 'bracket'), '--out', join(scanDir, 'response.json')], { stdio: 'pipe' });
+execFileSync(envlight, ['capture', scanDir, '--out', join(out, 'cli_env.exr'), '--coverage', join(out, 'cli_cov.exr'), '--no-drift', '--size', '128', '-q'], { stdio: 'pipe' });
+
 const types = { '.html': 'text/html', '.js': 'text/javascript', '.wasm': 'application/wasm', '.exr': 'image/x-exr', '.json': 'application/json', '.css': 'text/css' };
 const server = createServer(async (req, res) => {
   const url = new URL(req.url, 'http://x');
@@ -68,6 +74,17 @@ try {
       check(r.backend === backend && r.maxRel <= 1e-3, `${backend}: ${r.maps} maps on ${r.adapter} in ${r.seconds.toFixed(2)} s, max relative error vs envlight convolve ${r.maxRel.toExponential(2)} (${r.at})`);
     } catch (e) {
       check(false, `${backend}: ${e.message.split('\n')[0]}`);
+    }
+  }
+  for (const backend of ['webgpu', 'cpu']) {
+    try {
+      const r = await page.evaluate((o) => window.envlight.compareCaptureWithCli(o), {
+        scan: '/test-output/scan', cliMap: '/test-output/cli_env.exr', cliCoverage: '/test-output/cli_cov.exr', size: 128, backend,
+      });
+      const ok = r.covered > 1000 && r.maxSame <= 1e-3 && r.flipped <= 0.005 * r.covered && r.rms <= 1e-3;
+      check(ok, `capture replay on ${backend}: ${r.frames} frames merged in ${r.seconds.toFixed(2)} s; ${r.covered} covered pixels, ${r.covered - r.flipped} with the CLI's footprints (max rel err ${r.maxSame.toExponential(2)}${r.at ? ' at ' + r.at : ''}), ${r.flipped} differing by an edge camera pixel (max ${r.maxFlipped.toExponential(2)}); RMS rel err ${r.rms.toExponential(2)}; coverage ${(100 * r.stats.coverage).toFixed(2)}%`);
+    } catch (e) {
+      check(false, `capture replay on ${backend}: ${e.message.split('\n')[0]}`);
     }
   }
   await page.screenshot({ path: join(out, 'replay_test_mode.png') });

@@ -636,7 +636,7 @@ pub fn cmd_bench(a: BenchCaptureArgs) -> Result<()> {
     if let crate::gpu::Device::Gpu(ctx) =
         crate::gpu::open(&gargs, envlight_convolve::Method::Exact, true)?
     {
-        let mut m = envlight_gpu::capture::GpuMerge::new(&ctx, shape, &proj)?;
+        let mut m = envlight_gpu::capture::GpuMerge::new(&*ctx, shape, &proj)?;
         let t = Instant::now();
         for i in 0..n {
             m.add(&envlight_capture::merge::FrameRef {

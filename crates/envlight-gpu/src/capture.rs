@@ -15,6 +15,7 @@ use envlight_capture::response::weight;
 use envlight_capture::Accumulator;
 use envlight_core::{Layout, MapShape};
 use glam::{DVec3, Mat3};
+use std::ops::Deref;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
@@ -28,9 +29,9 @@ pub fn merge_shader() -> &'static str {
 /// Largest search radius (camera pixels) around a map pixel's projection.
 const MAX_RADIUS: f32 = 256.0;
 
-/// A GPU merge in progress.
-pub struct GpuMerge<'a> {
-    ctx: &'a GpuContext,
+/// A GPU merge in progress, on a context held by `C` (`&GpuContext`, `Rc<GpuContext>`, …).
+pub struct GpuMerge<C: Deref<Target = GpuContext>> {
+    ctx: C,
     shape: MapShape,
     cam: envlight_capture::Camera,
     top: [f32; 3],
@@ -46,13 +47,9 @@ pub struct GpuMerge<'a> {
     frames: usize,
 }
 
-impl<'a> GpuMerge<'a> {
+impl<C: Deref<Target = GpuContext>> GpuMerge<C> {
     /// Sets up a merge into `shape` (angular) for the camera and response of `proj`.
-    pub fn new(
-        ctx: &'a GpuContext,
-        shape: MapShape,
-        proj: &Projector,
-    ) -> Result<GpuMerge<'a>, GpuError> {
+    pub fn new(ctx: C, shape: MapShape, proj: &Projector) -> Result<GpuMerge<C>, GpuError> {
         if shape.layout != Layout::Angular {
             return Err(GpuError::Unsupported(format!(
                 "the GPU merge writes angular maps; {} needs the CPU merge",

@@ -228,3 +228,164 @@ impl Gpu {
         }))
     }
 }
+
+/// A capture: manifest + response (frames are fetched by the page and decoded here).
+#[wasm_bindgen]
+pub struct Scan {
+    scan: Rc<core::Scan>,
+}
+
+#[wasm_bindgen]
+impl Scan {
+    /// Parses `capture.json`; `response_json` is the text of its response file (omit it for "srgb"
+    /// and "linear").
+    #[wasm_bindgen(constructor)]
+    pub fn new(manifest_json: &str, response_json: Option<String>) -> Result<Scan, JsError> {
+        Ok(Scan {
+            scan: Rc::new(core::scan(manifest_json, response_json.as_deref()).map_err(err)?),
+        })
+    }
+    /// Number of frames.
+    #[wasm_bindgen(getter)]
+    pub fn frames(&self) -> usize {
+        self.scan.manifest.frames.len()
+    }
+    /// File of frame `i`, relative to the capture folder.
+    #[wasm_bindgen(js_name = frameFile)]
+    pub fn frame_file(&self, i: usize) -> String {
+        self.scan
+            .manifest
+            .frames
+            .get(i)
+            .map(|f| f.file.clone())
+            .unwrap_or_default()
+    }
+    /// The response file the manifest names ("" for the built-in curves).
+    #[wasm_bindgen(js_name = responseFile)]
+    pub fn response_file(&self) -> String {
+        match self.scan.manifest.response.as_str() {
+            "srgb" | "linear" => String::new(),
+            f => f.to_string(),
+        }
+    }
+}
+
+/// The streaming HDR merge of a capture into an angular map, on the GPU (WebGPU compute) or the CPU.
+#[wasm_bindgen]
+pub struct Merger {
+    scan: Rc<core::Scan>,
+    proj: envlight_capture::merge::Projector,
+    gpu: Option<envlight_gpu::capture::GpuMerge<Rc<GpuContext>>>,
+    cpu: Option<envlight_capture::Accumulator>,
+}
+
+/// A finished merge: the radiance map, its coverage map (R: Σw, G: observations, B: lower bound)
+/// and the statistics (JSON).
+#[wasm_bindgen]
+pub struct Merged {
+    map: EnvMap,
+    coverage: EnvMap,
+    stats: String,
+}
+
+#[wasm_bindgen]
+impl Merged {
+    /// The merged radiance.
+    #[wasm_bindgen(getter)]
+    pub fn map(&self) -> Map {
+        Map {
+            map: self.map.clone(),
+            note: String::new(),
+        }
+    }
+    /// The coverage map.
+    #[wasm_bindgen(getter)]
+    pub fn coverage(&self) -> Map {
+        Map {
+            map: self.coverage.clone(),
+            note: String::new(),
+        }
+    }
+    /// Merge statistics (JSON: frames, covered pixels, coverage, …).
+    #[wasm_bindgen(getter)]
+    pub fn stats(&self) -> String {
+        self.stats.clone()
+    }
+}
+
+#[wasm_bindgen]
+impl Merger {
+    /// A merge into an N×N angular map on the CPU.
+    pub fn cpu(scan: &Scan, size: usize) -> Result<Merger, JsError> {
+        Merger::make(scan, size, None)
+    }
+    /// A merge into an N×N angular map on `gpu` (needs compute: WebGPU).
+    pub fn gpu(scan: &Scan, size: usize, gpu: &Gpu) -> Result<Merger, JsError> {
+        Merger::make(scan, size, Some(gpu.ctx.clone()))
+    }
+    fn make(scan: &Scan, size: usize, ctx: Option<Rc<GpuContext>>) -> Result<Merger, JsError> {
+        if !(8..=2048).contains(&size) {
+            return Err(err(format!("map size {size} is outside 8..=2048")));
+        }
+        let s = scan.scan.clone();
+        let [w, h] = s.manifest.image_size;
+        let cam = envlight_capture::Camera::new(w, h, s.manifest.intrinsics);
+        let proj = envlight_capture::merge::Projector::new(cam, &s.response);
+        let shape = envlight_core::MapShape::angular(size);
+        let (gpu, cpu) = match ctx {
+            Some(c) => (
+                Some(envlight_gpu::capture::GpuMerge::new(c, shape, &proj).map_err(err)?),
+                None,
+            ),
+            None => (None, Some(envlight_capture::Accumulator::new(shape, 1))),
+        };
+        Ok(Merger {
+            scan: s,
+            proj,
+            gpu,
+            cpu,
+        })
+    }
+    /// Decodes frame `i` from its file bytes and merges it (the GPU path returns before the GPU is done).
+    pub fn add(&mut self, i: usize, bytes: &[u8]) -> Result<(), JsError> {
+        let rgb = core::decode_frame(&self.scan, i, bytes).map_err(err)?;
+        let m = &self.scan.manifest;
+        let f = envlight_capture::merge::FrameRef {
+            rgb: &rgb,
+            rotation: m.rotation(i),
+            exposure: m.frames[i]
+                .exposure()
+                .ok_or_else(|| err("frame without exposure"))?,
+        };
+        if let Some(g) = &mut self.gpu {
+            g.add(&f).map_err(err)
+        } else if let Some(c) = &mut self.cpu {
+            c.add(&self.proj, f);
+            Ok(())
+        } else {
+            Err(err("merger already finished"))
+        }
+    }
+    /// Waits for the GPU, reads the planes back and finishes the map (no hole filling).
+    pub fn finish(&mut self) -> js_sys::Promise {
+        let gpu = self.gpu.take();
+        let cpu = self.cpu.take();
+        wasm_bindgen_futures::future_to_promise(async move {
+            let acc = match (gpu, cpu) {
+                (Some(g), _) => g
+                    .read_async()
+                    .await
+                    .map_err(|e| JsValue::from(JsError::new(&e.to_string())))?,
+                (None, Some(c)) => c,
+                _ => return Err(JsValue::from(JsError::new("merger already finished"))),
+            };
+            let (map, coverage, stats) = acc.finish(false);
+            let stats = serde_json::to_string(&stats).unwrap_or_default();
+            Ok(JsValue::from(Merged {
+                map,
+                coverage,
+                stats,
+            }))
+        })
+    }
+}

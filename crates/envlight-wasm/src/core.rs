@@ -120,6 +120,65 @@ pub fn maps_json(c: &Convolved, backend: &str, gpu: Option<serde_json::Value>) -
     .unwrap_or_default()
 }
 
+/// A capture (paper §3.1) as the CLI reads it: the manifest and the inverse response.
+pub struct Scan {
+    /// The validated manifest.
+    pub manifest: envlight_capture::Manifest,
+    /// The inverse response the frames are linearised with.
+    pub response: envlight_capture::Response,
+}
+
+/// Parses `capture.json`; `response_json` is the text of the manifest's response file (`None` for
+/// the built-in "srgb" and "linear").
+pub fn scan(manifest_json: &str, response_json: Option<&str>) -> Result<Scan, String> {
+    use envlight_capture::{Manifest, Response};
+    let manifest = Manifest::parse(manifest_json, "capture.json").map_err(|e| e.to_string())?;
+    let response = match (manifest.response.as_str(), response_json) {
+        ("srgb", _) => Response::srgb(),
+        ("linear", _) => Response::linear(),
+        (file, Some(text)) => Response::parse(text, file).map_err(|e| e.to_string())?,
+        (file, None) => {
+            return Err(format!(
+                "capture.json: field `response` names {file}, which was not given"
+            ))
+        }
+    };
+    if !manifest.has_exposures() {
+        return Err("capture.json: frames without exposure times are merged by the CLI (`envlight capture`, unknown-exposure mode) for now".into());
+    }
+    Ok(Scan { manifest, response })
+}
+
+/// Decodes frame `i` (PNG or JPEG bytes) to 8-bit RGB, checking its size against the manifest.
+pub fn decode_frame(scan: &Scan, i: usize, bytes: &[u8]) -> Result<Vec<u8>, String> {
+    let f = scan
+        .manifest
+        .frames
+        .get(i)
+        .ok_or_else(|| format!("no frame {i}"))?;
+    let err = |m: String| format!("{} (frame {i}): {m}", f.file);
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| err(format!("cannot read: {e}")))?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(8192);
+    limits.max_image_height = Some(8192);
+    limits.max_alloc = Some(1 << 29);
+    reader.limits(limits);
+    let img = reader
+        .decode()
+        .map_err(|e| err(format!("cannot decode: {e}")))?;
+    let [w, h] = scan.manifest.image_size;
+    if img.width() != w || img.height() != h {
+        return Err(err(format!(
+            "image is {}×{}, the manifest says {w}×{h}",
+            img.width(),
+            img.height()
+        )));
+    }
+    Ok(img.into_rgb8().into_raw())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
