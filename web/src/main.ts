@@ -3,7 +3,7 @@
 import * as THREE from 'three';
 import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
 import { TeapotGeometry } from 'three/examples/jsm/geometries/TeapotGeometry.js';
-import { zipSync } from 'fflate';
+import { zipSync, unzipSync } from 'fflate';
 import { wasm, gpu, convolve, type Backend, type Result } from './envlight';
 import { paperMaterial, backgroundMaterial, mapTexture, reinhardParams } from './material';
 import type * as Pkg from './pkg/envlight_wasm.js';
@@ -50,6 +50,10 @@ renderer.setAnimationLoop(() => {
 let env: Pkg.Map | null = null;
 let envName = '';
 let result: Result | null = null;
+/** Maps in use as files (name → bytes), in maps.json order: what Export writes. */
+let mapFiles: [string, Uint8Array][] = [];
+/** Decoded maps in use: irradiance first. */
+let current: { maps: Pkg.Map[]; exponents: number[] } | null = null;
 
 async function loadEnv(bytes: Uint8Array, name: string) {
   const w = await wasm();
@@ -74,15 +78,20 @@ async function loadBundled(name: string) {
 }
 
 function useLobe() {
-  if (!result) return;
-  const i = Number($<HTMLSelectElement>('lobe').value || 1);
-  const maps = result.maps;
-  const tex = (k: number) => {
-    const m = maps.map(k);
-    return mapTexture(m.rgb, m.width, m.height, floatLinear);
-  };
-  material.uniforms.irradiance.value = tex(0);
-  material.uniforms.specular.value = tex(Math.min(i, maps.count - 1));
+  if (!current) return;
+  const i = Math.min(Number($<HTMLSelectElement>('lobe').value || 1), current.maps.length - 1);
+  const tex = (m: Pkg.Map) => mapTexture(m.rgb, m.width, m.height, floatLinear);
+  material.uniforms.irradiance.value = tex(current.maps[0]);
+  material.uniforms.specular.value = tex(current.maps[Math.max(i, 0)]);
+}
+
+function setMaps(maps: Pkg.Map[], exponents: number[], files: [string, Uint8Array][]) {
+  current = { maps, exponents };
+  mapFiles = files;
+  const lobe = $<HTMLSelectElement>('lobe');
+  lobe.innerHTML = '';
+  for (let i = 1; i < maps.length; i++) lobe.add(new Option(`s = ${exponents[i]}`, String(i)));
+  useLobe();
 }
 
 function parseShininess(): number[] {
@@ -102,23 +111,72 @@ async function compute() {
   result = await convolve(env, size, shininess, $<HTMLSelectElement>('backend').value as Backend, (d, t) =>
     status(`computing maps… ${d}/${t} tile passes`),
   );
-  const lobe = $<HTMLSelectElement>('lobe');
-  lobe.innerHTML = '';
-  for (let i = 1; i < result.maps.count; i++) lobe.add(new Option(`s = ${result.maps.exponent(i)}`, String(i)));
-  useLobe();
+  const r = result.maps;
+  const maps: Pkg.Map[] = [];
+  const exps: number[] = [];
+  const files: [string, Uint8Array][] = [];
+  for (let i = 0; i < r.count; i++) {
+    const m = r.map(i);
+    maps.push(m);
+    exps.push(r.exponent(i));
+    files.push([r.fileName(i), m.toExr(false)]);
+  }
+  files.push(['maps.json', new TextEncoder().encode(r.mapsJson())]);
+  setMaps(maps, exps, files);
   status(`${result.maps.count} maps ${size}² from ${envName} in ${result.seconds.toFixed(2)} s on ${result.backend}: ${result.adapter}`);
 }
 
+// Fixed timestamps and no compression: the same maps always give the same zip, byte for byte.
+const ZIP_TIME = new Date('2026-01-01T00:00:00Z');
+
 function exportMaps() {
-  if (!result) throw new Error('compute maps first');
-  const files: Record<string, Uint8Array> = {};
-  for (let i = 0; i < result.maps.count; i++) files[result.maps.fileName(i)] = result.maps.map(i).toExr(false);
-  files['maps.json'] = new TextEncoder().encode(result.maps.mapsJson());
-  const zip = zipSync(files, { level: 0 });
+  if (!mapFiles.length) throw new Error('compute or import maps first');
+  const files: Record<string, [Uint8Array, { level: 0; mtime: Date }]> = {};
+  for (const [name, bytes] of mapFiles) files[name] = [bytes, { level: 0, mtime: ZIP_TIME }];
+  const zip = zipSync(files);
   const a = document.createElement('a');
   a.href = URL.createObjectURL(new Blob([zip], { type: 'application/zip' }));
   a.download = 'envlight-maps.zip';
   a.click();
+  return zip;
+}
+
+/** Loads maps from a zip of maps.json + EXRs (this page's export or `envlight convolve`'s folder zipped). */
+async function importMaps(zip: Uint8Array, name: string) {
+  const w = await wasm();
+  let entries: Record<string, Uint8Array>;
+  try {
+    entries = unzipSync(zip);
+  } catch (e) {
+    throw new Error(`${name}: not a readable zip (${(e as Error).message})`);
+  }
+  const base = (p: string) => p.split('/').pop()!;
+  const byName = new Map(Object.entries(entries).map(([k, v]) => [base(k), v]));
+  const json = byName.get('maps.json');
+  if (!json) throw new Error(`${name}: no maps.json inside (is it an envlight maps zip?)`);
+  let meta: { lobes?: { file: string; lobe: { kind?: string; shininess?: number } | string }[] };
+  try {
+    meta = JSON.parse(new TextDecoder().decode(json));
+  } catch (e) {
+    throw new Error(`${name}: maps.json is not valid JSON (${(e as Error).message})`);
+  }
+  if (!Array.isArray(meta.lobes) || meta.lobes.length === 0) throw new Error(`${name}: maps.json lists no lobes`);
+  const maps: Pkg.Map[] = [];
+  const exps: number[] = [];
+  const files: [string, Uint8Array][] = [];
+  for (const l of meta.lobes) {
+    const bytes = byName.get(l.file);
+    if (!bytes) throw new Error(`${name}: maps.json names ${l.file}, which is not in the zip`);
+    const m = w.readMap(bytes, l.file);
+    if (m.layout !== 'angular') throw new Error(`${name}: ${l.file} is ${m.layout}; the viewer shades from angular maps`);
+    maps.push(m);
+    const s = typeof l.lobe === 'object' && l.lobe && 'shininess' in l.lobe ? Number(l.lobe.shininess) : 1;
+    exps.push(s);
+    files.push([l.file, bytes]);
+  }
+  files.push(['maps.json', json]);
+  setMaps(maps, exps, files);
+  status(`${maps.length} maps imported from ${name}`);
 }
 
 const guard = (f: () => unknown) => async () => {
@@ -130,6 +188,10 @@ const guard = (f: () => unknown) => async () => {
 };
 $('go').onclick = guard(compute);
 $('export').onclick = guard(exportMaps);
+$<HTMLInputElement>('import').onchange = guard(async () => {
+  const f = $<HTMLInputElement>('import').files?.[0];
+  if (f) await importMaps(new Uint8Array(await f.arrayBuffer()), f.name);
+});
 $<HTMLSelectElement>('lobe').onchange = useLobe;
 $<HTMLSelectElement>('hdri').onchange = guard(async () => {
   await loadBundled($<HTMLSelectElement>('hdri').value);
@@ -232,4 +294,4 @@ const ready = (async () => {
   else status('ready (test mode)');
 })().catch((e) => fail(String(e?.message ?? e)));
 
-(window as unknown as { envlight: unknown }).envlight = { ready, compareWithCli, compareCaptureWithCli, compute, state: () => ({ result: !!result, status: $('status').textContent, error: $('error').textContent }) };
+(window as unknown as { envlight: unknown }).envlight = { ready, compareWithCli, compareCaptureWithCli, compute, state: () => ({ result: !!current, status: $('status').textContent, error: $('error').textContent }) };

@@ -124,11 +124,34 @@ try {
   await app.screenshot({ path: join(out, 'replay.png') });
   const [download] = await Promise.all([app.waitForEvent('download'), app.click('#export')]);
   const zip = await readFile(await download.path());
+  await writeFile(join(out, 'envlight-maps.zip'), zip);
   const names = ['maps.json', 'irradiance.exr', 'specular_s10.exr', 'specular_s60.exr', 'specular_s300.exr'];
   check(
     download.suggestedFilename() === 'envlight-maps.zip' && names.every((n) => zip.includes(Buffer.from(n))),
     `export downloads ${download.suggestedFilename()} (${zip.length} bytes) holding ${names.join(', ')}`,
   );
+  // Import the exported zip back, export again: byte-equal round trip.
+  await app.setInputFiles('#import', { name: 'envlight-maps.zip', mimeType: 'application/zip', buffer: zip });
+  await app.waitForFunction(() => /imported/.test(window.envlight.state().status) || window.envlight.state().error, null, { timeout: 60000 });
+  const imp = await app.evaluate(() => window.envlight.state());
+  const [again] = await Promise.all([app.waitForEvent('download'), app.click('#export')]);
+  const zip2 = await readFile(await again.path());
+  check(!imp.error && Buffer.compare(zip, zip2) === 0, `import → export round trip is byte-equal (${imp.status}${imp.error ? ', error: ' + imp.error : ''})`);
+
+  // Failures a person meets: each shows its message and the page goes on.
+  const failures_ = [
+    ['#import', { name: 'broken.zip', mimeType: 'application/zip', buffer: Buffer.from('PK not really a zip') }, /broken\.zip: not a readable zip/],
+    ['#file', { name: 'corrupt.exr', mimeType: 'image/x-exr', buffer: zip.subarray(0, 300) }, /corrupt\.exr/],
+  ];
+  for (const [sel, file, want] of failures_) {
+    await app.evaluate(() => (document.getElementById('error').textContent = ''));
+    await app.setInputFiles(sel, file);
+    await app.waitForFunction(() => window.envlight.state().error, null, { timeout: 30000 });
+    const e = (await app.evaluate(() => window.envlight.state())).error;
+    check(want.test(e), `${file.name}: the page says "${e.split('\n')[0]}"`);
+  }
+  const still = await pixel();
+  check(still.some((v) => v > 20), 'after the errors the last good maps still light the teapot');
   await writeFile(join(out, 'console.log'), logs.join('\n'));
 } finally {
   await browser.close();
