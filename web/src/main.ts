@@ -282,6 +282,73 @@ async function compareCaptureWithCli(o: { scan: string; cliMap: string; cliCover
   return { frames: files.length, seconds, covered, flipped, maxSame, maxFlipped, rms: Math.sqrt(sq / Math.max(covered, 1)), at, stats: JSON.parse(merged.stats) };
 }
 
+// Benchmarks (web/tests/bench.mjs): timings only, no assertions.
+async function benchConvolve(o: { input: string; size: number; shininess: number[]; backend: Backend; repeat: number }) {
+  const w = await wasm();
+  const map = w.readMap(new Uint8Array(await (await fetch(o.input)).arrayBuffer()), o.input.split('/').pop()!);
+  await convolve(map, 8, o.shininess, o.backend); // warm-up: device, shader compile, auto's calibration
+  let best = Infinity;
+  let r: Result | null = null;
+  for (let i = 0; i < o.repeat; i++) {
+    r = await convolve(map, o.size, o.shininess, o.backend);
+    best = Math.min(best, r.seconds);
+  }
+  return { seconds: best, backend: r!.backend, adapter: r!.adapter, inputPixels: map.width * map.height };
+}
+
+async function benchMerge(o: { scan: string; size: number; backend: 'webgpu' | 'cpu' }) {
+  const w = await wasm();
+  const get = async (u: string) => new Uint8Array(await (await fetch(u)).arrayBuffer());
+  const manifest = new TextDecoder().decode(await get(`${o.scan}/capture.json`));
+  const resp = new TextDecoder().decode(await get(`${o.scan}/response.json`));
+  const scan = new w.Scan(manifest, resp);
+  const files: Uint8Array[] = [];
+  for (let i = 0; i < scan.frames; i++) files.push(await get(`${o.scan}/${scan.frameFile(i)}`));
+  let t = performance.now();
+  const rgb = files.map((f, i) => scan.decode(i, f));
+  const decode = (performance.now() - t) / 1e3;
+  const merger = o.backend === 'cpu' ? w.Merger.cpu(scan, o.size) : w.Merger.gpu(scan, o.size, await gpu('webgpu'));
+  t = performance.now();
+  for (let i = 0; i < rgb.length; i++) merger.addRgb(i, rgb[i]);
+  await merger.finish();
+  const merge = (performance.now() - t) / 1e3;
+  return { frames: rgb.length, decode, merge };
+}
+
+/** Frame time of the paper's material against MeshStandardMaterial (PMREM of the same map) on the same model. */
+async function benchShading(o: { frames: number }) {
+  if (!current) throw new Error('compute maps first');
+  const standard = new THREE.MeshStandardMaterial({ color: 0xffffff, roughness: 0.35, metalness: 0.0 });
+  const pmrem = new THREE.PMREMGenerator(renderer);
+  const eq = env!.layout === 'equirect' ? env! : env!.resample('equirect', 256);
+  const t = mapTexture(eq.rgb, eq.width, eq.height, floatLinear);
+  t.mapping = THREE.EquirectangularReflectionMapping;
+  scene.environment = pmrem.fromEquirectangular(t).texture;
+  renderer.setAnimationLoop(null);
+  const timeFor = (mat: THREE.Material) => {
+    mesh.material = mat;
+    const px = new Uint8Array(4);
+    for (let i = 0; i < 5; i++) renderer.render(scene, camera);
+    gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);
+    const t0 = performance.now();
+    for (let i = 0; i < o.frames; i++) {
+      renderer.render(scene, camera);
+      gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px); // wait for the frame
+    }
+    return (performance.now() - t0) / o.frames;
+  };
+  const ours = timeFor(material);
+  const theirs = timeFor(standard);
+  const ours2 = timeFor(material);
+  mesh.material = material;
+  scene.environment = null;
+  renderer.setAnimationLoop(() => {
+    controls.update();
+    renderer.render(scene, camera);
+  });
+  return { oursMs: Math.min(ours, ours2), standardMs: theirs, width: canvas.width, height: canvas.height, triangles: mesh.geometry.index ? mesh.geometry.index.count / 3 : 0 };
+}
+
 const params = new URLSearchParams(location.search);
 if (params.has('size')) $<HTMLSelectElement>('size').value = params.get('size')!;
 if (params.has('backend')) $<HTMLSelectElement>('backend').value = params.get('backend')!;
@@ -294,4 +361,4 @@ const ready = (async () => {
   else status('ready (test mode)');
 })().catch((e) => fail(String(e?.message ?? e)));
 
-(window as unknown as { envlight: unknown }).envlight = { ready, compareWithCli, compareCaptureWithCli, compute, state: () => ({ result: !!current, status: $('status').textContent, error: $('error').textContent }) };
+(window as unknown as { envlight: unknown }).envlight = { ready, compareWithCli, compareCaptureWithCli, benchConvolve, benchMerge, benchShading, compute, state: () => ({ result: !!current, status: $('status').textContent, error: $('error').textContent }) };

@@ -260,6 +260,10 @@ impl Scan {
             .map(|f| f.file.clone())
             .unwrap_or_default()
     }
+    /// Decodes frame `i` (PNG/JPEG bytes) to 8-bit RGB as the CLI does.
+    pub fn decode(&self, i: usize, bytes: &[u8]) -> Result<Vec<u8>, JsError> {
+        core::decode_frame(&self.scan, i, bytes).map_err(err)
+    }
     /// The response file the manifest names ("" for the built-in curves).
     #[wasm_bindgen(js_name = responseFile)]
     pub fn response_file(&self) -> String {
@@ -349,9 +353,17 @@ impl Merger {
     /// Decodes frame `i` from its file bytes and merges it (the GPU path returns before the GPU is done).
     pub fn add(&mut self, i: usize, bytes: &[u8]) -> Result<(), JsError> {
         let rgb = core::decode_frame(&self.scan, i, bytes).map_err(err)?;
+        self.add_rgb(i, &rgb)
+    }
+    /// Merges frame `i` given as decoded 8-bit RGB (camera size).
+    #[wasm_bindgen(js_name = addRgb)]
+    pub fn add_rgb(&mut self, i: usize, rgb: &[u8]) -> Result<(), JsError> {
         let m = &self.scan.manifest;
+        if i >= m.frames.len() {
+            return Err(err(format!("no frame {i}")));
+        }
         let f = envlight_capture::merge::FrameRef {
-            rgb: &rgb,
+            rgb,
             rotation: m.rotation(i),
             exposure: m.frames[i]
                 .exposure()

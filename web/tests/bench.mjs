@@ -1,0 +1,67 @@
+// The web app's benchmark (timings, no assertions), in headless Chromium. Here both WebGPU and
+// WebGL2 run on SwiftShader — a CPU — so the numbers are a CPU's; on a phone run the same page.
+//   node tests/bench.mjs     (after `npm run build` and a release build of the CLI)
+import { chromium } from 'playwright-core';
+import { createServer } from 'node:http';
+import { readFile, mkdir } from 'node:fs/promises';
+import { existsSync } from 'node:fs';
+import { execFileSync } from 'node:child_process';
+import { join, resolve, extname } from 'node:path';
+
+const web = resolve(import.meta.dirname, '..');
+const root = resolve(web, '..');
+const out = join(web, 'test-output', 'bench');
+const envlight = join(root, 'target/release/envlight');
+await mkdir(out, { recursive: true });
+const input = join(out, 'venice128.exr');
+execFileSync(envlight, ['convert', join(root, 'fixtures/hdri/venice.exr'), '--layout', 'angular', '--size', '128', '--out', input, '--force'], { stdio: 'pipe' });
+const scan = join(out, 'scan720');
+if (!existsSync(join(scan, 'response.json'))) {
+  console.log('simulating 30 frames of 1280×720 (PNG) for the merge rate…');
+  execFileSync(envlight, ['simulate-scan', join(root, 'fixtures/hdri/venice.exr'), '--out', scan, '--width', '1280', '--height', '720', '--duration', '2', '--fps', '15', '--frames', 'png'], { stdio: 'pipe' });
+  execFileSync(envlight, ['calibrate', join(scan, 'bracket'), '--out', join(scan, 'response.json')], { stdio: 'pipe' });
+}
+const types = { '.html': 'text/html', '.js': 'text/javascript', '.wasm': 'application/wasm' };
+const server = createServer(async (req, res) => {
+  const p = decodeURIComponent(new URL(req.url, 'http://x').pathname);
+  const file = p.startsWith('/bench/') ? join(out, p.slice(7)) : join(web, 'dist', p === '/' ? 'index.html' : p);
+  if (!existsSync(file)) return res.writeHead(404).end();
+  res.writeHead(200, { 'content-type': types[extname(file)] ?? 'application/octet-stream' });
+  res.end(await readFile(file));
+});
+await new Promise((r) => server.listen(0, '127.0.0.1', r));
+const browser = await chromium.launch({
+  executablePath: process.env.CHROMIUM ?? '/usr/bin/chromium',
+  args: ['--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--enable-unsafe-webgpu', '--ignore-gpu-blocklist'],
+});
+try {
+  const page = await browser.newPage({ viewport: { width: 1280, height: 720 } });
+  await page.goto(`http://127.0.0.1:${server.address().port}/?test`);
+  await page.evaluate(() => window.envlight.ready);
+  const shininess = [1, 5, 10, 20, 40, 60, 100, 160];
+  console.log('\nConvolution in the browser: venice → 128² angular input (13 104 valid px), irradiance + 8 Phong lobes, best of 2');
+  console.log('| output | WebGPU (s) | WebGL2 (s) | CPU, wasm, 1 thread (s) | CPU time ÷ WebGPU time |');
+  console.log('|---|---|---|---|---|');
+  for (const size of [16, 32, 64]) {
+    const t = {};
+    for (const backend of ['webgpu', 'webgl2', 'cpu']) {
+      t[backend] = await page.evaluate((o) => window.envlight.benchConvolve(o), { input: '/bench/venice128.exr', size, shininess, backend, repeat: 2 });
+    }
+    console.log(`| ${size}² | ${t.webgpu.seconds.toFixed(3)} | ${t.webgl2.seconds.toFixed(3)} | ${t.cpu.seconds.toFixed(3)} | ${(t.cpu.seconds / t.webgpu.seconds).toFixed(2)} |`);
+  }
+  console.log('\nMerge in the browser: 1280×720 PNG frames → 1024² angular map');
+  console.log('| back end | frames | PNG decode (wasm) frames/s | merge frames/s |');
+  console.log('|---|---|---|---|');
+  for (const backend of ['webgpu', 'cpu']) {
+    const r = await page.evaluate((o) => window.envlight.benchMerge(o), { scan: '/bench/scan720', size: 1024, backend });
+    console.log(`| ${backend} | ${r.frames} | ${(r.frames / r.decode).toFixed(1)} | ${(r.frames / r.merge).toFixed(2)} |`);
+  }
+  await page.evaluate(() => window.envlight.compute());
+  const s = await page.evaluate(() => window.envlight.benchShading({ frames: 30 }));
+  console.log(`\nAR frame time, teapot (${s.triangles} triangles), ${s.width}×${s.height}, WebGL2 on SwiftShader:`);
+  console.log(`| material | ms/frame |\n|---|---|\n| paper (two lookups + Reinhard) | ${s.oursMs.toFixed(2)} |\n| three.js MeshStandardMaterial (PMREM) | ${s.standardMs.toFixed(2)} |`);
+  console.log(`ratio paper / standard: ${(s.oursMs / s.standardMs).toFixed(2)} (target ≤ 1.2)`);
+} finally {
+  await browser.close();
+  server.close();
+}
