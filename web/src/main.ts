@@ -349,6 +349,11 @@ async function benchShading(o: { frames: number }) {
   return { oursMs: Math.min(ours, ours2), standardMs: theirs, width: canvas.width, height: canvas.height, triangles: mesh.geometry.index ? mesh.geometry.index.count / 3 : 0 };
 }
 
+// Installable and offline: the service worker caches the app (secure contexts only).
+const offline = 'serviceWorker' in navigator && isSecureContext
+  ? navigator.serviceWorker.register('./sw.js').then(() => navigator.serviceWorker.ready).then(() => true).catch(() => false)
+  : Promise.resolve(false);
+
 const params = new URLSearchParams(location.search);
 if (params.has('size')) $<HTMLSelectElement>('size').value = params.get('size')!;
 if (params.has('backend')) $<HTMLSelectElement>('backend').value = params.get('backend')!;
@@ -361,4 +366,4 @@ const ready = (async () => {
   else status('ready (test mode)');
 })().catch((e) => fail(String(e?.message ?? e)));
 
-(window as unknown as { envlight: unknown }).envlight = { ready, compareWithCli, compareCaptureWithCli, benchConvolve, benchMerge, benchShading, compute, state: () => ({ result: !!current, status: $('status').textContent, error: $('error').textContent }) };
+(window as unknown as { envlight: unknown }).envlight = { ready, offline, compareWithCli, compareCaptureWithCli, benchConvolve, benchMerge, benchShading, compute, state: () => ({ result: !!current, status: $('status').textContent, error: $('error').textContent }) };

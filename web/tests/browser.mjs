@@ -37,7 +37,7 @@ execFileSync(envlight, ['simulate-scan', join(root, 'fixtures/hdri/hall.exr'), '
 execFileSync(envlight, ['calibrate', join(scanDir, 'bracket'), '--out', join(scanDir, 'response.json')], { stdio: 'pipe' });
 execFileSync(envlight, ['capture', scanDir, '--out', join(out, 'cli_env.exr'), '--coverage', join(out, 'cli_cov.exr'), '--no-drift', '--size', '128', '-q'], { stdio: 'pipe' });
 
-const types = { '.html': 'text/html', '.js': 'text/javascript', '.wasm': 'application/wasm', '.exr': 'image/x-exr', '.json': 'application/json', '.css': 'text/css' };
+const types = { '.webmanifest': 'application/manifest+json', '.svg': 'image/svg+xml', '.html': 'text/html', '.js': 'text/javascript', '.wasm': 'application/wasm', '.exr': 'image/x-exr', '.json': 'application/json', '.css': 'text/css' };
 const server = createServer(async (req, res) => {
   const url = new URL(req.url, 'http://x');
   let p = decodeURIComponent(url.pathname);
@@ -152,6 +152,17 @@ try {
   }
   const still = await pixel();
   check(still.some((v) => v > 20), 'after the errors the last good maps still light the teapot');
+
+  // Offline: once the service worker has cached the app, it loads and computes with the network cut.
+  const sw = await app.evaluate(() => window.envlight.offline);
+  await app.reload();
+  await app.waitForFunction(() => window.envlight?.state().result || window.envlight?.state().error, null, { timeout: 180000 });
+  await app.context().setOffline(true);
+  await app.reload();
+  await app.waitForFunction(() => window.envlight?.state().result || window.envlight?.state().error, null, { timeout: 180000 });
+  const off = await app.evaluate(() => window.envlight.state());
+  await app.context().setOffline(false);
+  check(sw && off.result && !off.error, `service worker installed (${sw}); offline reload computes maps: ${off.status}${off.error ? ' — error: ' + off.error : ''}`);
   await writeFile(join(out, 'console.log'), logs.join('\n'));
 } finally {
   await browser.close();
