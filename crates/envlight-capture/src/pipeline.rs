@@ -66,8 +66,8 @@ pub struct CaptureOutput {
     pub timings: Timings,
 }
 
-fn now() -> std::time::Instant {
-    std::time::Instant::now()
+fn now() -> envlight_core::clock::Stopwatch {
+    envlight_core::clock::Stopwatch::start()
 }
 
 /// Run the pipeline. `load(i)` decodes frame i to 8-bit RGB of the manifest's size.
@@ -100,7 +100,7 @@ pub fn capture(
         }
         (0..n).map(|i| manifest.rotation(i)).collect()
     };
-    let drift_s = t0.elapsed().as_secs_f64();
+    let drift_s = t0.seconds();
     let t1 = now();
     let proj = Projector::new(cam, response);
     let known = manifest.has_exposures() && !opts.ignore_exposures;
@@ -154,7 +154,7 @@ pub fn capture(
         exposure,
         timings: Timings {
             drift_s,
-            merge_s: t1.elapsed().as_secs_f64(),
+            merge_s: t1.seconds(),
         },
     })
 }

@@ -247,20 +247,12 @@ fn par_map<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync + Send) -> Vec<T> {
     }
 }
 
-fn now() -> Option<std::time::Instant> {
-    // wasm32-unknown-unknown has no clock; timings are then reported as 0.
-    #[cfg(not(all(target_arch = "wasm32", target_os = "unknown")))]
-    {
-        Some(std::time::Instant::now())
-    }
-    #[cfg(all(target_arch = "wasm32", target_os = "unknown"))]
-    {
-        None
-    }
+fn now() -> envlight_core::clock::Stopwatch {
+    envlight_core::clock::Stopwatch::start()
 }
 
-fn secs(t: Option<std::time::Instant>) -> f64 {
-    t.map(|t| t.elapsed().as_secs_f64()).unwrap_or(0.0)
+fn secs(t: envlight_core::clock::Stopwatch) -> f64 {
+    t.seconds()
 }
 
 /// Convolves `map` into irradiance and specular maps. `progress(done, total)` is called as output

@@ -12,6 +12,7 @@
 //! Conventions: right-handed, +z up, directions point towards the light, solid angles in steradians.
 #![warn(missing_docs)]
 
+pub mod clock;
 pub mod envmap;
 pub mod error;
 #[cfg(feature = "io")]

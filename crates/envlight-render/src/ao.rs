@@ -190,7 +190,7 @@ pub fn bake(
     progress: &(dyn Fn(usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<AoBake, AoError> {
-    let t0 = std::time::Instant::now();
+    let t0 = envlight_core::clock::Stopwatch::start();
     if settings.samples == 0 || settings.samples > 1 << 20 {
         return Err(AoError::Invalid(format!(
             "AO samples must be 1…{} (got {})",
@@ -318,7 +318,7 @@ pub fn bake(
         samples: k * k,
         max_distance: max_d,
         noise,
-        seconds: t0.elapsed().as_secs_f64(),
+        seconds: t0.seconds(),
     })
 }
 

@@ -193,7 +193,7 @@ pub fn path_trace(
     progress: &(dyn Fn(usize, usize, f32) + Sync),
     cancel: &AtomicBool,
 ) -> Option<PtImage> {
-    let t0 = std::time::Instant::now();
+    let t0 = envlight_core::clock::Stopwatch::start();
     let env = EnvLight::new(env_map);
     let (w, h) = (camera.width, camera.height);
     let npx = w * h;
@@ -298,6 +298,6 @@ pub fn path_trace(
         std_error,
         spp,
         noise,
-        seconds: t0.elapsed().as_secs_f64(),
+        seconds: t0.seconds(),
     })
 }
