@@ -661,31 +661,13 @@ impl<'a> Run<'a> {
                         view_formats: &[],
                     })
                 };
-                let upload = |tex: &wgpu::Texture, data: &[[f32; 4]], w: u32, h: u32| {
-                    let mut padded = data.to_vec();
-                    padded.resize((w * h) as usize, [0.0; 4]);
-                    ctx.queue.write_texture(
-                        tex.as_image_copy(),
-                        bytemuck::cast_slice(&padded),
-                        wgpu::TexelCopyBufferLayout {
-                            offset: 0,
-                            bytes_per_row: Some(w * F4 as u32),
-                            rows_per_image: Some(h),
-                        },
-                        wgpu::Extent3d {
-                            width: w,
-                            height: h,
-                            depth_or_array_layers: 1,
-                        },
-                    );
-                };
                 let sampled = wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST;
                 let node_tex = [
                     make("envlight node dirs", node_width, rows, sampled),
                     make("envlight node L·Ω", node_width, rows, sampled),
                 ];
-                upload(&node_tex[0], &ndir, node_width, rows);
-                upload(&node_tex[1], &nlw, node_width, rows);
+                write_texels(&ctx.queue, &node_tex[0], &ndir, node_width, rows);
+                write_texels(&ctx.queue, &node_tex[1], &nlw, node_width, rows);
                 let s = side as u32;
                 let out_dir = make("envlight tile dirs", s, s, sampled);
                 let set_usage =
@@ -847,20 +829,9 @@ impl<'a> Run<'a> {
         for ti in 0..self.tiles.len() {
             let dirs = std::mem::take(&mut self.tiles[ti].dirs);
             match &self.backing {
-                Backing::Render { out_dir, .. } => self.ctx.queue.write_texture(
-                    out_dir.as_image_copy(),
-                    bytemuck::cast_slice(&dirs),
-                    wgpu::TexelCopyBufferLayout {
-                        offset: 0,
-                        bytes_per_row: Some(side * F4 as u32),
-                        rows_per_image: Some(side),
-                    },
-                    wgpu::Extent3d {
-                        width: side,
-                        height: side,
-                        depth_or_array_layers: 1,
-                    },
-                ),
+                Backing::Render { out_dir, .. } => {
+                    write_texels(&self.ctx.queue, out_dir, &dirs, side, side)
+                }
                 Backing::Compute { out_dir, .. } => {
                     self.ctx
                         .queue
@@ -1089,6 +1060,26 @@ impl<'a> Run<'a> {
         self.readback.unmap();
         Ok(data)
     }
+}
+
+/// Writes `data` (padded with zeros to w×h) into an Rgba32Float texture.
+fn write_texels(queue: &wgpu::Queue, tex: &wgpu::Texture, data: &[[f32; 4]], w: u32, h: u32) {
+    let mut padded = data.to_vec();
+    padded.resize((w * h) as usize, [0.0; 4]);
+    queue.write_texture(
+        tex.as_image_copy(),
+        bytemuck::cast_slice(&padded),
+        wgpu::TexelCopyBufferLayout {
+            offset: 0,
+            bytes_per_row: Some(w * F4 as u32),
+            rows_per_image: Some(h),
+        },
+        wgpu::Extent3d {
+            width: w,
+            height: h,
+            depth_or_array_layers: 1,
+        },
+    );
 }
 
 fn attachments(views: &[wgpu::TextureView]) -> Vec<Option<wgpu::RenderPassColorAttachment<'_>>> {
