@@ -22,6 +22,8 @@ export interface Result {
   backend: string;
   adapter: string;
   seconds: number;
+  /** Why auto skipped the back ends before this one ("" if it did not). */
+  skipped: string;
 }
 
 const devices = new Map<string, Promise<Pkg.Gpu>>();
@@ -54,15 +56,21 @@ export async function convolve(
     try {
       if (b === 'cpu') {
         const maps = w.convolveCpu(map, 'angular', size, new Float64Array(shininess));
-        return { maps, backend: 'cpu', adapter: 'CPU (wasm, one thread)', seconds: (performance.now() - t0) / 1e3 };
+        return { maps, backend: 'cpu', adapter: 'CPU (wasm, one thread)', seconds: (performance.now() - t0) / 1e3, skipped: errors.join('; ') };
       }
       const dev = await gpu(b);
       const maps = (await dev.convolve(map, 'angular', size, new Float64Array(shininess), variant, progress)) as Pkg.Maps;
       const rep = JSON.parse(dev.report());
-      return { maps, backend: b, adapter: `${rep.chosen.name || 'adapter name not exposed by the browser'} (${rep.chosen.backend})`, seconds: (performance.now() - t0) / 1e3 };
+      return {
+        maps,
+        backend: b,
+        adapter: `${rep.chosen.name || 'adapter name not exposed by the browser'} (${rep.chosen.backend})`,
+        seconds: (performance.now() - t0) / 1e3,
+        skipped: errors.join('; '),
+      };
     } catch (e) {
       errors.push(`${b}: ${(e as Error).message ?? e}`);
     }
   }
-  throw new Error(errors.join('\n'));
+  throw new Error(`no back end could compute the maps: ${errors.join('; ')}`);
 }

@@ -123,7 +123,10 @@ async function compute() {
   }
   files.push(['maps.json', new TextEncoder().encode(r.mapsJson())]);
   setMaps(maps, exps, files);
-  status(`${result.maps.count} maps ${size}² from ${envName} in ${result.seconds.toFixed(2)} s on ${result.backend}: ${result.adapter}`);
+  status(
+    `${result.maps.count} maps ${size}² from ${envName} in ${result.seconds.toFixed(2)} s on ${result.backend}: ${result.adapter}` +
+      (result.skipped ? `\n(not used: ${result.skipped})` : ''),
+  );
 }
 
 // Fixed timestamps and no compression: the same maps always give the same zip, byte for byte.
@@ -355,7 +358,12 @@ const offline = 'serviceWorker' in navigator && isSecureContext
   : Promise.resolve(false);
 
 const params = new URLSearchParams(location.search);
-if (params.has('size')) $<HTMLSelectElement>('size').value = params.get('size')!;
+if (params.has('size')) {
+  const sel = $<HTMLSelectElement>('size');
+  const v = String(Math.round(Number(params.get('size'))));
+  if (![...sel.options].some((o) => o.value === v) && Number(v) >= 1 && Number(v) <= 2048) sel.add(new Option(v, v));
+  sel.value = v;
+}
 if (params.has('backend')) $<HTMLSelectElement>('backend').value = params.get('backend')!;
 
 const ready = (async () => {

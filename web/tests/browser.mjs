@@ -166,6 +166,35 @@ try {
   await writeFile(join(out, 'console.log'), logs.join('\n'));
 } finally {
   await browser.close();
+}
+
+// A browser without WebGPU (no --enable-unsafe-webgpu): auto says why and uses WebGL2; forcing
+// WebGPU shows a message; a file whose header claims 10⁹×10⁹ pixels is refused before allocation.
+const plain = await chromium.launch({ executablePath: chromiumPath, args: ['--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--disable-features=WebGPU'] });
+try {
+  const p = await plain.newPage({ viewport: { width: 640, height: 360 } });
+  const settle = () => p.waitForFunction(() => window.envlight?.state().result || window.envlight?.state().error, null, { timeout: 180000 });
+  await p.goto(`${base}/?size=16`);
+  await settle();
+  const a = await p.evaluate(() => window.envlight.state());
+  check(!a.error && /on webgl2/.test(a.status) && /not used: webgpu/i.test(a.status), `no WebGPU, auto: ${a.status.replace(/\n/g, ' ')}${a.error ? ' — error: ' + a.error : ''}`);
+  await p.goto(`${base}/?size=16&backend=webgpu`);
+  await settle();
+  const b = await p.evaluate(() => window.envlight.state());
+  check(/webgpu/i.test(b.error) && !b.result, `no WebGPU, forced: the page says "${(b.error || '').split('\n')[0]}"`);
+  const good = await readFile(join(root, 'fixtures/hdri/studio.exr'));
+  const key = Buffer.from('dataWindow\0box2i\0');
+  const at = good.indexOf(key) + key.length + 4;
+  const huge = Buffer.from(good);
+  huge.writeInt32LE(1_000_000_000, at + 8);
+  huge.writeInt32LE(1_000_000_000, at + 12);
+  await p.evaluate(() => (document.getElementById('error').textContent = ''));
+  await p.setInputFiles('#file', { name: 'huge.exr', mimeType: 'image/x-exr', buffer: huge });
+  await p.waitForFunction(() => window.envlight.state().error, null, { timeout: 30000 });
+  const c = (await p.evaluate(() => window.envlight.state())).error;
+  check(/huge\.exr/.test(c) && /limit/i.test(c), `a file claiming 10⁹×10⁹ pixels: the page says "${c.split('\n')[0]}"`);
+} finally {
+  await plain.close();
   server.close();
 }
 console.log(failures ? `${failures} browser test(s) failed (console in web/test-output/console.log)` : 'browser tests passed');

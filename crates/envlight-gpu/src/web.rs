@@ -53,7 +53,12 @@ impl crate::GpuContext {
                         ..Default::default()
                     })
                     .await
-                    .map_err(|e| GpuError::NoAdapter(format!("WebGPU: {e}")))?;
+                    .map_err(|_| {
+                        GpuError::NoAdapter(
+                            "WebGPU: the browser offers no adapter (WebGPU is off or unsupported here)"
+                                .into(),
+                        )
+                    })?;
                 (a, None)
             }
             WebBackend::WebGl2 => {
