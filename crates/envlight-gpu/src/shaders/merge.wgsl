@@ -1,6 +1,6 @@
 // Capture merge of one frame (paper §3.1; Robertson et al. 2003) as a gather: one invocation per
 // map pixel k. It finds the camera pixels whose rays land in k (a box around k's projection, sized
-// from k's footprint radius and the camera's largest pixels-per-radian, each candidate tested with
+// from k's footprint radius and the camera's pixels-per-radian there, each candidate tested with
 // the CPU merge's own f32 index function), sums them in raster order like the CPU's scatter does,
 // and folds the footprint into the planes as one observation with the CPU's rules: a footprint
 // cut by the frame's border is left out; a channel saturated anywhere in it only raises the lower
@@ -114,7 +114,15 @@ fn merge(@builtin(global_invocation_id) gid: vec3<u32>) {
     let f = 1.0 + fr.k1 * r2 + fr.k2 * r2 * r2;
     let u = fr.fx * xn * f + fr.cx;
     let v = fr.fy * yn * f + fr.cy;
-    let rad = min(pk.w * fr.px_per_rad + 2.0, fr.max_radius);
+    // Pixels per radian near this pixel: a pinhole's image moves by f·sec²θ per radian at angle θ
+    // from the axis (radially; less tangentially), evaluated at the footprint's far edge, times the
+    // distortion's stretch there; never more than the camera-wide maximum.
+    let th = min(acos(clamp(cz, -1.0, 1.0)) + pk.w, 1.5);
+    let sec2 = 1.0 / (cos(th) * cos(th));
+    let rr = sec2 - 1.0;
+    let stretch = max(max(1.0 + fr.k1 * rr + fr.k2 * rr * rr, 1.0 + 3.0 * fr.k1 * rr + 5.0 * fr.k2 * rr * rr), 1.0);
+    let ppr = min(max(fr.fx, fr.fy) * sec2 * stretch * 1.1, fr.px_per_rad);
+    let rad = min(pk.w * ppr + 2.0, fr.max_radius);
     let wmax = i32(fr.cam_w) - 1;
     let hmax = i32(fr.cam_h) - 1;
     let i0 = max(i32(floor(u - rad)), 0);
