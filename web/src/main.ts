@@ -71,10 +71,15 @@ async function loadEnv(bytes: Uint8Array, name: string) {
   }
 }
 
+/** The bytes at `url`, or an error naming it. */
+async function fetchBytes(url: string): Promise<Uint8Array> {
+  const r = await fetch(url);
+  if (!r.ok) throw new Error(`${url}: HTTP ${r.status}`);
+  return new Uint8Array(await r.arrayBuffer());
+}
+
 async function loadBundled(name: string) {
-  const r = await fetch(`./hdri/${name}.exr`);
-  if (!r.ok) throw new Error(`hdri/${name}.exr: HTTP ${r.status}`);
-  await loadEnv(new Uint8Array(await r.arrayBuffer()), `${name}.exr`);
+  await loadEnv(await fetchBytes(`./hdri/${name}.exr`), `${name}.exr`);
 }
 
 function useLobe() {
@@ -215,16 +220,14 @@ for (const k of ['kd', 'ks'] as const) {
 // wrote, by the GPU tests' metric: |gpu − cli| / max(|cli|, 1e-6 · peak of that map).
 async function compareWithCli(o: { input: string; cli: string; size: number; shininess: number[]; backend: Backend }) {
   const w = await wasm();
-  const bytes = new Uint8Array(await (await fetch(o.input)).arrayBuffer());
+  const bytes = await fetchBytes(o.input);
   const map = w.readMap(bytes, o.input.split('/').pop()!);
   const r = await convolve(map, o.size, o.shininess, o.backend);
   let maxRel = 0;
   let at = '';
   for (let i = 0; i < r.maps.count; i++) {
     const name = r.maps.fileName(i);
-    const resp = await fetch(`${o.cli}/${name}`);
-    if (!resp.ok) throw new Error(`${o.cli}/${name}: HTTP ${resp.status}`);
-    const ref = w.readMap(new Uint8Array(await resp.arrayBuffer()), name).rgb;
+    const ref = w.readMap(await fetchBytes(`${o.cli}/${name}`), name).rgb;
     const got = r.maps.map(i).rgb;
     if (ref.length !== got.length) throw new Error(`${name}: ${got.length} values, the CLI's has ${ref.length}`);
     let peak = 0;
@@ -246,24 +249,19 @@ async function compareWithCli(o: { input: string; cli: string; size: number; shi
 // because a camera pixel within rounding of a map-pixel edge went the other way on the GPU.
 async function compareCaptureWithCli(o: { scan: string; cliMap: string; cliCoverage: string; size: number; backend: 'webgpu' | 'cpu' }) {
   const w = await wasm();
-  const get = async (u: string) => {
-    const r = await fetch(u);
-    if (!r.ok) throw new Error(`${u}: HTTP ${r.status}`);
-    return new Uint8Array(await r.arrayBuffer());
-  };
-  const manifest = new TextDecoder().decode(await get(`${o.scan}/capture.json`));
+  const manifest = new TextDecoder().decode(await fetchBytes(`${o.scan}/capture.json`));
   const respName = JSON.parse(manifest).response as string;
-  const resp = respName === 'srgb' || respName === 'linear' ? undefined : new TextDecoder().decode(await get(`${o.scan}/${respName}`));
+  const resp = respName === 'srgb' || respName === 'linear' ? undefined : new TextDecoder().decode(await fetchBytes(`${o.scan}/${respName}`));
   const scan = new w.Scan(manifest, resp);
   const merger = o.backend === 'cpu' ? w.Merger.cpu(scan, o.size) : w.Merger.gpu(scan, o.size, await gpu('webgpu'));
   const files: Uint8Array[] = [];
-  for (let i = 0; i < scan.frames; i++) files.push(await get(`${o.scan}/${scan.frameFile(i)}`));
+  for (let i = 0; i < scan.frames; i++) files.push(await fetchBytes(`${o.scan}/${scan.frameFile(i)}`));
   const t0 = performance.now();
   for (let i = 0; i < files.length; i++) merger.add(i, files[i]);
   const merged = (await merger.finish()) as Pkg.Merged;
   const seconds = (performance.now() - t0) / 1e3;
-  const ref = w.readMap(await get(o.cliMap), 'cli.exr').rgb;
-  const refCov = w.readMap(await get(o.cliCoverage), 'cli_coverage.exr').rgb;
+  const ref = w.readMap(await fetchBytes(o.cliMap), 'cli.exr').rgb;
+  const refCov = w.readMap(await fetchBytes(o.cliCoverage), 'cli_coverage.exr').rgb;
   const got = merged.map.rgb;
   const cov = merged.coverage.rgb;
   let covered = 0, flipped = 0, maxSame = 0, maxFlipped = 0, sq = 0, at = '';
@@ -288,7 +286,7 @@ async function compareCaptureWithCli(o: { scan: string; cliMap: string; cliCover
 // Benchmarks (web/tests/bench.mjs): timings only, no assertions.
 async function benchConvolve(o: { input: string; size: number; shininess: number[]; backend: Backend; repeat: number }) {
   const w = await wasm();
-  const map = w.readMap(new Uint8Array(await (await fetch(o.input)).arrayBuffer()), o.input.split('/').pop()!);
+  const map = w.readMap(await fetchBytes(o.input), o.input.split('/').pop()!);
   await convolve(map, 8, o.shininess, o.backend); // warm-up: device, shader compile, auto's calibration
   let best = Infinity;
   let r: Result | null = null;
@@ -301,12 +299,11 @@ async function benchConvolve(o: { input: string; size: number; shininess: number
 
 async function benchMerge(o: { scan: string; size: number; backend: 'webgpu' | 'cpu' }) {
   const w = await wasm();
-  const get = async (u: string) => new Uint8Array(await (await fetch(u)).arrayBuffer());
-  const manifest = new TextDecoder().decode(await get(`${o.scan}/capture.json`));
-  const resp = new TextDecoder().decode(await get(`${o.scan}/response.json`));
+  const manifest = new TextDecoder().decode(await fetchBytes(`${o.scan}/capture.json`));
+  const resp = new TextDecoder().decode(await fetchBytes(`${o.scan}/response.json`));
   const scan = new w.Scan(manifest, resp);
   const files: Uint8Array[] = [];
-  for (let i = 0; i < scan.frames; i++) files.push(await get(`${o.scan}/${scan.frameFile(i)}`));
+  for (let i = 0; i < scan.frames; i++) files.push(await fetchBytes(`${o.scan}/${scan.frameFile(i)}`));
   let t = performance.now();
   const rgb = files.map((f, i) => scan.decode(i, f));
   const decode = (performance.now() - t) / 1e3;

@@ -133,6 +133,15 @@ pub struct Convolved {
     pub report: Report,
 }
 
+/// `count / seconds`, or 0 where there is no clock (wasm32) or no time passed.
+pub fn per_second(count: f64, seconds: f64) -> f64 {
+    if seconds > 0.0 {
+        count / seconds
+    } else {
+        0.0
+    }
+}
+
 /// Lobes in output order: irradiance, then one Phong lobe per shininess.
 pub fn lobes_of(shininess: &[f64]) -> Vec<Lobe> {
     std::iter::once(Lobe::Irradiance)
@@ -323,11 +332,7 @@ pub fn convolve(
         culled_fraction: culled,
         kernel_seconds,
         wall_seconds,
-        lobe_pairs_per_second: if wall_seconds > 0.0 {
-            lobe_pairs / wall_seconds
-        } else {
-            0.0
-        },
+        lobe_pairs_per_second: per_second(lobe_pairs, wall_seconds),
         quadrature,
     };
     Ok(Convolved { maps, report })

@@ -24,8 +24,8 @@ use crate::context::GpuContext;
 use crate::GpuError;
 use envlight_convolve::nodes::{tiled_order, InputNodes, OutputBlocks};
 use envlight_convolve::{
-    input_nodes, lobes_of, maps_from_sums, quadrature_of, ConvolveOptions, Convolved, Method,
-    Report,
+    input_nodes, lobes_of, maps_from_sums, per_second, quadrature_of, ConvolveOptions, Convolved,
+    Method, Report,
 };
 use envlight_core::{EnvMap, Lobe};
 use serde::Serialize;
@@ -286,11 +286,7 @@ pub async fn convolve_async(
         culled_fraction: run.culled_pairs / (run.total_pairs.max(1.0)),
         kernel_seconds,
         wall_seconds,
-        lobe_pairs_per_second: if wall_seconds > 0.0 {
-            lobe_pairs / wall_seconds
-        } else {
-            0.0
-        },
+        lobe_pairs_per_second: per_second(lobe_pairs, wall_seconds),
         quadrature,
     };
     let gpu = GpuReport {

@@ -14,28 +14,12 @@ use envlight_core::io::{read_map, ReadOptions};
 use envlight_core::Frame;
 use envlight_core::{EnvMap, Layout, MapShape, ReflectionMaps};
 use envlight_gpu::convolve::{compute_shader, convolve as gpu, render_shader, MAX_COMPUTE_LOBES};
-use envlight_gpu::{GpuContext, GpuConvolveOptions, GpuError, GpuOptions, Variant};
+mod common;
+
+use common::context;
+use envlight_gpu::{GpuConvolveOptions, GpuError, Variant};
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
-use std::sync::OnceLock;
-
-fn context() -> Option<&'static GpuContext> {
-    static CTX: OnceLock<Option<GpuContext>> = OnceLock::new();
-    CTX.get_or_init(|| match GpuContext::new(&GpuOptions::default()) {
-        Ok(c) => {
-            eprintln!("GPU tests on {} — {}", c.report.headline(), c.report.reason);
-            Some(c)
-        }
-        Err(e) => {
-            if std::env::var("ENVLIGHT_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("ENVLIGHT_REQUIRE_GPU=1 but {e}");
-            }
-            eprintln!("\n*** SKIPPED: GPU tests did not run: {e} ***\n");
-            None
-        }
-    })
-    .as_ref()
-}
 
 fn all(m: &ReflectionMaps) -> Vec<(String, &EnvMap)> {
     std::iter::once(("irradiance".to_string(), &m.irradiance))

@@ -10,21 +10,10 @@ use envlight_capture::Accumulator;
 use envlight_core::io::{read_map, ReadOptions};
 use envlight_core::{Frame, MapShape};
 use envlight_gpu::capture::{merge_shader, GpuMerge};
-use envlight_gpu::{GpuContext, GpuOptions};
-use std::path::Path;
+mod common;
 
-fn context() -> Option<GpuContext> {
-    match GpuContext::new(&GpuOptions::default()) {
-        Ok(c) => Some(c),
-        Err(e) => {
-            if std::env::var("ENVLIGHT_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("ENVLIGHT_REQUIRE_GPU=1 but {e}");
-            }
-            eprintln!("\n*** SKIPPED: GPU merge test did not run: {e} ***\n");
-            None
-        }
-    }
-}
+use common::context;
+use std::path::Path;
 
 #[test]
 fn gpu_merge_matches_cpu_merge_on_a_simulated_scan() {
@@ -62,7 +51,7 @@ fn gpu_merge_matches_cpu_merge_on_a_simulated_scan() {
     for f in &frames {
         cpu.add(&proj, *f);
     }
-    let mut gpu = GpuMerge::new(&ctx, shape, &proj).expect("gpu merge");
+    let mut gpu = GpuMerge::new(ctx, shape, &proj).expect("gpu merge");
     for f in &frames {
         gpu.add(f).expect("frame");
     }
