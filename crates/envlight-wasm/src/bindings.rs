@@ -5,6 +5,7 @@ use crate::core;
 use envlight_core::EnvMap;
 use envlight_gpu::web::WebBackend;
 use envlight_gpu::{GpuContext, GpuConvolveOptions, Variant};
+use std::cell::RefCell;
 use std::rc::Rc;
 use std::sync::atomic::AtomicBool;
 use wasm_bindgen::prelude::*;
@@ -264,6 +265,56 @@ impl Scan {
     pub fn decode(&self, i: usize, bytes: &[u8]) -> Result<Vec<u8>, JsError> {
         core::decode_frame(&self.scan, i, bytes).map_err(err)
     }
+    /// A live scan (scan mode): camera size, intrinsics as the manifest's JSON object, and the
+    /// response: "srgb", "linear" or the text of a response file. Frames come with `Merger.addFrame`.
+    pub fn live(
+        width: u32,
+        height: u32,
+        intrinsics_json: &str,
+        response: &str,
+    ) -> Result<Scan, JsError> {
+        Ok(Scan {
+            scan: Rc::new(core::live_scan(width, height, intrinsics_json, response).map_err(err)?),
+        })
+    }
+    /// `envlight capture` on this scan (drift correction if `drift`; exposures estimated when the
+    /// manifest has none), from the frames' file bytes in manifest order; CPU, blocking: call it
+    /// from a worker. `progress(stage, done, total)`.
+    pub fn capture(
+        &self,
+        frames: js_sys::Array,
+        size: usize,
+        drift: bool,
+        progress: Option<js_sys::Function>,
+    ) -> Result<Merged, JsError> {
+        let bytes: Vec<Vec<u8>> = frames
+            .iter()
+            .map(|f| js_sys::Uint8Array::new(&f).to_vec())
+            .collect();
+        // The pipeline wants a `Sync` callback; wasm32 without threads has one thread, so a JS
+        // function is only ever called from it.
+        struct OneThread(Option<js_sys::Function>);
+        unsafe impl Sync for OneThread {}
+        let cb = OneThread(progress);
+        let report = |stage: &str, d: usize, t: usize| {
+            if let Some(f) = &cb.0 {
+                let _ = f.call3(
+                    &JsValue::NULL,
+                    &JsValue::from_str(stage),
+                    &JsValue::from(d as u32),
+                    &JsValue::from(t as u32),
+                );
+            }
+        };
+        let (map, coverage, rep) =
+            core::capture_full(&self.scan, &bytes, size, drift, &report).map_err(err)?;
+        Ok(Merged {
+            map,
+            coverage,
+            stats: rep["merge"].to_string(),
+            report: rep.to_string(),
+        })
+    }
     /// The response file the manifest names ("" for the built-in curves).
     #[wasm_bindgen(js_name = responseFile)]
     pub fn response_file(&self) -> String {
@@ -279,7 +330,7 @@ impl Scan {
 pub struct Merger {
     scan: Rc<core::Scan>,
     proj: envlight_capture::merge::Projector,
-    gpu: Option<envlight_gpu::capture::GpuMerge<Rc<GpuContext>>>,
+    gpu: Option<Rc<RefCell<envlight_gpu::capture::GpuMerge<Rc<GpuContext>>>>>,
     cpu: Option<envlight_capture::Accumulator>,
 }
 
@@ -290,6 +341,7 @@ pub struct Merged {
     map: EnvMap,
     coverage: EnvMap,
     stats: String,
+    report: String,
 }
 
 #[wasm_bindgen]
@@ -315,6 +367,11 @@ impl Merged {
     pub fn stats(&self) -> String {
         self.stats.clone()
     }
+    /// `Scan.capture`'s full report (JSON: merge, exposures, drift, timings); "" for a `Merger`.
+    #[wasm_bindgen(getter)]
+    pub fn report(&self) -> String {
+        self.report.clone()
+    }
 }
 
 #[wasm_bindgen]
@@ -338,7 +395,9 @@ impl Merger {
         let shape = envlight_core::MapShape::angular(size);
         let (gpu, cpu) = match ctx {
             Some(c) => (
-                Some(envlight_gpu::capture::GpuMerge::new(c, shape, &proj).map_err(err)?),
+                Some(Rc::new(RefCell::new(
+                    envlight_gpu::capture::GpuMerge::new(c, shape, &proj).map_err(err)?,
+                ))),
                 None,
             ),
             None => (None, Some(envlight_capture::Accumulator::new(shape, 1))),
@@ -362,15 +421,48 @@ impl Merger {
         if i >= m.frames.len() {
             return Err(err(format!("no frame {i}")));
         }
+        let exposure = m.frames[i].exposure().ok_or_else(|| {
+            err("the capture has no exposure times: merge it with Scan.capture (estimates them)")
+        })?;
+        self.merge(rgb, m.rotation(i), exposure)
+    }
+    /// Merges a live frame: 8-bit RGB of the scan's camera size, orientation camera → world as
+    /// [w, x, y, z], effective exposure t·g in seconds (1 where unknown: relative radiance).
+    #[wasm_bindgen(js_name = addFrame)]
+    pub fn add_frame(&mut self, rgb: &[u8], q: &[f64], exposure: f64) -> Result<(), JsError> {
+        let [w, h] = self.scan.manifest.image_size;
+        if rgb.len() != w as usize * h as usize * 3 {
+            return Err(err(format!(
+                "frame has {} bytes, a {w}×{h} RGB frame has {}",
+                rgb.len(),
+                w as usize * h as usize * 3
+            )));
+        }
+        let rot = match q {
+            [w, x, y, z] if q.iter().all(|v| v.is_finite()) => {
+                glam::DQuat::from_xyzw(*x, *y, *z, *w)
+            }
+            _ => return Err(err("orientation must be 4 finite numbers [w, x, y, z]")),
+        };
+        if rot.length() < 0.5 {
+            return Err(err("orientation is not a unit quaternion"));
+        }
+        if !(exposure > 0.0 && exposure.is_finite()) {
+            return Err(err(format!("exposure {exposure} must be > 0")));
+        }
+        self.merge(rgb, rot.normalize(), exposure)
+    }
+    fn merge(&mut self, rgb: &[u8], rotation: glam::DQuat, exposure: f64) -> Result<(), JsError> {
         let f = envlight_capture::merge::FrameRef {
             rgb,
-            rotation: m.rotation(i),
-            exposure: m.frames[i]
-                .exposure()
-                .ok_or_else(|| err("frame without exposure"))?,
+            rotation,
+            exposure,
         };
-        if let Some(g) = &mut self.gpu {
-            g.add(&f).map_err(err)
+        if let Some(g) = &self.gpu {
+            g.try_borrow_mut()
+                .map_err(|_| err("a map read-back is in progress; merge the frame after it"))?
+                .add(&f)
+                .map_err(err)
         } else if let Some(c) = &mut self.cpu {
             c.add(&self.proj, f);
             Ok(())
@@ -378,26 +470,107 @@ impl Merger {
             Err(err("merger already finished"))
         }
     }
+    /// Frames merged so far.
+    #[wasm_bindgen(getter)]
+    pub fn frames(&self) -> usize {
+        match (&self.gpu, &self.cpu) {
+            (Some(g), _) => g.try_borrow().map(|g| g.frames()).unwrap_or(0),
+            (None, Some(c)) => c.frames(),
+            _ => 0,
+        }
+    }
+    /// The map so far (the merge goes on): for the live view.
+    pub fn preview(&self) -> js_sys::Promise {
+        Self::read(self.gpu.clone(), self.cpu.as_ref().map(|c| c.finish(false)))
+    }
     /// Waits for the GPU, reads the planes back and finishes the map (no hole filling).
     pub fn finish(&mut self) -> js_sys::Promise {
-        let gpu = self.gpu.take();
-        let cpu = self.cpu.take();
+        let cpu = self.cpu.take().map(|c| c.finish(false));
+        Self::read(self.gpu.take(), cpu)
+    }
+    // The RefCell borrow is held across the read-back's await on purpose: wasm32 has one thread,
+    // and `merge` refuses (with a message) rather than panics while it is held.
+    #[allow(clippy::await_holding_refcell_ref)]
+    fn read(
+        gpu: Option<Rc<RefCell<envlight_gpu::capture::GpuMerge<Rc<GpuContext>>>>>,
+        cpu: Option<(EnvMap, EnvMap, envlight_capture::MergeStats)>,
+    ) -> js_sys::Promise {
         wasm_bindgen_futures::future_to_promise(async move {
-            let acc = match (gpu, cpu) {
-                (Some(g), _) => g
-                    .read_async()
-                    .await
-                    .map_err(|e| JsValue::from(JsError::new(&e.to_string())))?,
-                (None, Some(c)) => c,
+            let (map, coverage, stats) = match (gpu, cpu) {
+                (Some(g), _) => {
+                    let g = g
+                        .try_borrow()
+                        .map_err(|_| JsValue::from(JsError::new("merger busy")))?;
+                    g.read_async()
+                        .await
+                        .map_err(|e| JsValue::from(JsError::new(&e.to_string())))?
+                        .finish(false)
+                }
+                (None, Some(done)) => done,
                 _ => return Err(JsValue::from(JsError::new("merger already finished"))),
             };
-            let (map, coverage, stats) = acc.finish(false);
             let stats = serde_json::to_string(&stats).unwrap_or_default();
             Ok(JsValue::from(Merged {
                 map,
                 coverage,
                 stats,
+                report: String::new(),
             }))
         })
     }
+}
+
+/// Baked ambient occlusion for the AR view: per-vertex A of the model, the floor's shadow ratio.
+#[wasm_bindgen]
+pub struct AoBaked {
+    vertex: Vec<f32>,
+    shadow: Vec<f32>,
+    size: usize,
+    seconds: f64,
+}
+
+#[wasm_bindgen]
+impl AoBaked {
+    /// Per-vertex A (vertex order of the positions given).
+    #[wasm_bindgen(getter)]
+    pub fn vertex(&self) -> Vec<f32> {
+        self.vertex.clone()
+    }
+    /// Floor shadow ratio A/A_real, size² texels, row 0 at v = 0.
+    #[wasm_bindgen(getter)]
+    pub fn shadow(&self) -> Vec<f32> {
+        self.shadow.clone()
+    }
+    /// Floor lightmap side.
+    #[wasm_bindgen(getter)]
+    pub fn size(&self) -> usize {
+        self.size
+    }
+    /// Bake time.
+    #[wasm_bindgen(getter)]
+    pub fn seconds(&self) -> f64 {
+        self.seconds
+    }
+}
+
+/// Bakes AO (paper §3.4) for a model standing on a floor proxy: positions in envlight world
+/// coordinates (+z up, metres), triangle indices, the floor plane z = `floor_z` with half-size
+/// `floor_half` centred under the model, `samples` directions per point, a `lightmap`² floor map.
+#[wasm_bindgen(js_name = bakeAo)]
+pub fn bake_ao(
+    positions: &[f32],
+    indices: &[u32],
+    floor_z: f32,
+    floor_half: f32,
+    samples: usize,
+    lightmap: usize,
+) -> Result<AoBaked, JsError> {
+    let (vertex, shadow, seconds) =
+        core::bake_ao(positions, indices, floor_z, floor_half, samples, lightmap).map_err(err)?;
+    Ok(AoBaked {
+        vertex,
+        shadow,
+        size: lightmap,
+        seconds,
+    })
 }

@@ -143,10 +143,174 @@ pub fn scan(manifest_json: &str, response_json: Option<&str>) -> Result<Scan, St
             ))
         }
     };
-    if !manifest.has_exposures() {
-        return Err("capture.json: frames without exposure times are merged by the CLI (`envlight capture`, unknown-exposure mode) for now".into());
-    }
     Ok(Scan { manifest, response })
+}
+
+/// The inverse response named by `response`: "srgb", "linear", or the text of a response file.
+fn response_of(response: &str) -> Result<(String, envlight_capture::Response), String> {
+    use envlight_capture::Response;
+    match response {
+        "srgb" => Ok(("srgb".into(), Response::srgb())),
+        "linear" => Ok(("linear".into(), Response::linear())),
+        text => Ok((
+            "response.json".into(),
+            Response::parse(text, "response.json").map_err(|e| e.to_string())?,
+        )),
+    }
+}
+
+/// A scan being captured live (the phone's scan mode): camera size, intrinsics (the manifest's
+/// JSON object) and response, no frames yet. Checked by the manifest's own rules.
+pub fn live_scan(
+    width: u32,
+    height: u32,
+    intrinsics_json: &str,
+    response: &str,
+) -> Result<Scan, String> {
+    use envlight_capture::manifest::{Intrinsics, Quat, FORMAT};
+    use envlight_capture::{Manifest, ManifestFrame};
+    let intrinsics: Intrinsics =
+        serde_json::from_str(intrinsics_json).map_err(|e| format!("intrinsics: {e}"))?;
+    let (name, response) = response_of(response)?;
+    let mut manifest = Manifest {
+        format: FORMAT.into(),
+        version: 1,
+        image_size: [width, height],
+        intrinsics,
+        response: name,
+        // One placeholder frame: validation requires a frame; the live frames come later.
+        frames: vec![ManifestFrame {
+            file: "frames/000000.png".into(),
+            timestamp: 0.0,
+            orientation: Quat {
+                w: 1.0,
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+            },
+            exposure_s: None,
+            gain: None,
+        }],
+    };
+    manifest.validate("live scan").map_err(|e| e.to_string())?;
+    manifest.frames.clear();
+    Ok(Scan { manifest, response })
+}
+
+/// The CLI's whole capture pipeline (`envlight capture`: drift correction if `drift`, exposures
+/// estimated when the manifest has none, no hole filling) on frames given as file bytes in
+/// manifest order. Single-threaded here: the page runs it in a worker.
+pub fn capture_full(
+    scan: &Scan,
+    frames: &[Vec<u8>],
+    size: usize,
+    drift: bool,
+    progress: &(dyn Fn(&str, usize, usize) + Sync),
+) -> Result<(EnvMap, EnvMap, serde_json::Value), String> {
+    use envlight_capture::pipeline::{capture, CaptureOptions};
+    if !(8..=2048).contains(&size) {
+        return Err(format!("map size {size} is outside 8..=2048"));
+    }
+    let n = scan.manifest.frames.len();
+    if frames.len() != n {
+        return Err(format!(
+            "capture.json lists {n} frames, {} were given",
+            frames.len()
+        ));
+    }
+    let mut opts = CaptureOptions::new(envlight_core::MapShape::angular(size));
+    opts.drift = drift;
+    opts.workers = 1;
+    let load = |i: usize| {
+        decode_frame(scan, i, &frames[i]).map_err(envlight_capture::CaptureError::Invalid)
+    };
+    let out = capture(
+        &scan.manifest,
+        &scan.response,
+        &load,
+        &opts,
+        &|| false,
+        progress,
+    )
+    .map_err(|e| e.to_string())?;
+    let stats = serde_json::json!({
+        "merge": out.stats,
+        "exposures": out.exposures,
+        "exposure": out.exposure,
+        "drift": out.drift,
+        "timings": { "drift_s": out.timings.drift_s, "merge_s": out.timings.merge_s },
+    });
+    Ok((out.map, out.coverage, stats))
+}
+
+/// Ambient occlusion for the AR view (paper §3.4): a virtual mesh standing on a real floor proxy
+/// (the plane z = `floor_z`, 2·`floor_half` wide, centred under the mesh), baked with
+/// envlight-render's baker. Returns per-vertex A of the mesh (vertex order kept) and the floor's
+/// `lightmap`² shadow ratio A/A_real (row 0 at v = 0; u along +x, v along −y), which darkens the
+/// camera image: a contact shadow. Positions are envlight world coordinates (+z up), metres.
+pub fn bake_ao(
+    positions: &[f32],
+    indices: &[u32],
+    floor_z: f32,
+    floor_half: f32,
+    samples: usize,
+    lightmap: usize,
+) -> Result<(Vec<f32>, Vec<f32>, f64), String> {
+    use envlight_render::ao::{bake, AoData, AoSettings};
+    use envlight_render::{Instance, Material, Mesh, World};
+    if positions.len() % 3 != 0 || indices.len() % 3 != 0 {
+        return Err("AO: positions and indices must be triples".into());
+    }
+    if !(floor_half > 0.0 && floor_half.is_finite() && floor_z.is_finite()) {
+        return Err(format!(
+            "AO: floor half-size {floor_half} / height {floor_z} must be finite (and > 0)"
+        ));
+    }
+    let pos: Vec<glam::Vec3> = positions
+        .chunks_exact(3)
+        .map(|p| glam::Vec3::new(p[0], p[1], p[2]))
+        .collect();
+    let nv = pos.len();
+    let tris: Vec<[u64; 3]> = indices
+        .chunks_exact(3)
+        .map(|t| [t[0] as u64, t[1] as u64, t[2] as u64])
+        .collect();
+    let (mesh, _) = Mesh::new(pos, None, None, tris).map_err(|e| format!("AO: {e}"))?;
+    let (lo, hi) = mesh.bounds();
+    let centre = (lo + hi) * 0.5;
+    let floor = Mesh::plane(2.0 * floor_half, 2.0 * floor_half, 1).transformed(
+        &glam::Affine3A::from_translation(glam::Vec3::new(centre.x, centre.y, floor_z)),
+    );
+    let inst = |name: &str, mesh: Mesh, real: bool| Instance {
+        name: name.into(),
+        mesh,
+        material: Material::default(),
+        real,
+        lobe: 0,
+    };
+    let world = World::new(vec![inst("model", mesh, false), inst("floor", floor, true)]);
+    let settings = AoSettings {
+        samples,
+        max_distance: Some((hi - lo).length().max(1e-3)),
+        lightmap_size: lightmap,
+        seed: 1,
+    };
+    let b = bake(&world, &settings, &|_, _| {}, &AtomicBool::new(false))
+        .map_err(|e| format!("AO: {e}"))?;
+    let vertex = match &b.data[0] {
+        AoData::Vertex(v) if v.len() == nv => v.clone(),
+        _ => return Err("AO: the mesh's vertex AO has the wrong size".into()),
+    };
+    let n = lightmap;
+    let mut shadow = vec![1.0f32; n * n];
+    for (k, s) in shadow.iter_mut().enumerate() {
+        let uv = glam::Vec2::new(
+            ((k % n) as f32 + 0.5) / n as f32,
+            ((k / n) as f32 + 0.5) / n as f32,
+        );
+        *s = b.shadow(1, Some(uv));
+    }
+    Ok((vertex, shadow, b.seconds))
 }
 
 /// Decodes frame `i` (PNG or JPEG bytes) to 8-bit RGB, checking its size against the manifest.
@@ -201,5 +365,102 @@ mod tests {
         let c = convolve_cpu(&m, &o).unwrap();
         let j: serde_json::Value = serde_json::from_str(&maps_json(&c, "cpu", None)).unwrap();
         assert_eq!(j["lobes"][1]["file"], "specular_s10.exr");
+    }
+
+    fn png(w: u32, h: u32, v: u8) -> Vec<u8> {
+        let img = image::RgbImage::from_pixel(w, h, image::Rgb([v, v, v]));
+        let mut out = Vec::new();
+        img.write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Png)
+            .unwrap();
+        out
+    }
+
+    const INTRINSICS: &str = r#"{"fx": 40.0, "fy": 40.0, "cx": 32.0, "cy": 24.0}"#;
+
+    #[test]
+    fn live_scan_checks_its_header() {
+        let s = live_scan(64, 48, INTRINSICS, "srgb").unwrap();
+        assert!(s.manifest.frames.is_empty());
+        assert_eq!(s.manifest.response, "srgb");
+        assert!(live_scan(
+            64,
+            48,
+            r#"{"fx": -1, "fy": 40, "cx": 32, "cy": 24}"#,
+            "srgb"
+        )
+        .is_err());
+        assert!(live_scan(0, 48, INTRINSICS, "srgb").is_err());
+        assert!(live_scan(64, 48, "{", "srgb").is_err_and(|e| e.contains("intrinsics")));
+        assert!(live_scan(64, 48, INTRINSICS, "not json").is_err());
+    }
+
+    /// Two uniform grey frames (sRGB 200) merge to the sRGB curve's closed form (envlight's curves
+    /// are normalised to 1 at code 128), with given exposures and with estimated ones (relative to
+    /// the first frame's, here the same).
+    #[test]
+    fn capture_full_gives_the_closed_form_on_uniform_frames() {
+        let decode = |z: f64| ((z / 255.0 + 0.055) / 1.055f64).powf(2.4);
+        let want = decode(200.0) / decode(128.0);
+        for exposures in [true, false] {
+            let e = if exposures {
+                r#", "exposure_s": 1.0, "gain": 1.0"#
+            } else {
+                ""
+            };
+            let manifest = format!(
+                r#"{{"format": "envlight-capture", "version": 1, "image_size": [64, 48],
+                    "intrinsics": {INTRINSICS}, "response": "srgb", "frames": [
+                    {{"file": "a.png", "timestamp": 0, "orientation": {{"w": 1, "x": 0, "y": 0, "z": 0}}{e}}},
+                    {{"file": "b.png", "timestamp": 1, "orientation": {{"w": 0.9238795, "x": 0, "y": 0.3826834, "z": 0}}{e}}}]}}"#
+            );
+            let sc = scan(&manifest, None).unwrap();
+            let frames = vec![png(64, 48, 200), png(64, 48, 200)];
+            let (map, cov, stats) = capture_full(&sc, &frames, 32, false, &|_, _, _| {}).unwrap();
+            let mut covered = 0;
+            for (k, c) in cov.data().iter().enumerate() {
+                if c[1] > 0.0 {
+                    covered += 1;
+                    for v in map.data()[k] {
+                        assert!(((v as f64) - want).abs() <= 1e-3 * want, "{v} vs {want}");
+                    }
+                }
+            }
+            assert!(covered > 20, "{covered} covered pixels");
+            assert_eq!(stats["merge"]["frames"], 2);
+            assert!(capture_full(&sc, &frames[..1], 32, false, &|_, _, _| {})
+                .unwrap_err()
+                .contains("2 frames"));
+            let bad = vec![png(64, 48, 200), png(10, 10, 0)];
+            assert!(capture_full(&sc, &bad, 32, false, &|_, _, _| {})
+                .unwrap_err()
+                .contains("b.png"));
+        }
+    }
+
+    /// A square of half-size a at height h over the floor's centre: the floor point below it loses
+    /// the square's form factor F = (4/π)·X/√(1+X²)·atan(X/√(1+X²)), X = a/h (a differential area
+    /// to a parallel rectangle, four corner pieces). 4096 directions: σ ≤ √(¼/4096) ≈ 0.008;
+    /// the tolerance is 4σ. The square's upward face sees nothing: A = 1 there.
+    #[test]
+    fn ao_contact_shadow_matches_the_form_factor() {
+        let (a, h) = (0.5f32, 0.5f32);
+        let positions = [-a, -a, h, a, -a, h, a, a, h, -a, a, h];
+        let indices = [0, 1, 2, 0, 2, 3];
+        let n = 33;
+        let (vertex, shadow, _) = bake_ao(&positions, &indices, 0.0, 1.0, 4096, n).unwrap();
+        let x = (a / h) as f64;
+        let r = (1.0 + x * x).sqrt();
+        let f = 4.0 / std::f64::consts::PI * x / r * (x / r).atan();
+        let centre = shadow[(n / 2) * n + n / 2] as f64;
+        assert!(
+            (centre - (1.0 - f)).abs() <= 0.032,
+            "shadow {centre}, closed form {}",
+            1.0 - f
+        );
+        assert!(vertex.iter().all(|&v| v > 0.99), "{vertex:?}");
+        // The floor's corner is far from the square: almost unshadowed.
+        assert!(shadow[0] > 0.9, "{}", shadow[0]);
+        assert!(bake_ao(&positions, &[0, 1, 9], 0.0, 1.0, 16, 8).is_err());
+        assert!(bake_ao(&positions, &indices, 0.0, f32::NAN, 16, 8).is_err());
     }
 }
