@@ -13,8 +13,10 @@ if [ "$have" != "$want" ]; then
   cargo install wasm-bindgen-cli --version "$want" >&2
 fi
 cargo build --profile web --target wasm32-unknown-unknown -p envlight-wasm --manifest-path "$root/Cargo.toml"
-wasm-bindgen --target web --out-dir "$here/src/pkg" --no-typescript \
+wasm-bindgen --target web --out-dir "$here/src/pkg" \
   "$root/target/wasm32-unknown-unknown/web/envlight_wasm.wasm"
 mkdir -p "$here/public/hdri"
 cp "$root"/fixtures/hdri/*.exr "$here/public/hdri/"
+mkdir -p "$here/public/models"
+cp "$root"/fixtures/meshes/dragon_vrip_res4.ply.gz "$here/public/models/"
 ls -l "$here/src/pkg/"*.wasm | awk '{printf "envlight: wasm package %s: %.1f MB\n", $9, $5/1e6}'

@@ -17,8 +17,17 @@ export function wasm(): Promise<Wasm> {
 
 export type Backend = 'auto' | 'webgpu' | 'webgl2' | 'cpu';
 
+/** What the page needs of a set of maps (wasm `Maps`, or the CPU worker's files). */
+export interface MapsLike {
+  readonly count: number;
+  map(i: number): Pkg.Map;
+  exponent(i: number): number;
+  fileName(i: number): string;
+  mapsJson(): string;
+}
+
 export interface Result {
-  maps: Pkg.Maps;
+  maps: MapsLike;
   backend: string;
   adapter: string;
   seconds: number;
@@ -39,7 +48,65 @@ export async function gpu(b: 'webgpu' | 'webgl2'): Promise<Pkg.Gpu> {
   return devices.get(b)!;
 }
 
-/** Convolves `map` on `backend` (auto: WebGPU, else WebGL2, else the CPU), with progress. */
+/** Forgets the GPU devices (after a lost device: the next use opens a new one). */
+export function dropDevices() {
+  devices.clear();
+}
+
+// The CPU worker (one, started on first use): the convolution and the capture pipeline.
+let worker: Worker | null = null;
+let jobs = 0;
+const pending = new Map<number, { resolve: (v: any) => void; reject: (e: Error) => void; progress?: (p: any) => void }>();
+
+export function runInWorker<T>(job: import('./worker').Job, transfer: Transferable[] = [], progress?: (p: any) => void): Promise<T> {
+  if (!worker) {
+    worker = new Worker(new URL('./worker.ts', import.meta.url), { type: 'module' });
+    worker.onmessage = (e) => {
+      const p = pending.get(e.data.id);
+      if (!p) return;
+      if (e.data.progress) return p.progress?.(e.data.progress);
+      pending.delete(e.data.id);
+      if (e.data.ok) p.resolve(e.data);
+      else p.reject(new Error(e.data.error));
+    };
+    worker.onerror = (e) => {
+      for (const p of pending.values()) p.reject(new Error(`the CPU worker failed: ${e.message}`));
+      pending.clear();
+      worker = null;
+    };
+  }
+  const id = ++jobs;
+  return new Promise<T>((resolve, reject) => {
+    pending.set(id, { resolve, reject, progress });
+    worker!.postMessage({ id, job }, transfer);
+  });
+}
+
+/** Rough peak memory of a convolution (bytes): per output pixel and lobe, the GPU's two ping-pong
+ * Rgba32Float targets and read-back, the Rust map and the page's texture copy; plus the input. */
+export function memoryNeeded(inputPixels: number, size: number, lobes: number): number {
+  return inputPixels * 48 + size * size * lobes * 96;
+}
+
+/** What this page lets a convolution use: an eighth of the device's memory as the browser
+ * reports it (navigator.deviceMemory, GiB, capped at 8 by Chrome; 4 where it is not reported),
+ * at most 1 GiB (phones kill tabs well before wasm32's 4 GiB). */
+export function memoryBudget(): number {
+  const gib = (navigator as unknown as { deviceMemory?: number }).deviceMemory ?? 4;
+  return Math.min(gib / 8, 1) * 2 ** 30;
+}
+
+/** Whether this browser can render to float textures (WebGL2 + EXT_color_buffer_float). */
+export function webglFloatTargets(): boolean {
+  try {
+    const c = new OffscreenCanvas(1, 1).getContext('webgl2');
+    return !!c && !!c.getExtension('EXT_color_buffer_float');
+  } catch {
+    return false;
+  }
+}
+
+/** Convolves `map` on `backend` (auto: WebGPU, else WebGL2, else the CPU worker), with progress. */
 export async function convolve(
   map: Pkg.Map,
   size: number,
@@ -49,16 +116,33 @@ export async function convolve(
   variant = 'auto',
 ): Promise<Result> {
   const w = await wasm();
+  const need = memoryNeeded(map.width * map.height, size, shininess.length + 1);
+  if (need > memoryBudget()) {
+    throw new Error(
+      `not enough memory for ${shininess.length + 1} maps of ${size}²: they need about ${Math.round(need / 2 ** 20)} MB, ` +
+        `this device lets the page use about ${Math.round(memoryBudget() / 2 ** 20)} MB; choose a smaller map size or fewer shininess values`,
+    );
+  }
   const t0 = performance.now();
   const order: Backend[] = backend === 'auto' ? ['webgpu', 'webgl2', 'cpu'] : [backend];
   const errors: string[] = [];
   for (const b of order) {
     try {
       if (b === 'cpu') {
-        const maps = w.convolveCpu(map, 'angular', size, new Float64Array(shininess));
-        return { maps, backend: 'cpu', adapter: 'CPU (wasm, one thread)', seconds: (performance.now() - t0) / 1e3, skipped: errors.join('; ') };
+        const r = await runInWorker<{ files: [string, Uint8Array][]; exps: number[]; mapsJson: string }>(
+          { op: 'convolve', layout: map.layout, width: map.width, height: map.height, rgb: map.rgb, size, shininess },
+        );
+        const maps: MapsLike = {
+          count: r.files.length,
+          map: (i) => w.readMap(r.files[i][1], r.files[i][0]),
+          exponent: (i) => r.exps[i],
+          fileName: (i) => r.files[i][0],
+          mapsJson: () => r.mapsJson,
+        };
+        return { maps, backend: 'cpu', adapter: 'CPU (wasm, in a worker)', seconds: (performance.now() - t0) / 1e3, skipped: errors.join('; ') };
       }
-      const dev = await gpu(b);
+      if (b === 'webgl2' && !webglFloatTargets()) throw new Error('no float render targets (EXT_color_buffer_float) in this browser');
+      const dev = await gpu(b as 'webgpu' | 'webgl2');
       const maps = (await dev.convolve(map, 'angular', size, new Float64Array(shininess), variant, progress)) as Pkg.Maps;
       const rep = JSON.parse(dev.report());
       return {
@@ -69,7 +153,9 @@ export async function convolve(
         skipped: errors.join('; '),
       };
     } catch (e) {
-      errors.push(`${b}: ${(e as Error).message ?? e}`);
+      const m = String((e as Error).message ?? e);
+      if (/lost/i.test(m)) dropDevices();
+      errors.push(`${b}: ${/memory|allocation|RangeError/i.test(m) ? `ran out of memory (${m})` : m}`);
     }
   }
   throw new Error(`no back end could compute the maps: ${errors.join('; ')}`);

@@ -1,52 +1,123 @@
-// The replay page: an HDRI (bundled or the user's file) → exact reflection maps computed in the
-// browser (WebGPU, WebGL2 or the CPU) → a model shaded with the paper's two lookups.
+// The app: scan a room with the phone (scan.ts) or replay an HDRI / a capture zip / maps from
+// files → exact reflection maps computed in the browser (WebGPU, WebGL2 or the CPU worker) → a
+// model shaded with the paper's two lookups, in a 3-D viewer or in AR (ar.ts).
 import * as THREE from 'three';
 import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
 import { TeapotGeometry } from 'three/examples/jsm/geometries/TeapotGeometry.js';
-import { zipSync, unzipSync } from 'fflate';
-import { wasm, gpu, convolve, type Backend, type Result } from './envlight';
+import { PLYLoader } from 'three/examples/jsm/loaders/PLYLoader.js';
+import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
+import { mergeGeometries } from 'three/examples/jsm/utils/BufferGeometryUtils.js';
+import { zipSync, unzipSync, gunzipSync } from 'fflate';
+import { wasm, gpu, convolve, runInWorker, dropDevices, type Backend, type Result, type MapsLike } from './envlight';
 import { paperMaterial, backgroundMaterial, mapTexture, reinhardParams } from './material';
+import { ScanSession, openCamera, openOrientation, exposureSweep, intrinsicsFromFov, guidance, cameraFromDevice, qrot, injected, type Camera, type Orientation, type Q } from './scan';
+import { store, type StoredFrame, type StoredHeader } from './store';
+import { bake, Passthrough, track, floorHit, xrSupported, startXr } from './ar';
 import type * as Pkg from './pkg/envlight_wasm.js';
 
 const $ = <T extends HTMLElement>(id: string) => document.getElementById(id) as T;
 const status = (s: string) => ($('status').textContent = s);
 const fail = (s: string) => ($('error').textContent = s);
+const params = new URLSearchParams(location.search);
 
 const HDRIS = ['venice', 'hall', 'sky', 'studio', 'esplanade'];
 for (const h of HDRIS) $<HTMLSelectElement>('hdri').add(new Option(h, h));
 
+// ---------------------------------------------------------------------------------------------
+// The 3-D view: one scene for the viewer (orbit camera, the environment as background) and the
+// AR fallback (camera image behind, 3-DoF camera, the floor proxy's contact shadow).
 const canvas = $<HTMLCanvasElement>('view');
 const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
-renderer.setPixelRatio(Math.min(devicePixelRatio, 2));
-const gl = renderer.getContext() as WebGL2RenderingContext;
+renderer.setPixelRatio(params.has('test') ? 1 : Math.min(devicePixelRatio, 2));
+let gl = renderer.getContext() as WebGL2RenderingContext;
 const floatLinear = !!gl.getExtension('OES_texture_float_linear');
 const scene = new THREE.Scene();
-const camera = new THREE.PerspectiveCamera(45, 1, 0.05, 100);
+const camera = new THREE.PerspectiveCamera(45, 1, 0.02, 100);
 camera.position.set(0, 0.9, 3.2);
 const controls = new OrbitControls(camera, canvas);
 controls.target.set(0, 0.35, 0);
 const material = paperMaterial();
 const background = backgroundMaterial();
-scene.add(new THREE.Mesh(new THREE.BoxGeometry(50, 50, 50), background));
-const models: Record<string, THREE.BufferGeometry> = {
-  teapot: new TeapotGeometry(0.5, 12).translate(0, 0.375, 0),
-  sphere: new THREE.SphereGeometry(0.6, 96, 48).translate(0, 0.6, 0),
+const bgBox = new THREE.Mesh(new THREE.BoxGeometry(50, 50, 50), background);
+scene.add(bgBox);
+
+/** A geometry standing on y = 0, centred on the y axis, `size` wide, with a unit `aoVertex`. */
+function standing(g: THREE.BufferGeometry, size: number): THREE.BufferGeometry {
+  g.computeBoundingBox();
+  const b = g.boundingBox!;
+  const s = size / Math.max(b.max.x - b.min.x, b.max.z - b.min.z, 1e-6);
+  g.translate(-(b.min.x + b.max.x) / 2, -b.min.y, -(b.min.z + b.max.z) / 2).scale(s, s, s);
+  if (!g.getAttribute('normal')) g.computeVertexNormals();
+  g.setAttribute('aoVertex', new THREE.BufferAttribute(new Float32Array(g.getAttribute('position').count).fill(1), 1));
+  return g;
+}
+const models: Record<string, () => Promise<THREE.BufferGeometry>> = {
+  teapot: async () => standing(new TeapotGeometry(0.5, 12), 1.2),
+  sphere: async () => standing(new THREE.SphereGeometry(0.6, 96, 48), 1.2),
+  dragon: async () => {
+    // npm's Stanford dragon at its coarsest resolution (res4), the same file the CLI bundles.
+    const ply = new PLYLoader().parse(gunzipSync(await fetchBytes('./models/dragon_vrip_res4.ply.gz')).slice().buffer as ArrayBuffer);
+    ply.deleteAttribute('color');
+    return standing(ply, 1.2);
+  },
 };
-const mesh = new THREE.Mesh(models.teapot, material);
-scene.add(mesh);
+const group = new THREE.Group();
+const mesh = new THREE.Mesh<THREE.BufferGeometry, THREE.Material>(new THREE.BufferGeometry(), material);
+group.add(mesh);
+scene.add(group);
+let floor: THREE.Mesh | null = null;
+let modelName = '';
+
+/** Uses model `name` (or a given geometry), baking its AO and its floor's contact shadow. */
+async function useModel(name: string, g?: THREE.BufferGeometry) {
+  const geo = g ?? (await models[name]());
+  mesh.geometry.dispose();
+  mesh.geometry = geo;
+  modelName = name;
+  if (floor) group.remove(floor);
+  floor = null;
+  const n = geo.getAttribute('position').count;
+  if (n > 60000) {
+    status(`${name}: ${n} vertices; AO is baked in the browser up to 60 000 (bake larger meshes with \`envlight bake-ao\` and load its .ao.json)`);
+    return;
+  }
+  const b = await bake(geo, 64, 96);
+  floor = b.floor;
+  floor.visible = mode === 'ar';
+  group.add(floor);
+  aoNote = `AO baked for ${name}: ${b.vertices} vertices + a 96² floor map, 64 directions each, in ${b.seconds.toFixed(2)} s`;
+}
+let aoNote = '';
 
 function resize() {
   renderer.setSize(innerWidth, innerHeight, false);
   camera.aspect = innerWidth / innerHeight;
   camera.updateProjectionMatrix();
+  if (passthrough && arCamera) camera.fov = passthrough.fit(arCamera.width, arCamera.height, canvas.width, canvas.height, arCamera.fov);
+  camera.updateProjectionMatrix();
 }
 addEventListener('resize', resize);
-resize();
-renderer.setAnimationLoop(() => {
-  controls.update();
-  renderer.render(scene, camera);
+
+// ---------------------------------------------------------------------------------------------
+// Lost GPU context: say so, keep everything, re-upload when the browser gives it back.
+let contextLost = false;
+canvas.addEventListener('webglcontextlost', (e) => {
+  e.preventDefault(); // asks the browser to restore it
+  contextLost = true;
+  dropDevices();
+  fail('The GPU context was lost (the browser or the system reset the GPU). Your maps and scan are kept; the view comes back when the GPU does — reload the page if it does not.');
+});
+canvas.addEventListener('webglcontextrestored', () => {
+  contextLost = false;
+  gl = renderer.getContext() as WebGL2RenderingContext;
+  for (const m of [material, background]) for (const u of Object.values(m.uniforms)) if (u.value instanceof THREE.Texture) u.value.needsUpdate = true;
+  if (floor) ((floor.material as THREE.ShaderMaterial).uniforms.shadow.value as THREE.Texture).needsUpdate = true;
+  fail('');
+  status('The GPU context was restored; the view is back.');
 });
 
+// ---------------------------------------------------------------------------------------------
+// Environment and maps.
 let env: Pkg.Map | null = null;
 let envName = '';
 let result: Result | null = null;
@@ -55,10 +126,7 @@ let mapFiles: [string, Uint8Array][] = [];
 /** Decoded maps in use: irradiance first. */
 let current: { maps: Pkg.Map[]; exponents: number[] } | null = null;
 
-async function loadEnv(bytes: Uint8Array, name: string) {
-  const w = await wasm();
-  const m = w.readMap(bytes, name);
-  if (m.note) status(m.note);
+async function setEnv(m: Pkg.Map, name: string) {
   env = m;
   envName = name;
   const ang = m.layout === 'angular' && m.width <= 1024 ? m : m.resample('angular', 512);
@@ -69,6 +137,13 @@ async function loadEnv(bytes: Uint8Array, name: string) {
     mat.uniforms.scale.value = tm.scale;
     mat.uniforms.white2.value = tm.white2;
   }
+}
+
+async function loadEnv(bytes: Uint8Array, name: string) {
+  const w = await wasm();
+  const m = w.readMap(bytes, name);
+  if (m.note) status(m.note);
+  await setEnv(m, name);
 }
 
 /** The bytes at `url`, or an error naming it. */
@@ -94,9 +169,12 @@ function setMaps(maps: Pkg.Map[], exponents: number[], files: [string, Uint8Arra
   current = { maps, exponents };
   mapFiles = files;
   const lobe = $<HTMLSelectElement>('lobe');
+  const keep = lobe.value;
   lobe.innerHTML = '';
   for (let i = 1; i < maps.length; i++) lobe.add(new Option(`s = ${exponents[i]}`, String(i)));
+  if ([...lobe.options].some((o) => o.value === keep)) lobe.value = keep;
   useLobe();
+  $<HTMLButtonElement>('ar').disabled = false;
 }
 
 function parseShininess(): number[] {
@@ -107,16 +185,7 @@ function parseShininess(): number[] {
   return s;
 }
 
-async function compute() {
-  fail('');
-  if (!env) throw new Error('no environment loaded');
-  const size = Number($<HTMLSelectElement>('size').value);
-  const shininess = parseShininess();
-  status('computing maps…');
-  result = await convolve(env, size, shininess, $<HTMLSelectElement>('backend').value as Backend, (d, t) =>
-    status(`computing maps… ${d}/${t} tile passes`),
-  );
-  const r = result.maps;
+function mapsFrom(r: MapsLike) {
   const maps: Pkg.Map[] = [];
   const exps: number[] = [];
   const files: [string, Uint8Array][] = [];
@@ -127,41 +196,69 @@ async function compute() {
     files.push([r.fileName(i), m.toExr(false)]);
   }
   files.push(['maps.json', new TextEncoder().encode(r.mapsJson())]);
-  setMaps(maps, exps, files);
-  status(
-    `${result.maps.count} maps ${size}² from ${envName} in ${result.seconds.toFixed(2)} s on ${result.backend}: ${result.adapter}` +
-      (result.skipped ? `\n(not used: ${result.skipped})` : ''),
-  );
+  return { maps, exps, files };
 }
 
-// Fixed timestamps and no compression: the same maps always give the same zip, byte for byte.
+let computing = false;
+async function compute(size = Number($<HTMLSelectElement>('size').value), quiet = false) {
+  if (!env) throw new Error('no environment loaded');
+  const shininess = parseShininess();
+  if (!quiet) {
+    fail('');
+    status('computing maps…');
+  }
+  computing = true;
+  try {
+    result = await convolve(env, size, shininess, $<HTMLSelectElement>('backend').value as Backend, (d, t) => quiet || status(`computing maps… ${d}/${t} tile passes`));
+  } finally {
+    computing = false;
+  }
+  const { maps, exps, files } = mapsFrom(result.maps);
+  setMaps(maps, exps, files);
+  if (!quiet) {
+    status(
+      `${result.maps.count} maps ${size}² from ${envName} in ${result.seconds.toFixed(2)} s on ${result.backend}: ${result.adapter}` +
+        (result.skipped ? `\n(not used: ${result.skipped})` : '') +
+        (aoNote ? `\n${aoNote}` : ''),
+    );
+  }
+}
+
+// Fixed timestamps and no compression: the same content always gives the same zip, byte for byte.
 const ZIP_TIME = new Date('2026-01-01T00:00:00Z');
+
+function download(bytes: Uint8Array, name: string) {
+  const a = document.createElement('a');
+  a.href = URL.createObjectURL(new Blob([bytes as BlobPart], { type: 'application/zip' }));
+  a.download = name;
+  a.click();
+}
 
 function exportMaps() {
   if (!mapFiles.length) throw new Error('compute or import maps first');
   const files: Record<string, [Uint8Array, { level: 0; mtime: Date }]> = {};
   for (const [name, bytes] of mapFiles) files[name] = [bytes, { level: 0, mtime: ZIP_TIME }];
   const zip = zipSync(files);
-  const a = document.createElement('a');
-  a.href = URL.createObjectURL(new Blob([zip], { type: 'application/zip' }));
-  a.download = 'envlight-maps.zip';
-  a.click();
+  download(zip, 'envlight-maps.zip');
   return zip;
 }
 
-/** Loads maps from a zip of maps.json + EXRs (this page's export or `envlight convolve`'s folder zipped). */
-async function importMaps(zip: Uint8Array, name: string) {
-  const w = await wasm();
+function unzip(zip: Uint8Array, name: string): Map<string, Uint8Array> {
   let entries: Record<string, Uint8Array>;
   try {
     entries = unzipSync(zip);
   } catch (e) {
     throw new Error(`${name}: not a readable zip (${(e as Error).message})`);
   }
+  return new Map(Object.entries(entries));
+}
+
+/** Loads maps from a zip of maps.json + EXRs (this page's export or `envlight convolve`'s folder zipped). */
+async function importMaps(entries: Map<string, Uint8Array>, name: string) {
+  const w = await wasm();
   const base = (p: string) => p.split('/').pop()!;
-  const byName = new Map(Object.entries(entries).map(([k, v]) => [base(k), v]));
-  const json = byName.get('maps.json');
-  if (!json) throw new Error(`${name}: no maps.json inside (is it an envlight maps zip?)`);
+  const byName = new Map([...entries].map(([k, v]) => [base(k), v]));
+  const json = byName.get('maps.json')!;
   let meta: { lobes?: { file: string; lobe: { kind?: string; shininess?: number } | string }[] };
   try {
     meta = JSON.parse(new TextDecoder().decode(json));
@@ -187,6 +284,386 @@ async function importMaps(zip: Uint8Array, name: string) {
   status(`${maps.length} maps imported from ${name}`);
 }
 
+/** A zip from the app or the CLI: maps (maps.json) or a capture (capture.json). */
+async function importZip(zip: Uint8Array, name: string) {
+  const entries = unzip(zip, name);
+  const names = [...entries.keys()].map((k) => k.split('/').pop());
+  if (names.includes('maps.json')) return importMaps(entries, name);
+  if (entries.has('capture.json')) return importCapture(entries, name);
+  throw new Error(`${name}: holds neither maps.json (maps) nor capture.json (a capture) at its top level`);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Scans: live from the camera, kept in IndexedDB, exported and imported as capture zips.
+let session: ScanSession | null = null;
+let scanning = false;
+let scanCamera: Camera | null = null;
+let scanOrientation: Orientation | null = null;
+let coverage = 0;
+let progressive = 0;
+const scanSize = () => Number($<HTMLSelectElement>('scan-size').value);
+const fov = () => {
+  const v = Number($<HTMLInputElement>('fov').value);
+  if (!(v >= 20 && v <= 150)) throw new Error('field of view: 20° to 150°');
+  return v;
+};
+
+/** Draws the map so far (tone mapped; missing parts dark red) with the view direction marked. */
+function drawLive(m: Pkg.Merged, view: [number, number, number] | null, target: [number, number, number] | null) {
+  const map = m.map;
+  const n = map.width;
+  const rgb = map.rgb;
+  const cov = m.coverage.rgb;
+  const c = $<HTMLCanvasElement>('live');
+  c.width = c.height = n;
+  const g = c.getContext('2d')!;
+  const img = g.createImageData(n, n);
+  const tm = reinhardParams(rgb.filter((_, i) => cov[3 * Math.floor(i / 3) + 1] > 0));
+  for (let k = 0; k < n * n; k++) {
+    const u = (2 * ((k % n) + 0.5)) / n - 1;
+    const v = 1 - (2 * (Math.floor(k / n) + 0.5)) / n;
+    const inside = u * u + v * v <= 1;
+    let px = [0, 0, 0];
+    if (inside && cov[3 * k + 1] > 0) {
+      px = [0, 1, 2].map((ch) => {
+        const x = rgb[3 * k + ch] * tm.scale;
+        return 255 * Math.pow(Math.min(1, x / (1 + x)), 1 / 2.2);
+      });
+    } else if (inside) px = [70, 10, 10];
+    img.data.set([px[0], px[1], px[2], 255], 4 * k);
+  }
+  g.putImageData(img, 0, 0);
+  const mark = (d: [number, number, number] | null, colour: string) => {
+    if (!d) return;
+    const r = Math.acos(Math.max(-1, Math.min(1, d[2]))) / Math.PI;
+    const l = Math.hypot(d[0], d[1]) || 1;
+    const x = ((d[0] / l) * r + 1) * 0.5 * n;
+    const y = (1 - (d[1] / l) * r) * 0.5 * n;
+    g.strokeStyle = colour;
+    g.lineWidth = Math.max(1, n / 64);
+    g.beginPath();
+    g.arc(x, y, n / 24, 0, 2 * Math.PI);
+    g.stroke();
+  };
+  mark(view, '#0f0');
+  mark(target, '#ff0');
+}
+
+function viewDirection(): [number, number, number] | null {
+  const q = scanOrientation?.get();
+  return q ? qrot(cameraFromDevice(q), [0, 0, 1]) : null;
+}
+
+async function updateLive() {
+  if (!session || !session.frames.length) return;
+  const m = await session.preview(false);
+  const stats = JSON.parse(m.stats);
+  coverage = stats.coverage_solid_angle;
+  const view = viewDirection();
+  const gd = guidance(m.coverage.rgb, m.map.width, view);
+  drawLive(m, view, gd.target);
+  $('coverage').textContent = `${session.frames.length} frames · ${(100 * coverage).toFixed(1)} % of the sphere covered · merging on ${session.backend}${session.exposuresKnown ? '' : ' (exposures unknown: relative radiance)'}\n${scanning ? gd.text : ''}`;
+  // Progressive maps while scanning: small, from the holes-filled map so far.
+  if (scanning && ++progressive % 4 === 0 && !computing) {
+    try {
+      const w = await wasm();
+      const filled = (await session.preview(true)) as Pkg.Merged;
+      await setEnv(new w.Map('angular', filled.map.width, filled.map.height, filled.map.rgb).resample('angular', 64), 'the scan so far');
+      await compute(16, true);
+    } catch {
+      // Best effort: the final maps are computed when the scan stops.
+    }
+  }
+  if (scanning && coverage >= 0.98) await stopScan('the whole sphere is covered');
+}
+
+async function startScan() {
+  fail('');
+  if (scanning) return;
+  const kept = await store.load().catch(() => null);
+  if (kept && !confirm(`An unfinished scan with ${kept.frames.length} frames is kept. Start a new one and discard it?`)) return;
+  status('opening the camera…');
+  const cam = await openCamera();
+  let o: Orientation;
+  try {
+    o = await openOrientation(params.get('sensors') === 'inject' ? 'inject' : 'auto');
+  } catch (e) {
+    cam.stop();
+    throw e;
+  }
+  const sweep = await exposureSweep(cam.track).catch(() => null);
+  // Merge at most 640 pixels on the long side: plenty for a 512² map, and light on the phone.
+  const s = Math.min(1, 640 / Math.max(cam.width, cam.height));
+  const w = Math.round(cam.width * s);
+  const h = Math.round(cam.height * s);
+  const header: StoredHeader = { image_size: [w, h], intrinsics: intrinsicsFromFov(w, h, fov()), response: 'srgb', mapSize: scanSize() };
+  session = await ScanSession.create(header, true);
+  scanCamera = cam;
+  scanOrientation = o;
+  scanning = true;
+  showCamera(cam.video);
+  status(`scanning: ${w}×${h} frames, orientation from ${o.kind}, ${sweep ? `exposure sweep ${sweep.times.map((t) => (t * 1e3).toFixed(2)).join('/')} ms` : 'exposure unknown (this browser has no manual exposure): estimated when the scan stops'}, ${header.intrinsics.fx.toFixed(0)} px focal length from ${fov()}°`);
+  $<HTMLButtonElement>('scan-stop').disabled = false;
+  void scanLoop(cam, o, sweep, w, h);
+}
+
+async function scanLoop(cam: Camera, o: Orientation, sweep: Awaited<ReturnType<typeof exposureSweep>>, w: number, h: number) {
+  const c = new OffscreenCanvas(w, h);
+  const g = c.getContext('2d', { willReadFrequently: true })!;
+  let last: Q | null = null;
+  let lastLive = 0;
+  const t0 = performance.now();
+  while (scanning && session) {
+    await new Promise((r) => setTimeout(r, 100));
+    const q = o.get();
+    if (!q || contextLost) continue;
+    const qc = cameraFromDevice(q);
+    // A new pose every 6° of turning: overlap without hundreds of near-duplicate frames.
+    const moved = !last || 2 * Math.acos(Math.min(1, Math.abs(qc[0] * last[0] + qc[1] * last[1] + qc[2] * last[2] + qc[3] * last[3]))) > (6 * Math.PI) / 180;
+    if (moved) {
+      try {
+        for (const t of sweep ? sweep.times : [null]) {
+          const exposure = t === null ? null : await sweep!.set(t);
+          g.drawImage(cam.video, 0, 0, w, h);
+          const px = g.getImageData(0, 0, w, h).data;
+          const rgb = new Uint8Array(w * h * 3);
+          for (let i = 0, j = 0; j < px.length; i += 3, j += 4) {
+            rgb[i] = px[j];
+            rgb[i + 1] = px[j + 1];
+            rgb[i + 2] = px[j + 2];
+          }
+          await session.ingest(rgb, cameraFromDevice(o.get() ?? q), exposure, (performance.now() - t0) / 1e3);
+        }
+        last = qc;
+      } catch (e) {
+        fail(`scan: ${(e as Error).message}`);
+        await stopScan('an error stopped it');
+        return;
+      }
+    }
+    if (performance.now() - lastLive > 1000) {
+      lastLive = performance.now();
+      await updateLive().catch((e) => fail(`live view: ${(e as Error).message}`));
+    }
+  }
+}
+
+function showCamera(v: HTMLVideoElement | null) {
+  const box = $('camera');
+  box.innerHTML = '';
+  if (v) {
+    v.style.cssText = 'width:100%;height:100%;object-fit:cover';
+    box.appendChild(v);
+  }
+  box.style.display = v ? 'block' : 'none';
+}
+
+async function stopScan(why: string) {
+  if (!scanning) return;
+  scanning = false;
+  $<HTMLButtonElement>('scan-stop').disabled = true;
+  scanCamera?.stop();
+  scanOrientation?.stop();
+  scanCamera = null;
+  showCamera(null);
+  await updateLive().catch(() => {});
+  status(`scan stopped (${why}): ${session?.frames.length ?? 0} frames, ${(100 * coverage).toFixed(1)} % covered; processing…`);
+  await processScan();
+}
+
+/** The scan → its HDR map → the maps. Known exposures without drift correction: the live GPU/CPU
+ * merge as it is; otherwise the CLI's pipeline in the worker (drift correction, exposure estimation). */
+async function processScan() {
+  if (!session) throw new Error('no scan to process');
+  const w = await wasm();
+  const n = session.header.mapSize;
+  const drift = $<HTMLInputElement>('drift').checked;
+  let rgb: Float32Array;
+  let how: string;
+  if (session.exposuresKnown && !drift) {
+    const m = await session.preview(true); // not finishLive: the scan can go on after this
+    rgb = m.map.rgb;
+    how = `merged live on ${session.backend}`;
+  } else {
+    const r = await runInWorker<{ rgb: Float32Array; report: string; seconds: number }>(
+      { op: 'capture', manifest: session.manifest(), response: session.header.responseText, frames: session.pngs, size: n, drift, fill: true },
+      [],
+      ([stage, d, t]: [string, number, number]) => status(`processing the scan: ${stage} ${d}/${t}`),
+    );
+    rgb = r.rgb;
+    const rep = JSON.parse(r.report);
+    how = `envlight's capture pipeline in the worker (${drift ? `drift correction: max ${rep.drift?.max_correction_deg?.toFixed?.(2) ?? '?'}°` : 'no drift correction'}${rep.exposure ? ', exposures estimated' : ''}) in ${r.seconds.toFixed(1)} s`;
+  }
+  await setEnv(new w.Map('angular', n, n, rgb), 'the scan');
+  await compute();
+  status(`${$('status').textContent}\nthe scan's map: ${n}², ${how}`);
+}
+
+function exportCapture() {
+  if (!session || !session.frames.length) throw new Error('scan or import a capture first');
+  const zip = session.zip();
+  download(zip, 'envlight-capture.zip');
+  void store.clear().then(showKept);
+  return zip;
+}
+
+/** A capture zip (this app's export or a CLI capture folder zipped) → a session → the map. */
+async function importCapture(entries: Map<string, Uint8Array>, name: string) {
+  const w = await wasm();
+  const text = new TextDecoder().decode(entries.get('capture.json')!);
+  let manifest: { image_size: [number, number]; intrinsics: StoredHeader['intrinsics']; response: string; frames: StoredFrame[] };
+  try {
+    manifest = JSON.parse(text);
+  } catch (e) {
+    throw new Error(`${name}: capture.json is not valid JSON (${(e as Error).message})`);
+  }
+  const response = manifest.response;
+  let responseText: string | undefined;
+  if (response !== 'srgb' && response !== 'linear') {
+    const r = entries.get(response);
+    if (!r) throw new Error(`${name}: capture.json names the response file ${response}, which is not in the zip`);
+    responseText = new TextDecoder().decode(r);
+  }
+  try {
+    new w.Scan(text, responseText).free(); // the CLI's validation, with its messages
+  } catch (e) {
+    throw new Error(`${name}: ${(e as Error).message}`);
+  }
+  const pngs = manifest.frames.map((f) => {
+    const b = entries.get(f.file);
+    if (!b) throw new Error(`${name}: capture.json lists ${f.file}, which is not in the zip`);
+    return b;
+  });
+  const header: StoredHeader = { image_size: manifest.image_size, intrinsics: manifest.intrinsics, response, responseText, mapSize: scanSize() };
+  status(`${name}: merging ${pngs.length} frames…`);
+  session = await ScanSession.restore(header, manifest.frames, pngs, false, 'auto', (d, t) => status(`${name}: merging frame ${d}/${t}`));
+  await updateLive();
+  await processScan();
+}
+
+async function showKept() {
+  const k = await store.load().catch(() => null);
+  $('kept').style.display = k && !scanning ? 'block' : 'none';
+  if (k) $('kept-text').textContent = `An unfinished scan is kept on this device: ${k.frames.length} frames.`;
+  return k;
+}
+
+async function keptScan(): Promise<ScanSession> {
+  const k = await store.load();
+  if (!k) throw new Error('no kept scan');
+  const pngs: Uint8Array[] = [];
+  for (let i = 0; i < k.frames.length; i++) pngs.push(await store.frame(i));
+  return ScanSession.restore(k.header, k.frames, pngs, true, 'auto', (d, t) => status(`restoring the kept scan: frame ${d}/${t}`));
+}
+
+async function resumeScan() {
+  fail('');
+  session = await keptScan();
+  await updateLive();
+  status(`kept scan restored: ${session.frames.length} frames; press Start to go on scanning or Stop to process it`);
+  $('kept').style.display = 'none';
+  resumeNext = true;
+}
+let resumeNext = false;
+
+// ---------------------------------------------------------------------------------------------
+// The AR view.
+let mode: 'viewer' | 'ar' | 'xr' = 'viewer';
+let passthrough: Passthrough | null = null;
+let arCamera: (Camera & { fov: number }) | null = null;
+let arOrientation: Orientation | null = null;
+const EYE = 1.4; // metres above the floor: a phone held at chest height
+
+async function enterAr() {
+  fail('');
+  if (!current) throw new Error('compute or import maps first');
+  if (await xrSupported()) {
+    mode = 'xr';
+    bgBox.visible = false;
+    group.visible = false;
+    group.scale.setScalar(0.25);
+    if (floor) floor.visible = true;
+    status('WebXR: point at the floor; tap to place the model there');
+    await startXr(renderer, scene, group, $('panel'), () => status('placed on the hit surface (the floor proxy)'));
+    exitAr();
+    return;
+  }
+  const cam = await openCamera();
+  let o: Orientation;
+  try {
+    o = await openOrientation(params.get('sensors') === 'inject' ? 'inject' : 'auto');
+  } catch (e) {
+    cam.stop();
+    throw e;
+  }
+  arCamera = Object.assign(cam, { fov: fov() });
+  arOrientation = o;
+  passthrough = new Passthrough(cam.video);
+  scene.add(passthrough.mesh);
+  bgBox.visible = false;
+  controls.enabled = false;
+  mode = 'ar';
+  if (floor) floor.visible = true;
+  group.scale.setScalar(0.25);
+  resize();
+  track(camera, o, EYE);
+  placeAt(0, -0.35);
+  status(`AR (no WebXR here: camera + 3-DoF orientation from ${o.kind}, a virtual floor ${EYE} m below): tap the floor to move the model`);
+  $<HTMLButtonElement>('ar-exit').disabled = false;
+}
+
+/** Places the model where the ray through NDC (x, y) meets the floor (ahead of the camera if above the horizon). */
+function placeAt(x: number, y: number) {
+  const p = floorHit(camera, x, y);
+  if (p) group.position.copy(p);
+  else {
+    const d = new THREE.Vector3(0, 0, -1).applyQuaternion(camera.quaternion).setY(0).normalize();
+    group.position.set(d.x * 1.5, 0, d.z * 1.5);
+  }
+  group.visible = true;
+}
+
+function exitAr() {
+  if (passthrough) {
+    scene.remove(passthrough.mesh);
+    passthrough.dispose();
+  }
+  passthrough = null;
+  arCamera?.stop();
+  arCamera = null;
+  arOrientation?.stop();
+  arOrientation = null;
+  mode = 'viewer';
+  bgBox.visible = true;
+  group.visible = true;
+  group.position.set(0, 0, 0);
+  group.scale.setScalar(1);
+  if (floor) floor.visible = false;
+  controls.enabled = true;
+  camera.position.set(0, 0.9, 3.2);
+  camera.fov = 45;
+  resize();
+  $<HTMLButtonElement>('ar-exit').disabled = true;
+}
+
+canvas.addEventListener('pointerdown', (e) => {
+  if (mode !== 'ar') return;
+  const r = canvas.getBoundingClientRect();
+  placeAt(((e.clientX - r.left) / r.width) * 2 - 1, -(((e.clientY - r.top) / r.height) * 2 - 1));
+});
+
+const loop = (t: number, frame?: XRFrame) => {
+  if (contextLost) return;
+  if (mode === 'ar' && arOrientation) track(camera, arOrientation, EYE);
+  else if (mode === 'viewer') controls.update();
+  const xrHook = (renderer as unknown as { __envlightXrFrame?: (t: number, f: unknown) => void }).__envlightXrFrame;
+  if (mode === 'xr' && xrHook) xrHook(t, frame);
+  renderer.render(scene, camera);
+};
+renderer.setAnimationLoop(loop);
+
+// ---------------------------------------------------------------------------------------------
+// Wiring.
 const guard = (f: () => unknown) => async () => {
   try {
     await f();
@@ -194,11 +671,11 @@ const guard = (f: () => unknown) => async () => {
     fail(String((e as Error).message ?? e));
   }
 };
-$('go').onclick = guard(compute);
+$('go').onclick = guard(() => compute());
 $('export').onclick = guard(exportMaps);
 $<HTMLInputElement>('import').onchange = guard(async () => {
   const f = $<HTMLInputElement>('import').files?.[0];
-  if (f) await importMaps(new Uint8Array(await f.arrayBuffer()), f.name);
+  if (f) await importZip(new Uint8Array(await f.arrayBuffer()), f.name);
 });
 $<HTMLSelectElement>('lobe').onchange = useLobe;
 $<HTMLSelectElement>('hdri').onchange = guard(async () => {
@@ -211,13 +688,109 @@ $<HTMLInputElement>('file').onchange = guard(async () => {
   await loadEnv(new Uint8Array(await f.arrayBuffer()), f.name);
   await compute();
 });
-$<HTMLSelectElement>('model').onchange = () => (mesh.geometry = models[$<HTMLSelectElement>('model').value]);
+$<HTMLSelectElement>('model').onchange = guard(() => useModel($<HTMLSelectElement>('model').value));
+$<HTMLInputElement>('glb').onchange = guard(async () => {
+  const f = $<HTMLInputElement>('glb').files?.[0];
+  if (!f) return;
+  let gltf;
+  try {
+    gltf = await new GLTFLoader().parseAsync(await f.arrayBuffer(), '');
+  } catch (e) {
+    throw new Error(`${f.name}: not a readable glTF binary (${(e as Error).message})`);
+  }
+  const parts: THREE.BufferGeometry[] = [];
+  gltf.scene.updateMatrixWorld(true);
+  gltf.scene.traverse((o) => {
+    const m = o as THREE.Mesh;
+    if (!m.isMesh) return;
+    const g = new THREE.BufferGeometry();
+    g.setAttribute('position', m.geometry.getAttribute('position').clone());
+    if (m.geometry.index) g.setIndex(m.geometry.index.clone());
+    g.applyMatrix4(m.matrixWorld);
+    parts.push(g);
+  });
+  if (!parts.length) throw new Error(`${f.name}: has no triangle meshes`);
+  const merged = mergeGeometries(parts.map((g) => (g.index ? g : g.toNonIndexed())).map((g) => (g.index ? g : (g.setIndex([...Array(g.getAttribute('position').count).keys()]), g))));
+  if (!merged) throw new Error(`${f.name}: its meshes could not be merged`);
+  merged.computeVertexNormals();
+  await useModel(f.name, standing(merged, 1.2));
+  status(`${f.name}: ${merged.getAttribute('position').count} vertices${aoNote ? `; ${aoNote}` : ''}`);
+});
+$<HTMLInputElement>('aojson').onchange = guard(async () => {
+  // `envlight bake-ao`'s per-vertex AO (NAME.ao.json) for the model in use, same vertex order.
+  const f = $<HTMLInputElement>('aojson').files?.[0];
+  if (!f) return;
+  let j: { vertices?: number; ao?: number[] };
+  try {
+    j = JSON.parse(await f.text());
+  } catch (e) {
+    throw new Error(`${f.name}: not valid JSON (${(e as Error).message})`);
+  }
+  const n = mesh.geometry.getAttribute('position').count;
+  if (!Array.isArray(j.ao) || j.ao.length !== n || j.ao.some((v) => !(v >= 0 && v <= 1))) {
+    throw new Error(`${f.name}: expected ${n} AO values in [0, 1] (one per vertex of ${modelName}), found ${Array.isArray(j.ao) ? j.ao.length : 'none'}`);
+  }
+  mesh.geometry.setAttribute('aoVertex', new THREE.BufferAttribute(Float32Array.from(j.ao), 1));
+  status(`AO of ${modelName} from ${f.name}`);
+});
 for (const k of ['kd', 'ks'] as const) {
   $<HTMLInputElement>(k).oninput = () => (material.uniforms[k].value = Number($<HTMLInputElement>(k).value));
 }
+$('scan-start').onclick = guard(async () => {
+  if (resumeNext && session) {
+    resumeNext = false;
+    const kept = session;
+    const cam = await openCamera();
+    let o: Orientation;
+    try {
+      o = await openOrientation(params.get('sensors') === 'inject' ? 'inject' : 'auto');
+    } catch (e) {
+      cam.stop();
+      throw e;
+    }
+    const sweep = kept.exposuresKnown ? await exposureSweep(cam.track).catch(() => null) : null;
+    const [w, h] = kept.header.image_size;
+    scanCamera = cam;
+    scanOrientation = o;
+    scanning = true;
+    showCamera(cam.video);
+    $<HTMLButtonElement>('scan-stop').disabled = false;
+    void scanLoop(cam, o, sweep, w, h);
+    return;
+  }
+  await startScan();
+});
+$('scan-stop').onclick = guard(async () => {
+  if (scanning) await stopScan('stopped by you');
+  else if (session) await processScan();
+});
+$('scan-export').onclick = guard(async () => {
+  if (!session) session = await keptScan();
+  exportCapture();
+});
+$('kept-resume').onclick = guard(resumeScan);
+$('kept-export').onclick = guard(async () => {
+  session = await keptScan();
+  exportCapture();
+});
+$('kept-discard').onclick = guard(async () => {
+  await store.clear();
+  await showKept();
+  status('the kept scan was discarded');
+});
+$('ar').onclick = guard(enterAr);
+$('ar-exit').onclick = guard(exitAr);
 
-// Test hooks (Playwright): the same convolution as the UI, compared in the page with maps the CLI
-// wrote, by the GPU tests' metric: |gpu − cli| / max(|cli|, 1e-6 · peak of that map).
+// ---------------------------------------------------------------------------------------------
+// Test hooks (Playwright).
+
+/** Injects the device → world orientation the sensors would give (?sensors=inject). */
+function setOrientation(q: Q) {
+  injected.q = q;
+}
+
+// The same convolution as the UI, compared in the page with maps the CLI wrote, by the GPU tests'
+// metric: |gpu − cli| / max(|cli|, 1e-6 · peak of that map).
 async function compareWithCli(o: { input: string; cli: string; size: number; shininess: number[]; backend: Backend }) {
   const w = await wasm();
   const bytes = await fetchBytes(o.input);
@@ -243,27 +816,43 @@ async function compareWithCli(o: { input: string; cli: string; size: number; shi
   return { maxRel, at, backend: r.backend, adapter: r.adapter, seconds: r.seconds, maps: r.maps.count };
 }
 
-// A capture folder (capture.json, its response file and frames) merged in the page — on WebGPU or
-// the CPU — and compared with what `envlight capture` wrote: per covered pixel, relative error where
-// both merges saw the same camera pixels (same observation count), and how many pixels differ
-// because a camera pixel within rounding of a map-pixel edge went the other way on the GPU.
-async function compareCaptureWithCli(o: { scan: string; cliMap: string; cliCoverage: string; size: number; backend: 'webgpu' | 'cpu' }) {
+/** A capture folder's frames fed one by one through the scan pipeline (ScanSession.ingest: the
+ * camera loop's path, orientation injected per frame from the manifest) or the worker's full
+ * pipeline, compared with what `envlight capture` wrote: per covered pixel, relative error where
+ * both merges saw the same camera pixels (same observation count), and how many pixels differ
+ * because a camera pixel within rounding of a map-pixel edge went the other way on the GPU. */
+async function compareCaptureWithCli(o: { scan: string; cliMap: string; cliCoverage: string; size: number; backend: 'webgpu' | 'cpu' | 'worker' }) {
   const w = await wasm();
-  const manifest = new TextDecoder().decode(await fetchBytes(`${o.scan}/capture.json`));
-  const respName = JSON.parse(manifest).response as string;
-  const resp = respName === 'srgb' || respName === 'linear' ? undefined : new TextDecoder().decode(await fetchBytes(`${o.scan}/${respName}`));
-  const scan = new w.Scan(manifest, resp);
-  const merger = o.backend === 'cpu' ? w.Merger.cpu(scan, o.size) : w.Merger.gpu(scan, o.size, await gpu('webgpu'));
+  const text = new TextDecoder().decode(await fetchBytes(`${o.scan}/capture.json`));
+  const manifest = JSON.parse(text);
+  const respName = manifest.response as string;
+  const responseText = respName === 'srgb' || respName === 'linear' ? undefined : new TextDecoder().decode(await fetchBytes(`${o.scan}/${respName}`));
+  const scan = new w.Scan(text, responseText);
   const files: Uint8Array[] = [];
   for (let i = 0; i < scan.frames; i++) files.push(await fetchBytes(`${o.scan}/${scan.frameFile(i)}`));
+  const header: StoredHeader = { image_size: manifest.image_size, intrinsics: manifest.intrinsics, response: respName, responseText, mapSize: o.size };
   const t0 = performance.now();
-  for (let i = 0; i < files.length; i++) merger.add(i, files[i]);
-  const merged = (await merger.finish()) as Pkg.Merged;
+  let got: Float32Array;
+  let cov: Float32Array;
+  let stats: { coverage: number };
+  let backend: string = o.backend;
+  if (o.backend === 'worker') {
+    const r = await runInWorker<{ rgb: Float32Array; coverage: Float32Array; stats: string }>({ op: 'capture', manifest: text, response: responseText, frames: files, size: o.size, drift: false, fill: false });
+    [got, cov, stats] = [r.rgb, r.coverage, JSON.parse(r.stats)];
+  } else {
+    const s = await ScanSession.create(header, false, o.backend);
+    backend = s.backend;
+    for (let i = 0; i < files.length; i++) {
+      const f = manifest.frames[i];
+      const q = f.orientation;
+      await s.ingest(scan.decode(i, files[i]), [q.w, q.x, q.y, q.z], f.exposure_s * (f.gain ?? 1), f.timestamp, files[i]);
+    }
+    const m = await s.finishLive(false);
+    [got, cov, stats] = [m.map.rgb, m.coverage.rgb, JSON.parse(m.stats)];
+  }
   const seconds = (performance.now() - t0) / 1e3;
   const ref = w.readMap(await fetchBytes(o.cliMap), 'cli.exr').rgb;
   const refCov = w.readMap(await fetchBytes(o.cliCoverage), 'cli_coverage.exr').rgb;
-  const got = merged.map.rgb;
-  const cov = merged.coverage.rgb;
   let covered = 0, flipped = 0, maxSame = 0, maxFlipped = 0, sq = 0, at = '';
   for (let k = 0; k < ref.length / 3; k++) {
     if (refCov[3 * k + 1] === 0) continue;
@@ -280,7 +869,7 @@ async function compareCaptureWithCli(o: { scan: string; cliMap: string; cliCover
       }
     }
   }
-  return { frames: files.length, seconds, covered, flipped, maxSame, maxFlipped, rms: Math.sqrt(sq / Math.max(covered, 1)), at, stats: JSON.parse(merged.stats) };
+  return { frames: files.length, backend, seconds, covered, flipped, maxSame, maxFlipped, rms: Math.sqrt(sq / Math.max(covered, 1)), at, stats };
 }
 
 // Benchmarks (web/tests/bench.mjs): timings only, no assertions.
@@ -310,7 +899,7 @@ async function benchMerge(o: { scan: string; size: number; backend: 'webgpu' | '
   const merger = o.backend === 'cpu' ? w.Merger.cpu(scan, o.size) : w.Merger.gpu(scan, o.size, await gpu('webgpu'));
   t = performance.now();
   for (let i = 0; i < rgb.length; i++) merger.addRgb(i, rgb[i]);
-  await merger.finish();
+  await merger.finish(false);
   const merge = (performance.now() - t) / 1e3;
   return { frames: rgb.length, decode, merge };
 }
@@ -342,11 +931,22 @@ async function benchShading(o: { frames: number }) {
   const ours2 = timeFor(material);
   mesh.material = material;
   scene.environment = null;
-  renderer.setAnimationLoop(() => {
-    controls.update();
-    renderer.render(scene, camera);
-  });
+  renderer.setAnimationLoop(loop);
   return { oursMs: Math.min(ours, ours2), standardMs: theirs, width: canvas.width, height: canvas.height, triangles: mesh.geometry.index ? mesh.geometry.index.count / 3 : 0 };
+}
+
+/** Loses the WebGL context (WEBGL_lose_context) and, after `ms`, restores it. */
+function loseContext(ms: number) {
+  const ext = gl.getExtension('WEBGL_lose_context');
+  if (!ext) throw new Error('WEBGL_lose_context is not available');
+  ext.loseContext();
+  setTimeout(() => ext.restoreContext(), ms);
+}
+
+/** The canvas as PNG bytes (base64) after two rendered frames. */
+async function snapshot(): Promise<string> {
+  await new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)));
+  return canvas.toDataURL('image/png').split(',')[1];
 }
 
 // Installable and offline: the service worker caches the app (secure contexts only).
@@ -354,21 +954,48 @@ const offline = 'serviceWorker' in navigator && isSecureContext
   ? navigator.serviceWorker.register('./sw.js').then(() => navigator.serviceWorker.ready).then(() => true).catch(() => false)
   : Promise.resolve(false);
 
-const params = new URLSearchParams(location.search);
 if (params.has('size')) {
   const sel = $<HTMLSelectElement>('size');
   const v = String(Math.round(Number(params.get('size'))));
-  if (![...sel.options].some((o) => o.value === v) && Number(v) >= 1 && Number(v) <= 2048) sel.add(new Option(v, v));
+  if (![...sel.options].some((o) => o.value === v) && Number(v) >= 1 && Number(v) <= 4096) sel.add(new Option(v, v));
   sel.value = v;
 }
 if (params.has('backend')) $<HTMLSelectElement>('backend').value = params.get('backend')!;
+if (params.has('shininess')) $<HTMLInputElement>('shininess').value = params.get('shininess')!;
+if (params.has('model')) $<HTMLSelectElement>('model').value = params.get('model')!;
 
+resize();
 const ready = (async () => {
   status('loading the wasm package…');
   await wasm();
+  await useModel($<HTMLSelectElement>('model').value);
   await loadBundled('venice');
+  await showKept();
   if (!params.has('test')) await compute();
   else status('ready (test mode)');
 })().catch((e) => fail(String(e?.message ?? e)));
 
-(window as unknown as { envlight: unknown }).envlight = { ready, offline, compareWithCli, compareCaptureWithCli, benchConvolve, benchMerge, benchShading, compute, state: () => ({ result: !!current, status: $('status').textContent, error: $('error').textContent }) };
+(window as unknown as { envlight: unknown }).envlight = {
+  ready,
+  offline,
+  compareWithCli,
+  compareCaptureWithCli,
+  benchConvolve,
+  benchMerge,
+  benchShading,
+  compute,
+  setOrientation,
+  loseContext,
+  snapshot,
+  state: () => ({
+    result: !!current,
+    status: $('status').textContent,
+    error: $('error').textContent,
+    coverage,
+    frames: session?.frames.length ?? 0,
+    scanning,
+    mode,
+    kept: $('kept').style.display === 'block' ? $('kept-text').textContent : '',
+    placed: group.visible ? group.position.toArray() : null,
+  }),
+};

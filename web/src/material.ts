@@ -36,14 +36,17 @@ export function paperMaterial(): THREE.ShaderMaterial {
       albedo: { value: new THREE.Color(1, 1, 1) },
       kd: { value: 0.6 },
       ks: { value: 0.3 },
-      ao: { value: 1.0 },
+      ao: { value: 1.0 }, // scales the baked AO: 1 = as baked
       scale: { value: 1.0 },
       white2: { value: 1e6 },
     },
     vertexShader: /* glsl */ `
+      attribute float aoVertex; // baked AO (paper §3.4), 1 where none is baked
       varying vec3 vN;
       varying vec3 vW;
+      varying float vAo;
       void main() {
+        vAo = aoVertex;
         vec4 w = modelMatrix * vec4(position, 1.0);
         vW = w.xyz;
         vN = normalize(mat3(modelMatrix) * normal);
@@ -59,13 +62,14 @@ export function paperMaterial(): THREE.ShaderMaterial {
       uniform float ao;
       varying vec3 vN;
       varying vec3 vW;
+      varying float vAo;
       void main() {
         vec3 n = normalize(vN);
         vec3 v = normalize(cameraPosition - vW);
         vec3 r = reflect(-v, n);
         vec3 ed = texture2D(irradiance, angularUV(toEnv(n))).rgb;
         vec3 es = texture2D(specular, angularUV(toEnv(r))).rgb;
-        vec3 lo = kd * albedo * ao * ed + ks * es;
+        vec3 lo = kd * albedo * ao * vAo * ed + ks * es;
         gl_FragColor = vec4(srgb(reinhard(lo)), 1.0);
       }`,
   });

@@ -5,7 +5,9 @@
 //! traversal; a million triangles build in about a second on two cores (see `bench-render`).
 
 use glam::{Vec3, Vec3A};
-use obvhs::cwbvh::builder::build_cwbvh_from_tris;
+use obvhs::bvh2::reinsertion::ReinsertionOptimizer;
+use obvhs::cwbvh::bvh2_to_cwbvh::bvh2_to_cwbvh;
+use obvhs::ploc::PlocBuilder;
 use obvhs::cwbvh::CwBvh;
 use obvhs::ray::{Ray, RayHit};
 use obvhs::triangle::Triangle;
@@ -73,11 +75,19 @@ impl Accel {
                 extent,
             };
         }
-        let bvh = build_cwbvh_from_tris(
+        // obvhs' `build_cwbvh_from_tris` without its timing: it calls `Instant::now`, which
+        // panics on wasm32-unknown-unknown (the web app bakes AO with this). Same steps as its
+        // non-split path: PLOC, reinsertion, conversion to the 8-wide BVH.
+        let p = BvhBuildParams::medium_build();
+        let mut bvh2 = PlocBuilder::with_capacity(tris.len()).build(
+            p.ploc_search_distance,
             &tris,
-            BvhBuildParams::medium_build(),
-            &mut std::time::Duration::default(),
+            (0..tris.len() as u32).collect(),
+            p.sort_precision,
+            p.search_depth_threshold,
         );
+        ReinsertionOptimizer::default().run(&mut bvh2, p.reinsertion_batch_ratio, None);
+        let bvh = bvh2_to_cwbvh(&bvh2, p.max_prims_per_leaf.clamp(1, 3), true, false);
         let order = &bvh.primitive_indices;
         let tris_sorted = order.iter().map(|&i| tris[i as usize]).collect();
         let ids_sorted = order.iter().map(|&i| ids[i as usize]).collect();

@@ -278,13 +278,14 @@ impl Scan {
         })
     }
     /// `envlight capture` on this scan (drift correction if `drift`; exposures estimated when the
-    /// manifest has none), from the frames' file bytes in manifest order; CPU, blocking: call it
-    /// from a worker. `progress(stage, done, total)`.
+    /// manifest has none; holes filled if `fill`), from the frames' file bytes in manifest order;
+    /// CPU, blocking: call it from a worker. `progress(stage, done, total)`.
     pub fn capture(
         &self,
         frames: js_sys::Array,
         size: usize,
         drift: bool,
+        fill: bool,
         progress: Option<js_sys::Function>,
     ) -> Result<Merged, JsError> {
         let bytes: Vec<Vec<u8>> = frames
@@ -307,7 +308,7 @@ impl Scan {
             }
         };
         let (map, coverage, rep) =
-            core::capture_full(&self.scan, &bytes, size, drift, &report).map_err(err)?;
+            core::capture_full(&self.scan, &bytes, size, drift, fill, &report).map_err(err)?;
         Ok(Merged {
             map,
             coverage,
@@ -479,14 +480,19 @@ impl Merger {
             _ => 0,
         }
     }
-    /// The map so far (the merge goes on): for the live view.
-    pub fn preview(&self) -> js_sys::Promise {
-        Self::read(self.gpu.clone(), self.cpu.as_ref().map(|c| c.finish(false)))
+    /// The map so far (the merge goes on): for the live view. `fill`: fill holes as
+    /// `envlight capture --fill-holes` does.
+    pub fn preview(&self, fill: bool) -> js_sys::Promise {
+        Self::read(
+            self.gpu.clone(),
+            self.cpu.as_ref().map(|c| c.finish(fill)),
+            fill,
+        )
     }
-    /// Waits for the GPU, reads the planes back and finishes the map (no hole filling).
-    pub fn finish(&mut self) -> js_sys::Promise {
-        let cpu = self.cpu.take().map(|c| c.finish(false));
-        Self::read(self.gpu.take(), cpu)
+    /// Waits for the GPU, reads the planes back and finishes the map (`fill`: fill holes).
+    pub fn finish(&mut self, fill: bool) -> js_sys::Promise {
+        let cpu = self.cpu.take().map(|c| c.finish(fill));
+        Self::read(self.gpu.take(), cpu, fill)
     }
     // The RefCell borrow is held across the read-back's await on purpose: wasm32 has one thread,
     // and `merge` refuses (with a message) rather than panics while it is held.
@@ -494,6 +500,7 @@ impl Merger {
     fn read(
         gpu: Option<Rc<RefCell<envlight_gpu::capture::GpuMerge<Rc<GpuContext>>>>>,
         cpu: Option<(EnvMap, EnvMap, envlight_capture::MergeStats)>,
+        fill: bool,
     ) -> js_sys::Promise {
         wasm_bindgen_futures::future_to_promise(async move {
             let (map, coverage, stats) = match (gpu, cpu) {
@@ -504,7 +511,7 @@ impl Merger {
                     g.read_async()
                         .await
                         .map_err(|e| JsValue::from(JsError::new(&e.to_string())))?
-                        .finish(false)
+                        .finish(fill)
                 }
                 (None, Some(done)) => done,
                 _ => return Err(JsValue::from(JsError::new("merger already finished"))),

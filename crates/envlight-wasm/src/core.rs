@@ -198,13 +198,14 @@ pub fn live_scan(
 }
 
 /// The CLI's whole capture pipeline (`envlight capture`: drift correction if `drift`, exposures
-/// estimated when the manifest has none, no hole filling) on frames given as file bytes in
+/// estimated when the manifest has none, holes filled if `fill`) on frames given as file bytes in
 /// manifest order. Single-threaded here: the page runs it in a worker.
 pub fn capture_full(
     scan: &Scan,
     frames: &[Vec<u8>],
     size: usize,
     drift: bool,
+    fill: bool,
     progress: &(dyn Fn(&str, usize, usize) + Sync),
 ) -> Result<(EnvMap, EnvMap, serde_json::Value), String> {
     use envlight_capture::pipeline::{capture, CaptureOptions};
@@ -220,6 +221,7 @@ pub fn capture_full(
     }
     let mut opts = CaptureOptions::new(envlight_core::MapShape::angular(size));
     opts.drift = drift;
+    opts.fill_holes = fill;
     opts.workers = 1;
     let load = |i: usize| {
         decode_frame(scan, i, &frames[i]).map_err(envlight_capture::CaptureError::Invalid)
@@ -415,7 +417,8 @@ mod tests {
             );
             let sc = scan(&manifest, None).unwrap();
             let frames = vec![png(64, 48, 200), png(64, 48, 200)];
-            let (map, cov, stats) = capture_full(&sc, &frames, 32, false, &|_, _, _| {}).unwrap();
+            let (map, cov, stats) =
+                capture_full(&sc, &frames, 32, false, false, &|_, _, _| {}).unwrap();
             let mut covered = 0;
             for (k, c) in cov.data().iter().enumerate() {
                 if c[1] > 0.0 {
@@ -427,11 +430,13 @@ mod tests {
             }
             assert!(covered > 20, "{covered} covered pixels");
             assert_eq!(stats["merge"]["frames"], 2);
-            assert!(capture_full(&sc, &frames[..1], 32, false, &|_, _, _| {})
-                .unwrap_err()
-                .contains("2 frames"));
+            assert!(
+                capture_full(&sc, &frames[..1], 32, false, false, &|_, _, _| {})
+                    .unwrap_err()
+                    .contains("2 frames")
+            );
             let bad = vec![png(64, 48, 200), png(10, 10, 0)];
-            assert!(capture_full(&sc, &bad, 32, false, &|_, _, _| {})
+            assert!(capture_full(&sc, &bad, 32, false, false, &|_, _, _| {})
                 .unwrap_err()
                 .contains("b.png"));
         }

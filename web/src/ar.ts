@@ -1,0 +1,203 @@
+// The AR view (paper §3.3–3.5): the virtual model on a real floor proxy, shaded with the paper's
+// material, its baked AO, and the proxy's shadow ratio A/A_real multiplied into the camera image
+// (a contact shadow, §3.4). Two ways in:
+//  * WebXR immersive-ar with hit-test (Android Chrome): the hit surface becomes the floor proxy,
+//    the compositor shows the camera;
+//  * the fallback everywhere else (iOS, desktops): the camera as a background quad, 3-DoF tracking
+//    from the orientation sensors, a virtual floor `eye` metres below the camera.
+import * as THREE from 'three';
+import { wasm } from './envlight';
+import { type Orientation, type Q } from './scan';
+
+/** Envlight (z up) → three.js (y up) for rotations: a quarter turn about x. */
+const ENV_TO_THREE = new THREE.Quaternion().setFromAxisAngle(new THREE.Vector3(1, 0, 0), -Math.PI / 2);
+
+/** three.js camera orientation from a device (screen) → world quaternion [w, x, y, z]: the
+ * three.js camera's axes are the device's (x right, y up, looking along −z). */
+export function threeCameraQuaternion(q: Q): THREE.Quaternion {
+  return ENV_TO_THREE.clone().multiply(new THREE.Quaternion(q[1], q[2], q[3], q[0]));
+}
+
+/** Positions (three.js, y up) → envlight (z up): (x, y, z) → (x, −z, y). */
+function toEnvPositions(g: THREE.BufferGeometry): { pos: Float32Array; idx: Uint32Array } {
+  const p = g.getAttribute('position');
+  const pos = new Float32Array(p.count * 3);
+  for (let i = 0; i < p.count; i++) pos.set([p.getX(i), -p.getZ(i), p.getY(i)], 3 * i);
+  const idx = g.index ? Uint32Array.from(g.index.array as ArrayLike<number>) : Uint32Array.from({ length: p.count }, (_, i) => i);
+  return { pos, idx };
+}
+
+export interface Baked {
+  floor: THREE.Mesh;
+  seconds: number;
+  vertices: number;
+}
+
+/** Bakes AO for `geometry` standing on y = 0 (its own bounding box's bottom is moved there by
+ * the caller) and builds the floor proxy's shadow mesh. Sets the geometry's `aoVertex`. */
+export async function bake(geometry: THREE.BufferGeometry, samples = 64, lightmap = 64): Promise<Baked> {
+  const w = await wasm();
+  const t0 = performance.now();
+  geometry.computeBoundingBox();
+  const b = geometry.boundingBox!;
+  // The floor proxy reaches 2.5 model widths out, where the model occludes < 1 % of the sky.
+  const half = 2.5 * Math.max(b.max.x - b.min.x, b.max.z - b.min.z) + 0.02;
+  const { pos, idx } = toEnvPositions(geometry);
+  const r = w.bakeAo(pos, idx, b.min.y, half, samples, lightmap);
+  geometry.setAttribute('aoVertex', new THREE.BufferAttribute(r.vertex, 1));
+  const n = r.size;
+  const s = r.shadow;
+  const rgba = new Uint8Array(n * n * 4);
+  for (let k = 0; k < n * n; k++) {
+    const v = Math.round(255 * Math.min(1, Math.max(0, s[k])));
+    rgba.set([v, v, v, 255], 4 * k);
+  }
+  const tex = new THREE.DataTexture(rgba, n, n, THREE.RGBAFormat, THREE.UnsignedByteType);
+  tex.magFilter = tex.minFilter = THREE.LinearFilter;
+  tex.needsUpdate = true;
+  // The floor is envlight's Mesh::plane: u along +x, texture v = 1 − (y/size + ½) along envlight
+  // +y = three.js −z. Centred under the model's bounding box.
+  const cx = (b.min.x + b.max.x) / 2;
+  const cz = (b.min.z + b.max.z) / 2;
+  const plane = new THREE.PlaneGeometry(2 * half, 2 * half);
+  plane.rotateX(-Math.PI / 2).translate(cx, b.min.y + 1e-4, cz);
+  const uv = plane.getAttribute('uv');
+  const pp = plane.getAttribute('position');
+  for (let i = 0; i < pp.count; i++) {
+    const x = (pp.getX(i) - cx) / (2 * half) + 0.5;
+    const yEnv = -(pp.getZ(i) - cz);
+    uv.setXY(i, x, 1 - (yEnv / (2 * half) + 0.5));
+  }
+  const floor = new THREE.Mesh(
+    plane,
+    new THREE.ShaderMaterial({
+      uniforms: { shadow: { value: tex } },
+      transparent: true,
+      depthWrite: false,
+      blending: THREE.MultiplyBlending,
+      premultipliedAlpha: true,
+      vertexShader: 'varying vec2 vUv; void main() { vUv = uv; gl_Position = projectionMatrix * modelViewMatrix * vec4(position, 1.0); }',
+      // The outer 15 % fades to 1 so the proxy's square edge never shows (the baked ratio there
+      // is within noise of 1 already).
+      fragmentShader: `uniform sampler2D shadow; varying vec2 vUv;
+        void main() {
+          vec2 e = min(vUv, 1.0 - vUv);
+          float f = smoothstep(0.0, 0.15, min(e.x, e.y));
+          gl_FragColor = vec4(mix(vec3(1.0), texture2D(shadow, vUv).rgb, f), 1.0);
+        }`,
+    }),
+  );
+  floor.renderOrder = 1;
+  return { floor, seconds: (performance.now() - t0) / 1e3, vertices: pos.length / 3 };
+}
+
+/** The camera image as a background quad that covers the canvas (cropped, not stretched); returns
+ * the vertical field of view the virtual camera must use to match it. */
+export class Passthrough {
+  readonly mesh: THREE.Mesh;
+  private tex: THREE.Texture;
+  constructor(source: HTMLVideoElement | HTMLCanvasElement | HTMLImageElement) {
+    this.tex = source instanceof HTMLVideoElement ? new THREE.VideoTexture(source) : new THREE.Texture(source);
+    this.tex.colorSpace = THREE.NoColorSpace; // display-referred already: shown as is
+    this.tex.needsUpdate = true;
+    this.mesh = new THREE.Mesh(
+      new THREE.PlaneGeometry(2, 2),
+      new THREE.ShaderMaterial({
+        uniforms: { img: { value: this.tex }, scale: { value: new THREE.Vector2(1, 1) } },
+        depthTest: false,
+        depthWrite: false,
+        vertexShader: 'uniform vec2 scale; varying vec2 vUv; void main() { vUv = (uv - 0.5) * scale + 0.5; gl_Position = vec4(position.xy, 1.0, 1.0); }',
+        fragmentShader: 'uniform sampler2D img; varying vec2 vUv; void main() { gl_FragColor = texture2D(img, vUv); }',
+      }),
+    );
+    this.mesh.frustumCulled = false;
+    this.mesh.renderOrder = -1;
+  }
+  /** Crops the image to the canvas' aspect; returns the vertical FOV (degrees) of what is shown,
+   * given the camera's horizontal FOV on the long side. */
+  fit(imgW: number, imgH: number, canvasW: number, canvasH: number, hfovLongDeg: number): number {
+    const ia = imgW / imgH;
+    const ca = canvasW / canvasH;
+    const s = this.mesh.material as THREE.ShaderMaterial;
+    // Visible fraction of the image in u and v.
+    const su = ca < ia ? ca / ia : 1;
+    const sv = ca < ia ? 1 : ia / ca;
+    s.uniforms.scale.value.set(su, sv);
+    const f = Math.max(imgW, imgH) / 2 / Math.tan((hfovLongDeg * Math.PI) / 360);
+    return (2 * Math.atan((imgH * sv) / 2 / f) * 180) / Math.PI;
+  }
+  dispose() {
+    this.tex.dispose();
+  }
+}
+
+/** 3-DoF tracking: the camera at `eye` above the floor, turned by the sensor. */
+export function track(camera: THREE.PerspectiveCamera, o: Orientation, eye: number) {
+  const q = o.get();
+  if (q) camera.quaternion.copy(threeCameraQuaternion(q));
+  camera.position.set(0, eye, 0);
+  camera.updateMatrixWorld();
+}
+
+/** Where a ray from the camera through normalised device coordinates (x, y) meets the floor
+ * y = 0, or null above the horizon. */
+export function floorHit(camera: THREE.PerspectiveCamera, x: number, y: number): THREE.Vector3 | null {
+  const r = new THREE.Raycaster();
+  r.setFromCamera(new THREE.Vector2(x, y), camera);
+  const t = -r.ray.origin.y / r.ray.direction.y;
+  if (!(t > 0 && t < 50)) return null;
+  return r.ray.origin.clone().addScaledVector(r.ray.direction, t);
+}
+
+/** WebXR immersive-ar with hit-test, where the browser has it. */
+export async function xrSupported(): Promise<boolean> {
+  const xr = (navigator as unknown as { xr?: { isSessionSupported(m: string): Promise<boolean> } }).xr;
+  if (!xr) return false;
+  try {
+    return await xr.isSessionSupported('immersive-ar');
+  } catch {
+    return false;
+  }
+}
+
+/** Starts a WebXR session: a reticle follows the hit-test, a tap (select) places `group` there
+ * (the hit surface is the floor proxy). Resolves when the session ends. */
+export async function startXr(renderer: THREE.WebGLRenderer, scene: THREE.Scene, group: THREE.Object3D, overlay: HTMLElement, onPlaced: () => void): Promise<void> {
+  const xr = (navigator as any).xr;
+  const session = await xr.requestSession('immersive-ar', { requiredFeatures: ['hit-test'], optionalFeatures: ['dom-overlay'], domOverlay: { root: overlay } });
+  renderer.xr.enabled = true;
+  renderer.xr.setReferenceSpaceType('local');
+  await renderer.xr.setSession(session);
+  const viewer = await session.requestReferenceSpace('viewer');
+  const source = await session.requestHitTestSource({ space: viewer });
+  const reticle = new THREE.Mesh(new THREE.RingGeometry(0.06, 0.08, 32).rotateX(-Math.PI / 2), new THREE.MeshBasicMaterial({ color: 0xffffff }));
+  reticle.matrixAutoUpdate = false;
+  reticle.visible = false;
+  scene.add(reticle);
+  session.addEventListener('select', () => {
+    if (!reticle.visible) return;
+    group.position.setFromMatrixPosition(reticle.matrix);
+    group.visible = true;
+    onPlaced();
+  });
+  renderer.xr.addEventListener('sessionstart', () => {});
+  const frameHook = (_t: number, frame: any) => {
+    if (!frame) return;
+    const ref = renderer.xr.getReferenceSpace();
+    const hits = frame.getHitTestResults(source);
+    if (hits.length && ref) {
+      reticle.visible = true;
+      reticle.matrix.fromArray(hits[0].getPose(ref).transform.matrix);
+    } else reticle.visible = false;
+  };
+  (renderer as any).__envlightXrFrame = frameHook;
+  await new Promise<void>((resolve) =>
+    session.addEventListener('end', () => {
+      source.cancel?.();
+      scene.remove(reticle);
+      renderer.xr.enabled = false;
+      (renderer as any).__envlightXrFrame = null;
+      resolve();
+    }),
+  );
+}

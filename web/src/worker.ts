@@ -1,0 +1,41 @@
+// The CPU fallback off the page's thread: the exact convolution (envlight-convolve) and the CLI's
+// whole capture pipeline (drift correction, exposure estimation) run here so the page stays
+// responsive. Messages carry plain arrays and bytes; maps come back as EXR files + maps.json (what
+// Export writes) and as RGB.
+import init, * as w from './pkg/envlight_wasm.js';
+
+export type Job =
+  | { op: 'convolve'; layout: string; width: number; height: number; rgb: Float32Array; size: number; shininess: number[] }
+  | { op: 'capture'; manifest: string; response?: string; frames: Uint8Array[]; size: number; drift: boolean; fill: boolean };
+
+const ready = init();
+
+self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
+  const { id, job } = e.data;
+  const post = (m: object, transfer: Transferable[] = []) => (self as unknown as Worker).postMessage({ id, ...m }, transfer);
+  try {
+    await ready;
+    if (job.op === 'convolve') {
+      const map = new w.Map(job.layout, job.width, job.height, job.rgb);
+      const t0 = performance.now();
+      const r = w.convolveCpu(map, 'angular', job.size, new Float64Array(job.shininess));
+      const seconds = (performance.now() - t0) / 1e3;
+      const files: [string, Uint8Array][] = [];
+      const exps: number[] = [];
+      for (let i = 0; i < r.count; i++) {
+        files.push([r.fileName(i), r.map(i).toExr(false)]);
+        exps.push(r.exponent(i));
+      }
+      post({ ok: true, files, exps, mapsJson: r.mapsJson(), seconds }, files.map(([, b]) => b.buffer));
+    } else {
+      const scan = new w.Scan(job.manifest, job.response);
+      const t0 = performance.now();
+      const m = scan.capture(job.frames, job.size, job.drift, job.fill, (stage: string, d: number, t: number) => post({ progress: [stage, d, t] }));
+      const map = m.map;
+      const cov = m.coverage;
+      post({ ok: true, width: map.width, rgb: map.rgb, coverage: cov.rgb, stats: m.stats, report: m.report, seconds: (performance.now() - t0) / 1e3 });
+    }
+  } catch (err) {
+    post({ ok: false, error: String((err as Error).message ?? err) });
+  }
+};
