@@ -9,7 +9,7 @@ import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
 import { mergeGeometries } from 'three/examples/jsm/utils/BufferGeometryUtils.js';
 import { zipSync, unzipSync, gunzipSync } from 'fflate';
 import { wasm, gpu, convolve, runInWorker, dropDevices, type Backend, type Result, type MapsLike } from './envlight';
-import { paperMaterial, backgroundMaterial, mapTexture, reinhardParams } from './material';
+import { paperMaterial, backgroundMaterial, mapTexture } from './material';
 import { ScanSession, openCamera, openOrientation, exposureSweep, intrinsicsFromFov, guidance, cameraFromDevice, qrot, injected, type Camera, type Orientation, type Q } from './scan';
 import { store, type StoredFrame, type StoredHeader } from './store';
 import { bake, Passthrough, track, floorHit, xrSupported, startXr } from './ar';
@@ -130,12 +130,11 @@ async function setEnv(m: Pkg.Map, name: string) {
   env = m;
   envName = name;
   const ang = m.layout === 'angular' && m.width <= 1024 ? m : m.resample('angular', 512);
-  const rgb = ang.rgb;
-  const tm = reinhardParams(rgb);
-  background.uniforms.env.value = mapTexture(rgb, ang.width, ang.height, floatLinear);
+  const [scale, white2] = ang.reinhard(0.18); // the core's Reinhard 2002 statistics
+  background.uniforms.env.value = mapTexture(ang.rgb, ang.width, ang.height, floatLinear);
   for (const mat of [material, background]) {
-    mat.uniforms.scale.value = tm.scale;
-    mat.uniforms.white2.value = tm.white2;
+    mat.uniforms.scale.value = scale;
+    mat.uniforms.white2.value = white2;
   }
 }
 
@@ -297,6 +296,10 @@ async function importZip(zip: Uint8Array, name: string) {
 // Scans: live from the camera, kept in IndexedDB, exported and imported as capture zips.
 let session: ScanSession | null = null;
 let scanning = false;
+/** The running scan loop (stopScan waits for it to put its last frame in). */
+let scanLoopDone: Promise<void> = Promise.resolve();
+/** Why the scan loop should stop by itself ("" = go on). */
+let autoStop = '';
 let scanCamera: Camera | null = null;
 let scanOrientation: Orientation | null = null;
 let coverage = 0;
@@ -312,25 +315,17 @@ const fov = () => {
 function drawLive(m: Pkg.Merged, view: [number, number, number] | null, target: [number, number, number] | null) {
   const map = m.map;
   const n = map.width;
-  const rgb = map.rgb;
-  const cov = m.coverage.rgb;
+  const px = map.toneMapped(0.18, m.coverage); // the core's Reinhard 2002 on the covered part
   const c = $<HTMLCanvasElement>('live');
   c.width = c.height = n;
   const g = c.getContext('2d')!;
   const img = g.createImageData(n, n);
-  const tm = reinhardParams(rgb.filter((_, i) => cov[3 * Math.floor(i / 3) + 1] > 0));
+  img.data.set(px);
   for (let k = 0; k < n * n; k++) {
+    if (px[4 * k + 3]) continue;
     const u = (2 * ((k % n) + 0.5)) / n - 1;
     const v = 1 - (2 * (Math.floor(k / n) + 0.5)) / n;
-    const inside = u * u + v * v <= 1;
-    let px = [0, 0, 0];
-    if (inside && cov[3 * k + 1] > 0) {
-      px = [0, 1, 2].map((ch) => {
-        const x = rgb[3 * k + ch] * tm.scale;
-        return 255 * Math.pow(Math.min(1, x / (1 + x)), 1 / 2.2);
-      });
-    } else if (inside) px = [70, 10, 10];
-    img.data.set([px[0], px[1], px[2], 255], 4 * k);
+    img.data.set(u * u + v * v <= 1 ? [70, 10, 10, 255] : [0, 0, 0, 255], 4 * k); // missing: dark red
   }
   g.putImageData(img, 0, 0);
   const mark = (d: [number, number, number] | null, colour: string) => {
@@ -374,7 +369,7 @@ async function updateLive() {
       // Best effort: the final maps are computed when the scan stops.
     }
   }
-  if (scanning && coverage >= 0.98) await stopScan('the whole sphere is covered');
+  if (scanning && coverage >= 0.98) autoStop = 'the whole sphere is covered';
 }
 
 async function startScan() {
@@ -404,7 +399,7 @@ async function startScan() {
   showCamera(cam.video);
   status(`scanning: ${w}×${h} frames, orientation from ${o.kind}, ${sweep ? `exposure sweep ${sweep.times.map((t) => (t * 1e3).toFixed(2)).join('/')} ms` : 'exposure unknown (this browser has no manual exposure): estimated when the scan stops'}, ${header.intrinsics.fx.toFixed(0)} px focal length from ${fov()}°`);
   $<HTMLButtonElement>('scan-stop').disabled = false;
-  void scanLoop(cam, o, sweep, w, h);
+  scanLoopDone = scanLoop(cam, o, sweep, w, h);
 }
 
 async function scanLoop(cam: Camera, o: Orientation, sweep: Awaited<ReturnType<typeof exposureSweep>>, w: number, h: number) {
@@ -413,7 +408,9 @@ async function scanLoop(cam: Camera, o: Orientation, sweep: Awaited<ReturnType<t
   let last: Q | null = null;
   let lastLive = 0;
   const t0 = performance.now();
-  while (scanning && session) {
+  // Timestamps go on from a resumed scan's last frame (the manifest wants them non-decreasing).
+  const tBase = session ? (session.frames.at(-1)?.timestamp ?? -0.1) + 0.1 : 0;
+  while (scanning && session && !autoStop) {
     await new Promise((r) => setTimeout(r, 100));
     const q = o.get();
     if (!q || contextLost) continue;
@@ -432,19 +429,24 @@ async function scanLoop(cam: Camera, o: Orientation, sweep: Awaited<ReturnType<t
             rgb[i + 1] = px[j + 1];
             rgb[i + 2] = px[j + 2];
           }
-          await session.ingest(rgb, cameraFromDevice(o.get() ?? q), exposure, (performance.now() - t0) / 1e3);
+          await session.ingest(rgb, cameraFromDevice(o.get() ?? q), exposure, tBase + (performance.now() - t0) / 1e3);
         }
         last = qc;
       } catch (e) {
         fail(`scan: ${(e as Error).message}`);
-        await stopScan('an error stopped it');
-        return;
+        autoStop = 'an error stopped it';
+        break;
       }
     }
     if (performance.now() - lastLive > 1000) {
       lastLive = performance.now();
       await updateLive().catch((e) => fail(`live view: ${(e as Error).message}`));
     }
+  }
+  if (autoStop) {
+    const why = autoStop;
+    autoStop = '';
+    void stopScan(why).catch((e) => fail(String((e as Error).message ?? e)));
   }
 }
 
@@ -462,6 +464,7 @@ async function stopScan(why: string) {
   if (!scanning) return;
   scanning = false;
   $<HTMLButtonElement>('scan-stop').disabled = true;
+  await scanLoopDone;
   scanCamera?.stop();
   scanOrientation?.stop();
   scanCamera = null;
@@ -755,7 +758,7 @@ $('scan-start').onclick = guard(async () => {
     scanning = true;
     showCamera(cam.video);
     $<HTMLButtonElement>('scan-stop').disabled = false;
-    void scanLoop(cam, o, sweep, w, h);
+    scanLoopDone = scanLoop(cam, o, sweep, w, h);
     return;
   }
   await startScan();
@@ -943,6 +946,23 @@ function loseContext(ms: number) {
   setTimeout(() => ext.restoreContext(), ms);
 }
 
+/** The model's bounding box on the canvas in pixels [x0, y0, x1, y1], padded by 15 %. */
+function modelRect(): number[] {
+  const b = new THREE.Box3().setFromObject(mesh);
+  const xs: number[] = [];
+  const ys: number[] = [];
+  for (let i = 0; i < 8; i++) {
+    const p = new THREE.Vector3(i & 1 ? b.max.x : b.min.x, i & 2 ? b.max.y : b.min.y, i & 4 ? b.max.z : b.min.z).project(camera);
+    xs.push(((p.x + 1) / 2) * canvas.width);
+    ys.push(((1 - p.y) / 2) * canvas.height);
+  }
+  const [x0, x1, y0, y1] = [Math.min(...xs), Math.max(...xs), Math.min(...ys), Math.max(...ys)];
+  const px = 0.15 * (x1 - x0);
+  const py = 0.15 * (y1 - y0);
+  const clamp = (v: number, hi: number) => Math.round(Math.min(Math.max(v, 0), hi));
+  return [clamp(x0 - px, canvas.width), clamp(y0 - py, canvas.height), clamp(x1 + px, canvas.width), clamp(y1 + py, canvas.height)];
+}
+
 /** The canvas as PNG bytes (base64) after two rendered frames. */
 async function snapshot(): Promise<string> {
   await new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)));
@@ -987,6 +1007,7 @@ const ready = (async () => {
   setOrientation,
   loseContext,
   snapshot,
+  modelRect,
   state: () => ({
     result: !!current,
     status: $('status').textContent,

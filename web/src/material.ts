@@ -122,20 +122,3 @@ export function mapTexture(rgb: Float32Array, w: number, h: number, floatLinear:
   tex.needsUpdate = true;
   return tex;
 }
-
-/** Reinhard's scale a / L̄w (log-average luminance) and white point² from a map's pixels. */
-export function reinhardParams(rgb: Float32Array, key = 0.18): { scale: number; white2: number } {
-  let sum = 0;
-  let n = 0;
-  let max = 0;
-  for (let i = 0; i < rgb.length; i += 3) {
-    const l = 0.2126 * rgb[i] + 0.7152 * rgb[i + 1] + 0.0722 * rgb[i + 2];
-    sum += Math.log(1e-4 + l);
-    n++;
-    max = Math.max(max, l);
-  }
-  const avg = Math.exp(sum / Math.max(n, 1));
-  const scale = key / avg;
-  const white = max * scale;
-  return { scale, white2: Math.max(white * white, 1e-6) };
-}

@@ -285,6 +285,13 @@ export class ScanSession {
   backend: 'webgpu' | 'cpu' = 'cpu';
   private merger!: Pkg.Merger;
   private scan!: Pkg.Scan;
+  /** Merger calls one at a time: a GPU read-back (preview) must not overlap a frame's merge. */
+  private queue: Promise<unknown> = Promise.resolve();
+  private serial<T>(f: () => Promise<T> | T): Promise<T> {
+    const p = this.queue.then(f, f);
+    this.queue = p.catch(() => {});
+    return p;
+  }
   private constructor(readonly header: StoredHeader, private persist: boolean) {}
 
   /** A new scan; `persist` keeps it in IndexedDB. The merge runs on WebGPU where the browser has
@@ -327,7 +334,7 @@ export class ScanSession {
       orientation: { w: q[0], x: q[1], y: q[2], z: q[3] },
       ...(exposure !== null ? { exposure_s: exposure, gain: 1 } : {}),
     };
-    this.merger.addFrame(rgb, new Float64Array(q), exposure ?? 1);
+    await this.serial(() => this.merger.addFrame(rgb, new Float64Array(q), exposure ?? 1));
     const bytes = png ?? (await encodePng(rgb, this.header.image_size[0], this.header.image_size[1]));
     this.frames.push(f);
     this.pngs.push(bytes);
@@ -336,7 +343,7 @@ export class ScanSession {
 
   /** The map so far and its coverage (for the live view and guidance). */
   async preview(fill = false): Promise<Pkg.Merged> {
-    return (await this.merger.preview(fill)) as Pkg.Merged;
+    return (await this.serial(() => this.merger.preview(fill))) as Pkg.Merged;
   }
 
   /** The capture manifest (capture.json) of the frames so far. */
@@ -363,7 +370,7 @@ export class ScanSession {
 
   /** The live merge's result (`fill`: fill holes). Consumes the merger. */
   async finishLive(fill: boolean): Promise<Pkg.Merged> {
-    return (await this.merger.finish(fill)) as Pkg.Merged;
+    return (await this.serial(() => this.merger.finish(fill))) as Pkg.Merged;
   }
 
   /** Rebuilds a session from stored frames (a kept scan, or an imported capture zip). */

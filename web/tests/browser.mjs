@@ -1,15 +1,27 @@
-// Browser tests in headless Chromium (Debian's, driven by playwright-core): maps computed in the
-// page — forced once to WebGL2 and once to WebGPU, both on SwiftShader here — must match what
-// `envlight convolve` writes for the same input within 1e-3 (max relative error, the GPU tests'
-// metric). Serves web/dist, the fixtures and the CLI's output from one local server.
+// Browser tests in headless Chromium (Debian's, driven by playwright-core, SwiftShader for WebGL2
+// and WebGPU, Chromium's fake camera playing a still room):
+//  * maps computed in the page — forced once to WebGL2 and once to WebGPU — match what `envlight
+//    convolve` writes within 1e-3 (max relative error, the GPU tests' metric);
+//  * a simulated scan fed frame by frame through the scan pipeline (orientations injected per
+//    frame) gives `envlight capture`'s map (WebGPU, CPU, and the worker's full pipeline);
+//  * the flow a person uses: scan with the (fake) camera → coverage grows → the page reloads mid-
+//    scan and the kept scan resumes → stop → process → AR view → place → change the material →
+//    export the capture → import it → export again, byte-equal; maps export/import likewise;
+//  * the AR fallback view against a stored reference image (mean FLIP ≤ 0.05, difference image
+//    kept on failure);
+//  * the failures a person meets, each with its message.
+// Serves web/dist, the fixtures and the CLI's output from one local server.
 //
 //   node tests/browser.mjs            (after `npm run build` and a release build of the CLI)
+//   UPDATE_REFERENCE=1 node tests/browser.mjs    rewrites tests/reference/ar_fallback.png
 import { chromium } from 'playwright-core';
 import { createServer } from 'node:http';
-import { readFile, mkdir, rm, writeFile } from 'node:fs/promises';
+import { readFile, mkdir, rm, writeFile, copyFile } from 'node:fs/promises';
 import { existsSync } from 'node:fs';
 import { execFileSync } from 'node:child_process';
 import { join, resolve, extname } from 'node:path';
+import { writeRoomY4m } from './fakecam.mjs';
+import { zipSync, unzipSync } from 'fflate';
 
 const web = resolve(import.meta.dirname, '..');
 const root = resolve(web, '..');
@@ -37,6 +49,10 @@ execFileSync(envlight, ['simulate-scan', join(root, 'fixtures/hdri/hall.exr'), '
 execFileSync(envlight, ['calibrate', join(scanDir, 'bracket'), '--out', join(scanDir, 'response.json')], { stdio: 'pipe' });
 execFileSync(envlight, ['capture', scanDir, '--out', join(out, 'cli_env.exr'), '--coverage', join(out, 'cli_cov.exr'), '--no-drift', '--size', '128', '-q'], { stdio: 'pipe' });
 
+const room = join(out, 'room.y4m');
+await writeRoomY4m(room);
+const python = process.env.FLIP_PYTHON ?? join(root, 'target/flip-venv/bin/python');
+
 const types = { '.webmanifest': 'application/manifest+json', '.svg': 'image/svg+xml', '.html': 'text/html', '.js': 'text/javascript', '.wasm': 'application/wasm', '.exr': 'image/x-exr', '.json': 'application/json', '.css': 'text/css' };
 const server = createServer(async (req, res) => {
   const url = new URL(req.url, 'http://x');
@@ -54,11 +70,34 @@ const base = `http://127.0.0.1:${server.address().port}`;
 
 const browser = await chromium.launch({
   executablePath: chromiumPath,
-  args: ['--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--enable-unsafe-webgpu', '--ignore-gpu-blocklist'],
+  args: ['--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--enable-unsafe-webgpu', '--ignore-gpu-blocklist', '--use-fake-device-for-media-stream', `--use-file-for-fake-video-capture=${room}`],
 });
+const logs = [];
+const settled = (p) => p.waitForFunction(() => window.envlight?.state().result || window.envlight?.state().error, null, { timeout: 180000 });
+/** Turns the injected orientation around the world's z axis (0.6 rad/s) with the camera's
+ * elevation swinging ±30° about the horizon: device → world = Rz(yaw) · Rx(90° + pitch). */
+const turn = (p) =>
+  p.evaluate(() => {
+    const m = (a, b) => [a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3], a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2], a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1], a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]];
+    const t0 = performance.now();
+    clearInterval(window.__turn);
+    window.__turn = setInterval(() => {
+      const t = (performance.now() - t0) / 1e3;
+      const yaw = 0.6 * t;
+      const pitch = Math.PI / 2 + 0.5 * Math.sin(0.7 * t);
+      window.envlight.setOrientation(m([Math.cos(yaw / 2), 0, 0, Math.sin(yaw / 2)], [Math.cos(pitch / 2), Math.sin(pitch / 2), 0, 0]));
+    }, 50);
+  });
+/** A fixed orientation: facing north, the camera `deg`° below the horizon (device → world = Rx(90° − deg)). */
+const lookDown = (p, deg = 30) =>
+  p.evaluate((deg) => {
+    clearInterval(window.__turn);
+    const a = ((90 - deg) * Math.PI) / 180;
+    window.envlight.setOrientation([Math.cos(a / 2), Math.sin(a / 2), 0, 0]);
+  }, deg);
+const until = (p, f, arg, ms = 180000) => p.waitForFunction(f, arg, { timeout: ms });
 try {
   const page = await browser.newPage({ viewport: { width: 960, height: 540 } });
-  const logs = [];
   page.on('console', (m) => logs.push(m.text()));
   page.on('pageerror', (e) => logs.push(`pageerror: ${e.message}`));
   await page.goto(`${base}/?test`);
@@ -76,13 +115,15 @@ try {
       check(false, `${backend}: ${e.message.split('\n')[0]}`);
     }
   }
-  for (const backend of ['webgpu', 'cpu']) {
+  for (const backend of ['webgpu', 'cpu', 'worker']) {
     try {
       const r = await page.evaluate((o) => window.envlight.compareCaptureWithCli(o), {
         scan: '/test-output/scan', cliMap: '/test-output/cli_env.exr', cliCoverage: '/test-output/cli_cov.exr', size: 128, backend,
       });
-      const ok = r.covered > 1000 && r.maxSame <= 1e-3 && r.flipped <= 0.005 * r.covered && r.rms <= 1e-3;
-      check(ok, `capture replay on ${backend}: ${r.frames} frames merged in ${r.seconds.toFixed(2)} s; ${r.covered} covered pixels, ${r.covered - r.flipped} with the CLI's footprints (max rel err ${r.maxSame.toExponential(2)}${r.at ? ' at ' + r.at : ''}), ${r.flipped} differing by an edge camera pixel (max ${r.maxFlipped.toExponential(2)}); RMS rel err ${r.rms.toExponential(2)}; coverage ${(100 * r.stats.coverage).toFixed(2)}%`);
+      // The GPU may put a camera pixel within rounding of a map-pixel edge on the other side
+      // (≤ 0.5 % of pixels); everywhere else ≤ 1e-3. The CPU paths run the CLI's code: no flips.
+      const ok = r.backend === backend && r.covered > 1000 && r.maxSame <= 1e-3 && r.flipped <= (backend === 'webgpu' ? 0.005 : 0) * r.covered && r.rms <= 1e-3;
+      check(ok, `scan replay through ${backend === 'worker' ? "the worker's full capture pipeline" : `the scan pipeline, merged on ${r.backend}`}: ${r.frames} frames in ${r.seconds.toFixed(2)} s; ${r.covered} covered pixels, ${r.covered - r.flipped} with the CLI's footprints (max rel err ${r.maxSame.toExponential(2)}${r.at ? ' at ' + r.at : ''}), ${r.flipped} differing by an edge camera pixel (max ${r.maxFlipped.toExponential(2)}); RMS rel err ${r.rms.toExponential(2)}; coverage ${(100 * r.stats.coverage).toFixed(2)}%`);
     } catch (e) {
       check(false, `capture replay on ${backend}: ${e.message.split('\n')[0]}`);
     }
@@ -163,8 +204,210 @@ try {
   const off = await app.evaluate(() => window.envlight.state());
   await app.context().setOffline(false);
   check(sw && off.result && !off.error, `service worker installed (${sw}); offline reload computes maps: ${off.status}${off.error ? ' — error: ' + off.error : ''}`);
-  await writeFile(join(out, 'console.log'), logs.join('\n'));
+
+  // ---- The scan flow with Chromium's fake camera (a still room) and injected orientations.
+  const camCtx = await browser.newContext({ viewport: { width: 960, height: 540 }, permissions: ['camera'] });
+  const flow = await camCtx.newPage();
+  flow.on('console', (m) => logs.push(m.text()));
+  flow.on('pageerror', (e) => logs.push(`pageerror: ${e.message}`));
+  flow.on('dialog', (d) => d.accept());
+  await flow.goto(`${base}/?test&sensors=inject&size=16&backend=webgl2`);
+  await flow.evaluate(() => window.envlight.ready);
+  await turn(flow);
+  await flow.click('#scan-start');
+  const cov = [];
+  for (let i = 0; i < 3; i++) {
+    await flow.waitForTimeout(3500);
+    const st = await flow.evaluate(() => window.envlight.state());
+    cov.push([st.frames, st.coverage]);
+    if (st.error) break;
+  }
+  const st1 = await flow.evaluate(() => window.envlight.state());
+  check(!st1.error && cov.every((c, i) => i === 0 || c[1] > cov[i - 1][1]) && cov[0][0] > 0, `scan with the fake camera: coverage grows ${cov.map(([f, c]) => `${(100 * c).toFixed(1)} % (${f} frames)`).join(' → ')}; ${(await flow.textContent('#coverage')).replace(/\n/g, ' — ')}${st1.error ? ' — error: ' + st1.error : ''}`);
+  // A reload mid-scan (a crash, a closed tab): the frames so far are kept in IndexedDB.
+  const before = st1.frames;
+  await flow.reload();
+  await flow.evaluate(() => window.envlight.ready);
+  const kept = (await flow.evaluate(() => window.envlight.state())).kept;
+  const keptFrames = Number((kept.match(/(\d+) frames/) ?? [])[1]);
+  check(keptFrames >= before, `after a reload mid-scan the page offers the kept scan: "${kept}" (${before} frames before the reload)`);
+  await flow.click('#kept-resume');
+  await until(flow, () => /kept scan restored/.test(window.envlight.state().status) || window.envlight.state().error, null, 60000);
+  const resumed = await flow.evaluate(() => window.envlight.state());
+  await turn(flow);
+  await flow.click('#scan-start');
+  await flow.waitForTimeout(4000);
+  const st2 = await flow.evaluate(() => window.envlight.state());
+  check(!resumed.error && resumed.frames === keptFrames && st2.frames > resumed.frames && st2.coverage >= resumed.coverage, `resume: ${resumed.frames} frames restored (${(100 * resumed.coverage).toFixed(1)} %), scanning on: ${st2.frames} frames, ${(100 * st2.coverage).toFixed(1)} %${resumed.error ? ' — error: ' + resumed.error : ''}`);
+  await flow.click('#scan-stop');
+  await until(flow, () => /the scan's map/.test(window.envlight.state().status) || window.envlight.state().error);
+  const processed = await flow.evaluate(() => window.envlight.state());
+  check(processed.result && !processed.error && !processed.scanning, `stop → process: ${processed.status.replace(/\n/g, ' — ')}${processed.error ? ' — error: ' + processed.error : ''}`);
+  await lookDown(flow);
+  await flow.click('#ar');
+  await until(flow, () => window.envlight.state().mode === 'ar' || window.envlight.state().error, null, 30000);
+  const placed0 = (await flow.evaluate(() => window.envlight.state())).placed;
+  await flow.mouse.click(700, 420);
+  await flow.waitForTimeout(300);
+  const arState = await flow.evaluate(() => window.envlight.state());
+  check(arState.mode === 'ar' && !arState.error && placed0 && arState.placed && Math.hypot(arState.placed[0] - placed0[0], arState.placed[2] - placed0[2]) > 0.05 && Math.abs(arState.placed[1]) < 1e-6, `AR view (fallback): placed at ${placed0?.map((v) => v.toFixed(2))}, a tap moves it on the floor to ${arState.placed?.map((v) => v.toFixed(2))}${arState.error ? ' — error: ' + arState.error : ''}`);
+  const shotA = await flow.evaluate(() => window.envlight.snapshot());
+  await flow.evaluate(() => {
+    const ks = document.getElementById('ks');
+    ks.value = '1';
+    ks.dispatchEvent(new Event('input'));
+  });
+  const shotB = await flow.evaluate(() => window.envlight.snapshot());
+  await writeFile(join(out, 'flow_ar.png'), Buffer.from(shotB, 'base64'));
+  check(shotA !== shotB, 'changing ks changes the AR view');
+  const [dl1] = await Promise.all([flow.waitForEvent('download'), flow.click('#scan-export')]);
+  const cap1 = await readFile(await dl1.path());
+  await writeFile(join(out, 'envlight-capture.zip'), cap1);
+  await flow.waitForTimeout(300);
+  const afterExport = await flow.evaluate(() => window.envlight.state());
+  check(dl1.suggestedFilename() === 'envlight-capture.zip' && cap1.includes(Buffer.from('capture.json')) && cap1.includes(Buffer.from('frames/000000.png')) && !afterExport.kept, `export capture: ${cap1.length} bytes (capture.json + ${st2.frames} PNG frames); the kept copy is cleared after export`);
+  // The exported capture is what `envlight capture` reads.
+  const capDir = join(out, 'exported-capture');
+  await rm(capDir, { recursive: true, force: true });
+  await mkdir(capDir, { recursive: true });
+  for (const [name, bytes] of Object.entries(unzipSync(cap1))) {
+    await mkdir(join(capDir, name, '..'), { recursive: true });
+    await writeFile(join(capDir, name), bytes);
+  }
+  let cliOk = '';
+  try {
+    cliOk = execFileSync(envlight, ['capture', capDir, '--out', join(out, 'exported-capture.exr'), '--size', '64', '--no-drift', '--force'], { encoding: 'utf8', stdio: 'pipe' });
+  } catch (e) {
+    cliOk = `FAILED: ${e.stderr}`;
+  }
+  check(!cliOk.startsWith('FAILED'), `envlight capture reads the exported zip: ${cliOk.trim().split('\n').slice(-1)[0]}`);
+  await flow.click('#ar-exit');
+  await flow.evaluate(() => (document.getElementById('status').textContent = ''));
+  await flow.setInputFiles('#import', { name: 'envlight-capture.zip', mimeType: 'application/zip', buffer: cap1 });
+  await until(flow, () => /the scan's map/.test(window.envlight.state().status) || window.envlight.state().error);
+  const imported = await flow.evaluate(() => window.envlight.state());
+  const [dl2] = await Promise.all([flow.waitForEvent('download'), flow.click('#scan-export')]);
+  const cap2 = await readFile(await dl2.path());
+  check(!imported.error && Buffer.compare(cap1, cap2) === 0, `import capture → export capture round trip is byte-equal (${cap2.length} bytes)${imported.error ? ' — error: ' + imported.error : ''}`);
+
+  // ---- The AR fallback view against a stored reference (FLIP).
+  const arPage = await camCtx.newPage();
+  arPage.on('console', (m) => logs.push(m.text()));
+  await arPage.goto(`${base}/?test&sensors=inject&size=32&backend=cpu`);
+  await arPage.evaluate(() => window.envlight.ready);
+  await arPage.evaluate(() => window.envlight.compute(32));
+  await lookDown(arPage, 50); // the model ~1 m ahead fills a good part of the frame
+  await arPage.click('#ar');
+  await until(arPage, () => window.envlight.state().mode === 'ar' || window.envlight.state().error, null, 30000);
+  await arPage.waitForTimeout(1500); // the fake camera's first frames
+  const shot = join(out, 'ar_fallback.png');
+  await writeFile(shot, Buffer.from(await arPage.evaluate(() => window.envlight.snapshot()), 'base64'));
+  const reference = join(web, 'tests/reference/ar_fallback.png');
+  if (process.env.UPDATE_REFERENCE) {
+    await mkdir(join(web, 'tests/reference'), { recursive: true });
+    await copyFile(shot, reference);
+    console.log(`note reference rewritten: ${reference}`);
+  }
+  if (!existsSync(reference)) check(false, `no reference image at ${reference} (UPDATE_REFERENCE=1 writes one)`);
+  else {
+    const diff = join(out, 'ar_fallback_flip.png');
+    // Mean FLIP over the model's box (the model covers a few % of the frame: a whole-frame mean
+    // would hide a missing model) and over the whole frame; both ≤ 0.05.
+    const rect = await arPage.evaluate(() => window.envlight.modelRect());
+    const f = JSON.parse(execFileSync(python, [join(web, 'tests/flip.py'), reference, shot, diff, rect.join(',')], { encoding: 'utf8' }));
+    const good = !f.error && f.mean <= 0.05 && f.box_mean <= 0.05 && (rect[2] - rect[0]) * (rect[3] - rect[1]) > 2000;
+    check(good, `AR fallback view vs the stored reference: mean FLIP ${f.box_mean?.toFixed(4)} over the model's ${rect[2] - rect[0]}×${rect[3] - rect[1]} box, ${f.mean?.toFixed(4)} over the frame (both ≤ 0.05), max ${f.max?.toFixed(3)}${f.error ? ' — ' + f.error : ''}${good ? '' : ` — difference image: ${diff}`}`);
+    if (good) await rm(diff, { force: true });
+    // The metric's power: the same view with kd = 0 (a black diffuse term) must be told apart.
+    await arPage.evaluate(() => {
+      const kd = document.getElementById('kd');
+      kd.value = '0';
+      kd.dispatchEvent(new Event('input'));
+    });
+    const wrong = join(out, 'ar_fallback_kd0.png');
+    await writeFile(wrong, Buffer.from(await arPage.evaluate(() => window.envlight.snapshot()), 'base64'));
+    const g = JSON.parse(execFileSync(python, [join(web, 'tests/flip.py'), reference, wrong, join(out, 'ar_fallback_kd0_flip.png'), rect.join(',')], { encoding: 'utf8' }));
+    check(g.box_mean > 0.05, `negative control: kd = 0 gives mean FLIP ${g.box_mean?.toFixed(4)} over the model's box (> 0.05: the check can fail)`);
+  }
+  await arPage.close();
+
+  // ---- Failures a person meets.
+  // Camera permission denied (no grant in this context): a message, and the page goes on.
+  const denied = await browser.newPage({ viewport: { width: 640, height: 360 } });
+  await denied.goto(`${base}/?test&sensors=inject`);
+  await denied.evaluate(() => window.envlight.ready);
+  await denied.click('#scan-start');
+  await until(denied, () => window.envlight.state().error, null, 30000);
+  const de = (await denied.evaluate(() => window.envlight.state())).error;
+  check(/Camera permission was denied/.test(de), `camera permission denied: "${de}"`);
+  await denied.close();
+  // No orientation sensor (headless Chromium has none): a message, the camera is released.
+  const nosensor = await camCtx.newPage();
+  await nosensor.goto(`${base}/?test`);
+  await nosensor.evaluate(() => window.envlight.ready);
+  await nosensor.click('#scan-start');
+  await until(nosensor, () => window.envlight.state().error, null, 30000);
+  const ne = await nosensor.evaluate(() => window.envlight.state());
+  check(/No orientation sensor/.test(ne.error) && !ne.scanning, `no orientation sensor: "${ne.error.slice(0, 160)}…"`);
+  await nosensor.close();
+  // No float render targets and no WebGPU (an iOS-like browser): auto says why and computes on the CPU worker.
+  const nofloat = await browser.newPage({ viewport: { width: 640, height: 360 } });
+  await nofloat.addInitScript(() => {
+    const get = WebGL2RenderingContext.prototype.getExtension;
+    WebGL2RenderingContext.prototype.getExtension = function (name) {
+      return name === 'EXT_color_buffer_float' || name === 'EXT_float_blend' ? null : get.call(this, name);
+    };
+    Object.defineProperty(Navigator.prototype, 'gpu', { get: () => undefined });
+  });
+  await nofloat.goto(`${base}/?size=16`);
+  await settled(nofloat);
+  const nf = await nofloat.evaluate(() => window.envlight.state());
+  check(nf.result && /on cpu/.test(nf.status) && /no float render targets/.test(nf.status), `no float render targets: ${nf.status.replace(/\n/g, ' — ')}${nf.error ? ' — error: ' + nf.error : ''}`);
+  await nofloat.close();
+  // A lost GPU context: a message, then the view comes back with the same maps.
+  const lost = await browser.newPage({ viewport: { width: 960, height: 540 } });
+  await lost.goto(`${base}/?size=16`);
+  await settled(lost);
+  await lost.evaluate(() => window.envlight.loseContext(1500));
+  await until(lost, () => /GPU context was lost/.test(window.envlight.state().error), null, 10000);
+  const le = (await lost.evaluate(() => window.envlight.state())).error;
+  await until(lost, () => /restored/.test(window.envlight.state().status), null, 20000);
+  const litAgain = await lost.evaluate(async () => {
+    await new Promise((r) => setTimeout(r, 300));
+    const d = atob(await window.envlight.snapshot());
+    return d.length;
+  });
+  check(/GPU context was lost/.test(le) && litAgain > 10000, `lost GPU context: "${le.slice(0, 110)}…", then "${(await lost.evaluate(() => window.envlight.state())).status}"`);
+  await lost.close();
+  // Low memory: 9 maps of 2048² are refused before allocating; a smaller size works after.
+  const lowmem = await browser.newPage({ viewport: { width: 640, height: 360 } });
+  await lowmem.goto(`${base}/?size=2048&shininess=1,2,4,8,16,32,64,128`);
+  await settled(lowmem);
+  const lm = await lowmem.evaluate(() => window.envlight.state());
+  await lowmem.selectOption('#size', '32');
+  await lowmem.fill('#shininess', '10,60');
+  await lowmem.click('#go');
+  await until(lowmem, () => /maps 32²/.test(window.envlight.state().status), null, 120000);
+  check(/not enough memory/.test(lm.error) && !lm.result, `low memory: "${lm.error}"; then 32² maps compute`);
+  // Corrupt capture zips.
+  const capZip = (files) => {
+    const entries = Object.fromEntries(Object.entries(files).map(([k, v]) => [k, Buffer.from(v)]));
+    return Buffer.from(zipSync(entries));
+  };
+  for (const [name, zip, want] of [
+    ['badjson.zip', capZip({ 'capture.json': '{ not json' }), /badjson\.zip: capture\.json is not valid JSON/],
+    ['noframes.zip', capZip({ 'capture.json': (await readFile(join(scanDir, 'capture.json'), 'utf8')), 'response.json': await readFile(join(scanDir, 'response.json'), 'utf8') }), /noframes\.zip: capture\.json lists frames\/000000\.png, which is not in the zip/],
+  ]) {
+    await lowmem.evaluate(() => (document.getElementById('error').textContent = ''));
+    await lowmem.setInputFiles('#import', { name, mimeType: 'application/zip', buffer: zip });
+    await until(lowmem, () => window.envlight.state().error, null, 30000);
+    const e = (await lowmem.evaluate(() => window.envlight.state())).error;
+    check(want.test(e), `${name}: the page says "${e.split('\n')[0]}"`);
+  }
+  await lowmem.close();
+  await camCtx.close();
 } finally {
+  await writeFile(join(out, 'console.log'), logs.join('\n'));
   await browser.close();
 }
 

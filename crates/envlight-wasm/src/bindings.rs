@@ -65,6 +65,18 @@ impl Map {
         })
     }
     /// A lossless EXR file of the map (f32, or f16 with `half`).
+    /// Reinhard 2002's parameters on this map (statistics where `coverage` has observations, all
+    /// pixels without it): [a / L̄w, L_white²] for the page's shaders. (`coverage` is consumed.)
+    pub fn reinhard(&self, key: f32, coverage: Option<Map>) -> Vec<f64> {
+        let (s, w) = core::reinhard_params(&self.map, key, coverage.as_ref().map(|c| &c.map));
+        vec![s as f64, (w as f64) * (w as f64)]
+    }
+    /// The map tone mapped (Reinhard 2002) and sRGB encoded, RGBA8 (uncovered texels transparent;
+    /// `coverage` is consumed).
+    #[wasm_bindgen(js_name = toneMapped)]
+    pub fn tone_mapped(&self, key: f32, coverage: Option<Map>) -> Vec<u8> {
+        core::tone_mapped(&self.map, key, coverage.as_ref().map(|c| &c.map))
+    }
     #[wasm_bindgen(js_name = toExr)]
     pub fn to_exr(&self, half: bool) -> Result<Vec<u8>, JsError> {
         core::exr(&self.map, half).map_err(err)

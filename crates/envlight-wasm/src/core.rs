@@ -120,6 +120,57 @@ pub fn maps_json(c: &Convolved, backend: &str, gpu: Option<serde_json::Value>) -
     .unwrap_or_default()
 }
 
+/// Reinhard 2002 (paper §3.5, `envlight_core::tonemap`) measured on `map`'s pixels where `mask`
+/// (a coverage map: G = observations) is covered, all pixels without one: the scale a / L̄w and
+/// L_white (the brightest scaled luminance), for the page's shaders.
+pub fn reinhard_params(map: &EnvMap, key: f32, mask: Option<&EnvMap>) -> (f32, f32) {
+    use envlight_core::tonemap::log_average_luminance;
+    let px = stats_pixels(map, mask);
+    let scale = key / log_average_luminance(&px).max(1e-9);
+    let white = px
+        .iter()
+        .map(|p| envlight_core::envmap::luminance(*p) * scale)
+        .fold(0.0f32, f32::max)
+        .max(1e-6);
+    (scale, white)
+}
+
+fn stats_pixels(map: &EnvMap, mask: Option<&EnvMap>) -> Vec<[f32; 3]> {
+    match mask {
+        Some(m) if m.data().len() == map.data().len() => map
+            .data()
+            .iter()
+            .zip(m.data())
+            .filter(|(_, c)| c[1] > 0.0)
+            .map(|(p, _)| *p)
+            .collect(),
+        _ => map.data().to_vec(),
+    }
+}
+
+/// `map` tone mapped (Reinhard 2002 with `key`, statistics as in [`reinhard_params`]) and sRGB
+/// encoded, as RGBA8 for a canvas; pixels outside the layout's domain or uncovered by `mask` are
+/// transparent black.
+pub fn tone_mapped(map: &EnvMap, key: f32, mask: Option<&EnvMap>) -> Vec<u8> {
+    use envlight_core::tonemap::{srgb_encode, Reinhard};
+    let stats = stats_pixels(map, mask);
+    let out = Reinhard { key, white: None }.apply(map.data(), &stats);
+    let shape = map.shape();
+    let mut rgba = Vec::with_capacity(out.len() * 4);
+    for (k, p) in out.iter().enumerate() {
+        let (x, y) = (k % shape.width, k / shape.width);
+        let inside = shape.is_valid(x, y);
+        let covered = mask.is_none_or(|m| m.data().get(k).is_some_and(|c| c[1] > 0.0));
+        if inside && covered {
+            rgba.extend(p.map(|c| (srgb_encode(c) * 255.0).round() as u8));
+            rgba.push(255);
+        } else {
+            rgba.extend([0, 0, 0, 0]);
+        }
+    }
+    rgba
+}
+
 /// A capture (paper §3.1) as the CLI reads it: the manifest and the inverse response.
 pub struct Scan {
     /// The validated manifest.
@@ -467,5 +518,30 @@ mod tests {
         assert!(shadow[0] > 0.9, "{}", shadow[0]);
         assert!(bake_ao(&positions, &[0, 1, 9], 0.0, 1.0, 16, 8).is_err());
         assert!(bake_ao(&positions, &indices, 0.0, f32::NAN, 16, 8).is_err());
+    }
+
+    /// The page's tone mapping is the core's: the scale is key / L̄w, the white point the brightest
+    /// pixel (so a uniform map maps to 1), outside-the-disc and uncovered texels are transparent.
+    #[test]
+    fn tone_mapping_is_the_cores() {
+        let m = map_from("angular", 8, 8, &vec![2.0; 8 * 8 * 3]).unwrap();
+        let (scale, white) = reinhard_params(&m, 0.18, None);
+        assert!((scale * 2.0 - 0.18).abs() < 1e-6 && (white - 0.18).abs() < 1e-6);
+        let mut cov = vec![0.0; 8 * 8 * 3];
+        cov[(3 * 8 + 3) * 3 + 1] = 1.0;
+        let mask = map_from("angular", 8, 8, &cov).unwrap();
+        let px = tone_mapped(&m, 0.18, Some(&mask));
+        assert_eq!(px.len(), 8 * 8 * 4);
+        // White point = the brightest pixel: a uniform map maps to 1 → 255.
+        assert_eq!(
+            &px[(3 * 8 + 3) * 4..(3 * 8 + 3) * 4 + 4],
+            &[255, 255, 255, 255]
+        );
+        assert_eq!(
+            px[(3 * 8 + 4) * 4 + 3],
+            0,
+            "uncovered texels are transparent"
+        );
+        assert_eq!(px[3], 0, "the corner is outside the angular disc");
     }
 }
