@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The web app's tests: installs Debian's Chromium and the npm packages if missing, builds the wasm
-# package and the static app, and runs tests/browser.mjs against a release build of the CLI.
+# The web app's tests: installs Debian's Chromium, the npm packages and (in target/flip-venv)
+# NVIDIA's FLIP evaluator if missing, type-checks the TypeScript, builds the wasm package and the
+# static app, and runs tests/browser.mjs against a release build of the CLI.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 if ! command -v chromium >/dev/null 2>&1; then
@@ -10,7 +11,14 @@ fi
 export PATH="$HOME/.cargo/bin:$PATH"
 cargo build --release --quiet --manifest-path "$here/../Cargo.toml" -p envlight-cli
 cd "$here"
-[ -d node_modules ] || npm ci --no-audit --no-fund
+[ -d node_modules/typescript ] && [ -d node_modules/three ] || npm ci --no-audit --no-fund
+venv="$here/../target/flip-venv"
+if ! "$venv/bin/python" -c 'import flip_evaluator, numpy, PIL' 2>/dev/null; then
+  echo "envlight: installing flip-evaluator (NVIDIA's FLIP), numpy and pillow into target/flip-venv" >&2
+  python3 -m venv "$venv" 2>/dev/null || { apt-get install -y -qq python3-venv >/dev/null && python3 -m venv "$venv"; }
+  "$venv/bin/pip" install -q flip-evaluator==1.7 numpy==2.4.6 pillow==13.0.0
+fi
 bash build-wasm.sh
+npx tsc -p .
 npx vite build --logLevel warn
-node tests/browser.mjs
+FLIP_PYTHON="$venv/bin/python" node tests/browser.mjs

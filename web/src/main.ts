@@ -391,15 +391,55 @@ async function startScan() {
   const s = Math.min(1, 640 / Math.max(cam.width, cam.height));
   const w = Math.round(cam.width * s);
   const h = Math.round(cam.height * s);
-  const header: StoredHeader = { image_size: [w, h], intrinsics: intrinsicsFromFov(w, h, fov()), response: 'srgb', mapSize: scanSize() };
+  const header: StoredHeader = {
+    image_size: [w, h],
+    intrinsics: intrinsicsFromFov(w, h, fov()),
+    ...(calibrated && calibrated.size[0] === w && calibrated.size[1] === h ? { response: 'response.json', responseText: calibrated.json } : { response: 'srgb' }),
+    mapSize: scanSize(),
+  };
   session = await ScanSession.create(header, true);
   scanCamera = cam;
   scanOrientation = o;
   scanning = true;
   showCamera(cam.video);
-  status(`scanning: ${w}×${h} frames, orientation from ${o.kind}, ${sweep ? `exposure sweep ${sweep.times.map((t) => (t * 1e3).toFixed(2)).join('/')} ms` : 'exposure unknown (this browser has no manual exposure): estimated when the scan stops'}, ${header.intrinsics.fx.toFixed(0)} px focal length from ${fov()}°`);
+  status(`scanning: ${w}×${h} frames, response ${header.response === 'srgb' ? 'sRGB (bundled default)' : 'calibrated here'}, orientation from ${o.kind}, ${sweep ? `exposure sweep ${sweep.times.map((t) => (t * 1e3).toFixed(2)).join('/')} ms` : 'exposure unknown (this browser has no manual exposure): estimated when the scan stops'}, ${header.intrinsics.fx.toFixed(0)} px focal length from ${fov()}°`);
   $<HTMLButtonElement>('scan-stop').disabled = false;
   scanLoopDone = scanLoop(cam, o, sweep, w, h);
+}
+
+/** A response calibrated on this device (Robertson, from a bracket) for scans of this frame size. */
+let calibrated: { json: string; size: [number, number] } | null = null;
+
+/** Robertson calibration where manual exposure exists: 7 exposures, ±3 stops, of one still view. */
+async function calibrateResponse() {
+  fail('');
+  const cam = await openCamera();
+  try {
+    const sweep = await exposureSweep(cam.track, 3, 7);
+    if (!sweep) {
+      throw new Error("This browser offers no manual exposure, so the response cannot be calibrated here: scans use the bundled sRGB curve (or calibrate a bracket with `envlight calibrate` and merge the exported capture with the CLI).");
+    }
+    const s = Math.min(1, 640 / Math.max(cam.width, cam.height));
+    const [w, h] = [Math.round(cam.width * s), Math.round(cam.height * s)];
+    const c = new OffscreenCanvas(w, h);
+    const g = c.getContext('2d', { willReadFrequently: true })!;
+    const images: Uint8Array[] = [];
+    const exposures: number[] = [];
+    for (const t of sweep.times) {
+      status(`calibrating: hold the phone still (exposure ${(t * 1e3).toFixed(2)} ms)…`);
+      exposures.push(await sweep.set(t));
+      g.drawImage(cam.video, 0, 0, w, h);
+      const px = g.getImageData(0, 0, w, h).data;
+      const rgb = new Uint8Array(w * h * 3);
+      for (let i = 0, j = 0; j < px.length; i += 3, j += 4) [rgb[i], rgb[i + 1], rgb[i + 2]] = [px[j], px[j + 1], px[j + 2]];
+      images.push(rgb);
+    }
+    const r = await runInWorker<{ response: string; summary: string }>({ op: 'calibrate', images, exposures, pixels: w * h });
+    calibrated = { json: r.response, size: [w, h] };
+    status(`${r.summary}; the next scan uses it`);
+  } finally {
+    cam.stop();
+  }
 }
 
 async function scanLoop(cam: Camera, o: Orientation, sweep: Awaited<ReturnType<typeof exposureSweep>>, w: number, h: number) {
@@ -763,6 +803,7 @@ $('scan-start').onclick = guard(async () => {
   }
   await startScan();
 });
+$('calibrate').onclick = guard(calibrateResponse);
 $('scan-stop').onclick = guard(async () => {
   if (scanning) await stopScan('stopped by you');
   else if (session) await processScan();
@@ -873,6 +914,31 @@ async function compareCaptureWithCli(o: { scan: string; cliMap: string; cliCover
     }
   }
   return { frames: files.length, backend, seconds, covered, flipped, maxSame, maxFlipped, rms: Math.sqrt(sq / Math.max(covered, 1)), at, stats };
+}
+
+/** The Robertson calibration in the worker on a bracket folder, against `envlight calibrate`'s file. */
+async function calibrateWithCli(o: { bracket: string; cli: string }) {
+  const w = await wasm();
+  const text = new TextDecoder().decode(await fetchBytes(`${o.bracket}/capture.json`));
+  const m = JSON.parse(text);
+  const scan = new w.Scan(text, undefined);
+  const images: Uint8Array[] = [];
+  for (let i = 0; i < scan.frames; i++) images.push(scan.decode(i, await fetchBytes(`${o.bracket}/${scan.frameFile(i)}`)));
+  const exposures = m.frames.map((f: StoredFrame) => f.exposure_s! * (f.gain ?? 1));
+  const t0 = performance.now();
+  const r = await runInWorker<{ response: string; summary: string }>({ op: 'calibrate', images, exposures, pixels: m.image_size[0] * m.image_size[1] });
+  // Not byte-equal: wasm's libm (exp, ln) is not the native one, so the last bits differ.
+  const cli = JSON.parse(new TextDecoder().decode(await fetchBytes(o.cli)));
+  const got = JSON.parse(r.response);
+  let maxRel = 0;
+  for (let c = 0; c < 3; c++) {
+    for (let z = 0; z < 256; z++) {
+      const a = got.inverse[c][z];
+      const b = cli.inverse[c][z];
+      maxRel = Math.max(maxRel, Math.abs(a - b) / Math.max(Math.abs(b), 1e-12));
+    }
+  }
+  return { maxRel, iterations: [got.iterations, cli.iterations], summary: r.summary, seconds: (performance.now() - t0) / 1e3 };
 }
 
 // Benchmarks (web/tests/bench.mjs): timings only, no assertions.
@@ -1000,6 +1066,7 @@ const ready = (async () => {
   offline,
   compareWithCli,
   compareCaptureWithCli,
+  calibrateWithCli,
   benchConvolve,
   benchMerge,
   benchShading,

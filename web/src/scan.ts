@@ -150,16 +150,17 @@ export async function openCamera(): Promise<Camera> {
 }
 
 /** Manual exposure where the browser offers it (Android Chrome): a sweep of times around the
- * auto exposure's, in seconds; null where it does not (iOS, most desktops). */
-export async function exposureSweep(track: MediaStreamTrack): Promise<{ times: number[]; set(t: number): Promise<number> } | null> {
+ * auto exposure's (±`stops`, `steps` of them), in seconds; null where it does not (iOS, most
+ * desktops). */
+export async function exposureSweep(track: MediaStreamTrack, stops = 2, steps = 3): Promise<{ times: number[]; set(t: number): Promise<number> } | null> {
   const caps = (track.getCapabilities?.() ?? {}) as any;
   if (!caps.exposureMode?.includes?.('manual') || !caps.exposureTime) return null;
   const set0 = (track.getSettings() as any).exposureTime as number | undefined;
   const lo = caps.exposureTime.min as number;
   const hi = caps.exposureTime.max as number;
   const mid = Math.min(Math.max(set0 ?? Math.sqrt(lo * hi), lo), hi);
-  // Units of 100 µs (mediacapture-image); a ±2-stop sweep.
-  const times = [mid / 4, mid, mid * 4].map((t) => Math.min(Math.max(t, lo), hi));
+  // Units of 100 µs (mediacapture-image).
+  const times = Array.from({ length: steps }, (_, i) => mid * 2 ** (stops * ((2 * i) / (steps - 1) - 1))).map((t) => Math.min(Math.max(t, lo), hi));
   return {
     times: times.map((t) => t * 1e-4),
     async set(t: number) {

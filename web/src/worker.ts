@@ -1,12 +1,13 @@
-// The CPU fallback off the page's thread: the exact convolution (envlight-convolve) and the CLI's
-// whole capture pipeline (drift correction, exposure estimation) run here so the page stays
+// The CPU work off the page's thread: the exact convolution (envlight-convolve), the CLI's whole
+// capture pipeline (drift correction, exposure estimation) and the Robertson calibration run here so the page stays
 // responsive. Messages carry plain arrays and bytes; maps come back as EXR files + maps.json (what
 // Export writes) and as RGB.
 import init, * as w from './pkg/envlight_wasm.js';
 
 export type Job =
   | { op: 'convolve'; layout: string; width: number; height: number; rgb: Float32Array; size: number; shininess: number[] }
-  | { op: 'capture'; manifest: string; response?: string; frames: Uint8Array[]; size: number; drift: boolean; fill: boolean };
+  | { op: 'capture'; manifest: string; response?: string; frames: Uint8Array[]; size: number; drift: boolean; fill: boolean }
+  | { op: 'calibrate'; images: Uint8Array[]; exposures: number[]; pixels: number };
 
 const ready = init();
 
@@ -27,6 +28,10 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
         exps.push(r.exponent(i));
       }
       post({ ok: true, files, exps, mapsJson: r.mapsJson(), seconds }, files.map(([, b]) => b.buffer));
+    } else if (job.op === 'calibrate') {
+      const t0 = performance.now();
+      const [response, summary] = w.calibrateResponse(job.images, new Float64Array(job.exposures), job.pixels);
+      post({ ok: true, response, summary, seconds: (performance.now() - t0) / 1e3 });
     } else {
       const scan = new w.Scan(job.manifest, job.response);
       const t0 = performance.now();

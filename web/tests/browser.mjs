@@ -128,6 +128,12 @@ try {
       check(false, `capture replay on ${backend}: ${e.message.split('\n')[0]}`);
     }
   }
+  try {
+    const r = await page.evaluate((o) => window.envlight.calibrateWithCli(o), { bracket: '/test-output/scan/bracket', cli: '/test-output/scan/response.json' });
+    check(r.maxRel <= 1e-5, `Robertson calibration in the worker on the scan's bracket: ${r.summary} in ${r.seconds.toFixed(2)} s; inverse response vs envlight calibrate's: max relative difference ${r.maxRel.toExponential(2)} (iterations ${r.iterations.join(' vs ')})`);
+  } catch (e) {
+    check(false, `calibration: ${e.message.split('\n')[0]}`);
+  }
   await page.screenshot({ path: join(out, 'replay_test_mode.png') });
 
   // The flow a person uses on the desktop: open → maps computed (auto back end) → the model is lit

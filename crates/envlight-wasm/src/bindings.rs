@@ -539,6 +539,23 @@ impl Merger {
     }
 }
 
+/// Robertson calibration from a static bracket (`envlight calibrate`'s settings): `images` are
+/// 8-bit RGB arrays of one view, `exposures` their effective exposures (s). Returns
+/// [response JSON, summary].
+#[wasm_bindgen(js_name = calibrateResponse)]
+pub fn calibrate_response(
+    images: js_sys::Array,
+    exposures: &[f64],
+    pixels: usize,
+) -> Result<Vec<String>, JsError> {
+    let imgs: Vec<Vec<u8>> = images
+        .iter()
+        .map(|f| js_sys::Uint8Array::new(&f).to_vec())
+        .collect();
+    let (json, summary) = core::calibrate_response(&imgs, exposures, pixels).map_err(err)?;
+    Ok(vec![json, summary])
+}
+
 /// Baked ambient occlusion for the AR view: per-vertex A of the model, the floor's shadow ratio.
 #[wasm_bindgen]
 pub struct AoBaked {

@@ -210,6 +210,43 @@ fn response_of(response: &str) -> Result<(String, envlight_capture::Response), S
     }
 }
 
+/// Robertson calibration of the inverse response (paper §3.1) from a static bracket: 8-bit RGB
+/// images of one view (same size, `pixels` each) and their effective exposures, with the CLI's
+/// settings (`envlight calibrate`: 20 000 samples, tolerance 1e-7, at most 1000 iterations).
+/// Returns the response file's JSON (what `capture.json`'s `response` names) and a summary.
+pub fn calibrate_response(
+    images: &[Vec<u8>],
+    exposures: &[f64],
+    pixels: usize,
+) -> Result<(String, String), String> {
+    use envlight_capture::response::{calibrate, BracketImage};
+    if images.len() != exposures.len() {
+        return Err(format!(
+            "{} images but {} exposures",
+            images.len(),
+            exposures.len()
+        ));
+    }
+    let bracket: Vec<BracketImage> = images
+        .iter()
+        .zip(exposures)
+        .map(|(rgb, &exposure)| BracketImage { rgb, exposure })
+        .collect();
+    let cal = calibrate(&bracket, pixels, 20000, 1e-7, 1000).map_err(|e| e.to_string())?;
+    let summary = format!(
+        "Robertson calibration: {} exposures, {} samples, {} iterations ({})",
+        bracket.len(),
+        cal.samples,
+        cal.response.iterations,
+        if cal.response.converged {
+            "converged"
+        } else {
+            "NOT converged"
+        }
+    );
+    Ok((cal.response.to_json(), summary))
+}
+
 /// A scan being captured live (the phone's scan mode): camera size, intrinsics (the manifest's
 /// JSON object) and response, no frames yet. Checked by the manifest's own rules.
 pub fn live_scan(
