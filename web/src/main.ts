@@ -973,6 +973,28 @@ async function benchMerge(o: { scan: string; size: number; backend: 'webgpu' | '
   return { frames: rgb.length, decode, merge };
 }
 
+/** Scan mode's per-frame cost: ScanSession.ingest (merge, PNG encoding, IndexedDB when `persist`)
+ * on a capture's decoded frames, then one live preview (read-back). */
+async function benchScan(o: { scan: string; size: number; backend: 'webgpu' | 'cpu'; persist: boolean }) {
+  const w = await wasm();
+  const text = new TextDecoder().decode(await fetchBytes(`${o.scan}/capture.json`));
+  const m = JSON.parse(text);
+  const responseText = new TextDecoder().decode(await fetchBytes(`${o.scan}/response.json`));
+  const scan = new w.Scan(text, responseText);
+  const rgb: Uint8Array[] = [];
+  for (let i = 0; i < scan.frames; i++) rgb.push(scan.decode(i, await fetchBytes(`${o.scan}/${scan.frameFile(i)}`)));
+  const s = await ScanSession.create({ image_size: m.image_size, intrinsics: m.intrinsics, response: 'response.json', responseText, mapSize: o.size }, o.persist, o.backend);
+  const t0 = performance.now();
+  for (let i = 0; i < rgb.length; i++) {
+    const f = m.frames[i];
+    await s.ingest(rgb[i], [f.orientation.w, f.orientation.x, f.orientation.y, f.orientation.z], f.exposure_s * (f.gain ?? 1), f.timestamp);
+  }
+  await s.preview(false);
+  const seconds = (performance.now() - t0) / 1e3;
+  if (o.persist) await store.clear();
+  return { frames: rgb.length, seconds, backend: s.backend, width: m.image_size[0], height: m.image_size[1] };
+}
+
 /** Frame time of the paper's material against MeshStandardMaterial (PMREM of the same map) on the same model. */
 async function benchShading(o: { frames: number }) {
   if (!current) throw new Error('compute maps first');
@@ -1069,6 +1091,7 @@ const ready = (async () => {
   calibrateWithCli,
   benchConvolve,
   benchMerge,
+  benchScan,
   benchShading,
   compute,
   setOrientation,

@@ -21,6 +21,12 @@ if (!existsSync(join(scan, 'response.json'))) {
   execFileSync(envlight, ['simulate-scan', join(root, 'fixtures/hdri/venice.exr'), '--out', scan, '--width', '1280', '--height', '720', '--duration', '2', '--fps', '15', '--frames', 'png'], { stdio: 'pipe' });
   execFileSync(envlight, ['calibrate', join(scan, 'bracket'), '--out', join(scan, 'response.json')], { stdio: 'pipe' });
 }
+const scan480 = join(out, 'scan480');
+if (!existsSync(join(scan480, 'response.json'))) {
+  console.log('simulating 20 frames of 640×480 (PNG) for scan mode…');
+  execFileSync(envlight, ['simulate-scan', join(root, 'fixtures/hdri/venice.exr'), '--out', scan480, '--width', '640', '--height', '480', '--duration', '2', '--fps', '10', '--frames', 'png'], { stdio: 'pipe' });
+  execFileSync(envlight, ['calibrate', join(scan480, 'bracket'), '--out', join(scan480, 'response.json')], { stdio: 'pipe' });
+}
 const types = { '.html': 'text/html', '.js': 'text/javascript', '.wasm': 'application/wasm' };
 const server = createServer(async (req, res) => {
   const p = decodeURIComponent(new URL(req.url, 'http://x').pathname);
@@ -40,7 +46,7 @@ try {
   await page.evaluate(() => window.envlight.ready);
   const shininess = [1, 5, 10, 20, 40, 60, 100, 160];
   console.log('\nConvolution in the browser: venice → 128² angular input (13 104 valid px), irradiance + 8 Phong lobes, best of 2');
-  console.log('| output | WebGPU (s) | WebGL2 (s) | CPU, wasm, 1 thread (s) | CPU time ÷ WebGPU time |');
+  console.log('| output | WebGPU (s) | WebGL2 (s) | CPU worker, wasm, 1 thread (s) | CPU time ÷ WebGPU time |');
   console.log('|---|---|---|---|---|');
   for (const size of [16, 32, 64]) {
     const t = {};
@@ -55,6 +61,14 @@ try {
   for (const backend of ['webgpu', 'cpu']) {
     const r = await page.evaluate((o) => window.envlight.benchMerge(o), { scan: '/bench/scan720', size: 1024, backend });
     console.log(`| ${backend} | ${r.frames} | ${(r.frames / r.decode).toFixed(1)} | ${(r.frames / r.merge).toFixed(2)} |`);
+  }
+  const scan480 = '/bench/scan480';
+  console.log('\nScan mode per frame (ScanSession.ingest: merge + PNG encoding [+ IndexedDB]), 640×480 frames → 256² map, then one live preview');
+  console.log('| merge on | IndexedDB | frames | frames/s |');
+  console.log('|---|---|---|---|');
+  for (const [backend, persist] of [['webgpu', false], ['webgpu', true], ['cpu', true]]) {
+    const r = await page.evaluate((o) => window.envlight.benchScan(o), { scan: scan480, size: 256, backend, persist });
+    console.log(`| ${r.backend} | ${persist ? 'yes' : 'no'} | ${r.frames} | ${(r.frames / r.seconds).toFixed(2)} |`);
   }
   await page.evaluate(() => window.envlight.compute());
   const s = await page.evaluate(() => window.envlight.benchShading({ frames: 30 }));
