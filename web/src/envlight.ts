@@ -53,15 +53,17 @@ export function dropDevices() {
   devices.clear();
 }
 
-// The CPU worker (one, started on first use): the convolution and the capture pipeline.
-let worker: Worker | null = null;
+// CPU workers, started on first use: "main" for the convolution, the capture pipeline and the
+// calibration, "merge" for the live scan's CPU merge (so a long convolution never stalls a scan).
+const workers = new Map<string, Worker>();
 let jobs = 0;
 const pending = new Map<number, { resolve: (v: any) => void; reject: (e: Error) => void; progress?: (p: any) => void }>();
 
-export function runInWorker<T>(job: import('./worker').Job, transfer: Transferable[] = [], progress?: (p: any) => void): Promise<T> {
+export function runInWorker<T>(job: import('./worker').Job, transfer: Transferable[] = [], progress?: (p: any) => void, name = 'main'): Promise<T> {
+  let worker = workers.get(name);
   if (!worker) {
-    worker = new Worker(new URL('./worker.ts', import.meta.url), { type: 'module' });
-    worker.onmessage = (e) => {
+    const wk = new Worker(new URL('./worker.ts', import.meta.url), { type: 'module' });
+    wk.onmessage = (e) => {
       const p = pending.get(e.data.id);
       if (!p) return;
       if (e.data.progress) return p.progress?.(e.data.progress);
@@ -69,11 +71,13 @@ export function runInWorker<T>(job: import('./worker').Job, transfer: Transferab
       if (e.data.ok) p.resolve(e.data);
       else p.reject(new Error(e.data.error));
     };
-    worker.onerror = (e) => {
+    wk.onerror = (e) => {
       for (const p of pending.values()) p.reject(new Error(`the CPU worker failed: ${e.message}`));
       pending.clear();
-      worker = null;
+      workers.delete(name);
     };
+    workers.set(name, wk);
+    worker = wk;
   }
   const id = ++jobs;
   return new Promise<T>((resolve, reject) => {

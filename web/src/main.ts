@@ -10,7 +10,7 @@ import { mergeGeometries } from 'three/examples/jsm/utils/BufferGeometryUtils.js
 import { zipSync, unzipSync, gunzipSync } from 'fflate';
 import { wasm, gpu, convolve, runInWorker, dropDevices, type Backend, type Result, type MapsLike } from './envlight';
 import { paperMaterial, backgroundMaterial, mapTexture } from './material';
-import { ScanSession, openCamera, openOrientation, exposureSweep, intrinsicsFromFov, guidance, cameraFromDevice, qrot, injected, type Camera, type Orientation, type Q } from './scan';
+import { ScanSession, type MergedLike, openCamera, openOrientation, exposureSweep, intrinsicsFromFov, guidance, cameraFromDevice, qrot, injected, type Camera, type Orientation, type Q } from './scan';
 import { store, type StoredFrame, type StoredHeader } from './store';
 import { bake, Passthrough, track, floorHit, xrSupported, startXr } from './ar';
 import type * as Pkg from './pkg/envlight_wasm.js';
@@ -73,11 +73,12 @@ async function useModel(name: string, g?: THREE.BufferGeometry) {
   const geo = g ?? (await models[name]());
   mesh.geometry.dispose();
   mesh.geometry = geo;
-  modelName = name;
   if (floor) group.remove(floor);
   floor = null;
   const n = geo.getAttribute('position').count;
   if (n > 60000) {
+    modelName = name;
+    aoNote = '';
     status(`${name}: ${n} vertices; AO is baked in the browser up to 60 000 (bake larger meshes with \`envlight bake-ao\` and load its .ao.json)`);
     return;
   }
@@ -86,6 +87,7 @@ async function useModel(name: string, g?: THREE.BufferGeometry) {
   floor.visible = mode === 'ar';
   group.add(floor);
   aoNote = `AO baked for ${name}: ${b.vertices} vertices + a 96² floor map, 64 directions each, in ${b.seconds.toFixed(2)} s`;
+  modelName = name; // last: tests wait for it
 }
 let aoNote = '';
 
@@ -312,7 +314,7 @@ const fov = () => {
 };
 
 /** Draws the map so far (tone mapped; missing parts dark red) with the view direction marked. */
-function drawLive(m: Pkg.Merged, view: [number, number, number] | null, target: [number, number, number] | null) {
+function drawLive(m: MergedLike, view: [number, number, number] | null, target: [number, number, number] | null) {
   const map = m.map;
   const n = map.width;
   const px = map.toneMapped(0.18, m.coverage); // the core's Reinhard 2002 on the covered part
@@ -362,7 +364,7 @@ async function updateLive() {
   if (scanning && ++progressive % 4 === 0 && !computing) {
     try {
       const w = await wasm();
-      const filled = (await session.preview(true)) as Pkg.Merged;
+      const filled = await session.preview(true);
       await setEnv(new w.Map('angular', filled.map.width, filled.map.height, filled.map.rgb).resample('angular', 64), 'the scan so far');
       await compute(16, true);
     } catch {
@@ -891,7 +893,7 @@ async function compareCaptureWithCli(o: { scan: string; cliMap: string; cliCover
       const q = f.orientation;
       await s.ingest(scan.decode(i, files[i]), [q.w, q.x, q.y, q.z], f.exposure_s * (f.gain ?? 1), f.timestamp, files[i]);
     }
-    const m = await s.finishLive(false);
+    const m = await s.preview(false);
     [got, cov, stats] = [m.map.rgb, m.coverage.rgb, JSON.parse(m.stats)];
   }
   const seconds = (performance.now() - t0) / 1e3;
@@ -1108,5 +1110,6 @@ const ready = (async () => {
     mode,
     kept: $('kept').style.display === 'block' ? $('kept-text').textContent : '',
     placed: group.visible ? group.position.toArray() : null,
+    model: modelName,
   }),
 };

@@ -8,7 +8,7 @@
 // frame (capture format, OpenCV): x right, y down, z along the optical axis — the rear camera
 // looks along the device's −z, so camera → device is a half turn about x.
 import { zipSync } from 'fflate';
-import { wasm, gpu } from './envlight';
+import { wasm, gpu, runInWorker } from './envlight';
 import { store, type StoredFrame, type StoredHeader } from './store';
 import type * as Pkg from './pkg/envlight_wasm.js';
 
@@ -279,12 +279,47 @@ export async function encodePng(rgb: Uint8Array, w: number, h: number): Promise<
 
 const ZIP_TIME = new Date('2026-01-01T00:00:00Z');
 
+/** A merge result as the page uses it (from the GPU merger or the CPU worker). */
+export interface MergedLike {
+  map: Pkg.Map;
+  coverage: Pkg.Map;
+  stats: string;
+}
+
+/** The live merge: on WebGPU in the page (`Merger.gpu`), or on the CPU in the "merge" worker. */
+interface LiveMerger {
+  add(rgb: Uint8Array, q: Q, exposure: number): Promise<void>;
+  preview(fill: boolean): Promise<MergedLike>;
+}
+
+function gpuMerger(m: Pkg.Merger): LiveMerger {
+  return {
+    add: async (rgb, q, e) => m.addFrame(rgb, new Float64Array(q), e),
+    preview: async (fill) => (await m.preview(fill)) as Pkg.Merged,
+  };
+}
+
+async function workerMerger(h: StoredHeader): Promise<LiveMerger> {
+  const w = await wasm();
+  await runInWorker({ op: 'merge-begin', width: h.image_size[0], height: h.image_size[1], intrinsics: JSON.stringify(h.intrinsics), response: h.responseText ?? h.response, size: h.mapSize }, [], undefined, 'merge');
+  return {
+    add: async (rgb, q, exposure) => {
+      await runInWorker({ op: 'merge-add', rgb, q, exposure }, [], undefined, 'merge');
+    },
+    preview: async (fill) => {
+      const r = await runInWorker<{ width: number; rgb: Float32Array; coverage: Float32Array; stats: string }>({ op: 'merge-preview', fill }, [], undefined, 'merge');
+      return { map: new w.Map('angular', r.width, r.width, r.rgb), coverage: new w.Map('angular', r.width, r.width, r.coverage), stats: r.stats };
+    },
+  };
+}
+
 /** A scan: its header, its frames (PNG bytes + manifest entries) and the live merge. */
 export class ScanSession {
   frames: StoredFrame[] = [];
   pngs: Uint8Array[] = [];
+  /** Where the live merge runs: WebGPU in the page, or the CPU in a worker. */
   backend: 'webgpu' | 'cpu' = 'cpu';
-  private merger!: Pkg.Merger;
+  private merger!: LiveMerger;
   private scan!: Pkg.Scan;
   /** Merger calls one at a time: a GPU read-back (preview) must not overlap a frame's merge. */
   private queue: Promise<unknown> = Promise.resolve();
@@ -306,19 +341,19 @@ export class ScanSession {
     return s;
   }
 
-  private async newMerger(backend: 'auto' | 'webgpu' | 'cpu'): Promise<Pkg.Merger> {
+  private async newMerger(backend: 'auto' | 'webgpu' | 'cpu'): Promise<LiveMerger> {
     const w = await wasm();
     if (backend !== 'cpu') {
       try {
         const m = w.Merger.gpu(this.scan, this.header.mapSize, await gpu('webgpu'));
         this.backend = 'webgpu';
-        return m;
+        return gpuMerger(m);
       } catch (e) {
         if (backend === 'webgpu') throw e;
       }
     }
     this.backend = 'cpu';
-    return w.Merger.cpu(this.scan, this.header.mapSize);
+    return workerMerger(this.header);
   }
 
   /** Whether every frame has an exposure time (else the final merge estimates them). */
@@ -335,7 +370,7 @@ export class ScanSession {
       orientation: { w: q[0], x: q[1], y: q[2], z: q[3] },
       ...(exposure !== null ? { exposure_s: exposure, gain: 1 } : {}),
     };
-    await this.serial(() => this.merger.addFrame(rgb, new Float64Array(q), exposure ?? 1));
+    await this.serial(() => this.merger.add(rgb, q, exposure ?? 1));
     const bytes = png ?? (await encodePng(rgb, this.header.image_size[0], this.header.image_size[1]));
     this.frames.push(f);
     this.pngs.push(bytes);
@@ -343,8 +378,8 @@ export class ScanSession {
   }
 
   /** The map so far and its coverage (for the live view and guidance). */
-  async preview(fill = false): Promise<Pkg.Merged> {
-    return (await this.serial(() => this.merger.preview(fill))) as Pkg.Merged;
+  async preview(fill = false): Promise<MergedLike> {
+    return this.serial(() => this.merger.preview(fill));
   }
 
   /** The capture manifest (capture.json) of the frames so far. */
@@ -369,11 +404,6 @@ export class ScanSession {
     return zipSync(files);
   }
 
-  /** The live merge's result (`fill`: fill holes). Consumes the merger. */
-  async finishLive(fill: boolean): Promise<Pkg.Merged> {
-    return (await this.serial(() => this.merger.finish(fill))) as Pkg.Merged;
-  }
-
   /** Rebuilds a session from stored frames (a kept scan, or an imported capture zip). */
   static async restore(header: StoredHeader, frames: StoredFrame[], pngs: Uint8Array[], persist: boolean, backend: 'auto' | 'webgpu' | 'cpu' = 'auto', progress: (d: number, t: number) => void = () => {}) {
     const w = await wasm();
@@ -383,7 +413,7 @@ export class ScanSession {
     for (let i = 0; i < frames.length; i++) {
       const o = frames[i].orientation;
       const rgb = scan.decode(i, pngs[i]);
-      s.merger.addFrame(rgb, new Float64Array([o.w, o.x, o.y, o.z]), frames[i].exposure_s !== undefined ? frames[i].exposure_s! * (frames[i].gain ?? 1) : 1);
+      await s.serial(() => s.merger.add(rgb, [o.w, o.x, o.y, o.z], frames[i].exposure_s !== undefined ? frames[i].exposure_s! * (frames[i].gain ?? 1) : 1));
       s.frames.push(frames[i]);
       s.pngs.push(pngs[i]);
       progress(i + 1, frames.length);

@@ -7,7 +7,14 @@ import init, * as w from './pkg/envlight_wasm.js';
 export type Job =
   | { op: 'convolve'; layout: string; width: number; height: number; rgb: Float32Array; size: number; shininess: number[] }
   | { op: 'capture'; manifest: string; response?: string; frames: Uint8Array[]; size: number; drift: boolean; fill: boolean }
-  | { op: 'calibrate'; images: Uint8Array[]; exposures: number[]; pixels: number };
+  | { op: 'calibrate'; images: Uint8Array[]; exposures: number[]; pixels: number }
+  // The live merge's CPU fallback: one merger per worker, frames streamed in.
+  | { op: 'merge-begin'; width: number; height: number; intrinsics: string; response: string; size: number }
+  | { op: 'merge-add'; rgb: Uint8Array; q: number[]; exposure: number }
+  | { op: 'merge-preview'; fill: boolean };
+
+let merger: w.Merger | null = null;
+let mergeScan: w.Scan | null = null;
 
 const ready = init();
 
@@ -28,6 +35,21 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
         exps.push(r.exponent(i));
       }
       post({ ok: true, files, exps, mapsJson: r.mapsJson(), seconds }, files.map(([, b]) => b.buffer));
+    } else if (job.op === 'merge-begin') {
+      merger?.free();
+      mergeScan?.free();
+      mergeScan = w.Scan.live(job.width, job.height, job.intrinsics, job.response);
+      merger = w.Merger.cpu(mergeScan, job.size);
+      post({ ok: true });
+    } else if (job.op === 'merge-add') {
+      if (!merger) throw new Error('no merge in progress');
+      merger.addFrame(job.rgb, new Float64Array(job.q), job.exposure);
+      post({ ok: true });
+    } else if (job.op === 'merge-preview') {
+      if (!merger) throw new Error('no merge in progress');
+      const m = (await merger.preview(job.fill)) as w.Merged;
+      const map = m.map;
+      post({ ok: true, width: map.width, rgb: map.rgb, coverage: m.coverage.rgb, stats: m.stats });
     } else if (job.op === 'calibrate') {
       const t0 = performance.now();
       const [response, summary] = w.calibrateResponse(job.images, new Float64Array(job.exposures), job.pixels);

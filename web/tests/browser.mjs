@@ -21,6 +21,7 @@ import { existsSync } from 'node:fs';
 import { execFileSync } from 'node:child_process';
 import { join, resolve, extname } from 'node:path';
 import { writeRoomY4m } from './fakecam.mjs';
+import { pyramidGlb } from './glb.mjs';
 import { zipSync, unzipSync } from 'fflate';
 
 const web = resolve(import.meta.dirname, '..');
@@ -199,6 +200,24 @@ try {
   }
   const still = await pixel();
   check(still.some((v) => v > 20), 'after the errors the last good maps still light the teapot');
+
+  // Models: the bundled dragon, the user's .glb (AO baked for each), a broken .glb.
+  await app.selectOption('#model', 'dragon');
+  await until(app, () => window.envlight.state().model === 'dragon' || window.envlight.state().error, null, 60000);
+  await app.click('#go');
+  await until(app, () => /AO baked for dragon/.test(window.envlight.state().status) || window.envlight.state().error, null, 120000);
+  const dragon = await app.evaluate(() => window.envlight.state());
+  check(/AO baked for dragon: 5205 vertices/.test(dragon.status) && !dragon.error, `bundled dragon: ${dragon.status.split('\n').pop()}${dragon.error ? ' — error: ' + dragon.error : ''}`);
+  await app.setInputFiles('#glb', { name: 'pyramid.glb', mimeType: 'model/gltf-binary', buffer: pyramidGlb() });
+  await until(app, () => /pyramid\.glb: 5 vertices/.test(window.envlight.state().status) || window.envlight.state().error, null, 60000);
+  const glb = await app.evaluate(() => window.envlight.state());
+  check(/AO baked for pyramid\.glb/.test(glb.status) && !glb.error, `your .glb: ${glb.status}${glb.error ? ' — error: ' + glb.error : ''}`);
+  await app.setInputFiles('#glb', { name: 'broken.glb', mimeType: 'model/gltf-binary', buffer: Buffer.from('glTF but not really') });
+  await until(app, () => window.envlight.state().error, null, 30000);
+  const bg = (await app.evaluate(() => window.envlight.state())).error;
+  check(/broken\.glb: not a readable glTF binary/.test(bg), `broken.glb: the page says "${bg}"`);
+  await app.evaluate(() => (document.getElementById('error').textContent = ''));
+  await app.selectOption('#model', 'teapot');
 
   // Offline: once the service worker has cached the app, it loads and computes with the network cut.
   const sw = await app.evaluate(() => window.envlight.offline);
