@@ -180,7 +180,6 @@ export async function startXr(renderer: THREE.WebGLRenderer, scene: THREE.Scene,
     group.visible = true;
     onPlaced();
   });
-  renderer.xr.addEventListener('sessionstart', () => {});
   const frameHook = (_t: number, frame: any) => {
     if (!frame) return;
     const ref = renderer.xr.getReferenceSpace();

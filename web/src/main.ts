@@ -235,6 +235,16 @@ function download(bytes: Uint8Array, name: string) {
   a.click();
 }
 
+/** The environment in use (the scan's map, an HDRI) as .exr (f32) or Radiance .hdr, for other tools. */
+function exportEnv(kind: 'exr' | 'hdr') {
+  if (!env) throw new Error('no environment loaded');
+  const bytes = kind === 'exr' ? env.toExr(false) : env.toHdr();
+  const a = document.createElement('a');
+  a.href = URL.createObjectURL(new Blob([bytes as BlobPart], { type: kind === 'exr' ? 'image/x-exr' : 'image/vnd.radiance' }));
+  a.download = `envlight-environment.${kind}`;
+  a.click();
+}
+
 function exportMaps() {
   if (!mapFiles.length) throw new Error('compute or import maps first');
   const files: Record<string, [Uint8Array, { level: 0; mtime: Date }]> = {};
@@ -475,7 +485,9 @@ async function scanLoop(cam: Camera, o: Orientation, sweep: Awaited<ReturnType<t
         }
         last = qc;
       } catch (e) {
-        fail(`scan: ${(e as Error).message}`);
+        const m = String((e as Error).message ?? e);
+        if (/lost|device/i.test(m)) dropDevices(); // a new device next time
+        fail(`scan: ${m}. The ${session.frames.length} frames so far are kept: Resume goes on from them.`);
         autoStop = 'an error stopped it';
         break;
       }
@@ -718,6 +730,8 @@ const guard = (f: () => unknown) => async () => {
 };
 $('go').onclick = guard(() => compute());
 $('export').onclick = guard(exportMaps);
+$('export-exr').onclick = guard(() => exportEnv('exr'));
+$('export-hdr').onclick = guard(() => exportEnv('hdr'));
 $<HTMLInputElement>('import').onchange = guard(async () => {
   const f = $<HTMLInputElement>('import').files?.[0];
   if (f) await importZip(new Uint8Array(await f.arrayBuffer()), f.name);

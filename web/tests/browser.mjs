@@ -178,6 +178,19 @@ try {
     download.suggestedFilename() === 'envlight-maps.zip' && names.every((n) => zip.includes(Buffer.from(n))),
     `export downloads ${download.suggestedFilename()} (${zip.length} bytes) holding ${names.join(', ')}`,
   );
+  // The environment itself as .exr and .hdr: what `envlight info` reads.
+  for (const kind of ['exr', 'hdr']) {
+    const [d] = await Promise.all([app.waitForEvent('download'), app.click(`#export-${kind}`)]);
+    const f = join(out, d.suggestedFilename());
+    await writeFile(f, await readFile(await d.path()));
+    let info = '';
+    try {
+      info = execFileSync(envlight, ['info', f], { encoding: 'utf8', stdio: 'pipe' });
+    } catch (e) {
+      info = `FAILED: ${e.stderr}`;
+    }
+    check(!info.startsWith('FAILED') && /1024|512|256/.test(info), `export environment .${kind}: envlight info reads it (${info.trim().split('\n')[0]})`);
+  }
   // Import the exported zip back, export again: byte-equal round trip.
   await app.setInputFiles('#import', { name: 'envlight-maps.zip', mimeType: 'application/zip', buffer: zip });
   await app.waitForFunction(() => /imported/.test(window.envlight.state().status) || window.envlight.state().error, null, { timeout: 60000 });

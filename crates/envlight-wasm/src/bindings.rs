@@ -77,6 +77,11 @@ impl Map {
     pub fn tone_mapped(&self, key: f32, coverage: Option<Map>) -> Vec<u8> {
         core::tone_mapped(&self.map, key, coverage.as_ref().map(|c| &c.map))
     }
+    /// Radiance .hdr (RGBE) bytes.
+    #[wasm_bindgen(js_name = toHdr)]
+    pub fn to_hdr(&self) -> Result<Vec<u8>, JsError> {
+        core::hdr(&self.map).map_err(err)
+    }
     #[wasm_bindgen(js_name = toExr)]
     pub fn to_exr(&self, half: bool) -> Result<Vec<u8>, JsError> {
         core::exr(&self.map, half).map_err(err)

@@ -68,6 +68,11 @@ pub fn exr(map: &EnvMap, half: bool) -> Result<Vec<u8>, String> {
     encode_exr(map, p).map_err(|e| e.to_string())
 }
 
+/// Radiance .hdr (RGBE) bytes of `map` (what other tools read; EXR keeps more precision).
+pub fn hdr(map: &EnvMap) -> Result<Vec<u8>, String> {
+    envlight_core::io::encode_hdr(map)
+}
+
 /// Options of a convolution from the page.
 pub fn options(
     out_layout: &str,
@@ -444,6 +449,13 @@ mod tests {
         let (back, note) = read(&bytes, "x.exr").unwrap();
         assert_eq!(back.data(), m.data());
         assert!(note.is_empty());
+        let (h, _) = read(&hdr(&m).unwrap(), "x.hdr").unwrap();
+        assert!(
+            h.data()
+                .iter()
+                .all(|p| p.iter().all(|&c| (c - 0.5).abs() < 0.5 / 128.0)),
+            "RGBE keeps 8 mantissa bits"
+        );
         assert!(read(&bytes[..bytes.len() / 2], "cut.exr")
             .unwrap_err()
             .contains("cut.exr"));
