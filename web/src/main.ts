@@ -384,20 +384,24 @@ async function updateLive() {
   if (scanning && coverage >= 0.98) autoStop = 'the whole sphere is covered';
 }
 
+/** The camera and an orientation source (injected with ?sensors=inject), or an error with the camera released. */
+async function openCameraAndSensors(): Promise<[Camera, Orientation]> {
+  const cam = await openCamera();
+  try {
+    return [cam, await openOrientation(params.get('sensors') === 'inject' ? 'inject' : 'auto')];
+  } catch (e) {
+    cam.stop();
+    throw e;
+  }
+}
+
 async function startScan() {
   fail('');
   if (scanning) return;
   const kept = await store.load().catch(() => null);
   if (kept && !confirm(`An unfinished scan with ${kept.frames.length} frames is kept. Start a new one and discard it?`)) return;
   status('opening the camera…');
-  const cam = await openCamera();
-  let o: Orientation;
-  try {
-    o = await openOrientation(params.get('sensors') === 'inject' ? 'inject' : 'auto');
-  } catch (e) {
-    cam.stop();
-    throw e;
-  }
+  const [cam, o] = await openCameraAndSensors();
   const sweep = await exposureSweep(cam.track).catch(() => null);
   // Merge at most 640 pixels on the long side: plenty for a 512² map, and light on the phone.
   const s = Math.min(1, 640 / Math.max(cam.width, cam.height));
@@ -645,14 +649,7 @@ async function enterAr() {
     exitAr();
     return;
   }
-  const cam = await openCamera();
-  let o: Orientation;
-  try {
-    o = await openOrientation(params.get('sensors') === 'inject' ? 'inject' : 'auto');
-  } catch (e) {
-    cam.stop();
-    throw e;
-  }
+  const [cam, o] = await openCameraAndSensors();
   arCamera = Object.assign(cam, { fov: fov() });
   arOrientation = o;
   passthrough = new Passthrough(cam.video);
@@ -799,14 +796,7 @@ $('scan-start').onclick = guard(async () => {
   if (resumeNext && session) {
     resumeNext = false;
     const kept = session;
-    const cam = await openCamera();
-    let o: Orientation;
-    try {
-      o = await openOrientation(params.get('sensors') === 'inject' ? 'inject' : 'auto');
-    } catch (e) {
-      cam.stop();
-      throw e;
-    }
+    const [cam, o] = await openCameraAndSensors();
     const sweep = kept.exposuresKnown ? await exposureSweep(cam.track).catch(() => null) : null;
     const [w, h] = kept.header.image_size;
     scanCamera = cam;
