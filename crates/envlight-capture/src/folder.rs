@@ -73,26 +73,7 @@ impl CaptureFolder {
             msg: format!("frame {i}: {msg}"),
         };
         let bytes = std::fs::read(&path).map_err(|e| io_err(&path, e))?;
-        let mut reader = image::ImageReader::new(std::io::Cursor::new(&bytes))
-            .with_guessed_format()
-            .map_err(|e| ferr(format!("cannot read: {e}")))?;
-        let mut limits = image::Limits::default();
-        limits.max_image_width = Some(crate::manifest::MAX_SIDE);
-        limits.max_image_height = Some(crate::manifest::MAX_SIDE);
-        limits.max_alloc = Some(1 << 30);
-        reader.limits(limits);
-        let img = reader
-            .decode()
-            .map_err(|e| ferr(format!("cannot decode: {e}")))?;
-        let [w, h] = self.manifest.image_size;
-        if img.width() != w || img.height() != h {
-            return Err(ferr(format!(
-                "image is {}×{}, but field `image_size` says {w}×{h}",
-                img.width(),
-                img.height()
-            )));
-        }
-        Ok(img.into_rgb8().into_raw())
+        crate::manifest::decode_frame(&bytes, self.manifest.image_size, 1 << 30).map_err(ferr)
     }
 }
 

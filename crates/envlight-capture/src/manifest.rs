@@ -252,3 +252,32 @@ impl Manifest {
         serde_json::to_string_pretty(self).expect("manifest serialises")
     }
 }
+
+/// Decodes one frame's file bytes (PNG/JPEG) to 8-bit RGB and checks its size against
+/// `image_size`. Decoder limits: `MAX_SIDE` per side and `max_alloc` bytes. The error is the
+/// message only; callers name the file and the frame.
+#[cfg(any(feature = "io", feature = "drift"))]
+pub fn decode_frame(
+    bytes: &[u8],
+    image_size: [u32; 2],
+    max_alloc: u64,
+) -> std::result::Result<Vec<u8>, String> {
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| format!("cannot read: {e}"))?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_SIDE);
+    limits.max_image_height = Some(MAX_SIDE);
+    limits.max_alloc = Some(max_alloc);
+    reader.limits(limits);
+    let img = reader.decode().map_err(|e| format!("cannot decode: {e}"))?;
+    let [w, h] = image_size;
+    if img.width() != w || img.height() != h {
+        return Err(format!(
+            "image is {}×{}, but field `image_size` says {w}×{h}",
+            img.width(),
+            img.height()
+        ));
+    }
+    Ok(img.into_rgb8().into_raw())
+}

@@ -415,27 +415,9 @@ pub fn decode_frame(scan: &Scan, i: usize, bytes: &[u8]) -> Result<Vec<u8>, Stri
         .frames
         .get(i)
         .ok_or_else(|| format!("no frame {i}"))?;
-    let err = |m: String| format!("{} (frame {i}): {m}", f.file);
-    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
-        .with_guessed_format()
-        .map_err(|e| err(format!("cannot read: {e}")))?;
-    let mut limits = image::Limits::default();
-    limits.max_image_width = Some(8192);
-    limits.max_image_height = Some(8192);
-    limits.max_alloc = Some(1 << 29);
-    reader.limits(limits);
-    let img = reader
-        .decode()
-        .map_err(|e| err(format!("cannot decode: {e}")))?;
-    let [w, h] = scan.manifest.image_size;
-    if img.width() != w || img.height() != h {
-        return Err(err(format!(
-            "image is {}×{}, the manifest says {w}×{h}",
-            img.width(),
-            img.height()
-        )));
-    }
-    Ok(img.into_rgb8().into_raw())
+    // Half the CLI's decoder allocation limit: a browser tab has less memory.
+    envlight_capture::manifest::decode_frame(bytes, scan.manifest.image_size, 1 << 29)
+        .map_err(|m| format!("{} (frame {i}): {m}", f.file))
 }
 
 #[cfg(test)]
