@@ -542,7 +542,7 @@ async function processScan() {
   let rgb: Float32Array;
   let how: string;
   if (session.exposuresKnown && !drift) {
-    const m = await session.preview(true); // not finishLive: the scan can go on after this
+    const m = await session.preview(true); // a preview, not the end: the scan can go on after this
     rgb = m.map.rgb;
     how = `merged live on ${session.backend}`;
   } else {
