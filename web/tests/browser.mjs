@@ -225,6 +225,28 @@ try {
   await until(app, () => /pyramid\.glb: 5 vertices/.test(window.envlight.state().status) || window.envlight.state().error, null, 60000);
   const glb = await app.evaluate(() => window.envlight.state());
   check(/AO baked for pyramid\.glb/.test(glb.status) && !glb.error, `your .glb: ${glb.status}${glb.error ? ' — error: ' + glb.error : ''}`);
+  // The same .glb baked by the CLI (`envlight bake-ao`, per-vertex AO: no TEXCOORD_1) loads onto it.
+  await writeFile(join(out, 'pyramid.glb'), pyramidGlb());
+  await writeFile(join(out, 'pyramid_scene.json'), JSON.stringify({
+    environment: { map: join(root, 'fixtures/hdri/hall.exr'), size: 16 },
+    camera: { width: 32, height: 24, vfov_deg: 40, position: [0, -2, 1], look_at: [0, 0, 0.2] },
+    objects: [
+      { name: 'pyramid', mesh: join(out, 'pyramid.glb'), y_up: true },
+      { name: 'floor', shape: { kind: 'plane', size: [2, 2] }, real: true },
+    ],
+    ao: { samples: 64, lightmap_size: 32 },
+  }));
+  execFileSync(envlight, ['bake-ao', join(out, 'pyramid_scene.json'), '--out', join(out, 'pyramid_ao'), '--force', '-q'], { stdio: 'pipe' });
+  const aoJson = await readFile(join(out, 'pyramid_ao/pyramid.ao.json'));
+  await app.setInputFiles('#aojson', { name: 'pyramid.ao.json', mimeType: 'application/json', buffer: aoJson });
+  await until(app, () => /AO of pyramid\.glb from pyramid\.ao\.json/.test(window.envlight.state().status) || window.envlight.state().error, null, 30000);
+  const cliAo = await app.evaluate(() => window.envlight.state());
+  check(!cliAo.error, `envlight bake-ao's pyramid.ao.json (${JSON.parse(aoJson).vertices} vertices) loads onto the same .glb: ${cliAo.status}${cliAo.error ? ' — error: ' + cliAo.error : ''}`);
+  await app.setInputFiles('#aojson', { name: 'teapot.ao.json', mimeType: 'application/json', buffer: Buffer.from(JSON.stringify({ vertices: 3, ao: [1, 1, 1] })) });
+  await until(app, () => window.envlight.state().error, null, 30000);
+  const wrongAo = (await app.evaluate(() => window.envlight.state())).error;
+  check(/teapot\.ao\.json: expected 5 AO values/.test(wrongAo), `an .ao.json for another mesh: the page says "${wrongAo}"`);
+  await app.evaluate(() => (document.getElementById('error').textContent = ''));
   await app.setInputFiles('#glb', { name: 'broken.glb', mimeType: 'model/gltf-binary', buffer: Buffer.from('glTF but not really') });
   await until(app, () => window.envlight.state().error, null, 30000);
   const bg = (await app.evaluate(() => window.envlight.state())).error;
