@@ -871,7 +871,7 @@ async function compareWithCli(o: { input: string; cli: string; size: number; shi
  * pipeline, compared with what `envlight capture` wrote: per covered pixel, relative error where
  * both merges saw the same camera pixels (same observation count), and how many pixels differ
  * because a camera pixel within rounding of a map-pixel edge went the other way on the GPU. */
-async function compareCaptureWithCli(o: { scan: string; cliMap: string; cliCoverage: string; size: number; backend: 'webgpu' | 'cpu' | 'worker' }) {
+async function compareCaptureWithCli(o: { scan: string; cliMap: string; cliCoverage: string; size: number; backend: 'webgpu' | 'cpu' | 'worker'; drift?: boolean }) {
   const w = await wasm();
   const text = new TextDecoder().decode(await fetchBytes(`${o.scan}/capture.json`));
   const manifest = JSON.parse(text);
@@ -887,7 +887,7 @@ async function compareCaptureWithCli(o: { scan: string; cliMap: string; cliCover
   let stats: { coverage: number };
   let backend: string = o.backend;
   if (o.backend === 'worker') {
-    const r = await runInWorker<{ rgb: Float32Array; coverage: Float32Array; stats: string }>({ op: 'capture', manifest: text, response: responseText, frames: files, size: o.size, drift: false, fill: false });
+    const r = await runInWorker<{ rgb: Float32Array; coverage: Float32Array; stats: string }>({ op: 'capture', manifest: text, response: responseText, frames: files, size: o.size, drift: !!o.drift, fill: false });
     [got, cov, stats] = [r.rgb, r.coverage, JSON.parse(r.stats)];
   } else {
     const s = await ScanSession.create(header, false, o.backend);

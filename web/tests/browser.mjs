@@ -49,6 +49,7 @@ const scanDir = join(out, 'scan');
 execFileSync(envlight, ['simulate-scan', join(root, 'fixtures/hdri/hall.exr'), '--out', scanDir, '--width', '320', '--height', '240', '--duration', '13', '--fps', '4', '--frames', 'png', '--drift-deg', '0'], { stdio: 'pipe' });
 execFileSync(envlight, ['calibrate', join(scanDir, 'bracket'), '--out', join(scanDir, 'response.json')], { stdio: 'pipe' });
 execFileSync(envlight, ['capture', scanDir, '--out', join(out, 'cli_env.exr'), '--coverage', join(out, 'cli_cov.exr'), '--no-drift', '--size', '128', '-q'], { stdio: 'pipe' });
+execFileSync(envlight, ['capture', scanDir, '--out', join(out, 'cli_env_drift.exr'), '--coverage', join(out, 'cli_cov_drift.exr'), '--size', '128', '-q'], { stdio: 'pipe' });
 
 const room = join(out, 'room.y4m');
 await writeRoomY4m(room);
@@ -128,6 +129,18 @@ try {
     } catch (e) {
       check(false, `capture replay on ${backend}: ${e.message.split('\n')[0]}`);
     }
+  }
+  // With drift correction (feature matching) in the worker vs `envlight capture` with it: the same
+  // code, but wasm's libm differs in the last bits, so the solved rotations may move a camera pixel
+  // across a map-pixel edge as on the GPU.
+  try {
+    const r = await page.evaluate((o) => window.envlight.compareCaptureWithCli(o), {
+      scan: '/test-output/scan', cliMap: '/test-output/cli_env_drift.exr', cliCoverage: '/test-output/cli_cov_drift.exr', size: 128, backend: 'worker', drift: true,
+    });
+    const ok = r.covered > 1000 && r.maxSame <= 1e-3 && r.flipped <= 0.005 * r.covered && r.rms <= 1e-3;
+    check(ok, `scan replay with drift correction in the worker vs envlight capture (drift on): ${r.frames} frames in ${r.seconds.toFixed(2)} s; ${r.covered - r.flipped} of ${r.covered} covered pixels with the CLI's footprints (max rel err ${r.maxSame.toExponential(2)}), ${r.flipped} differing (max ${r.maxFlipped.toExponential(2)}); RMS ${r.rms.toExponential(2)}`);
+  } catch (e) {
+    check(false, `drift replay: ${e.message.split('\n')[0]}`);
   }
   try {
     const r = await page.evaluate((o) => window.envlight.calibrateWithCli(o), { bracket: '/test-output/scan/bracket', cli: '/test-output/scan/response.json' });
