@@ -228,9 +228,9 @@ async function compute(size = Number($<HTMLSelectElement>('size').value), quiet 
 // Fixed timestamps and no compression: the same content always gives the same zip, byte for byte.
 const ZIP_TIME = new Date('2026-01-01T00:00:00Z');
 
-function download(bytes: Uint8Array, name: string) {
+function download(bytes: Uint8Array, name: string, type = 'application/zip') {
   const a = document.createElement('a');
-  a.href = URL.createObjectURL(new Blob([bytes as BlobPart], { type: 'application/zip' }));
+  a.href = URL.createObjectURL(new Blob([bytes as BlobPart], { type }));
   a.download = name;
   a.click();
 }
@@ -239,10 +239,7 @@ function download(bytes: Uint8Array, name: string) {
 function exportEnv(kind: 'exr' | 'hdr') {
   if (!env) throw new Error('no environment loaded');
   const bytes = kind === 'exr' ? env.toExr(false) : env.toHdr();
-  const a = document.createElement('a');
-  a.href = URL.createObjectURL(new Blob([bytes as BlobPart], { type: kind === 'exr' ? 'image/x-exr' : 'image/vnd.radiance' }));
-  a.download = `envlight-environment.${kind}`;
-  a.click();
+  download(bytes, `envlight-environment.${kind}`, kind === 'exr' ? 'image/x-exr' : 'image/vnd.radiance');
 }
 
 function exportMaps() {
@@ -384,6 +381,25 @@ async function updateLive() {
   if (scanning && coverage >= 0.98) autoStop = 'the whole sphere is covered';
 }
 
+/** Frame size for merging: at most 640 pixels on the long side (plenty for a 512² map, light on a phone). */
+function mergeSize(cam: Camera): [number, number] {
+  const s = Math.min(1, 640 / Math.max(cam.width, cam.height));
+  return [Math.round(cam.width * s), Math.round(cam.height * s)];
+}
+
+/** The video's current frame drawn at w×h into `g`, as 8-bit RGB. */
+function grabFrame(g: OffscreenCanvasRenderingContext2D, video: HTMLVideoElement, w: number, h: number): Uint8Array {
+  g.drawImage(video, 0, 0, w, h);
+  const px = g.getImageData(0, 0, w, h).data;
+  const rgb = new Uint8Array(w * h * 3);
+  for (let i = 0, j = 0; j < px.length; i += 3, j += 4) {
+    rgb[i] = px[j];
+    rgb[i + 1] = px[j + 1];
+    rgb[i + 2] = px[j + 2];
+  }
+  return rgb;
+}
+
 /** The camera and an orientation source (injected with ?sensors=inject), or an error with the camera released. */
 async function openCameraAndSensors(): Promise<[Camera, Orientation]> {
   const cam = await openCamera();
@@ -403,10 +419,7 @@ async function startScan() {
   status('opening the camera…');
   const [cam, o] = await openCameraAndSensors();
   const sweep = await exposureSweep(cam.track).catch(() => null);
-  // Merge at most 640 pixels on the long side: plenty for a 512² map, and light on the phone.
-  const s = Math.min(1, 640 / Math.max(cam.width, cam.height));
-  const w = Math.round(cam.width * s);
-  const h = Math.round(cam.height * s);
+  const [w, h] = mergeSize(cam);
   const header: StoredHeader = {
     image_size: [w, h],
     intrinsics: intrinsicsFromFov(w, h, fov()),
@@ -435,8 +448,7 @@ async function calibrateResponse() {
     if (!sweep) {
       throw new Error("This browser offers no manual exposure, so the response cannot be calibrated here: scans use the bundled sRGB curve (or calibrate a bracket with `envlight calibrate` and merge the exported capture with the CLI).");
     }
-    const s = Math.min(1, 640 / Math.max(cam.width, cam.height));
-    const [w, h] = [Math.round(cam.width * s), Math.round(cam.height * s)];
+    const [w, h] = mergeSize(cam);
     const c = new OffscreenCanvas(w, h);
     const g = c.getContext('2d', { willReadFrequently: true })!;
     const images: Uint8Array[] = [];
@@ -444,11 +456,7 @@ async function calibrateResponse() {
     for (const t of sweep.times) {
       status(`calibrating: hold the phone still (exposure ${(t * 1e3).toFixed(2)} ms)…`);
       exposures.push(await sweep.set(t));
-      g.drawImage(cam.video, 0, 0, w, h);
-      const px = g.getImageData(0, 0, w, h).data;
-      const rgb = new Uint8Array(w * h * 3);
-      for (let i = 0, j = 0; j < px.length; i += 3, j += 4) [rgb[i], rgb[i + 1], rgb[i + 2]] = [px[j], px[j + 1], px[j + 2]];
-      images.push(rgb);
+      images.push(grabFrame(g, cam.video, w, h));
     }
     const r = await runInWorker<{ response: string; summary: string }>({ op: 'calibrate', images, exposures, pixels: w * h });
     calibrated = { json: r.response, size: [w, h] };
@@ -477,14 +485,7 @@ async function scanLoop(cam: Camera, o: Orientation, sweep: Awaited<ReturnType<t
       try {
         for (const t of sweep ? sweep.times : [null]) {
           const exposure = t === null ? null : await sweep!.set(t);
-          g.drawImage(cam.video, 0, 0, w, h);
-          const px = g.getImageData(0, 0, w, h).data;
-          const rgb = new Uint8Array(w * h * 3);
-          for (let i = 0, j = 0; j < px.length; i += 3, j += 4) {
-            rgb[i] = px[j];
-            rgb[i + 1] = px[j + 1];
-            rgb[i + 2] = px[j + 2];
-          }
+          const rgb = grabFrame(g, cam.video, w, h);
           await session.ingest(rgb, cameraFromDevice(o.get() ?? q), exposure, tBase + (performance.now() - t0) / 1e3);
         }
         last = qc;
