@@ -287,8 +287,87 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Raw, MeshFileError> {
     })
 }
 
+/// Checks a GLB's header and chunk lengths against the data before the gltf crate sees them: its
+/// reader computes `length - 12` in u32 (a header length of 7 asks for 4 GiB) and its slice
+/// parser subtracts in usize (an overflow panic with overflow checks on).
+fn check_glb(bytes: &[u8]) -> Result<&[u8], String> {
+    let u32_at = |o: usize| -> Option<u32> {
+        Some(u32::from_le_bytes(bytes.get(o..o + 4)?.try_into().ok()?))
+    };
+    let (Some(version), Some(total)) = (u32_at(4), u32_at(8)) else {
+        return Err("GLB shorter than its 12-byte header".into());
+    };
+    if version != 2 {
+        return Err(format!("GLB version {version} (only 2 is read)"));
+    }
+    let total = total as usize;
+    if total < 20 || total > bytes.len() {
+        return Err(format!(
+            "GLB header says {total} bytes but the file has {} (at least 20 needed)",
+            bytes.len()
+        ));
+    }
+    let mut at = 12;
+    while at < total {
+        let (Some(len), Some(_ty)) = (u32_at(at), u32_at(at + 4)) else {
+            return Err(format!("GLB chunk header at byte {at} is cut off"));
+        };
+        let end = at as u64 + 8 + len as u64;
+        if end > total as u64 {
+            return Err(format!(
+                "GLB chunk at byte {at} of {len} bytes runs past the {total}-byte file"
+            ));
+        }
+        at = end as usize;
+    }
+    Ok(&bytes[..total])
+}
+
+/// Checks the indices that gltf-json's own validation follows without a bounds check (a primitive's
+/// POSITION accessor: `mesh.rs` indexes `root.accessors` directly and panics on a damaged file).
+fn check_gltf_indices(root: &gltf::json::Root) -> Result<(), String> {
+    let n = root.accessors.len();
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, prim) in mesh.primitives.iter().enumerate() {
+            let bad = prim
+                .attributes
+                .values()
+                .chain(prim.indices.as_ref())
+                .map(|i| i.value())
+                .find(|&i| i >= n);
+            if let Some(i) = bad {
+                return Err(format!(
+                    "mesh {m} primitive {p} refers to accessor {i} but there are {n} accessors"
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 fn read_gltf(path: &Path) -> Result<Raw, MeshFileError> {
-    let (doc, buffers, _) = gltf::import(path).map_err(|e| parse_err(path, e))?;
+    let bytes = std::fs::read(path).map_err(|source| MeshFileError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    read_gltf_bytes(path, &bytes, Some(path.parent().unwrap_or(Path::new(""))))
+}
+
+/// Loads a `.gltf`/`.glb` from memory; `path` names it in messages. External buffers are read
+/// relative to `base`; with `None` they are refused (data URIs and the GLB chunk still work).
+pub fn load_gltf_bytes(
+    path: &Path,
+    bytes: &[u8],
+    base: Option<&Path>,
+) -> Result<(Mesh, MeshReport), MeshFileError> {
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(parse_err(path, "glTF larger than 2 GiB"));
+    }
+    validate(path, read_gltf_bytes(path, bytes, base)?)
+}
+
+fn read_gltf_bytes(path: &Path, bytes: &[u8], base: Option<&Path>) -> Result<Raw, MeshFileError> {
+    let (doc, buffers) = gltf_from_bytes(path, bytes, base)?;
     let mut raw = Raw {
         positions: Vec::new(),
         normals: Some(Vec::new()),
@@ -383,4 +462,26 @@ fn read_gltf(path: &Path) -> Result<Raw, MeshFileError> {
         return Err(parse_err(path, "glTF scene has no triangle meshes"));
     }
     Ok(raw)
+}
+
+/// Parses and validates a `.gltf`/`.glb` held in memory and loads its buffers (external ones
+/// relative to `path`'s folder); images are not loaded (meshes only need geometry).
+fn gltf_from_bytes(
+    path: &Path,
+    bytes: &[u8],
+    base: Option<&Path>,
+) -> Result<(gltf::Document, Vec<gltf::buffer::Data>), MeshFileError> {
+    let bytes = if bytes.starts_with(b"glTF") {
+        check_glb(bytes).map_err(|m| parse_err(path, m))?
+    } else {
+        bytes
+    };
+    let unchecked =
+        gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| parse_err(path, e))?;
+    let gltf::Gltf { document, blob } = unchecked;
+    let json = document.into_json();
+    check_gltf_indices(&json).map_err(|m| parse_err(path, m))?;
+    let doc = gltf::Document::from_json(json).map_err(|e| parse_err(path, e))?;
+    let buffers = gltf::import_buffers(&doc, base, blob).map_err(|e| parse_err(path, e))?;
+    Ok((doc, buffers))
 }

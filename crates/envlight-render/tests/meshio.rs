@@ -122,3 +122,94 @@ fn bad_meshes_are_refused_with_the_file_named() {
     let e = load_mesh(&dir.path().join("missing.obj")).unwrap_err();
     assert!(matches!(e, MeshFileError::Io { .. }), "{e}");
 }
+
+/// Issue 16 (1): a primitive pointing at accessor 0 while `accessors` is damaged (here: empty)
+/// panicked inside gltf-json's validation (`mesh.rs:151: index out of bounds`).
+#[test]
+fn gltf_with_damaged_accessors_is_an_error_not_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = br#"{"asset":{"version":"2.0"},"scenes":[{"nodes":[0]}],"nodes":[{"mesh":0}],
+      "meshes":[{"primitives":[{"attributes":{"POSITION":0}}]}],"accessors":[]}"#;
+    let p = write(dir.path(), "broken.gltf", g);
+    let msg = load_mesh(&p).unwrap_err().to_string();
+    assert!(msg.contains("broken.gltf"), "{msg}");
+    assert!(
+        msg.contains("accessor 0") && msg.contains("0 accessors"),
+        "{msg}"
+    );
+    // The same JSON inside a GLB, and a valid index into an accessor that lacks min/max (the
+    // crate's own validation then reports it).
+    let p = write(dir.path(), "broken.glb", &glb(g, None));
+    let msg = load_mesh(&p).unwrap_err().to_string();
+    assert!(
+        msg.contains("broken.glb") && msg.contains("accessor 0"),
+        "{msg}"
+    );
+    let g2 = br#"{"asset":{"version":"2.0"},"scenes":[{"nodes":[0]}],"nodes":[{"mesh":0}],
+      "meshes":[{"primitives":[{"attributes":{"POSITION":0}}]}],
+      "accessors":[{"componentType":5126,"count":3,"type":"VEC3"}]}"#;
+    let p = write(dir.path(), "nominmax.gltf", g2);
+    let msg = load_mesh(&p).unwrap_err().to_string();
+    assert!(msg.contains("nominmax.gltf"), "{msg}");
+}
+
+/// A GLB container around `json` (and an optional BIN chunk), lengths as the spec says.
+fn glb(json: &[u8], bin: Option<&[u8]>) -> Vec<u8> {
+    let mut j = json.to_vec();
+    while j.len() % 4 != 0 {
+        j.push(b' ');
+    }
+    let mut out = b"glTF".to_vec();
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&0u32.to_le_bytes()); // total, patched below
+    out.extend_from_slice(&(j.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&j);
+    if let Some(b) = bin {
+        out.extend_from_slice(&(b.len() as u32).to_le_bytes());
+        out.extend_from_slice(b"BIN\0");
+        out.extend_from_slice(b);
+    }
+    let n = out.len() as u32;
+    out[8..12].copy_from_slice(&n.to_le_bytes());
+    out
+}
+
+/// Issue 16 (2): a GLB whose header length is 7 made the gltf crate compute `7 - 12` in u32 and
+/// allocate 4 294 967 291 bytes; lengths past the file (header or chunk) must be refused first.
+#[test]
+fn glb_length_fields_are_checked_against_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = br#"{"asset":{"version":"2.0"}}"#;
+    let good = glb(json, Some(&[0; 8]));
+    let mut cases: Vec<(&str, Vec<u8>, &str)> = Vec::new();
+    let mut h7 = good.clone();
+    h7[8..12].copy_from_slice(&7u32.to_le_bytes());
+    cases.push(("len7.glb", h7, "header says 7 bytes"));
+    let mut big = good.clone();
+    big[8..12].copy_from_slice(&u32::MAX.to_le_bytes());
+    cases.push(("lenmax.glb", big, "header says 4294967295"));
+    let mut chunk = good.clone();
+    chunk[12..16].copy_from_slice(&0xFFFF_FFF0u32.to_le_bytes());
+    cases.push(("chunk.glb", chunk, "runs past"));
+    let mut bin = good.clone();
+    let at = 20 + json.len().div_ceil(4) * 4;
+    bin[at..at + 4].copy_from_slice(&1000u32.to_le_bytes());
+    cases.push(("bin.glb", bin, "runs past"));
+    cases.push(("short.glb", b"glTF\x02\x00".to_vec(), "shorter than"));
+    let mut v1 = good.clone();
+    v1[4] = 1;
+    cases.push(("v1.glb", v1, "version 1"));
+    for (name, bytes, want) in cases {
+        let p = write(dir.path(), name, &bytes);
+        let msg = load_mesh(&p).unwrap_err().to_string();
+        assert!(msg.contains(name) && msg.contains(want), "{name}: {msg}");
+    }
+    // The intact container passes these checks (and fails later only for having no mesh).
+    let p = write(dir.path(), "good.glb", &good);
+    let msg = load_mesh(&p).unwrap_err().to_string();
+    assert!(
+        msg.contains("no scene") || msg.contains("no triangle"),
+        "{msg}"
+    );
+}
