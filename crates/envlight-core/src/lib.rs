@@ -5,6 +5,7 @@
 //! * [`layout`] — the spherical parameterisations (angular, equirect, cube), exact pixel solid
 //!   angles, seam-free bilinear lookups, file frames (y-up, yaw);
 //! * [`envmap`] — [`EnvMap`] (linear HDR radiance) and [`ReflectionMaps`] (Ed and Es_s, paper Eq. 4);
+//! * [`lights`] — dominant-light extraction (sun, lamps) and the remainder map;
 //! * [`lobe`] — the irradiance and modified-Phong lobes (paper Eq. 2–3);
 //! * [`tonemap`] — Reinhard 2002 and sRGB;
 //! * [`io`] (feature `io`) — EXR, Radiance `.hdr`, PNG/JPEG with allocation limits and atomic writes.
@@ -18,6 +19,7 @@ pub mod error;
 #[cfg(feature = "io")]
 pub mod io;
 pub mod layout;
+pub mod lights;
 pub mod lobe;
 pub mod tonemap;
 
