@@ -15,7 +15,7 @@ if [ "${1:-}" = "web" ]; then
   bash build-wasm.sh
   npx vite build --logLevel warn
   echo "envlight: serving web/dist on http://localhost:$port (all interfaces; Ctrl-C stops)"
-  exec npx vite preview --host 0.0.0.0 --port "$port" --strictPort
+  exec bash "$here/web/serve.sh" "$port"
 fi
 cargo build --release --quiet --manifest-path "$here/Cargo.toml" -p envlight-cli
 exec "$here/target/release/envlight" "$@"

@@ -57,9 +57,44 @@ export function dropDevices() {
 // calibration, "merge" for the live scan's CPU merge (so a long convolution never stalls a scan).
 const workers = new Map<string, Worker>();
 let jobs = 0;
-const pending = new Map<number, { resolve: (v: any) => void; reject: (e: Error) => void; progress?: (p: any) => void }>();
+const pending = new Map<number, { worker: string; resolve: (v: any) => void; reject: (e: Error) => void; progress?: (p: any) => void }>();
+
+/** A job stopped by the page (a newer job or Cancel): not an error to show. */
+export class Cancelled extends Error {
+  constructor(what = 'cancelled') {
+    super(what);
+    this.name = 'Cancelled';
+  }
+}
+
+/** Stops worker `name` at once (its jobs reject with Cancelled); the next job starts a new one. */
+export function cancelWorker(name: string) {
+  const wk = workers.get(name);
+  if (!wk) return;
+  wk.terminate();
+  workers.delete(name);
+  for (const [id, p] of pending) {
+    if (p.worker !== name) continue;
+    pending.delete(id);
+    p.reject(new Cancelled());
+  }
+}
+
+/** Starts worker `name` now (it compiles its wasm package at once) so its first job need not wait. */
+export function warmWorker(name: string) {
+  startWorker(name);
+}
 
 export function runInWorker<T>(job: import('./worker').Job, transfer: Transferable[] = [], progress?: (p: any) => void, name = 'main'): Promise<T> {
+  const worker = startWorker(name);
+  const id = ++jobs;
+  return new Promise<T>((resolve, reject) => {
+    pending.set(id, { worker: name, resolve, reject, progress });
+    worker.postMessage({ id, job }, transfer);
+  });
+}
+
+function startWorker(name: string): Worker {
   let worker = workers.get(name);
   if (!worker) {
     const wk = new Worker(new URL('./worker.ts', import.meta.url), { type: 'module' });
@@ -72,18 +107,17 @@ export function runInWorker<T>(job: import('./worker').Job, transfer: Transferab
       else p.reject(new Error(e.data.error));
     };
     wk.onerror = (e) => {
-      for (const p of pending.values()) p.reject(new Error(`the CPU worker failed: ${e.message}`));
-      pending.clear();
+      for (const [id, p] of pending) {
+        if (p.worker !== name) continue;
+        pending.delete(id);
+        p.reject(new Error(`the CPU worker failed: ${e.message}`));
+      }
       workers.delete(name);
     };
     workers.set(name, wk);
     worker = wk;
   }
-  const id = ++jobs;
-  return new Promise<T>((resolve, reject) => {
-    pending.set(id, { resolve, reject, progress });
-    worker!.postMessage({ id, job }, transfer);
-  });
+  return worker;
 }
 
 /** Rough peak memory of a convolution (bytes): per output pixel and lobe, the GPU's two ping-pong
@@ -110,7 +144,24 @@ export function webglFloatTargets(): boolean {
   }
 }
 
-/** Convolves `map` on `backend` (auto: WebGPU, else WebGL2, else the CPU worker), with progress. */
+/** The adapter's name where wgpu gets none from the browser (WebGPU hides it): the browser's
+ * GPUAdapterInfo vendor / architecture / description. */
+let webgpuInfo: Promise<string> | null = null;
+function webgpuAdapterInfo(): Promise<string> {
+  if (!webgpuInfo) {
+    const g = (navigator as unknown as { gpu?: { requestAdapter(): Promise<{ info?: Record<string, string> } | null> } }).gpu;
+    webgpuInfo = (g ? g.requestAdapter() : Promise.resolve(null))
+      .then((a) => {
+        const i = a?.info;
+        return i ? [i.vendor, i.architecture, i.description].filter((v) => v).join(' ') : '';
+      })
+      .catch(() => '');
+  }
+  return webgpuInfo;
+}
+
+/** Convolves `map` on `backend` (auto: WebGPU, else WebGL2, else the CPU worker), with progress;
+ * `signal` cancels it (the CPU worker is stopped, the GPU stops between tile passes) with Cancelled. */
 export async function convolve(
   map: Pkg.Map,
   size: number,
@@ -118,8 +169,10 @@ export async function convolve(
   backend: Backend,
   progress: (done: number, total: number) => void = () => {},
   variant = 'auto',
+  signal?: AbortSignal,
 ): Promise<Result> {
   const w = await wasm();
+  if (signal?.aborted) throw new Cancelled();
   const need = memoryNeeded(map.width * map.height, size, shininess.length + 1);
   if (need > memoryBudget()) {
     throw new Error(
@@ -133,9 +186,20 @@ export async function convolve(
   for (const b of order) {
     try {
       if (b === 'cpu') {
-        const r = await runInWorker<{ files: [string, Uint8Array][]; exps: number[]; mapsJson: string }>(
-          { op: 'convolve', layout: map.layout, width: map.width, height: map.height, rgb: map.rgb, size, shininess },
-        );
+        // Its own worker, so cancelling it never stops a scan's processing.
+        const stop = () => cancelWorker('convolve');
+        signal?.addEventListener('abort', stop, { once: true });
+        let r;
+        try {
+          r = await runInWorker<{ files: [string, Uint8Array][]; exps: number[]; mapsJson: string }>(
+            { op: 'convolve', layout: map.layout, width: map.width, height: map.height, rgb: map.rgb, size, shininess },
+            [],
+            ([d, t]: [number, number]) => progress(d, t),
+            'convolve',
+          );
+        } finally {
+          signal?.removeEventListener('abort', stop);
+        }
         const maps: MapsLike = {
           count: r.files.length,
           map: (i) => w.readMap(r.files[i][1], r.files[i][0]),
@@ -147,16 +211,28 @@ export async function convolve(
       }
       if (b === 'webgl2' && !webglFloatTargets()) throw new Error('no float render targets (EXT_color_buffer_float) in this browser');
       const dev = await gpu(b as 'webgpu' | 'webgl2');
-      const maps = (await dev.convolve(map, 'angular', size, new Float64Array(shininess), variant, progress)) as Pkg.Maps;
+      const token = new w.Cancel();
+      const stop = () => token.cancel();
+      signal?.addEventListener('abort', stop, { once: true });
+      let maps: Pkg.Maps;
+      try {
+        maps = (await dev.convolve(map, 'angular', size, new Float64Array(shininess), variant, progress, token.handle())) as Pkg.Maps;
+      } finally {
+        signal?.removeEventListener('abort', stop);
+        token.free();
+      }
+      if (signal?.aborted) throw new Cancelled();
       const rep = JSON.parse(dev.report());
+      const name = rep.chosen.name || (b === 'webgpu' ? await webgpuAdapterInfo() : '') || `${rep.chosen.device_type} (the browser does not name it)`;
       return {
         maps,
         backend: b,
-        adapter: `${rep.chosen.name || 'adapter name not exposed by the browser'} (${rep.chosen.backend})`,
+        adapter: `${name} (${rep.chosen.backend})`,
         seconds: (performance.now() - t0) / 1e3,
         skipped: errors.join('; '),
       };
     } catch (e) {
+      if (e instanceof Cancelled || signal?.aborted) throw new Cancelled();
       const m = String((e as Error).message ?? e);
       if (/lost/i.test(m)) dropDevices();
       errors.push(`${b}: ${/memory|allocation|RangeError/i.test(m) ? `ran out of memory (${m})` : m}`);

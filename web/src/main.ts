@@ -8,7 +8,7 @@ import { PLYLoader } from 'three/examples/jsm/loaders/PLYLoader.js';
 import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
 import { mergeGeometries } from 'three/examples/jsm/utils/BufferGeometryUtils.js';
 import { zipSync, unzipSync, gunzipSync } from 'fflate';
-import { wasm, gpu, convolve, runInWorker, dropDevices, type Backend, type Result, type MapsLike } from './envlight';
+import { wasm, gpu, convolve, runInWorker, cancelWorker, warmWorker, dropDevices, Cancelled, memoryNeeded, memoryBudget, type Backend, type Result, type MapsLike } from './envlight';
 import { paperMaterial, backgroundMaterial, mapTexture } from './material';
 import { ScanSession, type MergedLike, openCamera, openOrientation, exposureSweep, intrinsicsFromFov, guidance, cameraFromDevice, qrot, injected, type Camera, type Orientation, type Q } from './scan';
 import { store, type StoredFrame, type StoredHeader } from './store';
@@ -16,19 +16,44 @@ import { bake, Passthrough, track, floorHit, xrSupported, startXr } from './ar';
 import type * as Pkg from './pkg/envlight_wasm.js';
 
 const $ = <T extends HTMLElement>(id: string) => document.getElementById(id) as T;
-const status = (s: string) => ($('status').textContent = s);
-const fail = (s: string) => ($('error').textContent = s);
+/** The status line (always on screen; two lines shown, the rest in Settings → Details). */
+function status(s: string, detail = s) {
+  $('status').textContent = s;
+  $('status').title = detail;
+  if (detail) $('details').textContent = detail;
+}
+/** An error toast (dismissible); a busy status ("…") under it is cleared, it no longer holds. */
+function fail(s: string) {
+  $('error').textContent = s;
+  $('toast').hidden = !s;
+  if (s && /…$/.test($('status').textContent ?? '')) status(current ? `Lit by ${current.source.file}` : 'Ready');
+}
 const params = new URLSearchParams(location.search);
+const plural = (n: number, one: string, many = `${one}s`) => `${n} ${n === 1 ? one : many}`;
 
 const HDRIS = ['venice', 'hall', 'sky', 'studio', 'esplanade'];
-for (const h of HDRIS) $<HTMLSelectElement>('hdri').add(new Option(h, h));
+const LABELS: Record<string, string> = { venice: 'Venice', hall: 'Hall', sky: 'Sky', studio: 'Studio', esplanade: 'Esplanade' };
+for (const h of HDRIS) {
+  $<HTMLSelectElement>('hdri').add(new Option(LABELS[h], h));
+  const b = document.createElement('button');
+  b.textContent = LABELS[h];
+  b.dataset.hdri = h;
+  b.setAttribute('aria-pressed', 'false');
+  $('samples').appendChild(b);
+}
+/** The menu's entry for an environment that is not a bundled HDRI (a file, a scan). */
+const otherEnv = new Option('', '', false, false);
+otherEnv.hidden = true;
+$<HTMLSelectElement>('hdri').add(otherEnv);
 
 // ---------------------------------------------------------------------------------------------
 // The 3-D view: one scene for the viewer (orbit camera, the environment as background) and the
 // AR fallback (camera image behind, 3-DoF camera, the floor proxy's contact shadow).
 const canvas = $<HTMLCanvasElement>('view');
 const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
-renderer.setPixelRatio(params.has('test') ? 1 : Math.min(devicePixelRatio, 2));
+/** Drawing-buffer pixels per CSS pixel at most: 2 keeps a 3× phone at 4/9 of the fragments with no
+ * visible loss at arm's length (?pixelcap= overrides). */
+const PIXEL_CAP = Math.min(Math.max(Number(params.get('pixelcap') ?? 2) || 2, 0.5), 4);
 let gl = renderer.getContext() as WebGL2RenderingContext;
 const floatLinear = !!gl.getExtension('OES_texture_float_linear');
 const scene = new THREE.Scene();
@@ -55,8 +80,12 @@ const models: Record<string, () => Promise<THREE.BufferGeometry>> = {
   teapot: async () => standing(new TeapotGeometry(0.5, 12), 1.2),
   sphere: async () => standing(new THREE.SphereGeometry(0.6, 96, 48), 1.2),
   dragon: async () => {
-    // npm's Stanford dragon at its coarsest resolution (res4), the same file the CLI bundles.
-    const ply = new PLYLoader().parse(gunzipSync(await fetchBytes('./models/dragon_vrip_res4.ply.gz')).slice().buffer as ArrayBuffer);
+    // npm's Stanford dragon at its coarsest resolution (res4), the same file the CLI bundles. A
+    // server may send it with Content-Encoding: gzip (vite preview does), and the browser then
+    // hands over the PLY itself: unpack only what still starts with gzip's magic bytes.
+    const bytes = await fetchBytes('./models/dragon_vrip_res4.ply.gz');
+    const plain = bytes[0] === 0x1f && bytes[1] === 0x8b ? gunzipSync(bytes) : bytes;
+    const ply = new PLYLoader().parse(plain.slice().buffer as ArrayBuffer);
     ply.deleteAttribute('color');
     return standing(ply, 1.2);
   },
@@ -68,13 +97,20 @@ scene.add(group);
 let floor: THREE.Mesh | null = null;
 let modelName = '';
 
-/** Uses model `name` (or a given geometry), baking its AO and its floor's contact shadow. */
-async function useModel(name: string, g?: THREE.BufferGeometry) {
+/** Uses model `name` (or a given geometry), baking its AO and its floor's contact shadow
+ * (`bakeNow` false: shown without AO; bakeModel() adds it — the first lit frame need not wait). */
+async function useModel(name: string, g?: THREE.BufferGeometry, bakeNow = true) {
   const geo = g ?? (await models[name]());
   mesh.geometry.dispose();
   mesh.geometry = geo;
   if (floor) group.remove(floor);
   floor = null;
+  frameModel();
+  if (bakeNow) await bakeModel(name);
+}
+
+async function bakeModel(name: string) {
+  const geo = mesh.geometry;
   const n = geo.getAttribute('position').count;
   if (n > 60000) {
     modelName = name;
@@ -87,18 +123,50 @@ async function useModel(name: string, g?: THREE.BufferGeometry) {
   floor.visible = mode === 'ar';
   group.add(floor);
   aoNote = `AO baked for ${name}: ${b.vertices} vertices + a 96² floor map, 64 directions each, in ${b.seconds.toFixed(2)} s`;
+  frameModel();
   modelName = name; // last: tests wait for it
 }
 let aoNote = '';
 
+/** The canvas fills the viewport in CSS pixels (setSize writes its style) and draws at
+ * min(devicePixelRatio, PIXEL_CAP) buffer pixels per CSS pixel. */
 function resize() {
-  renderer.setSize(innerWidth, innerHeight, false);
+  renderer.setPixelRatio(Math.min(devicePixelRatio, PIXEL_CAP));
+  renderer.setSize(innerWidth, innerHeight, true);
   camera.aspect = innerWidth / innerHeight;
   camera.updateProjectionMatrix();
   if (passthrough && arCamera) camera.fov = passthrough.fit(arCamera.width, arCamera.height, canvas.width, canvas.height, arCamera.fov);
-  camera.updateProjectionMatrix();
+  frameModel();
 }
 addEventListener('resize', resize);
+
+/** In the viewer, the model is framed in the part of the screen the status line and the dock
+ * leave free: the projection is shifted (setViewOffset) to that band's centre and the camera
+ * backs off until the model's bounding sphere fits it. */
+function frameModel() {
+  camera.clearViewOffset();
+  if (mode !== 'viewer') {
+    camera.updateProjectionMatrix();
+    return;
+  }
+  const W = innerWidth;
+  const H = innerHeight;
+  const top = Math.min($('statusline').getBoundingClientRect().bottom + 8, H / 3);
+  const shown = [...$('dock').children].filter((e) => (e as HTMLElement).offsetParent !== null);
+  const bottom = Math.max(Math.min(H, ...shown.map((e) => e.getBoundingClientRect().top)) - 8, top + H / 4);
+  const free = bottom - top;
+  camera.setViewOffset(W, H, 0, H / 2 - (top + bottom) / 2, W, H);
+  const box = new THREE.Box3().setFromObject(mesh);
+  if (box.isEmpty()) return camera.updateProjectionMatrix();
+  const sphere = box.getBoundingSphere(new THREE.Sphere());
+  const t = Math.tan(THREE.MathUtils.degToRad(camera.fov) / 2);
+  const half = Math.atan(Math.min((t * free) / H, (t * W) / H));
+  const dist = (sphere.radius / Math.sin(half)) * 1.04;
+  const dir = camera.position.clone().sub(controls.target).normalize();
+  controls.target.copy(sphere.center);
+  camera.position.copy(sphere.center).addScaledVector(dir, dist);
+  camera.updateProjectionMatrix();
+}
 
 // ---------------------------------------------------------------------------------------------
 // Lost GPU context: say so, keep everything, re-upload when the browser gives it back.
@@ -122,21 +190,47 @@ canvas.addEventListener('webglcontextrestored', () => {
 // Environment and maps.
 let env: Pkg.Map | null = null;
 let envName = '';
+/** The environment in use: a new id for every environment set, its file name and SHA-256 (of the
+ * file's bytes; for a scan, of its f32 EXR export). */
+let envSource = { id: 0, file: '', sha256: '' };
 let result: Result | null = null;
 /** Maps in use as files (name → bytes), in maps.json order: what Export writes. */
 let mapFiles: [string, Uint8Array][] = [];
-/** Decoded maps in use: irradiance first. */
-let current: { maps: Pkg.Map[]; exponents: number[] } | null = null;
+/** Decoded maps in use (irradiance first), the size and the environment they came from. */
+let current: { maps: Pkg.Map[]; exponents: number[]; size: number; source: typeof envSource; quick: boolean } | null = null;
 
-async function setEnv(m: Pkg.Map, name: string) {
+/** Sets the environment (background and tone-mapping statistics); `bytes` are what its hash
+ * names (the file as read). Picks it in the Environment menu: a bundled HDRI by name, anything
+ * else under its own entry, so choosing an HDRI again always loads it. */
+async function setEnv(m: Pkg.Map, name: string, bytes?: Uint8Array) {
+  const w = await wasm();
   env = m;
   envName = name;
+  envSource = { id: envSource.id + 1, file: name, sha256: w.sha256(bytes ?? m.toExr(false)) };
+  const bundled = HDRIS.find((h) => `${h}.exr` === name);
+  const menu = $<HTMLSelectElement>('hdri');
+  otherEnv.hidden = !!bundled;
+  if (!bundled) otherEnv.text = otherEnv.value = name;
+  menu.value = bundled ?? name;
+  for (const b of $('samples').querySelectorAll('button')) b.setAttribute('aria-pressed', String(b.dataset.hdri === bundled));
+  viewOf(m, envSource.id);
+  if (!current) showView();
+}
+
+/** The background and tone mapping of environment `id`; shown with its maps (showView), so the
+ * model is never seen lit by one room in front of another. */
+let pendingView: { id: number; tex: THREE.Texture; scale: number; white2: number } | null = null;
+function viewOf(m: Pkg.Map, id: number) {
   const ang = m.layout === 'angular' && m.width <= 1024 ? m : m.resample('angular', 512);
   const [scale, white2] = ang.reinhard(0.18); // the core's Reinhard 2002 statistics
-  background.uniforms.env.value = mapTexture(ang.rgb, ang.width, ang.height, floatLinear);
+  pendingView = { id, tex: mapTexture(ang.rgb, ang.width, ang.height, floatLinear), scale, white2 };
+}
+function showView(id = pendingView?.id) {
+  if (!pendingView || pendingView.id !== id) return;
+  background.uniforms.env.value = pendingView.tex;
   for (const mat of [material, background]) {
-    mat.uniforms.scale.value = scale;
-    mat.uniforms.white2.value = white2;
+    mat.uniforms.scale.value = pendingView.scale;
+    mat.uniforms.white2.value = pendingView.white2;
   }
 }
 
@@ -144,7 +238,7 @@ async function loadEnv(bytes: Uint8Array, name: string) {
   const w = await wasm();
   const m = w.readMap(bytes, name);
   if (m.note) status(m.note);
-  await setEnv(m, name);
+  await setEnv(m, name, bytes);
 }
 
 /** The bytes at `url`, or an error naming it. */
@@ -166,8 +260,15 @@ function useLobe() {
   material.uniforms.specular.value = tex(current.maps[Math.max(i, 0)]);
 }
 
-function setMaps(maps: Pkg.Map[], exponents: number[], files: [string, Uint8Array][]) {
-  current = { maps, exponents };
+/** Milliseconds from navigation to the first maps on the model, and to maps of the chosen size. */
+const timing = { wasm: 0, model: 0, room: 0, firstLit: 0, fullMaps: 0 };
+let litOnce = () => {};
+const firstMaps = new Promise<void>((r) => (litOnce = r));
+function setMaps(maps: Pkg.Map[], exponents: number[], files: [string, Uint8Array][], source: typeof envSource, quick = false) {
+  current = { maps, exponents, size: maps[0]?.width ?? 0, source, quick };
+  timing.firstLit ||= performance.now();
+  litOnce();
+  if (!quick) timing.fullMaps ||= performance.now();
   mapFiles = files;
   const lobe = $<HTMLSelectElement>('lobe');
   const keep = lobe.value;
@@ -175,6 +276,7 @@ function setMaps(maps: Pkg.Map[], exponents: number[], files: [string, Uint8Arra
   for (let i = 1; i < maps.length; i++) lobe.add(new Option(`s = ${exponents[i]}`, String(i)));
   if ([...lobe.options].some((o) => o.value === keep)) lobe.value = keep;
   useLobe();
+  showView(source.id);
   $<HTMLButtonElement>('ar').disabled = false;
 }
 
@@ -186,7 +288,9 @@ function parseShininess(): number[] {
   return s;
 }
 
-function mapsFrom(r: MapsLike) {
+/** The maps as files, maps.json naming the environment they came from. */
+async function mapsFrom(r: MapsLike, source: typeof envSource) {
+  const w = await wasm();
   const maps: Pkg.Map[] = [];
   const exps: number[] = [];
   const files: [string, Uint8Array][] = [];
@@ -196,32 +300,123 @@ function mapsFrom(r: MapsLike) {
     exps.push(r.exponent(i));
     files.push([r.fileName(i), m.toExr(false)]);
   }
-  files.push(['maps.json', new TextEncoder().encode(r.mapsJson())]);
-  return { maps, exps, files };
+  const json = w.tagMapsJson(r.mapsJson(), source.file, source.sha256);
+  files.push(['maps.json', new TextEncoder().encode(json)]);
+  // The lobes the quadrature check flags (a lobe narrower than the map's pixels aliases).
+  const aliased = (JSON.parse(json).lobes as { lobe: { shininess?: number }; warning?: string | null }[]).filter((l) => l.warning).map((l) => l.lobe?.shininess);
+  return { maps, exps, files, aliased };
 }
 
-let computing = false;
+// ---------------------------------------------------------------------------------------------
+// One job at a time: computing maps or processing a scan. A new job cancels the running one (the
+// status says so); Cancel stops it and keeps the maps in use. Results carry the environment they
+// were computed from and are only applied while it is still the one in use.
+interface Job {
+  id: number;
+  what: string;
+  abort: AbortController;
+  t0: number;
+}
+let job: Job | null = null;
+let jobs = 0;
+/** What the last new job cancelled ("" if nothing). */
+let lastCancelled = '';
+
+function beginJob(what: string, onCancel: () => void = () => {}): Job {
+  lastCancelled = '';
+  if (job) {
+    lastCancelled = job.what;
+    job.abort.abort();
+  }
+  const j: Job = { id: ++jobs, what, abort: new AbortController(), t0: performance.now() };
+  j.abort.signal.addEventListener('abort', onCancel, { once: true });
+  job = j;
+  $('cancel').hidden = false;
+  const bar = $<HTMLProgressElement>('progress');
+  bar.hidden = false;
+  bar.removeAttribute('value'); // indeterminate until the first progress report
+  status(`${what}…${lastCancelled ? `\n(cancelled: ${lastCancelled})` : ''}`);
+  return j;
+}
+
+/** Progress of `j`: the bar, and an estimate from the rate so far. */
+function jobProgress(j: Job, done: number, total: number, label = j.what) {
+  if (job !== j || total <= 0) return;
+  const f = Math.min(done / total, 1);
+  $<HTMLProgressElement>('progress').value = f;
+  const el = (performance.now() - j.t0) / 1e3;
+  const left = f > 0 && el > 0.5 ? (el * (1 - f)) / f : NaN;
+  const eta = Number.isFinite(left) ? (left < 1 ? ' · almost done' : ` · about ${left < 90 ? `${Math.ceil(left)} s` : `${Math.ceil(left / 60)} min`} left`) : '';
+  status(`${label}… ${Math.round(100 * f)} %${eta}${lastCancelled ? `\n(cancelled: ${lastCancelled})` : ''}`);
+}
+
+function endJob(j: Job) {
+  if (job !== j) return;
+  job = null;
+  $('cancel').hidden = true;
+  $('progress').hidden = true;
+}
+
+/** Stops the running job (the Cancel button); the maps in use stay. */
+function cancelJob() {
+  if (!job) return;
+  const what = job.what;
+  job.abort.abort();
+  endJob(job);
+  status(`Cancelled: ${what}. ${current ? `The model keeps the maps of ${current.source.file}.` : ''}`);
+}
+
+/** Maps ladder: a quick 32² set from a 128² copy of the room (lit in about a second on a CPU),
+ * then the chosen size from the full map; each step replaces the last if the room is unchanged. */
 async function compute(size = Number($<HTMLSelectElement>('size').value), quiet = false) {
-  if (!env) throw new Error('no environment loaded');
+  if (!env) throw new Error('no environment: choose a room or open a file first');
   const shininess = parseShininess();
-  if (!quiet) {
-    fail('');
-    status('computing maps…');
+  const source = envSource;
+  const input = env;
+  const backend = $<HTMLSelectElement>('backend').value as Backend;
+  if (quiet) {
+    // The live scan's small maps: never in place of a job a person started.
+    if (job) return;
+    const r = await convolve(input, size, shininess, backend);
+    if (envSource.id !== source.id) return;
+    const { maps, exps, files } = await mapsFrom(r.maps, source);
+    setMaps(maps, exps, files, source);
+    return;
   }
-  computing = true;
+  fail('');
+  // Refused before the quick maps too: a set that cannot finish is not started.
+  const need = memoryNeeded(input.width * input.height, size, shininess.length + 1);
+  if (need > memoryBudget()) await convolve(input, size, shininess, backend); // throws its message
+  const j = beginJob(`Lighting the model with ${source.file} (${size}² maps)`);
+  const steps: [Pkg.Map, number, boolean][] = [];
+  // Quick maps first whenever the room is larger than the quick copy (the cost is input × output pixels).
+  if (input.width * input.height > 2 * 128 * 128) steps.push([input.resample('angular', 128), Math.min(size, 32), true]);
+  steps.push([input, size, false]);
   try {
-    result = await convolve(env, size, shininess, $<HTMLSelectElement>('backend').value as Backend, (d, t) => quiet || status(`computing maps… ${d}/${t} tile passes`));
+    for (const [map, n, quick] of steps) {
+      const label = quick ? `Quick maps from ${source.file}` : `${n}² maps from ${source.file}`;
+      jobProgress(j, 0, 1, label);
+      const r = await convolve(map, n, shininess, backend, (d, t) => jobProgress(j, d, t, label), 'auto', j.abort.signal);
+      if (j.abort.signal.aborted || envSource.id !== source.id) return; // a newer job or room: drop it
+      result = r;
+      const { maps, exps, files, aliased } = await mapsFrom(r.maps, source);
+      setMaps(maps, exps, files, source, quick);
+      const note = aliased.length ? `\nNote: s = ${aliased.join(', ')} is sharper than ${n}² maps can show without aliasing; a larger map size (Settings) shows it properly.` : '';
+      const room = LABELS[source.file.replace(/\.exr$/, '')] ?? source.file;
+      status(
+        quick ? `Lit by ${room} (quick maps); refining to ${size}²…` : `Lit by ${room} · ${n}² maps${aliased.length ? `\ns = ${aliased.join(', ')} needs larger maps to look sharp` : ''}`,
+        `${quick ? `Quick maps; refining to ${size}²` : `${r.maps.count} maps ${n}² from ${source.file}`} in ${r.seconds.toFixed(2)} s on ${r.backend}: ${r.adapter}` +
+          (r.skipped ? `\n(not used: ${r.skipped})` : '') +
+          (lastCancelled ? `\n(cancelled: ${lastCancelled})` : '') +
+          note +
+          (aoNote ? `\n${aoNote}` : ''),
+      );
+    }
+  } catch (e) {
+    if (e instanceof Cancelled || j.abort.signal.aborted) return;
+    throw e;
   } finally {
-    computing = false;
-  }
-  const { maps, exps, files } = mapsFrom(result.maps);
-  setMaps(maps, exps, files);
-  if (!quiet) {
-    status(
-      `${result.maps.count} maps ${size}² from ${envName} in ${result.seconds.toFixed(2)} s on ${result.backend}: ${result.adapter}` +
-        (result.skipped ? `\n(not used: ${result.skipped})` : '') +
-        (aoNote ? `\n${aoNote}` : ''),
-    );
+    endJob(j);
   }
 }
 
@@ -237,7 +432,7 @@ function download(bytes: Uint8Array, name: string, type = 'application/zip') {
 
 /** The environment in use (the scan's map, an HDRI) as .exr (f32) or Radiance .hdr, for other tools. */
 function exportEnv(kind: 'exr' | 'hdr') {
-  if (!env) throw new Error('no environment loaded');
+  if (!env) throw new Error(current ? 'the imported maps came without their environment: there is no room to export' : 'no environment loaded');
   const bytes = kind === 'exr' ? env.toExr(false) : env.toHdr();
   download(bytes, `envlight-environment.${kind}`, kind === 'exr' ? 'image/x-exr' : 'image/vnd.radiance');
 }
@@ -267,7 +462,7 @@ async function importMaps(entries: Map<string, Uint8Array>, name: string) {
   const base = (p: string) => p.split('/').pop()!;
   const byName = new Map([...entries].map(([k, v]) => [base(k), v]));
   const json = byName.get('maps.json')!;
-  let meta: { lobes?: { file: string; lobe: { kind?: string; shininess?: number } | string }[] };
+  let meta: { lobes?: { file: string; lobe: { kind?: string; shininess?: number } | string }[]; environment?: { file?: string; sha256?: string } };
   try {
     meta = JSON.parse(new TextDecoder().decode(json));
   } catch (e) {
@@ -288,8 +483,20 @@ async function importMaps(entries: Map<string, Uint8Array>, name: string) {
     files.push([l.file, bytes]);
   }
   files.push(['maps.json', json]);
-  setMaps(maps, exps, files);
-  status(`${maps.length} maps imported from ${name}`);
+  // These maps replace whatever is running or shown; the room they came from is what their
+  // maps.json names (it is not in the zip: the background is their sharpest map, nothing is recomputed).
+  const j = beginJob(`Importing maps from ${name}`);
+  endJob(j);
+  const sharpest = exps.length > 1 ? 1 + exps.slice(1).indexOf(Math.min(...exps.slice(1))) : 0;
+  env = null;
+  envName = meta.environment?.file ?? name;
+  envSource = { id: envSource.id + 1, file: envName, sha256: meta.environment?.sha256 ?? '' };
+  otherEnv.hidden = false;
+  otherEnv.text = otherEnv.value = `maps: ${name}`;
+  $<HTMLSelectElement>('hdri').value = otherEnv.value;
+  viewOf(maps[sharpest], envSource.id);
+  setMaps(maps, exps, files, envSource);
+  status(`${plural(maps.length, 'map')} imported from ${name}${meta.environment?.file ? ` (made from ${meta.environment.file})` : ''}${lastCancelled ? `\n(cancelled: ${lastCancelled})` : ''}`);
 }
 
 /** A zip from the app or the CLI: maps (maps.json) or a capture (capture.json). */
@@ -366,9 +573,10 @@ async function updateLive() {
   const view = viewDirection();
   const gd = guidance(m.coverage.rgb, m.map.width, view);
   drawLive(m, view, gd.target);
-  $('coverage').textContent = `${session.frames.length} frames · ${(100 * coverage).toFixed(1)} % of the sphere covered · merging on ${session.backend}${session.exposuresKnown ? '' : ' (exposures unknown: relative radiance)'}\n${scanning ? gd.text : ''}`;
+  $('coverage').textContent = `${(100 * coverage).toFixed(0)} % of the room · ${plural(session.frames.length, 'frame')}${scanning && gd.text ? `\n${gd.text}` : ''}`;
+  $('coverage').title = `merging on ${session.backend}${session.exposuresKnown ? '' : ' (exposures unknown: relative radiance)'}`;
   // Progressive maps while scanning: small, from the holes-filled map so far.
-  if (scanning && ++progressive % 4 === 0 && !computing) {
+  if (scanning && ++progressive % 4 === 0 && !job) {
     try {
       const w = await wasm();
       const filled = await session.preview(true);
@@ -401,8 +609,8 @@ function grabFrame(g: OffscreenCanvasRenderingContext2D, video: HTMLVideoElement
 }
 
 /** The camera and an orientation source (injected with ?sensors=inject), or an error with the camera released. */
-async function openCameraAndSensors(): Promise<[Camera, Orientation]> {
-  const cam = await openCamera();
+async function openCameraAndSensors(again = 'Scan this room'): Promise<[Camera, Orientation]> {
+  const cam = await openCamera(again);
   try {
     return [cam, await openOrientation(params.get('sensors') === 'inject' ? 'inject' : 'auto')];
   } catch (e) {
@@ -416,7 +624,7 @@ async function startScan() {
   if (scanning) return;
   const kept = await store.load().catch(() => null);
   if (kept && !confirm(`An unfinished scan with ${kept.frames.length} frames is kept. Start a new one and discard it?`)) return;
-  status('opening the camera…');
+  status('Opening the camera…');
   const [cam, o] = await openCameraAndSensors();
   const sweep = await exposureSweep(cam.track).catch(() => null);
   const [w, h] = mergeSize(cam);
@@ -431,7 +639,8 @@ async function startScan() {
   scanOrientation = o;
   scanning = true;
   showCamera(cam.video);
-  status(`scanning: ${w}×${h} frames, response ${header.response === 'srgb' ? 'sRGB (bundled default)' : 'calibrated here'}, orientation from ${o.kind}, ${sweep ? `exposure sweep ${sweep.times.map((t) => (t * 1e3).toFixed(2)).join('/')} ms` : 'exposure unknown (this browser has no manual exposure): estimated when the scan stops'}, ${header.intrinsics.fx.toFixed(0)} px focal length from ${fov()}°`);
+  $('details').textContent = (`scanning: ${w}×${h} frames, response ${header.response === 'srgb' ? 'sRGB (bundled default)' : 'calibrated here'}, orientation from ${o.kind}, ${sweep ? `exposure sweep ${sweep.times.map((t) => (t * 1e3).toFixed(2)).join('/')} ms` : 'exposure unknown (this browser has no manual exposure): estimated when the scan stops'}, ${header.intrinsics.fx.toFixed(0)} px focal length from ${fov()}°`);
+  status('Scanning: turn slowly all around you, up and down; the circle fills in as you go');
   $<HTMLButtonElement>('scan-stop').disabled = false;
   scanLoopDone = scanLoop(cam, o, sweep, w, h);
 }
@@ -517,6 +726,35 @@ function showCamera(v: HTMLVideoElement | null) {
     box.appendChild(v);
   }
   box.style.display = v ? 'block' : 'none';
+  setScreen(v ? 'scan' : mode === 'ar' ? 'ar' : 'home');
+}
+
+/** The screens: home (the lit model, the three actions), scan (camera, coverage, Stop), ar (camera
+ * + model, the toolbar). The settings sheet opens over any of them. */
+let shown: 'home' | 'scan' | 'ar' = 'home';
+function setScreen(s: 'home' | 'scan' | 'ar') {
+  shown = s;
+  $('actions').hidden = s !== 'home';
+  if (s !== 'home') $('kept').hidden = true;
+  $('scanbar').hidden = s !== 'scan';
+  $('scanui').hidden = s !== 'scan';
+  $('toolbar').hidden = s === 'scan';
+  $('ar-exit').hidden = s !== 'ar';
+  if (s !== 'home') showSamples(false);
+  if (s === 'scan') showMaterial(false);
+  if (s === 'home') void showKept();
+  frameModel();
+}
+function showSamples(on: boolean) {
+  $('samples').hidden = !on;
+  $('samples-open').setAttribute('aria-expanded', String(on));
+  frameModel();
+}
+function showMaterial(on: boolean) {
+  $('material').hidden = !on;
+  $('toolbar').hidden = on || !$('scanbar').hidden;
+  $('material-open').setAttribute('aria-expanded', String(on));
+  frameModel();
 }
 
 async function stopScan(why: string) {
@@ -529,7 +767,7 @@ async function stopScan(why: string) {
   scanCamera = null;
   showCamera(null);
   await updateLive().catch(() => {});
-  status(`scan stopped (${why}): ${session?.frames.length ?? 0} frames, ${(100 * coverage).toFixed(1)} % covered; processing…`);
+  status(`Scan stopped (${why}): ${plural(session?.frames.length ?? 0, 'frame')}, ${(100 * coverage).toFixed(1)} % covered; processing…`);
   await processScan();
 }
 
@@ -547,18 +785,28 @@ async function processScan() {
     rgb = m.map.rgb;
     how = `merged live on ${session.backend}`;
   } else {
-    const r = await runInWorker<{ rgb: Float32Array; report: string; seconds: number }>(
-      { op: 'capture', manifest: session.manifest(), response: session.header.responseText, frames: session.pngs, size: n, drift, fill: true },
-      [],
-      ([stage, d, t]: [string, number, number]) => status(`processing the scan: ${stage} ${d}/${t}`),
-    );
+    // A job of its own: Cancel (or a new job) stops the worker; the scan itself is kept.
+    const j = beginJob(`Processing the scan (${plural(session.frames.length, 'frame')})`, () => cancelWorker('main'));
+    let r;
+    try {
+      r = await runInWorker<{ rgb: Float32Array; report: string; seconds: number }>(
+        { op: 'capture', manifest: session.manifest(), response: session.header.responseText, frames: session.pngs, size: n, drift, fill: true },
+        [],
+        ([stage, d, t]: [string, number, number]) => jobProgress(j, d, t, `Processing the scan: ${stage}`),
+      );
+    } catch (e) {
+      if (e instanceof Cancelled || j.abort.signal.aborted) return;
+      throw e;
+    } finally {
+      endJob(j);
+    }
     rgb = r.rgb;
     const rep = JSON.parse(r.report);
     how = `envlight's capture pipeline in the worker (${drift ? `drift correction: max ${rep.drift?.max_correction_deg?.toFixed?.(2) ?? '?'}°` : 'no drift correction'}${rep.exposure ? ', exposures estimated' : ''}) in ${r.seconds.toFixed(1)} s`;
   }
   await setEnv(new w.Map('angular', n, n, rgb), 'the scan');
   await compute();
-  status(`${$('status').textContent}\nthe scan's map: ${n}², ${how}`);
+  if (current?.source.id === envSource.id) status($('status').textContent ?? '', `${$('status').title}\nthe scan's map: ${n}², ${how}`);
 }
 
 function exportCapture() {
@@ -597,7 +845,7 @@ async function importCapture(entries: Map<string, Uint8Array>, name: string) {
     return b;
   });
   const header: StoredHeader = { image_size: manifest.image_size, intrinsics: manifest.intrinsics, response, responseText, mapSize: scanSize() };
-  status(`${name}: merging ${pngs.length} frames…`);
+  status(`${name}: merging ${plural(pngs.length, 'frame')}…`);
   session = await ScanSession.restore(header, manifest.frames, pngs, false, 'auto', (d, t) => status(`${name}: merging frame ${d}/${t}`));
   await updateLive();
   await processScan();
@@ -605,8 +853,9 @@ async function importCapture(entries: Map<string, Uint8Array>, name: string) {
 
 async function showKept() {
   const k = await store.load().catch(() => null);
-  $('kept').style.display = k && !scanning ? 'block' : 'none';
-  if (k) $('kept-text').textContent = `An unfinished scan is kept on this device: ${k.frames.length} frames.`;
+  $('kept').hidden = !(k && !scanning && shown === 'home');
+  frameModel();
+  if (k) $('kept-text').textContent = `An unfinished scan is kept on this device: ${plural(k.frames.length, 'frame')}.`;
   return k;
 }
 
@@ -622,8 +871,11 @@ async function resumeScan() {
   fail('');
   session = await keptScan();
   await updateLive();
-  status(`kept scan restored: ${session.frames.length} frames; press Start to go on scanning or Stop to process it`);
-  $('kept').style.display = 'none';
+  status(`Kept scan restored: ${plural(session.frames.length, 'frame')}. Scan this room goes on scanning; Stop lights the model with it`);
+  setScreen(mode === 'ar' ? 'ar' : 'home');
+  $<HTMLButtonElement>('scan-stop').disabled = false;
+  $('scanbar').hidden = false;
+  $('kept').hidden = true;
   resumeNext = true;
 }
 let resumeNext = false;
@@ -645,12 +897,14 @@ async function enterAr() {
     group.visible = false;
     group.scale.setScalar(0.25);
     if (floor) floor.visible = true;
-    status('WebXR: point at the floor; tap to place the model there');
-    await startXr(renderer, scene, group, $('panel'), () => status('placed on the hit surface (the floor proxy)'));
+    status('Point at the floor; tap to place the model there');
+    setScreen('ar');
+    await startXr(renderer, scene, group, document.body, () => status('placed on the hit surface (the floor proxy)'));
     exitAr();
     return;
   }
-  const [cam, o] = await openCameraAndSensors();
+  status('Opening the camera…');
+  const [cam, o] = await openCameraAndSensors('Place in AR');
   arCamera = Object.assign(cam, { fov: fov() });
   arOrientation = o;
   passthrough = new Passthrough(cam.video);
@@ -663,8 +917,9 @@ async function enterAr() {
   resize();
   track(camera, o, EYE);
   placeAt(0, -0.35);
-  status(`AR (no WebXR here: camera + 3-DoF orientation from ${o.kind}, a virtual floor ${EYE} m below): tap the floor to move the model`);
-  $<HTMLButtonElement>('ar-exit').disabled = false;
+  status('Tap the floor to move the model');
+  $('details').textContent = `AR without WebXR here: the camera image + 3-DoF orientation from ${o.kind}, a virtual floor ${EYE} m below`;
+  setScreen('ar');
 }
 
 /** Places the model where the ray through NDC (x, y) meets the floor (ahead of the camera if above the horizon). */
@@ -697,8 +952,9 @@ function exitAr() {
   controls.enabled = true;
   camera.position.set(0, 0.9, 3.2);
   camera.fov = 45;
+  setScreen('home');
   resize();
-  $<HTMLButtonElement>('ar-exit').disabled = true;
+  status(current ? `Lit by ${current.source.file}` : '');
 }
 
 canvas.addEventListener('pointerdown', (e) => {
@@ -726,26 +982,88 @@ const guard = (f: () => unknown) => async () => {
     fail(String((e as Error).message ?? e));
   }
 };
-$('go').onclick = guard(() => compute());
+$('go').onclick = guard(() => {
+  closeSettings();
+  return compute();
+});
+$('cancel').onclick = cancelJob;
+$('error-close').onclick = () => fail('');
+const settings = $<HTMLDialogElement>('settings');
+function closeSettings() {
+  if (settings.open) settings.close();
+}
+$('settings-open').onclick = () => settings.showModal();
+$('settings-close').onclick = closeSettings;
+// A tap on the backdrop (outside the sheet) closes it.
+settings.addEventListener('click', (e) => {
+  const r = settings.getBoundingClientRect();
+  if (e.target === settings && (e.clientX < r.left || e.clientX > r.right || e.clientY < r.top || e.clientY > r.bottom)) closeSettings();
+});
+$('samples-open').onclick = () => showSamples($('samples').hidden === true);
+for (const b of $('samples').querySelectorAll('button')) {
+  b.addEventListener('click', guard(async () => {
+    showSamples(false);
+    await loadBundled(b.dataset.hdri!);
+    await compute();
+  }));
+}
+$('material-open').onclick = () => showMaterial(true);
+$('material-close').onclick = () => showMaterial(false);
+/** Presets: kd, ks and the shininess map (the lowest, middle or highest of the list). */
+const PRESETS: Record<string, [number, number, 'low' | 'mid' | 'high']> = { matte: [0.8, 0.05, 'low'], satin: [0.6, 0.3, 'mid'], glossy: [0.35, 0.65, 'high'] };
+for (const b of $('material').querySelectorAll<HTMLButtonElement>('button[data-preset]')) {
+  b.onclick = () => {
+    const [kd, ks, which] = PRESETS[b.dataset.preset!];
+    setSlider('kd', kd);
+    setSlider('ks', ks);
+    const lobe = $<HTMLSelectElement>('lobe');
+    const n = lobe.options.length;
+    if (n) lobe.selectedIndex = which === 'low' ? 0 : which === 'mid' ? Math.floor((n - 1) / 2) : n - 1;
+    useLobe();
+  };
+}
+function setSlider(k: 'kd' | 'ks', v: number) {
+  const el = $<HTMLInputElement>(k);
+  el.value = String(v);
+  el.dispatchEvent(new Event('input'));
+}
+$('photo').onclick = guard(async () => {
+  // The composited view (camera image + model + contact shadow): share where the browser can, else download.
+  await new Promise((r) => requestAnimationFrame(r));
+  const blob = await new Promise<Blob | null>((r) => canvas.toBlob(r, 'image/png'));
+  if (!blob) throw new Error('the view could not be captured');
+  const file = new File([blob], 'envlight-photo.png', { type: 'image/png' });
+  const nav = navigator as Navigator & { canShare?: (d: { files: File[] }) => boolean };
+  if (nav.canShare?.({ files: [file] }) && !params.has('test')) await nav.share({ files: [file], title: 'envlight' }).catch(() => {});
+  else download(new Uint8Array(await blob.arrayBuffer()), 'envlight-photo.png', 'image/png');
+});
+$('ar-export').onclick = guard(exportMaps);
 $('export').onclick = guard(exportMaps);
 $('export-exr').onclick = guard(() => exportEnv('exr'));
 $('export-hdr').onclick = guard(() => exportEnv('hdr'));
 $<HTMLInputElement>('import').onchange = guard(async () => {
+  closeSettings();
   const f = $<HTMLInputElement>('import').files?.[0];
   if (f) await importZip(new Uint8Array(await f.arrayBuffer()), f.name);
 });
 $<HTMLSelectElement>('lobe').onchange = useLobe;
 $<HTMLSelectElement>('hdri').onchange = guard(async () => {
-  await loadBundled($<HTMLSelectElement>('hdri').value);
+  const v = $<HTMLSelectElement>('hdri').value;
+  if (!HDRIS.includes(v)) return; // the entry of the file or scan in use
+  await loadBundled(v);
   await compute();
 });
 $<HTMLInputElement>('file').onchange = guard(async () => {
+  closeSettings();
   const f = $<HTMLInputElement>('file').files?.[0];
   if (!f) return;
   await loadEnv(new Uint8Array(await f.arrayBuffer()), f.name);
   await compute();
 });
 $<HTMLSelectElement>('model').onchange = guard(() => useModel($<HTMLSelectElement>('model').value));
+/** The last .glb opened (the Model menu's "your model" entry). */
+let glbGeometry: THREE.BufferGeometry | null = null;
+models.glb = async () => glbGeometry!.clone();
 $<HTMLInputElement>('glb').onchange = guard(async () => {
   const f = $<HTMLInputElement>('glb').files?.[0];
   if (!f) return;
@@ -770,7 +1088,12 @@ $<HTMLInputElement>('glb').onchange = guard(async () => {
   const merged = mergeGeometries(parts.map((g) => (g.index ? g : g.toNonIndexed())).map((g) => (g.index ? g : (g.setIndex([...Array(g.getAttribute('position').count).keys()]), g))));
   if (!merged) throw new Error(`${f.name}: its meshes could not be merged`);
   merged.computeVertexNormals();
-  await useModel(f.name, standing(merged, 1.2));
+  glbGeometry = standing(merged, 1.2);
+  const opt = $<HTMLSelectElement>('model').querySelector<HTMLOptionElement>('option[value=glb]')!;
+  opt.hidden = false;
+  opt.text = f.name;
+  $<HTMLSelectElement>('model').value = 'glb';
+  await useModel(f.name, glbGeometry.clone());
   status(`${f.name}: ${merged.getAttribute('position').count} vertices${aoNote ? `; ${aoNote}` : ''}`);
 });
 $<HTMLInputElement>('aojson').onchange = guard(async () => {
@@ -791,12 +1114,17 @@ $<HTMLInputElement>('aojson').onchange = guard(async () => {
   status(`AO of ${modelName} from ${f.name}`);
 });
 for (const k of ['kd', 'ks'] as const) {
-  $<HTMLInputElement>(k).oninput = () => (material.uniforms[k].value = Number($<HTMLInputElement>(k).value));
+  $<HTMLInputElement>(k).oninput = () => {
+    const v = Number($<HTMLInputElement>(k).value);
+    material.uniforms[k].value = v;
+    $(`${k}-value`).textContent = v.toFixed(2);
+  };
 }
 $('scan-start').onclick = guard(async () => {
   if (resumeNext && session) {
     resumeNext = false;
     const kept = session;
+    status('Opening the camera…');
     const [cam, o] = await openCameraAndSensors();
     const sweep = kept.exposuresKnown ? await exposureSweep(cam.track).catch(() => null) : null;
     const [w, h] = kept.header.image_size;
@@ -827,7 +1155,7 @@ $('kept-export').onclick = guard(async () => {
 $('kept-discard').onclick = guard(async () => {
   await store.clear();
   await showKept();
-  status('the kept scan was discarded');
+  status('The kept scan was discarded');
 });
 $('ar').onclick = guard(enterAr);
 $('ar-exit').onclick = guard(exitAr);
@@ -1058,6 +1386,38 @@ function modelRect(): number[] {
   return [clamp(x0 - px, canvas.width), clamp(y0 - py, canvas.height), clamp(x1 + px, canvas.width), clamp(y1 + py, canvas.height)];
 }
 
+/** The model's projected bounding box in CSS pixels [x0, y0, x1, y1], not clamped to the screen. */
+function modelBox(): number[] {
+  const b = new THREE.Box3().setFromObject(mesh);
+  const r = canvas.getBoundingClientRect();
+  const xs: number[] = [];
+  const ys: number[] = [];
+  for (let i = 0; i < 8; i++) {
+    const p = new THREE.Vector3(i & 1 ? b.max.x : b.min.x, i & 2 ? b.max.y : b.min.y, i & 4 ? b.max.z : b.min.z).project(camera);
+    xs.push(r.left + ((p.x + 1) / 2) * r.width);
+    ys.push(r.top + ((1 - p.y) / 2) * r.height);
+  }
+  return [Math.min(...xs), Math.min(...ys), Math.max(...xs), Math.max(...ys)];
+}
+
+/** An exported maps zip (base64) against maps `envlight convolve` wrote to `cli`: the max relative
+ * error over every map the zip's maps.json lists, by the metric of compareWithCli. */
+async function compareZipWithCli(o: { zip: string; cli: string }) {
+  const w = await wasm();
+  const entries = unzip(Uint8Array.from(atob(o.zip), (c) => c.charCodeAt(0)), 'export.zip');
+  const meta = JSON.parse(new TextDecoder().decode(entries.get('maps.json')!));
+  let maxRel = 0;
+  for (const l of meta.lobes as { file: string }[]) {
+    const got = w.readMap(entries.get(l.file)!, l.file).rgb;
+    const ref = w.readMap(await fetchBytes(`${o.cli}/${l.file}`), l.file).rgb;
+    if (got.length !== ref.length) return { maxRel: Infinity, environment: meta.environment };
+    let peak = 0;
+    for (const v of ref) peak = Math.max(peak, Math.abs(v));
+    for (let k = 0; k < ref.length; k++) maxRel = Math.max(maxRel, Math.abs(got[k] - ref[k]) / Math.max(Math.abs(ref[k]), 1e-6 * peak, 1e-30));
+  }
+  return { maxRel, environment: meta.environment, maps: meta.lobes.length };
+}
+
 /** The canvas as PNG bytes (base64) after two rendered frames. */
 async function snapshot(): Promise<string> {
   await new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)));
@@ -1081,13 +1441,27 @@ if (params.has('model')) $<HTMLSelectElement>('model').value = params.get('model
 
 resize();
 const ready = (async () => {
-  status('loading the wasm package…');
+  status('Loading…');
+  // The CPU worker compiles its wasm while the page does its own.
+  if ($<HTMLSelectElement>('backend').value === 'cpu' || !('gpu' in navigator)) warmWorker('convolve');
   await wasm();
-  await useModel($<HTMLSelectElement>('model').value);
+  timing.wasm = performance.now();
+  const name = $<HTMLSelectElement>('model').value;
+  await useModel(name, undefined, false);
+  timing.model = performance.now();
   await loadBundled('venice');
+  timing.room = performance.now();
   await showKept();
-  if (!params.has('test')) await compute();
-  else status('ready (test mode)');
+  if (!params.has('test')) {
+    const maps = compute().catch((e) => fail(String(e?.message ?? e)));
+    // AO once the first maps are on the model: the bake holds the main thread for about a second.
+    await Promise.race([firstMaps, maps]);
+    await bakeModel(name);
+    await maps;
+  } else {
+    await bakeModel(name);
+    status('Ready (test mode)');
+  }
 })().catch((e) => fail(String(e?.message ?? e)));
 
 (window as unknown as { envlight: unknown }).envlight = {
@@ -1105,16 +1479,23 @@ const ready = (async () => {
   loseContext,
   snapshot,
   modelRect,
+  modelBox,
+  compareZipWithCli,
   state: () => ({
     result: !!current,
-    status: $('status').textContent,
+    status: $('status').title, // the whole text (Settings → Details)
+    line: $('status').textContent, // what the status line shows
     error: $('error').textContent,
     coverage,
     frames: session?.frames.length ?? 0,
     scanning,
     mode,
-    kept: $('kept').style.display === 'block' ? $('kept-text').textContent : '',
+    kept: $('kept').hidden ? '' : $('kept-text').textContent,
     placed: group.visible ? group.position.toArray() : null,
     model: modelName,
+    maps: current ? { size: current.size, quick: current.quick, file: current.source.file, sha256: current.source.sha256, id: current.source.id } : null,
+    environment: { ...envSource },
+    job: job?.what ?? '',
+    timing,
   }),
 };

@@ -124,7 +124,7 @@ export interface Camera {
 }
 
 /** The rear camera, 1280×720 where offered. */
-export async function openCamera(): Promise<Camera> {
+export async function openCamera(again = 'Scan this room'): Promise<Camera> {
   if (!navigator.mediaDevices?.getUserMedia) {
     throw new Error('This browser gives no camera access here (getUserMedia needs a secure context: https:// or localhost).');
   }
@@ -134,9 +134,9 @@ export async function openCamera(): Promise<Camera> {
   } catch (e) {
     const n = (e as DOMException).name;
     if (n === 'NotAllowedError' || n === 'SecurityError') {
-      throw new Error('Camera permission was denied. Allow the camera for this site in the browser\'s site settings and press Start scan again — or use replay (load a capture zip or an HDRI).');
+      throw new Error(`Camera permission was denied. Allow the camera for this site in the browser\'s site settings and press ${again} again — or try a sample room.`);
     }
-    if (n === 'NotFoundError' || n === 'OverconstrainedError') throw new Error('No camera was found on this device; use replay (load a capture zip or an HDRI).');
+    if (n === 'NotFoundError' || n === 'OverconstrainedError') throw new Error('No camera was found on this device; try a sample room, or import a capture in Settings.');
     if (n === 'NotReadableError') throw new Error('The camera is in use by another app or tab; close it and try again.');
     throw new Error(`The camera could not be opened: ${(e as Error).message}`);
   }

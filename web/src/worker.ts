@@ -26,7 +26,7 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
     if (job.op === 'convolve') {
       const map = new w.Map(job.layout, job.width, job.height, job.rgb);
       const t0 = performance.now();
-      const r = w.convolveCpu(map, 'angular', job.size, new Float64Array(job.shininess));
+      const r = w.convolveCpu(map, 'angular', job.size, new Float64Array(job.shininess), (d: number, t: number) => post({ progress: [d, t] }));
       const seconds = (performance.now() - t0) / 1e3;
       const files: [string, Uint8Array][] = [];
       const exps: number[] = [];
