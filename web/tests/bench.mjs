@@ -41,6 +41,20 @@ const browser = await chromium.launch({
   args: ['--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--enable-unsafe-webgpu', '--ignore-gpu-blocklist'],
 });
 try {
+  // Opening the app as a person does (no test mode): the first lit model (quick 32² maps from a
+  // 128² copy of the room) and the maps of the chosen size, from navigation.
+  console.log('\nOpening the app (venice, shininess 10, 60, 300; a 390×844 phone viewport at scale 3, drawn at 2×)');
+  console.log('| map size | back end | first lit model (s) | full-size maps (s) |');
+  console.log('|---|---|---|---|');
+  for (const [size, backend] of [[64, 'auto'], [64, 'cpu'], [128, 'auto']]) {
+    const ctx = await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 3, isMobile: true, hasTouch: true });
+    const p = await ctx.newPage();
+    await p.goto(`http://127.0.0.1:${server.address().port}/?size=${size}&backend=${backend}`);
+    await p.waitForFunction(() => (window.envlight?.state().maps && !window.envlight.state().maps.quick && !window.envlight.state().job) || window.envlight?.state().error, null, { timeout: 900000 });
+    const st = await p.evaluate(() => window.envlight.state());
+    console.log(`| ${size}² | ${st.error ? `error: ${st.error}` : st.status.match(/on (\w+)/)?.[1] ?? backend} | ${(st.timing.firstLit / 1e3).toFixed(2)} | ${(st.timing.fullMaps / 1e3).toFixed(2)} |`);
+    await ctx.close();
+  }
   const page = await browser.newPage({ viewport: { width: 1280, height: 720 } });
   await page.goto(`http://127.0.0.1:${server.address().port}/?test`);
   await page.evaluate(() => window.envlight.ready);

@@ -10,15 +10,23 @@
 //  * the AR fallback view against a stored reference image (mean FLIP ≤ 0.05, difference image
 //    kept on failure);
 //  * the failures a person meets, each with its message.
-// Serves web/dist, the fixtures and the CLI's output from one local server.
+//  * the phone-first interface at phone and desktop viewports (390×844 @3, 412×915 @2.625, 844×390
+//    landscape, 1280×800 @1 and @2): the canvas fills the viewport at every devicePixelRatio, the
+//    model lies in the free part of the screen, no control covers the AR view's central half, the
+//    status line is on screen; screenshots against stored references (FLIP), with negative controls;
+//  * one job at a time: a long compute, then another map imported: the maps shown and exported are
+//    the new map's; Cancel keeps the maps in use.
+// The app is served by web/serve.sh (`vite preview`, what `./run.sh web` runs); the fixtures and the
+// CLI's output by a local server of this script (CORS).
 //
 //   node tests/browser.mjs            (after `npm run build` and a release build of the CLI)
-//   UPDATE_REFERENCE=1 node tests/browser.mjs    rewrites tests/reference/ar_fallback.png
+//   UPDATE_REFERENCE=1 node tests/browser.mjs    rewrites the images in tests/reference/
 import { chromium } from 'playwright-core';
 import { createServer } from 'node:http';
 import { readFile, mkdir, rm, writeFile, copyFile } from 'node:fs/promises';
 import { existsSync } from 'node:fs';
-import { execFileSync } from 'node:child_process';
+import { execFileSync, spawn } from 'node:child_process';
+import { createHash } from 'node:crypto';
 import { join, resolve, extname } from 'node:path';
 import { writeRoomY4m } from './fakecam.mjs';
 import { pyramidGlb } from './glb.mjs';
@@ -55,20 +63,46 @@ const room = join(out, 'room.y4m');
 await writeRoomY4m(room);
 const python = process.env.FLIP_PYTHON ?? join(root, 'target/flip-venv/bin/python');
 
-const types = { '.webmanifest': 'application/manifest+json', '.svg': 'image/svg+xml', '.html': 'text/html', '.js': 'text/javascript', '.wasm': 'application/wasm', '.exr': 'image/x-exr', '.json': 'application/json', '.css': 'text/css' };
+// The fixtures and the CLI's output (another origin than the app: CORS).
+const types = { '.exr': 'image/x-exr', '.json': 'application/json', '.png': 'image/png' };
 const server = createServer(async (req, res) => {
   const url = new URL(req.url, 'http://x');
-  let p = decodeURIComponent(url.pathname);
-  const file = p.startsWith('/test-output/') ? join(out, p.slice('/test-output/'.length)) : join(web, 'dist', p === '/' ? 'index.html' : p);
-  if (!file.startsWith(web) || !existsSync(file)) {
-    res.writeHead(404).end();
+  const p = decodeURIComponent(url.pathname);
+  const file = p.startsWith('/test-output/') ? join(out, p.slice('/test-output/'.length)) : '';
+  if (!file.startsWith(out) || !existsSync(file)) {
+    res.writeHead(404, { 'access-control-allow-origin': '*' }).end();
     return;
   }
-  res.writeHead(200, { 'content-type': types[extname(file)] ?? 'application/octet-stream' });
+  res.writeHead(200, { 'content-type': types[extname(file)] ?? 'application/octet-stream', 'access-control-allow-origin': '*' });
   res.end(await readFile(file));
 });
 await new Promise((r) => server.listen(0, '127.0.0.1', r));
-const base = `http://127.0.0.1:${server.address().port}`;
+const fx = `http://127.0.0.1:${server.address().port}`;
+// The app: web/serve.sh on a free port (vite preview, as `./run.sh web`).
+const port = await new Promise((r) => {
+  const s = createServer().listen(0, '127.0.0.1', () => {
+    const p = s.address().port;
+    s.close(() => r(p));
+  });
+});
+const preview = spawn('bash', [join(web, 'serve.sh'), String(port), '127.0.0.1'], { stdio: ['ignore', 'pipe', 'pipe'], detached: true });
+let previewLog = '';
+preview.stdout.on('data', (d) => (previewLog += d));
+preview.stderr.on('data', (d) => (previewLog += d));
+const base = `http://127.0.0.1:${port}`;
+for (let i = 0; ; i++) {
+  try {
+    if ((await fetch(`${base}/`)).ok) break;
+  } catch {}
+  if (i > 300 || preview.exitCode !== null) throw new Error(`web/serve.sh did not start: ${previewLog}`);
+  await new Promise((r) => setTimeout(r, 100));
+}
+const stopPreview = () => {
+  try {
+    process.kill(-preview.pid);
+  } catch {}
+};
+process.on('exit', stopPreview);
 
 const browser = await chromium.launch({
   executablePath: chromiumPath,
@@ -98,6 +132,192 @@ const lookDown = (p, deg = 30) =>
     window.envlight.setOrientation([Math.cos(a / 2), Math.sin(a / 2), 0, 0]);
   }, deg);
 const until = (p, f, arg, ms = 180000) => p.waitForFunction(f, arg, { timeout: ms });
+/** Opens Settings, runs `f`, closes Settings if it is still open: how a person reaches the expert controls. */
+async function inSettings(p, f) {
+  await p.click('#settings-open');
+  await p.waitForSelector('#settings[open]');
+  await f();
+  if (await p.evaluate(() => document.getElementById('settings').open)) await p.click('#settings-close');
+}
+/** Sets slider `id` (kd, ks) from the material controls, opening them if needed. */
+async function slide(p, id, v) {
+  if (!(await p.isVisible('#material'))) await p.click('#material-open');
+  await p.fill(`#${id}`, String(v));
+  await p.click('#material-close');
+}
+/** Dismisses the error toast if one shows. */
+async function dismiss(p) {
+  if (await p.isVisible('#toast')) await p.click('#error-close');
+}
+/** Maps of the chosen size (not the quick first set) or an error. */
+const fullMaps = (p, ms = 180000) => until(p, () => (window.envlight?.state().maps && !window.envlight.state().maps.quick && !window.envlight.state().job) || window.envlight?.state().error, null, ms);
+/** The phone-first interface and the one-job rule (ONLY=ui runs just these). */
+async function uiTests() {
+  // ---- The phone-first interface at phone and desktop viewports.
+  // Screenshots (the page as a person sees it, rendered at the device's pixel ratio, saved at CSS
+  // pixels to keep FLIP at a second a screen) against stored references: mean FLIP ≤ 0.05 over the model's box and over the whole screen. The page is
+  // deterministic here (same maps, fake camera still, no timings on screen): repeated runs give
+  // 0.000; the negative controls (the canvas laid out at twice the viewport, the old defect; a
+  // black diffuse term) give ≥ 0.1, so 0.05 separates noise from a real change with margin both ways.
+  const FLIP_MAX = 0.05;
+  const flipCompare = (name, shot, box, negative = false) => {
+    const reference = join(web, 'tests/reference', `${name}.png`);
+    if (process.env.UPDATE_REFERENCE && !negative) {
+      execFileSync('cp', [shot, reference]);
+      console.log(`note reference rewritten: ${reference}`);
+    }
+    if (!existsSync(reference)) return { error: `no reference image at ${reference} (UPDATE_REFERENCE=1 writes one)` };
+    const diff = shot.replace(/\.png$/, '_flip.png');
+    const f = JSON.parse(execFileSync(python, [join(web, 'tests/flip.py'), reference, shot, diff, box.map(Math.round).join(','), String(FLIP_MAX)], { encoding: 'utf8' }));
+    return { ...f, diff };
+  };
+  /** Layout facts in CSS pixels: the canvas box and buffer, the model's box, the free band between
+   * the status line and the dock, and the visible controls that reach into the central half. */
+  const layout = (p) =>
+    p.evaluate(() => {
+      const W = innerWidth;
+      const H = innerHeight;
+      const c = document.getElementById('view');
+      const r = c.getBoundingClientRect();
+      const rect = (e) => e.getBoundingClientRect();
+      const shown = (e) => e.getClientRects().length > 0 && getComputedStyle(e).visibility !== 'hidden';
+      const status = rect(document.getElementById('statusline'));
+      const dock = [...document.getElementById('dock').children].filter(shown).map((e) => rect(e).top);
+      const centre = [W / 4, H / 4, (3 * W) / 4, (3 * H) / 4];
+      const covering = [...document.querySelectorAll('button, select, input, output, .panel, [role=toolbar]')]
+        .filter((e) => shown(e) && !e.closest('dialog'))
+        .filter((e) => {
+          const b = rect(e);
+          return b.right > centre[0] && b.left < centre[2] && b.bottom > centre[1] && b.top < centre[3];
+        })
+        .map((e) => e.id || e.className || e.tagName);
+      return { W, H, dpr: devicePixelRatio, canvas: [r.left, r.top, r.width, r.height], buffer: [c.width, c.height], model: window.envlight.modelBox(), status: [status.left, status.top, status.right, status.bottom], free: [status.bottom, Math.min(H, ...dock)], covering };
+    });
+  const near = (a, b, tol = 0.51) => Math.abs(a - b) <= tol;
+  const canvasOk = (g) => near(g.canvas[0], 0) && near(g.canvas[1], 0) && near(g.canvas[2], g.W) && near(g.canvas[3], g.H) && Math.abs(g.buffer[0] - g.W * Math.min(g.dpr, 2)) <= 1 && Math.abs(g.buffer[1] - g.H * Math.min(g.dpr, 2)) <= 1;
+  const inFree = (g) => g.model[0] >= -0.5 && g.model[2] <= g.W + 0.5 && g.model[1] >= g.free[0] - 0.5 && g.model[3] <= g.free[1] + 0.5;
+  const statusOk = (g) => g.status[0] >= 0 && g.status[1] >= 0 && g.status[2] <= g.W && g.status[3] <= g.H;
+  const fmt = (v) => v.map((x) => Math.round(x)).join(',');
+  const viewports = [
+    ['phone_390x844_dpr3', { width: 390, height: 844 }, 3, true],
+    ['phone_412x915_dpr2.625', { width: 412, height: 915 }, 2.625, true],
+    ['phone_844x390_landscape', { width: 844, height: 390 }, 3, true],
+    ['desktop_1280x800_dpr1', { width: 1280, height: 800 }, 1, false],
+    ['desktop_1280x800_dpr2', { width: 1280, height: 800 }, 2, false],
+  ];
+  const firstLit = [];
+  for (const [name, viewport, dpr, mobile] of viewports) {
+    const ctx = await browser.newContext({ viewport, deviceScaleFactor: dpr, isMobile: mobile, hasTouch: mobile, permissions: ['camera'] });
+    const p = await ctx.newPage();
+    p.on('pageerror', (e) => logs.push(`${name} pageerror: ${e.message}`));
+    try {
+      await p.goto(`${base}/?sensors=inject&size=16&backend=cpu`);
+      await fullMaps(p);
+      const s0 = await p.evaluate(() => window.envlight.state());
+      firstLit.push(`${name} ${(s0.timing.firstLit / 1e3).toFixed(1)} s`);
+      await p.waitForTimeout(200);
+      const home = await layout(p);
+      const homeShot = join(out, `ui_${name}_home.png`);
+      await p.screenshot({ path: homeShot, scale: 'css' });
+      const fh = flipCompare(`ui_${name}_home`, homeShot, home.model);
+      check(!s0.error && canvasOk(home) && inFree(home) && statusOk(home) && !fh.error && fh.mean <= FLIP_MAX && fh.box_mean <= FLIP_MAX,
+        `${name} start screen: canvas ${fmt(home.canvas)} CSS px for a ${home.W}×${home.H} viewport, buffer ${home.buffer.join('×')}; model box ${fmt(home.model)} inside the free band y ${fmt(home.free)}; status line ${fmt(home.status)}; FLIP vs reference ${fh.mean?.toFixed(4)} (screen), ${fh.box_mean?.toFixed(4)} (model)${fh.error ? ' — ' + fh.error : ''}; "${s0.line}"${s0.error ? ' — error: ' + s0.error : ''}`);
+      if (name === viewports[0][0]) {
+        // Negative control: the canvas laid out at twice the viewport (the old defect at dpr ≥ 2).
+        await p.evaluate(() => {
+          const c = document.getElementById('view');
+          c.style.width = `${2 * innerWidth}px`;
+          c.style.height = `${2 * innerHeight}px`;
+        });
+        await p.waitForTimeout(200);
+        const bad = await layout(p);
+        const badShot = join(out, `ui_${name}_home_doubled.png`);
+        await p.screenshot({ path: badShot, scale: 'css' });
+        const fb = flipCompare(`ui_${name}_home`, badShot, home.model, true);
+        check(!canvasOk(bad) && fb.mean > FLIP_MAX, `negative control: a canvas laid out at twice the viewport fails the box check (${fmt(bad.canvas)}) and gives FLIP ${fb.mean?.toFixed(4)} (> ${FLIP_MAX})`);
+        await p.evaluate(() => dispatchEvent(new Event('resize')));
+      }
+      // The AR view (fallback: fake camera, injected orientation), entered from the start screen.
+      await lookDown(p, 50);
+      await p.click('#ar');
+      await until(p, () => window.envlight.state().mode === 'ar' || window.envlight.state().error, null, 30000);
+      await p.waitForTimeout(1500); // the fake camera's first frames
+      const ar = await layout(p);
+      await p.click('#material-open');
+      const arMat = await layout(p);
+      await p.click('#material-close');
+      const arShot = join(out, `ui_${name}_ar.png`);
+      await p.screenshot({ path: arShot, scale: 'css' });
+      const fa = flipCompare(`ui_${name}_ar`, arShot, ar.model);
+      const arInside = ar.model[0] >= 0 && ar.model[2] <= ar.W && ar.model[1] >= ar.free[0] && ar.model[3] <= ar.free[1];
+      check(canvasOk(ar) && arInside && statusOk(ar) && ar.covering.length === 0 && arMat.covering.length === 0 && !fa.error && fa.mean <= FLIP_MAX && fa.box_mean <= FLIP_MAX,
+        `${name} AR view: canvas ${fmt(ar.canvas)}, model box ${fmt(ar.model)} inside y ${fmt(ar.free)}; controls over the central half: ${ar.covering.length ? ar.covering.join(' ') : 'none'} (material open: ${arMat.covering.length ? arMat.covering.join(' ') : 'none'}); FLIP ${fa.mean?.toFixed(4)} (screen), ${fa.box_mean?.toFixed(4)} (model)${fa.error ? ' — ' + fa.error : ''}`);
+      if (name === viewports[0][0]) {
+        await slide(p, 'kd', 0);
+        const kdShot = join(out, `ui_${name}_ar_kd0.png`);
+        await p.screenshot({ path: kdShot, scale: 'css' });
+        const fk = flipCompare(`ui_${name}_ar`, kdShot, ar.model, true);
+        check(fk.box_mean > FLIP_MAX, `negative control: kd = 0 in the AR view gives FLIP ${fk.box_mean?.toFixed(4)} over the model (> ${FLIP_MAX})`);
+      }
+    } catch (e) {
+      check(false, `${name}: ${e.message.split('\n')[0]}`);
+    }
+    await ctx.close();
+  }
+  console.log(`note first lit model (16² maps on the CPU worker, from navigation): ${firstLit.join('; ')}`);
+
+  // ---- One job at a time: a long compute, then another map: the new map's maps are shown and
+  // exported; Cancel keeps the maps in use.
+  const hallBytes = await readFile(join(root, 'fixtures/hdri/hall.exr'));
+  const hallSha = createHash('sha256').update(hallBytes).digest('hex');
+  execFileSync(envlight, ['convolve', join(root, 'fixtures/hdri/hall.exr'), '--size', '32', '--shininess', '10,60,300', '--backend', 'cpu', '--out', join(out, 'cli_hall32'), '-q'], { stdio: 'pipe' });
+  const race = await browser.newPage({ viewport: { width: 412, height: 915 } });
+  race.on('pageerror', (e) => logs.push(`race pageerror: ${e.message}`));
+  try {
+    await race.goto(`${base}/?size=128&backend=cpu`);
+    await until(race, () => (window.envlight?.state().maps && window.envlight.state().job) || window.envlight?.state().error, null, 60000);
+    const r0 = await race.evaluate(() => window.envlight.state());
+    await inSettings(race, async () => {
+      await race.selectOption('#size', '32');
+      await race.setInputFiles('#file', { name: 'room.exr', mimeType: 'image/x-exr', buffer: hallBytes });
+    });
+    await fullMaps(race);
+    await race.waitForTimeout(5000); // the cancelled 128² job must not land afterwards
+    const r1 = await race.evaluate(() => ({ s: window.envlight.state(), menu: document.getElementById('hdri').selectedOptions[0]?.text }));
+    const [dl] = await Promise.all([race.waitForEvent('download'), race.click('#ar-export')]);
+    const exported = await readFile(await dl.path());
+    const cmp = await race.evaluate((o) => window.envlight.compareZipWithCli(o), { zip: exported.toString('base64'), cli: `${fx}/test-output/cli_hall32` });
+    check(r0.maps?.quick && /venice/.test(r0.job) && r1.s.maps?.file === 'room.exr' && r1.s.maps?.sha256 === hallSha && r1.s.maps?.size === 32 && !r1.s.job && /cancelled: Lighting the model with venice\.exr \(128² maps\)/.test(r1.s.status) && r1.menu === 'room.exr' &&
+      cmp.environment?.file === 'room.exr' && cmp.environment?.sha256 === hallSha && cmp.maxRel <= 1e-3,
+      `a 128² compute of venice.exr running ("${r0.job}"), then room.exr imported: the model shows room.exr's 32² maps (sha256 ${r1.s.maps?.sha256?.slice(0, 12)}…, the file's ${hallSha.slice(0, 12)}…) 5 s later too; the exported maps.json names ${cmp.environment?.file} (${cmp.environment?.sha256?.slice(0, 12)}…) and its ${cmp.maps} maps match envlight convolve of the file to ${cmp.maxRel?.toExponential(2)}; the status says "${r1.s.status.split('\n').find((l) => /cancelled/.test(l))}"`);
+    // Cancel: a 128² compute stopped; the maps in use stay.
+    await inSettings(race, async () => {
+      await race.selectOption('#size', '128');
+      await race.click('#go');
+    });
+    await until(race, () => /128²/.test(window.envlight.state().job), null, 10000);
+    await race.click('#cancel');
+    const c0 = await race.evaluate(() => window.envlight.state());
+    await race.waitForTimeout(4000);
+    const c1 = await race.evaluate(() => window.envlight.state());
+    check(!c0.job && /Cancelled/.test(c0.line) && c1.maps?.file === 'room.exr' && c1.maps?.sha256 === hallSha && c1.maps?.size === 32 && !c1.job && !c1.error, `Cancel stops the 128² compute: "${c0.line}"; 4 s later the model still has room.exr's ${c1.maps?.size}² maps`);
+  } catch (e) {
+    check(false, `one job at a time: ${e.message.split('\n')[0]}`);
+  }
+  await race.close();
+}
+
+if (process.env.ONLY === 'ui') {
+  try {
+    await uiTests();
+  } finally {
+    await browser.close();
+    server.close();
+    stopPreview();
+  }
+  console.log(failures ? `${failures} browser test(s) failed` : 'browser tests passed');
+  process.exit(failures ? 1 : 0);
+}
 try {
   const page = await browser.newPage({ viewport: { width: 960, height: 540 } });
   page.on('console', (m) => logs.push(m.text()));
@@ -110,7 +330,7 @@ try {
     try {
       const r = await page.evaluate(
         (o) => window.envlight.compareWithCli(o),
-        { input: '/test-output/hall64.exr', cli: '/test-output/cli', size: 32, shininess, backend },
+        { input: `${fx}/test-output/hall64.exr`, cli: `${fx}/test-output/cli`, size: 32, shininess, backend },
       );
       check(r.backend === backend && r.maxRel <= 1e-3, `${backend}: ${r.maps} maps on ${r.adapter} in ${r.seconds.toFixed(2)} s, max relative error vs envlight convolve ${r.maxRel.toExponential(2)} (${r.at})`);
     } catch (e) {
@@ -120,7 +340,7 @@ try {
   for (const backend of ['webgpu', 'cpu', 'worker']) {
     try {
       const r = await page.evaluate((o) => window.envlight.compareCaptureWithCli(o), {
-        scan: '/test-output/scan', cliMap: '/test-output/cli_env.exr', cliCoverage: '/test-output/cli_cov.exr', size: 128, backend,
+        scan: `${fx}/test-output/scan`, cliMap: `${fx}/test-output/cli_env.exr`, cliCoverage: `${fx}/test-output/cli_cov.exr`, size: 128, backend,
       });
       // The GPU may put a camera pixel within rounding of a map-pixel edge on the other side
       // (≤ 0.5 % of pixels); everywhere else ≤ 1e-3. The CPU paths run the CLI's code: no flips.
@@ -135,7 +355,7 @@ try {
   // across a map-pixel edge as on the GPU.
   try {
     const r = await page.evaluate((o) => window.envlight.compareCaptureWithCli(o), {
-      scan: '/test-output/scan', cliMap: '/test-output/cli_env_drift.exr', cliCoverage: '/test-output/cli_cov_drift.exr', size: 128, backend: 'worker', drift: true,
+      scan: `${fx}/test-output/scan`, cliMap: `${fx}/test-output/cli_env_drift.exr`, cliCoverage: `${fx}/test-output/cli_cov_drift.exr`, size: 128, backend: 'worker', drift: true,
     });
     const ok = r.covered > 1000 && r.maxSame <= 1e-3 && r.flipped <= 0.005 * r.covered && r.rms <= 1e-3;
     check(ok, `scan replay with drift correction in the worker vs envlight capture (drift on): ${r.frames} frames in ${r.seconds.toFixed(2)} s; ${r.covered - r.flipped} of ${r.covered} covered pixels with the CLI's footprints (max rel err ${r.maxSame.toExponential(2)}), ${r.flipped} differing (max ${r.maxFlipped.toExponential(2)}); RMS ${r.rms.toExponential(2)}`);
@@ -143,7 +363,7 @@ try {
     check(false, `drift replay: ${e.message.split('\n')[0]}`);
   }
   try {
-    const r = await page.evaluate((o) => window.envlight.calibrateWithCli(o), { bracket: '/test-output/scan/bracket', cli: '/test-output/scan/response.json' });
+    const r = await page.evaluate((o) => window.envlight.calibrateWithCli(o), { bracket: `${fx}/test-output/scan/bracket`, cli: `${fx}/test-output/scan/response.json` });
     check(r.maxRel <= 1e-5, `Robertson calibration in the worker on the scan's bracket: ${r.summary} in ${r.seconds.toFixed(2)} s; inverse response vs envlight calibrate's: max relative difference ${r.maxRel.toExponential(2)} (iterations ${r.iterations.join(' vs ')})`);
   } catch (e) {
     check(false, `calibration: ${e.message.split('\n')[0]}`);
@@ -156,7 +376,7 @@ try {
   app.on('console', (m) => logs.push(m.text()));
   app.on('pageerror', (e) => logs.push(`pageerror: ${e.message}`));
   await app.goto(`${base}/?size=32`);
-  await app.waitForFunction(() => window.envlight?.state().result || window.envlight?.state().error, null, { timeout: 180000 });
+  await fullMaps(app);
   const st = await app.evaluate(() => window.envlight.state());
   check(st.result && !st.error, `opening the app computes maps: ${st.status}${st.error ? ' — error: ' + st.error : ''}`);
   const pixel = () =>
@@ -169,21 +389,20 @@ try {
       const o = new OffscreenCanvas(img.width, img.height);
       const g = o.getContext('2d');
       g.drawImage(img, 0, 0);
-      // The teapot's body, right of its centre (the default camera frames it there).
-      const d = g.getImageData(Math.round(img.width * 0.56), Math.round(img.height * 0.55), 1, 1).data;
+      // The teapot's body, right of its centre: the model's box is in CSS pixels, the image in buffer pixels.
+      const [x0, y0, x1, y1] = window.envlight.modelBox();
+      const k = img.width / c.getBoundingClientRect().width;
+      const d = g.getImageData(Math.round(k * (x0 + 0.62 * (x1 - x0))), Math.round(k * (y0 + 0.6 * (y1 - y0))), 1, 1).data;
       return [d[0], d[1], d[2]];
     });
   const lit = await pixel();
   check(lit.some((v) => v > 20), `the teapot is lit by the maps (pixel ${lit})`);
-  await app.evaluate(() => {
-    const kd = document.getElementById('kd');
-    kd.value = '0';
-    kd.dispatchEvent(new Event('input'));
-  });
+  await slide(app, 'kd', 0);
   const dark = await pixel();
   check(dark[0] + dark[1] + dark[2] < lit[0] + lit[1] + lit[2], `kd = 0 darkens the diffuse teapot (pixel ${lit} → ${dark})`);
   await app.screenshot({ path: join(out, 'replay.png') });
-  const [download] = await Promise.all([app.waitForEvent('download'), app.click('#export')]);
+  // Export from the toolbar.
+  const [download] = await Promise.all([app.waitForEvent('download'), app.click('#ar-export')]);
   const zip = await readFile(await download.path());
   await writeFile(join(out, 'envlight-maps.zip'), zip);
   const names = ['maps.json', 'irradiance.exr', 'specular_s10.exr', 'specular_s60.exr', 'specular_s300.exr'];
@@ -193,7 +412,8 @@ try {
   );
   // The environment itself as .exr and .hdr: what `envlight info` reads.
   for (const kind of ['exr', 'hdr']) {
-    const [d] = await Promise.all([app.waitForEvent('download'), app.click(`#export-${kind}`)]);
+    let d;
+    await inSettings(app, async () => ([d] = await Promise.all([app.waitForEvent('download'), app.click(`#export-${kind}`)])));
     const f = join(out, d.suggestedFilename());
     await writeFile(f, await readFile(await d.path()));
     let info = '';
@@ -205,10 +425,11 @@ try {
     check(!info.startsWith('FAILED') && /1024|512|256/.test(info), `export environment .${kind}: envlight info reads it (${info.trim().split('\n')[0]})`);
   }
   // Import the exported zip back, export again: byte-equal round trip.
-  await app.setInputFiles('#import', { name: 'envlight-maps.zip', mimeType: 'application/zip', buffer: zip });
+  await inSettings(app, () => app.setInputFiles('#import', { name: 'envlight-maps.zip', mimeType: 'application/zip', buffer: zip }));
   await app.waitForFunction(() => /imported/.test(window.envlight.state().status) || window.envlight.state().error, null, { timeout: 60000 });
   const imp = await app.evaluate(() => window.envlight.state());
-  const [again] = await Promise.all([app.waitForEvent('download'), app.click('#export')]);
+  let again;
+  await inSettings(app, async () => ([again] = await Promise.all([app.waitForEvent('download'), app.click('#export')])));
   const zip2 = await readFile(await again.path());
   check(!imp.error && Buffer.compare(zip, zip2) === 0, `import → export round trip is byte-equal (${imp.status}${imp.error ? ', error: ' + imp.error : ''})`);
 
@@ -218,23 +439,30 @@ try {
     ['#file', { name: 'corrupt.exr', mimeType: 'image/x-exr', buffer: zip.subarray(0, 300) }, /corrupt\.exr/],
   ];
   for (const [sel, file, want] of failures_) {
-    await app.evaluate(() => (document.getElementById('error').textContent = ''));
-    await app.setInputFiles(sel, file);
+    await dismiss(app);
+    await inSettings(app, () => app.setInputFiles(sel, file));
     await app.waitForFunction(() => window.envlight.state().error, null, { timeout: 30000 });
     const e = (await app.evaluate(() => window.envlight.state())).error;
     check(want.test(e), `${file.name}: the page says "${e.split('\n')[0]}"`);
   }
   const still = await pixel();
   check(still.some((v) => v > 20), 'after the errors the last good maps still light the teapot');
+  // The Environment menu names what is in use (here the imported maps); picking a room loads it.
+  const menu0 = await app.evaluate(() => document.getElementById('hdri').selectedOptions[0]?.text);
+  await dismiss(app);
+  await inSettings(app, () => app.selectOption('#hdri', 'venice'));
+  await fullMaps(app);
+  const venice = await app.evaluate(() => ({ s: window.envlight.state(), menu: document.getElementById('hdri').value }));
+  check(/envlight-maps\.zip/.test(menu0) && venice.menu === 'venice' && venice.s.maps?.file === 'venice.exr' && !venice.s.error, `the Environment menu shows "${menu0}" after the import; choosing Venice there lights the model with it again (${venice.s.line})`);
 
   // Models: the bundled dragon, the user's .glb (AO baked for each), a broken .glb.
   await app.selectOption('#model', 'dragon');
   await until(app, () => window.envlight.state().model === 'dragon' || window.envlight.state().error, null, 60000);
-  await app.click('#go');
+  await inSettings(app, () => app.click('#go'));
   await until(app, () => /AO baked for dragon/.test(window.envlight.state().status) || window.envlight.state().error, null, 120000);
   const dragon = await app.evaluate(() => window.envlight.state());
   check(/AO baked for dragon: 5205 vertices/.test(dragon.status) && !dragon.error, `bundled dragon: ${dragon.status.split('\n').pop()}${dragon.error ? ' — error: ' + dragon.error : ''}`);
-  await app.setInputFiles('#glb', { name: 'pyramid.glb', mimeType: 'model/gltf-binary', buffer: pyramidGlb() });
+  await inSettings(app, () => app.setInputFiles('#glb', { name: 'pyramid.glb', mimeType: 'model/gltf-binary', buffer: pyramidGlb() }));
   await until(app, () => /pyramid\.glb: 5 vertices/.test(window.envlight.state().status) || window.envlight.state().error, null, 60000);
   const glb = await app.evaluate(() => window.envlight.state());
   check(/AO baked for pyramid\.glb/.test(glb.status) && !glb.error, `your .glb: ${glb.status}${glb.error ? ' — error: ' + glb.error : ''}`);
@@ -251,20 +479,20 @@ try {
   }));
   execFileSync(envlight, ['bake-ao', join(out, 'pyramid_scene.json'), '--out', join(out, 'pyramid_ao'), '--force', '-q'], { stdio: 'pipe' });
   const aoJson = await readFile(join(out, 'pyramid_ao/pyramid.ao.json'));
-  await app.setInputFiles('#aojson', { name: 'pyramid.ao.json', mimeType: 'application/json', buffer: aoJson });
+  await inSettings(app, () => app.setInputFiles('#aojson', { name: 'pyramid.ao.json', mimeType: 'application/json', buffer: aoJson }));
   await until(app, () => /AO of pyramid\.glb from pyramid\.ao\.json/.test(window.envlight.state().status) || window.envlight.state().error, null, 30000);
   const cliAo = await app.evaluate(() => window.envlight.state());
   check(!cliAo.error, `envlight bake-ao's pyramid.ao.json (${JSON.parse(aoJson).vertices} vertices) loads onto the same .glb: ${cliAo.status}${cliAo.error ? ' — error: ' + cliAo.error : ''}`);
-  await app.setInputFiles('#aojson', { name: 'teapot.ao.json', mimeType: 'application/json', buffer: Buffer.from(JSON.stringify({ vertices: 3, ao: [1, 1, 1] })) });
+  await inSettings(app, () => app.setInputFiles('#aojson', { name: 'teapot.ao.json', mimeType: 'application/json', buffer: Buffer.from(JSON.stringify({ vertices: 3, ao: [1, 1, 1] })) }));
   await until(app, () => window.envlight.state().error, null, 30000);
   const wrongAo = (await app.evaluate(() => window.envlight.state())).error;
   check(/teapot\.ao\.json: expected 5 AO values/.test(wrongAo), `an .ao.json for another mesh: the page says "${wrongAo}"`);
-  await app.evaluate(() => (document.getElementById('error').textContent = ''));
-  await app.setInputFiles('#glb', { name: 'broken.glb', mimeType: 'model/gltf-binary', buffer: Buffer.from('glTF but not really') });
+  await dismiss(app);
+  await inSettings(app, () => app.setInputFiles('#glb', { name: 'broken.glb', mimeType: 'model/gltf-binary', buffer: Buffer.from('glTF but not really') }));
   await until(app, () => window.envlight.state().error, null, 30000);
   const bg = (await app.evaluate(() => window.envlight.state())).error;
   check(/broken\.glb: not a readable glTF binary/.test(bg), `broken.glb: the page says "${bg}"`);
-  await app.evaluate(() => (document.getElementById('error').textContent = ''));
+  await dismiss(app);
   await app.selectOption('#model', 'teapot');
 
   // Offline: once the service worker has cached the app, it loads and computes with the network cut.
@@ -302,10 +530,10 @@ try {
   await flow.reload();
   await flow.evaluate(() => window.envlight.ready);
   const kept = (await flow.evaluate(() => window.envlight.state())).kept;
-  const keptFrames = Number((kept.match(/(\d+) frames/) ?? [])[1]);
+  const keptFrames = Number((kept.match(/(\d+) frames?/) ?? [])[1]);
   check(keptFrames >= before, `after a reload mid-scan the page offers the kept scan: "${kept}" (${before} frames before the reload)`);
   await flow.click('#kept-resume');
-  await until(flow, () => /kept scan restored/.test(window.envlight.state().status) || window.envlight.state().error, null, 60000);
+  await until(flow, () => /kept scan restored/i.test(window.envlight.state().status) || window.envlight.state().error, null, 60000);
   const resumed = await flow.evaluate(() => window.envlight.state());
   await turn(flow);
   await flow.click('#scan-start');
@@ -325,15 +553,12 @@ try {
   const arState = await flow.evaluate(() => window.envlight.state());
   check(arState.mode === 'ar' && !arState.error && placed0 && arState.placed && Math.hypot(arState.placed[0] - placed0[0], arState.placed[2] - placed0[2]) > 0.05 && Math.abs(arState.placed[1]) < 1e-6, `AR view (fallback): placed at ${placed0?.map((v) => v.toFixed(2))}, a tap moves it on the floor to ${arState.placed?.map((v) => v.toFixed(2))}${arState.error ? ' — error: ' + arState.error : ''}`);
   const shotA = await flow.evaluate(() => window.envlight.snapshot());
-  await flow.evaluate(() => {
-    const ks = document.getElementById('ks');
-    ks.value = '1';
-    ks.dispatchEvent(new Event('input'));
-  });
+  await slide(flow, 'ks', 1);
   const shotB = await flow.evaluate(() => window.envlight.snapshot());
   await writeFile(join(out, 'flow_ar.png'), Buffer.from(shotB, 'base64'));
   check(shotA !== shotB, 'changing ks changes the AR view');
-  const [dl1] = await Promise.all([flow.waitForEvent('download'), flow.click('#scan-export')]);
+  let dl1;
+  await inSettings(flow, async () => ([dl1] = await Promise.all([flow.waitForEvent('download'), flow.click('#scan-export')])));
   const cap1 = await readFile(await dl1.path());
   await writeFile(join(out, 'envlight-capture.zip'), cap1);
   await flow.waitForTimeout(300);
@@ -355,11 +580,12 @@ try {
   }
   check(!cliOk.startsWith('FAILED'), `envlight capture reads the exported zip: ${cliOk.trim().split('\n').slice(-1)[0]}`);
   await flow.click('#ar-exit');
-  await flow.evaluate(() => (document.getElementById('status').textContent = ''));
-  await flow.setInputFiles('#import', { name: 'envlight-capture.zip', mimeType: 'application/zip', buffer: cap1 });
+  await flow.evaluate(() => (document.getElementById('status').textContent = document.getElementById('status').title = ''));
+  await inSettings(flow, () => flow.setInputFiles('#import', { name: 'envlight-capture.zip', mimeType: 'application/zip', buffer: cap1 }));
   await until(flow, () => /the scan's map/.test(window.envlight.state().status) || window.envlight.state().error);
   const imported = await flow.evaluate(() => window.envlight.state());
-  const [dl2] = await Promise.all([flow.waitForEvent('download'), flow.click('#scan-export')]);
+  let dl2;
+  await inSettings(flow, async () => ([dl2] = await Promise.all([flow.waitForEvent('download'), flow.click('#scan-export')])));
   const cap2 = await readFile(await dl2.path());
   check(!imported.error && Buffer.compare(cap1, cap2) === 0, `import capture → export capture round trip is byte-equal (${cap2.length} bytes)${imported.error ? ' — error: ' + imported.error : ''}`);
 
@@ -368,7 +594,8 @@ try {
   arPage.on('console', (m) => logs.push(m.text()));
   await arPage.goto(`${base}/?test&sensors=inject&size=32&backend=cpu`);
   await arPage.evaluate(() => window.envlight.ready);
-  await arPage.evaluate(() => window.envlight.compute(32));
+  await inSettings(arPage, () => arPage.click('#go'));
+  await fullMaps(arPage);
   await lookDown(arPage, 50); // the model ~1 m ahead fills a good part of the frame
   await arPage.click('#ar');
   await until(arPage, () => window.envlight.state().mode === 'ar' || window.envlight.state().error, null, 30000);
@@ -392,11 +619,7 @@ try {
     check(good, `AR fallback view vs the stored reference: mean FLIP ${f.box_mean?.toFixed(4)} over the model's ${rect[2] - rect[0]}×${rect[3] - rect[1]} box, ${f.mean?.toFixed(4)} over the frame (both ≤ 0.05), max ${f.max?.toFixed(3)}${f.error ? ' — ' + f.error : ''}${good ? '' : ` — difference image: ${diff}`}`);
     if (good) await rm(diff, { force: true });
     // The metric's power: the same view with kd = 0 (a black diffuse term) must be told apart.
-    await arPage.evaluate(() => {
-      const kd = document.getElementById('kd');
-      kd.value = '0';
-      kd.dispatchEvent(new Event('input'));
-    });
+    await slide(arPage, 'kd', 0);
     const wrong = join(out, 'ar_fallback_kd0.png');
     await writeFile(wrong, Buffer.from(await arPage.evaluate(() => window.envlight.snapshot()), 'base64'));
     const g = JSON.parse(execFileSync(python, [join(web, 'tests/flip.py'), reference, wrong, join(out, 'ar_fallback_kd0_flip.png'), rect.join(',')], { encoding: 'utf8' }));
@@ -404,15 +627,23 @@ try {
   }
   await arPage.close();
 
+  await uiTests();
+
   // ---- Failures a person meets.
   // Camera permission denied (no grant in this context): a message, and the page goes on.
   const denied = await browser.newPage({ viewport: { width: 640, height: 360 } });
-  await denied.goto(`${base}/?test&sensors=inject`);
-  await denied.evaluate(() => window.envlight.ready);
+  await denied.goto(`${base}/?sensors=inject&size=16`);
+  await fullMaps(denied);
   await denied.click('#scan-start');
   await until(denied, () => window.envlight.state().error, null, 30000);
-  const de = (await denied.evaluate(() => window.envlight.state())).error;
-  check(/Camera permission was denied/.test(de), `camera permission denied: "${de}"`);
+  const de = await denied.evaluate(() => window.envlight.state());
+  check(/Camera permission was denied/.test(de.error) && /Scan this room again/.test(de.error) && !/camera…/.test(de.line), `camera permission denied: "${de.error}" (status line: "${de.line}")`);
+  // The same from the AR view names the AR button.
+  await dismiss(denied);
+  await denied.click('#ar');
+  await until(denied, () => window.envlight.state().error, null, 30000);
+  const da = await denied.evaluate(() => window.envlight.state());
+  check(/Camera permission was denied/.test(da.error) && /Place in AR again/.test(da.error) && !/camera…/.test(da.line) && da.mode === 'viewer', `camera denied from the AR view: "${da.error.slice(0, 120)}…" (status line: "${da.line}")`);
   await denied.close();
   // No orientation sensor (headless Chromium has none): a message, the camera is released.
   const nosensor = await camCtx.newPage();
@@ -457,9 +688,12 @@ try {
   await lowmem.goto(`${base}/?size=2048&shininess=1,2,4,8,16,32,64,128`);
   await settled(lowmem);
   const lm = await lowmem.evaluate(() => window.envlight.state());
-  await lowmem.selectOption('#size', '32');
-  await lowmem.fill('#shininess', '10,60');
-  await lowmem.click('#go');
+  await dismiss(lowmem);
+  await inSettings(lowmem, async () => {
+    await lowmem.selectOption('#size', '32');
+    await lowmem.fill('#shininess', '10,60');
+    await lowmem.click('#go');
+  });
   await until(lowmem, () => /maps 32²/.test(window.envlight.state().status), null, 120000);
   check(/not enough memory/.test(lm.error) && !lm.result, `low memory: "${lm.error}"; then 32² maps compute`);
   // Corrupt capture zips.
@@ -471,7 +705,7 @@ try {
     ['badjson.zip', capZip({ 'capture.json': '{ not json' }), /badjson\.zip: capture\.json is not valid JSON/],
     ['noframes.zip', capZip({ 'capture.json': (await readFile(join(scanDir, 'capture.json'), 'utf8')), 'response.json': await readFile(join(scanDir, 'response.json'), 'utf8') }), /noframes\.zip: capture\.json lists frames\/000000\.png, which is not in the zip/],
   ]) {
-    await lowmem.evaluate(() => (document.getElementById('error').textContent = ''));
+    await dismiss(lowmem);
     await lowmem.setInputFiles('#import', { name, mimeType: 'application/zip', buffer: zip });
     await until(lowmem, () => window.envlight.state().error, null, 30000);
     const e = (await lowmem.evaluate(() => window.envlight.state())).error;
@@ -504,7 +738,7 @@ try {
   const huge = Buffer.from(good);
   huge.writeInt32LE(1_000_000_000, at + 8);
   huge.writeInt32LE(1_000_000_000, at + 12);
-  await p.evaluate(() => (document.getElementById('error').textContent = ''));
+  await dismiss(p);
   await p.setInputFiles('#file', { name: 'huge.exr', mimeType: 'image/x-exr', buffer: huge });
   await p.waitForFunction(() => window.envlight.state().error, null, { timeout: 30000 });
   const c = (await p.evaluate(() => window.envlight.state())).error;
