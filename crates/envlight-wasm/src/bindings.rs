@@ -153,20 +153,76 @@ fn maps_of(c: envlight_convolve::Convolved, backend: &str, gpu: Option<serde_jso
     }
 }
 
-/// The CPU convolution (blocks: call it from a worker).
+thread_local! {
+    // The worker's progress callback: a plain fn reads it, so the kernel's `Sync` bound holds
+    // (a js_sys::Function is not Sync; wasm32 here has one thread).
+    static CPU_PROGRESS: RefCell<Option<js_sys::Function>> = const { RefCell::new(None) };
+}
+
+/// The CPU convolution (blocks: call it from a worker); `progress(done, total)` as output tiles
+/// finish. Cancelled by terminating the worker.
 #[wasm_bindgen(js_name = convolveCpu)]
 pub fn convolve_cpu(
     map: &Map,
     out_layout: &str,
     out_size: usize,
     shininess: &[f64],
+    progress: Option<js_sys::Function>,
 ) -> Result<Maps, JsError> {
     let o = core::options(out_layout, out_size, shininess).map_err(err)?;
-    Ok(maps_of(
-        core::convolve_cpu(&map.map, &o).map_err(err)?,
-        "cpu",
-        None,
-    ))
+    CPU_PROGRESS.with(|p| *p.borrow_mut() = progress);
+    let cb = |d: usize, t: usize| {
+        CPU_PROGRESS.with(|p| {
+            if let Some(f) = &*p.borrow() {
+                let _ = f.call2(
+                    &JsValue::NULL,
+                    &JsValue::from(d as u32),
+                    &JsValue::from(t as u32),
+                );
+            }
+        })
+    };
+    let r = core::convolve_cpu(&map.map, &o, &cb);
+    CPU_PROGRESS.with(|p| *p.borrow_mut() = None);
+    Ok(maps_of(r.map_err(err)?, "cpu", None))
+}
+
+/// SHA-256 of `bytes`, lower-case hex (what `sha256sum` prints).
+#[wasm_bindgen]
+pub fn sha256(bytes: &[u8]) -> String {
+    core::sha256_hex(bytes)
+}
+
+/// `maps.json` naming the environment the maps came from (file name + SHA-256).
+#[wasm_bindgen(js_name = tagMapsJson)]
+pub fn tag_maps_json(json: &str, file: &str, sha256: &str) -> Result<String, JsError> {
+    core::tag_maps_json(json, file, sha256).map_err(err)
+}
+
+/// Cancels a GPU convolution between tile passes (it then rejects with "cancelled").
+#[wasm_bindgen]
+#[derive(Default)]
+pub struct Cancel {
+    flag: Rc<AtomicBool>,
+}
+
+#[wasm_bindgen]
+impl Cancel {
+    /// A token not yet cancelled.
+    #[wasm_bindgen(constructor)]
+    pub fn new() -> Cancel {
+        Cancel::default()
+    }
+    /// Asks the convolution holding this token to stop.
+    pub fn cancel(&self) {
+        self.flag.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+    /// A second token on the same flag: `Gpu.convolve` takes (consumes) one, the page keeps this.
+    pub fn handle(&self) -> Cancel {
+        Cancel {
+            flag: self.flag.clone(),
+        }
+    }
 }
 
 /// A GPU device: WebGPU or WebGL2.
@@ -198,7 +254,8 @@ impl Gpu {
     }
 
     /// Convolves `map` (copied) on this device; `variant` is "auto", "render" or "compute";
-    /// `progress(done, total)` is called as tile passes finish.
+    /// `progress(done, total)` is called as tile passes finish; `cancel` (taken) stops it between passes.
+    #[allow(clippy::too_many_arguments)]
     pub fn convolve(
         &self,
         map: &Map,
@@ -207,6 +264,7 @@ impl Gpu {
         shininess: Vec<f64>,
         variant: &str,
         progress: Option<js_sys::Function>,
+        cancel: Option<Cancel>,
     ) -> Result<js_sys::Promise, JsError> {
         let o = core::options(out_layout, out_size, &shininess).map_err(err)?;
         let variant = match variant {
@@ -217,6 +275,7 @@ impl Gpu {
         };
         let ctx = self.ctx.clone();
         let input = map.map.clone();
+        let flag = cancel.map(|c| c.flag).unwrap_or_default();
         Ok(wasm_bindgen_futures::future_to_promise(async move {
             let g = GpuConvolveOptions {
                 variant,
@@ -231,16 +290,9 @@ impl Gpu {
                     );
                 }
             };
-            let (c, r) = envlight_gpu::convolve::convolve_async(
-                &ctx,
-                &input,
-                &o,
-                &g,
-                &cb,
-                &AtomicBool::new(false),
-            )
-            .await
-            .map_err(|e| JsValue::from(JsError::new(&e.to_string())))?;
+            let (c, r) = envlight_gpu::convolve::convolve_async(&ctx, &input, &o, &g, &cb, &flag)
+                .await
+                .map_err(|e| JsValue::from(JsError::new(&e.to_string())))?;
             let gpu = serde_json::to_value(&r).ok();
             Ok(JsValue::from(maps_of(c, "gpu", gpu)))
         }))

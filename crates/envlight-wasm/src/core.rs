@@ -92,9 +92,41 @@ pub fn options(
     Ok(o)
 }
 
-/// The CPU convolution (one thread in the browser).
-pub fn convolve_cpu(map: &EnvMap, opts: &ConvolveOptions) -> Result<Convolved, String> {
-    convolve(map, opts, &|_, _| {}, &AtomicBool::new(false)).map_err(|e| e.to_string())
+/// The CPU convolution (one thread in the browser); `progress(done, total)` as output tiles finish.
+pub fn convolve_cpu(
+    map: &EnvMap,
+    opts: &ConvolveOptions,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Convolved, String> {
+    convolve(map, opts, progress, &AtomicBool::new(false)).map_err(|e| e.to_string())
+}
+
+/// SHA-256 of `bytes` as lower-case hex: the digest `sha256sum FILE` prints, so a user can check
+/// which environment file a set of maps came from.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// `maps.json` with the environment the maps were convolved from: its file name and the SHA-256
+/// of its bytes (for a scan: of its f32 EXR export), so maps are never mistaken for another room's.
+pub fn tag_maps_json(json: &str, file: &str, sha256: &str) -> Result<String, String> {
+    if sha256.len() != 64 || !sha256.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return Err(format!(
+            "{sha256:?} is not a SHA-256 digest (64 hex digits)"
+        ));
+    }
+    let mut j: serde_json::Value =
+        serde_json::from_str(json).map_err(|e| format!("maps.json is not valid JSON ({e})"))?;
+    let o = j.as_object_mut().ok_or("maps.json is not a JSON object")?;
+    o.insert(
+        "environment".into(),
+        serde_json::json!({ "file": file, "sha256": sha256.to_ascii_lowercase() }),
+    );
+    serde_json::to_string_pretty(&j).map_err(|e| e.to_string())
 }
 
 /// The CLI's `maps.json` for a convolution, with file names as `envlight convolve` writes them.
@@ -446,9 +478,32 @@ mod tests {
         assert!(options("angular", 0, &[]).is_err());
         assert!(options("angular", 16, &[f64::NAN]).is_err());
         let o = options("angular", 8, &[10.0]).unwrap();
-        let c = convolve_cpu(&m, &o).unwrap();
+        let c = convolve_cpu(&m, &o, &|_, _| {}).unwrap();
         let j: serde_json::Value = serde_json::from_str(&maps_json(&c, "cpu", None)).unwrap();
         assert_eq!(j["lobes"][1]["file"], "specular_s10.exr");
+    }
+
+    #[test]
+    fn maps_json_names_its_environment() {
+        // FIPS 180-2's test vector: SHA-256("abc").
+        let abc = "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad";
+        assert_eq!(sha256_hex(b"abc"), abc);
+        assert_ne!(sha256_hex(b"abd"), abc);
+        let m = map_from("angular", 8, 8, &[0.5; 192]).unwrap();
+        let c = convolve_cpu(&m, &options("angular", 8, &[10.0]).unwrap(), &|_, _| {}).unwrap();
+        let tagged = tag_maps_json(&maps_json(&c, "cpu", None), "room.exr", abc).unwrap();
+        let j: serde_json::Value = serde_json::from_str(&tagged).unwrap();
+        assert_eq!(j["environment"]["file"], "room.exr");
+        assert_eq!(j["environment"]["sha256"], abc);
+        assert_eq!(
+            j["lobes"][1]["file"], "specular_s10.exr",
+            "the rest is kept"
+        );
+        assert!(tag_maps_json("{}", "x", "abc")
+            .unwrap_err()
+            .contains("SHA-256"));
+        assert!(tag_maps_json("[1]", "x", abc).is_err());
+        assert!(tag_maps_json("{", "x", abc).unwrap_err().contains("JSON"));
     }
 
     fn png(w: u32, h: u32, v: u8) -> Vec<u8> {
