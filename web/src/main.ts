@@ -742,7 +742,6 @@ function setScreen(s: 'home' | 'scan' | 'ar') {
   $('ar-exit').hidden = s !== 'ar';
   if (s !== 'home') showSamples(false);
   if (s === 'scan') showMaterial(false);
-  if (s === 'home') void showKept();
   frameModel();
 }
 function showSamples(on: boolean) {
@@ -760,6 +759,7 @@ function showMaterial(on: boolean) {
 async function stopScan(why: string) {
   if (!scanning) return;
   scanning = false;
+  status('Stopping the scan…');
   $<HTMLButtonElement>('scan-stop').disabled = true;
   await scanLoopDone;
   scanCamera?.stop();

@@ -1,6 +1,7 @@
 // The web app's benchmark (timings, no assertions), in headless Chromium. Here both WebGPU and
 // WebGL2 run on SwiftShader — a CPU — so the numbers are a CPU's; on a phone run the same page.
 //   node tests/bench.mjs     (after `npm run build` and a release build of the CLI)
+//   ONLY=open node tests/bench.mjs    just the time to the first lit model and to full-size maps
 import { chromium } from 'playwright-core';
 import { createServer } from 'node:http';
 import { readFile, mkdir } from 'node:fs/promises';
@@ -55,6 +56,7 @@ try {
     console.log(`| ${size}² | ${st.error ? `error: ${st.error}` : st.status.match(/on (\w+)/)?.[1] ?? backend} | ${(st.timing.firstLit / 1e3).toFixed(2)} | ${(st.timing.fullMaps / 1e3).toFixed(2)} |`);
     await ctx.close();
   }
+  if (process.env.ONLY !== 'open') {
   const page = await browser.newPage({ viewport: { width: 1280, height: 720 } });
   await page.goto(`http://127.0.0.1:${server.address().port}/?test`);
   await page.evaluate(() => window.envlight.ready);
@@ -89,6 +91,7 @@ try {
   console.log(`\nAR frame time, teapot (${s.triangles} triangles), ${s.width}×${s.height}, WebGL2 on SwiftShader:`);
   console.log(`| material | ms/frame |\n|---|---|\n| paper (two lookups + Reinhard) | ${s.oursMs.toFixed(2)} |\n| three.js MeshStandardMaterial (PMREM) | ${s.standardMs.toFixed(2)} |`);
   console.log(`ratio paper / standard: ${(s.oursMs / s.standardMs).toFixed(2)} (target ≤ 1.2)`);
+  }
 } finally {
   await browser.close();
   server.close();

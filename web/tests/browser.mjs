@@ -557,6 +557,11 @@ try {
   const shotB = await flow.evaluate(() => window.envlight.snapshot());
   await writeFile(join(out, 'flow_ar.png'), Buffer.from(shotB, 'base64'));
   check(shotA !== shotB, 'changing ks changes the AR view');
+  // Photo: the composited view (camera image + model + shadow) as a PNG of the drawing buffer.
+  const [ph] = await Promise.all([flow.waitForEvent('download'), flow.click('#photo')]);
+  const photo = await readFile(await ph.path());
+  const buf = await flow.evaluate(() => [document.getElementById('view').width, document.getElementById('view').height]);
+  check(ph.suggestedFilename() === 'envlight-photo.png' && photo.readUInt32BE(16) === buf[0] && photo.readUInt32BE(20) === buf[1], `Photo downloads ${ph.suggestedFilename()}: a ${photo.readUInt32BE(16)}×${photo.readUInt32BE(20)} PNG (the canvas is ${buf.join('×')})`);
   let dl1;
   await inSettings(flow, async () => ([dl1] = await Promise.all([flow.waitForEvent('download'), flow.click('#scan-export')])));
   const cap1 = await readFile(await dl1.path());
