@@ -19,6 +19,7 @@
 
 #![warn(missing_docs)]
 
+pub mod fast;
 pub mod kernel;
 pub mod nodes;
 
@@ -36,6 +37,8 @@ pub enum Method {
     Exact,
     /// f64 reference (slow; for tests and verification).
     Reference,
+    /// The exact sums to a proven tolerance at a fraction of the cost ([`fast`]).
+    Fast,
 }
 
 /// What to compute.
@@ -53,6 +56,15 @@ pub struct ConvolveOptions {
     pub isa: Option<Isa>,
     /// Number of probe directions for the white-furnace quadrature check (0 = skip).
     pub quadrature_probes: usize,
+    /// [`Method::Fast`]: tolerance in the metric |fast − exact| / (|exact| + 0.01·mean|exact|).
+    pub tolerance: f64,
+    /// [`Method::Fast`]: output pixels checked against the exact method (0 = none).
+    pub spot_check: usize,
+    /// [`Method::Fast`]: seed of the spot check's pixel choice.
+    pub seed: u64,
+    /// [`Method::Fast`]: use harmonics for every lobe they can bound, whatever the cost model says
+    /// (tests and benchmarks of that strategy).
+    pub prefer_harmonics: bool,
 }
 
 impl ConvolveOptions {
@@ -65,6 +77,10 @@ impl ConvolveOptions {
             method: Method::Exact,
             isa: None,
             quadrature_probes: 32,
+            tolerance: 1e-4,
+            spot_check: 256,
+            seed: 1,
+            prefer_harmonics: false,
         }
     }
 }
@@ -78,6 +94,9 @@ pub enum ConvolveError {
     /// Invalid options.
     #[error("{0}")]
     Invalid(String),
+    /// The fast method's spot check measured an error above the tolerance.
+    #[error("{0}")]
+    SpotCheck(String),
 }
 
 /// Quadrature quality of one lobe on the input nodes.
@@ -122,6 +141,9 @@ pub struct Report {
     pub lobe_pairs_per_second: f64,
     /// Per-lobe quadrature check (irradiance first).
     pub quadrature: Vec<LobeQuadrature>,
+    /// [`Method::Fast`]: the plan, bounds and spot check.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fast: Option<fast::FastReport>,
 }
 
 /// Maps plus report.
@@ -282,26 +304,39 @@ pub fn convolve(
             isa.name()
         )));
     }
-    let nodes = input_nodes(map, opts.supersample, 16);
     let lobes = lobes_of(&opts.shininess);
-    let lanes = if opts.method == Method::Exact {
-        isa.lanes()
-    } else {
+    let lanes = if opts.method == Method::Reference {
         1
+    } else {
+        isa.lanes()
     };
     let out = OutputBlocks::new(opts.output, lanes);
     let t_kernel = now();
-    let (sums, culled) = match opts.method {
-        Method::Exact => exact_sums(
-            &nodes,
-            &soa(&nodes, false),
-            &out,
-            &opts.shininess,
-            isa,
-            progress,
-            cancel,
-        )?,
-        Method::Reference => (reference_sums(&nodes, &out, &lobes, progress, cancel)?, 0.0),
+    let mut fast_report = None;
+    let (sums, culled, nodes) = match opts.method {
+        Method::Exact => {
+            let nodes = input_nodes(map, opts.supersample, 16);
+            let (s, c) = exact_sums(
+                &nodes,
+                &soa(&nodes, false),
+                &out,
+                &opts.shininess,
+                isa,
+                progress,
+                cancel,
+            )?;
+            (s, c, nodes)
+        }
+        Method::Reference => {
+            let nodes = input_nodes(map, opts.supersample, 16);
+            let s = reference_sums(&nodes, &out, &lobes, progress, cancel)?;
+            (s, 0.0, nodes)
+        }
+        Method::Fast => {
+            let (s, r, nodes) = fast::run(map, opts, &out, isa, progress, cancel)?;
+            fast_report = Some(r);
+            (s, 0.0, nodes)
+        }
     };
     let kernel_seconds = secs(t_kernel);
     let maps = assemble(opts.output, &out, &lobes, &sums);
@@ -318,10 +353,10 @@ pub fn convolve(
     let lobe_pairs = nodes.valid_pixels as f64 * out.valid as f64 * lobes.len() as f64;
     let report = Report {
         method: opts.method,
-        isa: if opts.method == Method::Exact {
-            isa.name().into()
-        } else {
+        isa: if opts.method == Method::Reference {
             "f64".into()
+        } else {
+            isa.name().into()
         },
         threads: threads(),
         input_pixels: nodes.valid_pixels,
@@ -334,6 +369,7 @@ pub fn convolve(
         wall_seconds,
         lobe_pairs_per_second: per_second(lobe_pairs, wall_seconds),
         quadrature,
+        fast: fast_report,
     };
     Ok(Convolved { maps, report })
 }

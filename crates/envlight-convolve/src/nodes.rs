@@ -41,7 +41,8 @@ pub struct Cone {
 }
 
 impl Cone {
-    fn of(dirs: &[DVec3], start: usize, end: usize) -> Cone {
+    /// The cone of `dirs[start..end]` (axis: normalised mean; half-angle with a 1e-5 rad margin).
+    pub fn of(dirs: &[DVec3], start: usize, end: usize) -> Cone {
         let sum: DVec3 = dirs[start..end].iter().copied().sum();
         let axis = if sum.length_squared() > 1e-24 {
             sum.normalize()
@@ -93,46 +94,66 @@ pub fn tiled_order(shape: MapShape, tile: usize) -> Vec<Vec<(usize, usize)>> {
     tiles
 }
 
+/// Appends pixel (i, j)'s nodes (one at its quadrature point, or k×k over its footprint with
+/// weights summing to its solid angle `omega`); false for a pixel without solid angle.
+pub fn pixel_nodes(
+    map: &EnvMap,
+    i: usize,
+    j: usize,
+    k: usize,
+    omega: f64,
+    n: &mut InputNodes,
+) -> bool {
+    let shape = map.shape();
+    if omega <= 0.0 {
+        return false;
+    }
+    let l = map.data()[j * shape.width + i];
+    if k == 1 {
+        n.dirs.push(shape.sample_dir(i, j));
+        n.weights.push(omega);
+        n.radiance.push(l);
+    } else {
+        let s0 = n.dirs.len();
+        shape.footprint_samples(i, j, k, |d, w| {
+            n.dirs.push(d);
+            n.weights.push(w);
+            n.radiance.push(l);
+        });
+        let wsum: f64 = n.weights[s0..].iter().sum();
+        if wsum > 0.0 {
+            for w in &mut n.weights[s0..] {
+                *w *= omega / wsum;
+            }
+        }
+    }
+    true
+}
+
 impl InputNodes {
+    /// No nodes.
+    pub fn empty() -> InputNodes {
+        InputNodes {
+            dirs: vec![],
+            weights: vec![],
+            radiance: vec![],
+            chunks: vec![],
+            valid_pixels: 0,
+        }
+    }
+
     /// Nodes of `map` with k×k supersampling (k ≥ 1) and chunks of about `chunk` nodes; `omega` holds
     /// the map's per-pixel solid angles ([`MapShape::solid_angles`]).
     pub fn new(map: &EnvMap, supersample: usize, chunk: usize, omega: &[f64]) -> InputNodes {
         let shape = map.shape();
         let k = supersample.max(1);
         let tile = ((chunk as f64).sqrt() / k as f64).floor().max(1.0) as usize;
-        let mut n = InputNodes {
-            dirs: vec![],
-            weights: vec![],
-            radiance: vec![],
-            chunks: vec![],
-            valid_pixels: 0,
-        };
+        let mut n = InputNodes::empty();
         for t in tiled_order(shape, tile) {
             let start = n.dirs.len();
             for (i, j) in t {
-                let omega = omega[j * shape.width + i];
-                if omega <= 0.0 {
-                    continue;
-                }
-                n.valid_pixels += 1;
-                let l = map.data()[j * shape.width + i];
-                if k == 1 {
-                    n.dirs.push(shape.sample_dir(i, j));
-                    n.weights.push(omega);
-                    n.radiance.push(l);
-                } else {
-                    let s0 = n.dirs.len();
-                    shape.footprint_samples(i, j, k, |d, w| {
-                        n.dirs.push(d);
-                        n.weights.push(w);
-                        n.radiance.push(l);
-                    });
-                    let wsum: f64 = n.weights[s0..].iter().sum();
-                    if wsum > 0.0 {
-                        for w in &mut n.weights[s0..] {
-                            *w *= omega / wsum;
-                        }
-                    }
+                if pixel_nodes(map, i, j, k, omega[j * shape.width + i], &mut n) {
+                    n.valid_pixels += 1;
                 }
             }
             if n.dirs.len() > start {

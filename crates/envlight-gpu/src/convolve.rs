@@ -288,6 +288,7 @@ pub async fn convolve_async(
         wall_seconds,
         lobe_pairs_per_second: per_second(lobe_pairs, wall_seconds),
         quadrature,
+        fast: None,
     };
     let gpu = GpuReport {
         adapter: ctx.report.headline(),

@@ -1,0 +1,527 @@
+//! The error-bounded fast convolution (`Method::Fast`): the exact method's point sums (paper §3.2,
+//! every input node with its solid angle) to a stated tolerance, proven per lobe a priori and
+//! checked a posteriori, at a fraction of the O(N_in·N_out) cost.
+//!
+//! Tolerance metric (per output value, per channel): |fast − exact| / (|exact| + 0.01·m), m the mean
+//! |exact| over the map's valid pixels and channels. Every lobe is built to an absolute bound
+//! B ≤ T·0.01·m, which implies the metric ≤ T. Strategies, chosen per lobe by a cost model:
+//!
+//! * **tree** (irradiance, Phong s ∈ {0, 1, 2}): exact up to rounding, see [`tree`];
+//! * **harmonics** (every other s whose Funk–Hecke tail allows it): B = S·τ_L + 2 terms of
+//!   interpolation error (spreading and synthesis), S = Σ_j |L_j| Ω_j; see [`sh`];
+//! * **direct**: the exact method's kernel (lobes whose band limit would cost more, e.g. s = 0.5).
+//!
+//! m is not known before the maps exist: the plan uses a lower estimate from the input's energy and
+//! the output grid's solid angles, and after the maps are made each harmonic lobe's bound is checked
+//! against its own map's mean (minus the bound); a lobe that fails is rebuilt tighter, then direct.
+//! Finally a **spot check** evaluates the exact method at K seeded random output pixels and a measured
+//! error above T is an error.
+
+pub mod sh;
+pub mod tree;
+
+use crate::kernel::Isa;
+use crate::nodes::OutputBlocks;
+use crate::{ConvolveError, ConvolveOptions, Sums};
+use envlight_core::{EnvMap, Lobe};
+use serde::Serialize;
+use std::f64::consts::PI;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+pub(crate) fn par_map_vec<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync + Send) -> Vec<T> {
+    crate::par_map(n, f)
+}
+
+/// How one lobe was computed and to what bound.
+#[derive(Clone, Debug, Serialize)]
+pub struct LobePlan {
+    /// The lobe.
+    pub lobe: Lobe,
+    /// "tree", "harmonics" or "direct".
+    pub strategy: &'static str,
+    /// Band limit (harmonics).
+    pub l_max: Option<usize>,
+    /// A-priori absolute bound per output value (radiance units; 0 = exact up to rounding).
+    pub bound: f64,
+    /// The bound in the tolerance metric's units: bound / (0.01·m) with m this map's mean (from the
+    /// fast map, minus the bound). ≤ tolerance by construction.
+    pub bound_metric: f64,
+    /// Parts of the bound: truncation S·τ_L, spreading and synthesis interpolation.
+    pub parts: Option<[f64; 3]>,
+    /// Analysis grid (rings × columns) and stencil of the input spreading.
+    pub grid_in: Option<(usize, usize, usize)>,
+    /// Synthesis grid and stencil.
+    pub grid_out: Option<(usize, usize, usize)>,
+    /// Times the lobe was re-planned after the a-posteriori check.
+    pub replans: usize,
+}
+
+/// The spot check against the exact method.
+#[derive(Clone, Debug, Serialize)]
+pub struct SpotCheck {
+    /// Output pixels checked.
+    pub pixels: usize,
+    /// RNG seed of the pixel choice.
+    pub seed: u64,
+    /// Largest measured error per lobe (tolerance metric; irradiance first).
+    pub max_error: Vec<f64>,
+    /// Largest over all lobes.
+    pub max_error_all: f64,
+}
+
+/// What the fast method did.
+#[derive(Clone, Debug, Serialize)]
+pub struct FastReport {
+    /// Requested tolerance.
+    pub tolerance: f64,
+    /// Per lobe (irradiance first).
+    pub lobes: Vec<LobePlan>,
+    /// Nodes summed one by one per output direction by the tree (the rest came from moments).
+    pub tree_direct_nodes_per_output: f64,
+    /// The spot check (absent when disabled).
+    pub spot_check: Option<SpotCheck>,
+    /// Seconds: tree, harmonics, direct, spot check.
+    pub seconds: [f64; 4],
+}
+
+/// Smallest tolerance accepted: below it the f32 exact method the result is checked against has
+/// rounding errors of the same size.
+pub const MIN_TOLERANCE: f64 = 5e-5;
+
+/// Largest band limit and grid the harmonics strategy uses (beyond: direct).
+const L_CAP: usize = 2048;
+const GRID_CAP: usize = 1 << 24;
+
+/// Work units of one direct lobe-pair relative to one flop of the harmonic transforms.
+const DIRECT_PAIR_COST: f64 = 0.3;
+
+struct Harm {
+    k: usize,
+    lambda: Vec<f64>,
+    tails: Vec<f64>,
+    l: usize,
+    a: f64,
+    e: f64,
+    eps: f64,
+}
+
+/// Runs the fast method; returns the unnormalised sums per output slot (the exact method's
+/// contract) and the report.
+pub(crate) fn run(
+    map: &EnvMap,
+    opts: &ConvolveOptions,
+    out: &OutputBlocks,
+    isa: Isa,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<(Sums, FastReport, crate::nodes::InputNodes), ConvolveError> {
+    let tol = opts.tolerance;
+    if !(MIN_TOLERANCE..=0.5).contains(&tol) {
+        return Err(ConvolveError::Invalid(format!(
+            "tolerance {tol} is outside [{MIN_TOLERANCE}, 0.5]"
+        )));
+    }
+    let lobes = crate::lobes_of(&opts.shininess);
+    let shape = map.shape();
+    let omega = shape.solid_angles();
+    let std_nodes = crate::nodes::InputNodes::new(map, opts.supersample, 16, &omega);
+    let n_in = std_nodes.len() as f64;
+    let n_out = out.valid as f64;
+    // S per channel (radiance is sanitised ≥ 0 on load; abs() keeps the bound valid regardless).
+    let mut s_ch = [0.0f64; 3];
+    for (l, w) in std_nodes.radiance.iter().zip(&std_nodes.weights) {
+        for c in 0..3 {
+            s_ch[c] += (l[c] as f64).abs() * w;
+        }
+    }
+    let s_max = s_ch.iter().cloned().fold(0.0, f64::max);
+    let s_avg = (s_ch[0] + s_ch[1] + s_ch[2]) / 3.0;
+    // Lower estimate of each map's pixel mean: Σ_o E_o/N ≥ min_o 1/(N Ω_o) · Σ_o E_o Ω_o ≈ … · S/(4π)·4π.
+    let oshape = opts.output;
+    let omega_max = out
+        .pixels
+        .iter()
+        .take(out.valid)
+        .map(|&p| oshape.solid_angle(p % oshape.width, p / oshape.width))
+        .fold(0.0f64, f64::max);
+    let rho_min = if omega_max > 0.0 {
+        1.0 / (n_out * omega_max)
+    } else {
+        0.0
+    };
+    let m_est0 = 0.5 * rho_min * s_avg;
+
+    let is_tree =
+        |l: &Lobe| matches!(l, Lobe::Irradiance) || [0.0, 1.0, 2.0].contains(&l.exponent());
+    let mut plans: Vec<LobePlan> = lobes
+        .iter()
+        .map(|&lobe| LobePlan {
+            lobe,
+            strategy: "direct",
+            l_max: None,
+            bound: 0.0,
+            bound_metric: 0.0,
+            parts: None,
+            grid_in: None,
+            grid_out: None,
+            replans: 0,
+        })
+        .collect();
+    let mut sums: Sums = vec![vec![[0.0f64; 3]; lobes.len()]; out.valid];
+    let mut seconds = [0.0f64; 4];
+
+    // 1. Tree lobes.
+    let t0 = crate::now();
+    let need_s0 = lobes
+        .iter()
+        .any(|l| matches!(l, Lobe::Phong { shininess } if *shininess == 0.0));
+    let need_s2 = lobes
+        .iter()
+        .any(|l| matches!(l, Lobe::Phong { shininess } if *shininess == 2.0));
+    let tree = tree::Tree::new(map, opts.supersample, &omega);
+    let ts = tree::sums(&tree, out, need_s0, need_s2, isa, progress, cancel)?;
+    drop(tree);
+    for (k, lobe) in lobes.iter().enumerate() {
+        if !is_tree(lobe) {
+            continue;
+        }
+        let e = lobe.exponent();
+        let idx = if e == 0.0 {
+            1
+        } else if e == 2.0 {
+            2
+        } else {
+            0
+        };
+        for (slot, s) in ts.sums.iter().enumerate() {
+            sums[slot][k] = s[idx];
+        }
+        plans[k].strategy = "tree";
+    }
+    seconds[0] = crate::secs(t0);
+
+    // 2. Harmonic lobes, planned against the cost of the direct sum.
+    let t1 = crate::now();
+    let mut direct: Vec<usize> = Vec::new();
+    let mut pending: Vec<(usize, f64)> = lobes
+        .iter()
+        .enumerate()
+        .filter(|(_, l)| !is_tree(l))
+        .map(|(k, _)| (k, m_est0))
+        .collect();
+    for round in 0..4 {
+        if pending.is_empty() {
+            break;
+        }
+        if cancel.load(Ordering::Relaxed) {
+            return Err(ConvolveError::Cancelled);
+        }
+        let mut harm: Vec<Harm> = Vec::new();
+        for &(k, m_est) in &pending {
+            let lobe = lobes[k];
+            let s = lobe.exponent();
+            let eps = tol * 0.01 * m_est;
+            if s < 3.0 || round == 3 || eps <= 0.0 || s_max <= 0.0 {
+                // Slow Funk–Hecke decay (kinked at the horizon) or nothing to bound against.
+                if s_max <= 0.0 {
+                    plans[k].strategy = "harmonics";
+                    plans[k].l_max = Some(0);
+                } else {
+                    direct.push(k);
+                }
+                continue;
+            }
+            let lambda = sh::funk_hecke(lobe);
+            let tails = sh::tails(&lambda, s);
+            let Some(l) = (0..sh::L_TABLE.min(L_CAP)).find(|&l| s_max * tails[l] <= 0.5 * eps)
+            else {
+                direct.push(k);
+                continue;
+            };
+            let a = sh::sup_bound(&lambda, l);
+            let e = eps / (4.0 * a * s_max);
+            harm.push(Harm {
+                k,
+                lambda,
+                tails,
+                l,
+                a,
+                e,
+                eps,
+            });
+        }
+        // Cost model: drop lobes to direct while that is cheaper.
+        let direct_cost = n_in * n_out * 0.5 * DIRECT_PAIR_COST;
+        let (mut grid_in, mut p_in, mut cost_in);
+        loop {
+            (grid_in, p_in, cost_in) = plan_analysis(&harm, n_in);
+            let mut worst: Option<(usize, f64)> = None;
+            for (i, h) in harm.iter().enumerate() {
+                let (_, _, c) = plan_synthesis(h, n_out);
+                let share = c + cost_in / harm.len() as f64;
+                let over = share - direct_cost;
+                if over > 0.0 && !opts.prefer_harmonics && worst.is_none_or(|(_, w)| over > w) {
+                    worst = Some((i, over));
+                }
+            }
+            if grid_in.len() > GRID_CAP {
+                // Drop the lobe with the highest band limit.
+                let i = (0..harm.len())
+                    .max_by_key(|&i| harm[i].l)
+                    .expect("non-empty");
+                worst = Some((i, f64::INFINITY));
+            }
+            match worst {
+                Some((i, _)) => {
+                    direct.push(harm.remove(i).k);
+                    if harm.is_empty() {
+                        break;
+                    }
+                }
+                None => break,
+            }
+        }
+        pending.clear();
+        if harm.is_empty() {
+            continue;
+        }
+        let _ = cost_in;
+        let l_all = harm.iter().map(|h| h.l).max().expect("non-empty");
+        let values: Vec<[f64; 3]> = std_nodes
+            .radiance
+            .iter()
+            .zip(&std_nodes.weights)
+            .map(|(l, w)| [0, 1, 2].map(|c| l[c] as f64 * w))
+            .collect();
+        let spread = sh::spread(&grid_in, p_in, &std_nodes.dirs, &values);
+        if cancel.load(Ordering::Relaxed) {
+            return Err(ConvolveError::Cancelled);
+        }
+        let leg = sh::Legendre::new(l_all);
+        let coef = sh::analyse(&grid_in, &spread, &leg);
+        drop(spread);
+        let h_in = PI / grid_in.nt as f64;
+        for h in &harm {
+            if cancel.load(Ordering::Relaxed) {
+                return Err(ConvolveError::Cancelled);
+            }
+            let (gout, p_out, _) = plan_synthesis(h, n_out);
+            let vals = sh::synthesise(&gout, &coef, l_all, &h.lambda, h.l);
+            let res = par_map_vec(out.valid, |o| {
+                sh::interpolate(&gout, p_out, &vals, out.dirs[o])
+            });
+            drop(vals);
+            let lobe = lobes[h.k];
+            let norm = lobe.norm();
+            let mut mean = 0.0;
+            for (slot, v) in res.iter().enumerate() {
+                sums[slot][h.k] = v.map(|x| x / norm);
+                mean += v.iter().map(|x| x.abs()).sum::<f64>();
+            }
+            mean /= 3.0 * n_out;
+            let trunc = s_max * h.tails[h.l];
+            let e_in = sh::interp(p_in).error(h_in * h.l as f64) * h.a * s_max;
+            let e_out = sh::interp(p_out).error(PI / gout.nt as f64 * h.l as f64) * h.a * s_max;
+            let bound = trunc + e_in + e_out;
+            let floor = mean - bound;
+            let plan = &mut plans[h.k];
+            plan.strategy = "harmonics";
+            plan.l_max = Some(h.l);
+            plan.bound = bound;
+            plan.parts = Some([trunc, e_in, e_out]);
+            plan.grid_in = Some((grid_in.nt, grid_in.np, p_in));
+            plan.grid_out = Some((gout.nt, gout.np, p_out));
+            plan.bound_metric = if floor > 0.0 {
+                bound / (0.01 * floor)
+            } else {
+                f64::INFINITY
+            };
+            debug_assert!(bound <= h.eps * 1.0001);
+            if plan.bound_metric > tol {
+                // The map's mean is below the plan's estimate: rebuild to the measured floor.
+                plan.replans += 1;
+                pending.push((h.k, if floor > 0.0 { 0.5 * floor } else { 0.0 }));
+            }
+        }
+        progress(1, 1);
+    }
+    seconds[1] = crate::secs(t1);
+
+    // 3. Direct lobes with the exact kernel.
+    let t2 = crate::now();
+    direct.sort_unstable();
+    direct.dedup();
+    if !direct.is_empty() {
+        let shin: Vec<f64> = direct.iter().map(|&k| lobes[k].exponent()).collect();
+        let soa = crate::soa(&std_nodes, false);
+        let (ds, _) = crate::exact_sums(&std_nodes, &soa, out, &shin, isa, progress, cancel)?;
+        for (slot, s) in ds.iter().enumerate() {
+            for (i, &k) in direct.iter().enumerate() {
+                sums[slot][k] = s[1 + i];
+            }
+        }
+        for &k in &direct {
+            let p = &mut plans[k];
+            p.strategy = "direct";
+            p.l_max = None;
+            p.bound = 0.0;
+            p.bound_metric = 0.0;
+            p.parts = None;
+            p.grid_in = None;
+            p.grid_out = None;
+        }
+    }
+    seconds[2] = crate::secs(t2);
+
+    // 4. Spot check against the exact method.
+    let t3 = crate::now();
+    let spot_check = if opts.spot_check > 0 {
+        Some(spot_check(
+            &std_nodes,
+            out,
+            &lobes,
+            &opts.shininess,
+            &sums,
+            opts,
+            isa,
+            cancel,
+        )?)
+    } else {
+        None
+    };
+    seconds[3] = crate::secs(t3);
+    let report = FastReport {
+        tolerance: tol,
+        lobes: plans,
+        tree_direct_nodes_per_output: ts.direct_nodes_per_output,
+        spot_check: spot_check.clone(),
+        seconds,
+    };
+    if let Some(sc) = &spot_check {
+        if sc.max_error_all > tol {
+            let k = (0..sc.max_error.len())
+                .max_by(|&a, &b| sc.max_error[a].total_cmp(&sc.max_error[b]))
+                .unwrap_or(0);
+            return Err(ConvolveError::SpotCheck(format!(
+                "the fast method's spot check failed: lobe {} is {:.3e} off the exact sum at one of {} pixels (tolerance {tol:.1e}); use --method exact",
+                lobes[k].file_stem(),
+                sc.max_error[k],
+                sc.pixels
+            )));
+        }
+    }
+    Ok((sums, report, std_nodes))
+}
+
+fn fft_cost(g: &sh::Grid) -> f64 {
+    g.len() as f64 * 3.0 * 2.5 * (g.np as f64).log2()
+}
+
+fn legendre_cost(g: &sh::Grid, l: usize) -> f64 {
+    g.nt as f64 * (l * l) as f64 * 0.5 * 9.0
+}
+
+fn plan_analysis(harm: &[Harm], n_in: f64) -> (sh::Grid, usize, f64) {
+    let mut best: Option<(sh::Grid, usize, f64)> = None;
+    if harm.is_empty() {
+        return (sh::Grid { nt: 0, np: 0 }, 6, 0.0);
+    }
+    let l_all = harm.iter().map(|h| h.l).max().expect("non-empty");
+    for p in sh::STENCILS {
+        let ip = sh::interp(p);
+        // One grid for every lobe: h·L_k ≤ β_k for each.
+        let h = harm
+            .iter()
+            .map(|hm| ip.beta_for(hm.e) / hm.l.max(1) as f64)
+            .fold(f64::INFINITY, f64::min);
+        let beta = h * l_all as f64;
+        let g = sh::Grid::for_band(l_all, beta);
+        let cost = n_in * (p * p) as f64 * 3.0 * 1.5 + fft_cost(&g) + legendre_cost(&g, l_all);
+        if best.as_ref().is_none_or(|b| cost < b.2) {
+            best = Some((g, p, cost));
+        }
+    }
+    best.expect("stencils")
+}
+
+fn plan_synthesis(h: &Harm, n_out: f64) -> (sh::Grid, usize, f64) {
+    let mut best: Option<(sh::Grid, usize, f64)> = None;
+    for p in sh::STENCILS {
+        let beta = sh::interp(p).beta_for(h.e);
+        let g = sh::Grid::for_band(h.l, beta);
+        let mut cost = n_out * (p * p) as f64 * 3.0 + fft_cost(&g) + legendre_cost(&g, h.l);
+        if g.len() > GRID_CAP {
+            cost = f64::INFINITY;
+        }
+        if best.as_ref().is_none_or(|b| cost < b.2) {
+            best = Some((g, p, cost));
+        }
+    }
+    best.expect("stencils")
+}
+
+/// splitmix64: a tiny seeded generator for the spot check's pixel choice.
+fn splitmix(state: &mut u64) -> u64 {
+    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn spot_check(
+    nodes: &crate::nodes::InputNodes,
+    out: &OutputBlocks,
+    lobes: &[Lobe],
+    shininess: &[f64],
+    sums: &Sums,
+    opts: &ConvolveOptions,
+    isa: Isa,
+    cancel: &AtomicBool,
+) -> Result<SpotCheck, ConvolveError> {
+    let n = opts.spot_check.min(out.valid);
+    let mut state = opts.seed;
+    let mut slots: Vec<usize> = if n == out.valid {
+        (0..n).collect()
+    } else {
+        let mut chosen = std::collections::BTreeSet::new();
+        while chosen.len() < n {
+            chosen.insert((splitmix(&mut state) % out.valid as u64) as usize);
+        }
+        chosen.into_iter().collect()
+    };
+    slots.sort_unstable();
+    let dirs: Vec<_> = slots.iter().map(|&s| out.dirs[s]).collect();
+    let blocks = OutputBlocks::from_dirs(slots.clone(), dirs, isa.lanes());
+    let soa = crate::soa(nodes, false);
+    let (exact, _) = crate::exact_sums(nodes, &soa, &blocks, shininess, isa, &|_, _| {}, cancel)?;
+    let mut max_error = vec![0.0f64; lobes.len()];
+    for (k, lobe) in lobes.iter().enumerate() {
+        let norm = lobe.norm();
+        let mean: f64 = sums
+            .iter()
+            .map(|s| s[k].iter().map(|v| (v * norm).abs()).sum::<f64>())
+            .sum::<f64>()
+            / (3.0 * sums.len().max(1) as f64);
+        for (i, &slot) in slots.iter().enumerate() {
+            for c in 0..3 {
+                let e = exact[i][k][c] * norm;
+                let f = sums[slot][k][c] * norm;
+                let err = (f - e).abs() / (e.abs() + 0.01 * mean);
+                if err.is_finite() {
+                    max_error[k] = max_error[k].max(err);
+                } else if (f - e).abs() > 0.0 {
+                    max_error[k] = f64::INFINITY;
+                }
+            }
+        }
+    }
+    let max_error_all = max_error.iter().cloned().fold(0.0, f64::max);
+    Ok(SpotCheck {
+        pixels: n,
+        seed: opts.seed,
+        max_error,
+        max_error_all,
+    })
+}

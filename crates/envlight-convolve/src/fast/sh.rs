@@ -1,0 +1,508 @@
+//! Spherical-harmonic convolution of zonal lobes with a-priori error bounds (Funk–Hecke).
+//!
+//! A zonal lobe K(r·ω) acts on spherical harmonics diagonally: K(t) = Σ_l (2l+1)/(4π) λ_l P_l(t), so
+//! the exact point sum E(r) = Σ_j v_j K(r·ω_j) (v_j = L_j Ω_j) equals Σ_lm λ_l c_lm Y_lm(r) with the
+//! *point-sum* coefficients c_lm = Σ_j v_j Y*_lm(ω_j). Truncating at l ≤ L leaves
+//! |ΔE| ≤ τ_L · Σ_j |v_j|, τ_L = Σ_{l>L} (2l+1)/(4π) |λ_l| (|P_l| ≤ 1).
+//!
+//! The transforms run on an equiangular (θ, φ) grid, θ_q = (q+½)h, φ_n = n·h, h = π/Nθ, so that
+//! every ring is separable (FFT in φ, Legendre recursion in θ):
+//!
+//! * analysis: each input node is *spread* onto the grid with the transpose of tensor p-point
+//!   Lagrange interpolation, so c_lm = Σ_q V_q Y*_lm(ω_q) exactly on the grid. The error against the
+//!   point sum is the interpolation error of the band-limited function K_L(r, ·) at the nodes;
+//! * synthesis: each lobe's band-limited E_L is evaluated on a grid and interpolated to the output
+//!   directions with the same interpolant.
+//!
+//! On the double-Fourier-sphere torus (θ ∈ [−π, π), (−θ, φ) ≡ (θ, φ+π)) both functions are
+//! trigonometric polynomials of degree ≤ L in θ and in φ, so Bernstein's inequality gives
+//! ‖∂ᵖf‖ ≤ Lᵖ‖f‖ and the tensor interpolation error is ≤ (1 + Λ_p)·(hL)ᵖ·π_p/p!·‖f‖ with π_p the
+//! maximum of the nodal polynomial over the central interval and Λ_p the Lebesgue constant — both
+//! computed here, not guessed. ‖K_L‖ ≤ A_L = Σ_{l≤L} (2l+1)/(4π)|λ_l| and ‖E_L‖ ≤ A_L·Σ|v_j|.
+
+// Channel loops index several arrays in step.
+#![allow(clippy::needless_range_loop)]
+
+use envlight_core::Lobe;
+use glam::DVec3;
+use realfft::num_complex::Complex64;
+use realfft::RealFftPlanner;
+use std::f64::consts::PI;
+use std::sync::OnceLock;
+
+/// Highest degree the Funk–Hecke tables go to.
+pub const L_TABLE: usize = 8192;
+
+/// λ_l for l = 0..=L_TABLE: λ_l = 2π ∫ K(t) P_l(t) dt for the normalised lobe. For max(0,t)^s the
+/// integral over [0, 1] has the closed form I_0 = 1/(s+1), I_1 = 1/(s+2),
+/// I_{l+2} = I_l (s − l)/(s + l + 3) (Gradshteyn–Ryzhik 7.126.2), so λ_0 = 1 (white furnace).
+pub fn funk_hecke(lobe: Lobe) -> Vec<f64> {
+    let s = lobe.exponent();
+    let c = 2.0 * PI * lobe.norm();
+    let mut i = vec![0.0f64; L_TABLE + 1];
+    i[0] = 1.0 / (s + 1.0);
+    i[1] = 1.0 / (s + 2.0);
+    for l in 0..L_TABLE - 1 {
+        let lf = l as f64;
+        i[l + 2] = i[l] * (s - lf) / (s + lf + 3.0);
+    }
+    i.into_iter().map(|v| c * v).collect()
+}
+
+/// Truncation tail τ_L = Σ_{l>L} (2l+1)/(4π)|λ_l| for every L (index L), with a bound of the part
+/// beyond the table: the terms (2l+1)|λ_l| decay at least like l^{-(s+1/2)} there (s ≥ 3 in use), so the
+/// rest is below the last term × L_TABLE/(s − 1/2).
+pub fn tails(lambda: &[f64], s: f64) -> Vec<f64> {
+    let n = lambda.len();
+    let term = |l: usize| (2.0 * l as f64 + 1.0) / (4.0 * PI) * lambda[l].abs();
+    let beyond = if s > 0.5 {
+        term(n - 1) * n as f64 / (s - 0.5)
+    } else {
+        f64::INFINITY
+    };
+    let mut t = vec![0.0; n];
+    let mut acc = beyond;
+    for l in (0..n).rev() {
+        t[l] = acc;
+        acc += term(l);
+    }
+    t
+}
+
+/// A_L = Σ_{l≤L} (2l+1)/(4π)|λ_l|: a bound of sup |K_L|.
+pub fn sup_bound(lambda: &[f64], l_max: usize) -> f64 {
+    (0..=l_max)
+        .map(|l| (2.0 * l as f64 + 1.0) / (4.0 * PI) * lambda[l].abs())
+        .sum()
+}
+
+/// Constants of p-point Lagrange interpolation on the central interval of an equispaced stencil.
+#[derive(Clone, Copy, Debug)]
+pub struct Interp {
+    /// Points per dimension (even).
+    pub p: usize,
+    /// max over u ∈ [0,1] of Π_i |u − i| / p!, i = −p/2+1..=p/2.
+    pub err_coef: f64,
+    /// Lebesgue constant max_u Σ_i |ℓ_i(u)|.
+    pub lebesgue: f64,
+}
+
+/// Stencil sizes the planner chooses from.
+pub const STENCILS: [usize; 4] = [6, 8, 10, 12];
+
+fn interp_consts(p: usize) -> Interp {
+    static CACHE: OnceLock<Vec<Interp>> = OnceLock::new();
+    let all = CACHE.get_or_init(|| {
+        STENCILS
+            .iter()
+            .map(|&p| {
+                let half = (p / 2) as i64;
+                let nodes: Vec<f64> = (-half + 1..=half).map(|i| i as f64).collect();
+                let mut fact = 1.0;
+                for k in 2..=p {
+                    fact *= k as f64;
+                }
+                let (mut pi_max, mut leb) = (0.0f64, 0.0f64);
+                // Both are polynomials of degree ≤ p on [0, 1]: 4001 samples + a 1 % margin.
+                for k in 0..=4000 {
+                    let u = k as f64 / 4000.0;
+                    let pr: f64 = nodes.iter().map(|x| (u - x).abs()).product();
+                    pi_max = pi_max.max(pr);
+                    let w = lagrange_weights(&nodes, u);
+                    leb = leb.max(w.iter().map(|x| x.abs()).sum());
+                }
+                Interp {
+                    p,
+                    err_coef: 1.01 * pi_max / fact,
+                    lebesgue: 1.01 * leb,
+                }
+            })
+            .collect()
+    });
+    *all.iter().find(|c| c.p == p).expect("known stencil")
+}
+
+/// Interpolation constants of a stencil size from [`STENCILS`].
+pub fn interp(p: usize) -> Interp {
+    interp_consts(p)
+}
+
+impl Interp {
+    /// Bound of the 2-D tensor interpolation error for ‖f‖ = 1 and β = h·L.
+    pub fn error(&self, beta: f64) -> f64 {
+        (1.0 + self.lebesgue) * self.err_coef * beta.powi(self.p as i32)
+    }
+
+    /// Largest β = h·L with error(β) ≤ e.
+    pub fn beta_for(&self, e: f64) -> f64 {
+        (e / ((1.0 + self.lebesgue) * self.err_coef)).powf(1.0 / self.p as f64)
+    }
+}
+
+fn lagrange_weights(nodes: &[f64], u: f64) -> Vec<f64> {
+    let mut w = [0.0; 12];
+    lagrange_into(nodes.len(), u, &mut w);
+    w[..nodes.len()].to_vec()
+}
+
+/// Lagrange basis of the nodes −p/2+1..=p/2 at u, without allocation: ℓ_i(u) = Π_{k≠i}(u − x_k) /
+/// Π_{k≠i}(x_i − x_k), numerators from prefix and suffix products.
+fn lagrange_into(p: usize, u: f64, w: &mut [f64; 12]) {
+    let half = (p / 2) as f64;
+    let x = |i: usize| i as f64 - half + 1.0;
+    let mut pre = [1.0f64; 13];
+    for i in 0..p {
+        pre[i + 1] = pre[i] * (u - x(i));
+    }
+    let mut suf = 1.0f64;
+    for i in (0..p).rev() {
+        // Π_{k≠i} (x_i − x_k) = (−1)^(p−1−i) · i! · (p−1−i)!
+        let mut den = 1.0f64;
+        for k in 1..=i {
+            den *= k as f64;
+        }
+        for k in 1..p - i {
+            den *= k as f64;
+        }
+        if (p - 1 - i) % 2 == 1 {
+            den = -den;
+        }
+        w[i] = pre[i] * suf / den;
+        suf *= u - x(i);
+    }
+}
+
+/// The equiangular grid: Nθ rings, Nφ = 2Nθ columns, spacing h = π/Nθ.
+#[derive(Clone, Copy, Debug)]
+pub struct Grid {
+    /// Rings.
+    pub nt: usize,
+    /// Columns (even).
+    pub np: usize,
+}
+
+impl Grid {
+    /// The smallest grid with h·l_max ≤ beta (and Nφ > 2·l_max, so the FFT does not alias).
+    pub fn for_band(l_max: usize, beta: f64) -> Grid {
+        let nt = ((PI * l_max.max(1) as f64 / beta).ceil() as usize)
+            .max(l_max + 2)
+            .max(4);
+        Grid { nt, np: 2 * nt }
+    }
+
+    /// Points.
+    pub fn len(&self) -> usize {
+        self.nt * self.np
+    }
+
+    /// True for an empty grid.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn h(&self) -> f64 {
+        PI / self.nt as f64
+    }
+
+    fn theta(&self, q: usize) -> f64 {
+        (q as f64 + 0.5) * self.h()
+    }
+}
+
+/// A stencil of one direction on the grid: `rows[i]` = (ring, column shift of the fold), `cols[k]`.
+struct Stencil {
+    rows: [(usize, usize); 12],
+    wr: [f64; 12],
+    c0: usize,
+    wc: [f64; 12],
+}
+
+fn stencil(g: &Grid, p: usize, d: DVec3) -> Stencil {
+    let h = g.h();
+    let theta = (d.x * d.x + d.y * d.y).sqrt().atan2(d.z);
+    let mut phi = d.y.atan2(d.x);
+    if phi < 0.0 {
+        phi += 2.0 * PI;
+    }
+    let half = (p / 2) as i64;
+    let ut = theta / h - 0.5;
+    let bt = ut.floor();
+    let ft = ut - bt;
+    let up = phi / h;
+    let bp = up.floor();
+    let fp = up - bp;
+    let mut wt = [0.0; 12];
+    let mut wp = [0.0; 12];
+    lagrange_into(p, ft, &mut wt);
+    lagrange_into(p, fp, &mut wp);
+    let mut s = Stencil {
+        rows: [(0, 0); 12],
+        wr: [0.0; 12],
+        c0: 0,
+        wc: [0.0; 12],
+    };
+    let nt = g.nt as i64;
+    for (i, off) in (-half + 1..=half).enumerate() {
+        let q = bt as i64 + off;
+        // The torus folds onto the sphere: (−θ, φ) ≡ (θ, φ+π) and (π+ε, φ) ≡ (π−ε, φ+π).
+        let (q, shift) = if q < 0 {
+            (-1 - q, g.np / 2)
+        } else if q >= nt {
+            (2 * nt - 1 - q, g.np / 2)
+        } else {
+            (q, 0)
+        };
+        s.rows[i] = (q as usize, shift);
+        s.wr[i] = wt[i];
+        s.wc[i] = wp[i];
+    }
+    s.c0 = (bp as i64 - half + 1).rem_euclid(g.np as i64) as usize;
+    s
+}
+
+/// Spreads weighted values (v_j per channel at ω_j) onto the grid: the transpose of interpolation.
+/// Returns the grid values `[ring][column][channel]`. Deterministic for any thread count (each ring
+/// band sums its nodes in input order).
+pub fn spread(g: &Grid, p: usize, dirs: &[DVec3], values: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    let stencils: Vec<Stencil> = super::par_map_vec(dirs.len(), |j| stencil(g, p, dirs[j]));
+    // Rings touched by each node, as the range of its stencil's first row before folding.
+    let bands = 64.min(g.nt);
+    let per = g.nt.div_ceil(bands);
+    let mut by_band: Vec<Vec<usize>> = vec![Vec::new(); bands];
+    for (j, s) in stencils.iter().enumerate() {
+        let mut seen = [usize::MAX; 12];
+        for (k, &(q, _)) in s.rows[..p].iter().enumerate() {
+            let b = q / per;
+            if !seen[..k].contains(&b) {
+                by_band[b].push(j);
+            }
+            seen[k] = b;
+        }
+    }
+    let parts = super::par_map_vec(bands, |b| {
+        let q0 = b * per;
+        let q1 = ((b + 1) * per).min(g.nt);
+        let mut out = vec![[0.0f64; 3]; (q1.saturating_sub(q0)) * g.np];
+        for &j in &by_band[b] {
+            let s = &stencils[j];
+            let v = values[j];
+            for i in 0..p {
+                let (q, shift) = s.rows[i];
+                if q < q0 || q >= q1 {
+                    continue;
+                }
+                let row = &mut out[(q - q0) * g.np..(q - q0 + 1) * g.np];
+                for k in 0..p {
+                    let w = s.wr[i] * s.wc[k];
+                    let n = (s.c0 + k + shift) % g.np;
+                    for c in 0..3 {
+                        row[n][c] += w * v[c];
+                    }
+                }
+            }
+        }
+        out
+    });
+    parts.concat()
+}
+
+/// Recursion coefficients of the orthonormal associated Legendre functions up to degree `l_max`.
+pub struct Legendre {
+    l_max: usize,
+    /// √((2m+1)/(4π)·Π(2k−1)/(2k)) factors, per m, without sin^m θ.
+    mm: Vec<f64>,
+    /// a_lm, b_lm, packed per m from l = m+2.
+    a: Vec<f64>,
+    b: Vec<f64>,
+    off: Vec<usize>,
+}
+
+impl Legendre {
+    /// Tables for degrees ≤ l_max.
+    pub fn new(l_max: usize) -> Legendre {
+        let mut mm = vec![0.0; l_max + 1];
+        let mut acc = 1.0 / (4.0 * PI);
+        mm[0] = acc.sqrt();
+        for (m, v) in mm.iter_mut().enumerate().skip(1) {
+            let mf = m as f64;
+            acc *= (2.0 * mf - 1.0) / (2.0 * mf);
+            *v = (acc * (2.0 * mf + 1.0)).sqrt();
+        }
+        let (mut a, mut b, mut off) = (Vec::new(), Vec::new(), Vec::new());
+        for m in 0..=l_max {
+            off.push(a.len());
+            let mf = m as f64;
+            for l in m + 2..=l_max {
+                let lf = l as f64;
+                a.push(((4.0 * lf * lf - 1.0) / (lf * lf - mf * mf)).sqrt());
+                b.push((((lf - 1.0).powi(2) - mf * mf) / (4.0 * (lf - 1.0).powi(2) - 1.0)).sqrt());
+            }
+        }
+        Legendre {
+            l_max,
+            mm,
+            a,
+            b,
+            off,
+        }
+    }
+
+    /// Calls `f(m, values)` with P̄_l^m(cos θ) for l = m..=l_max (orthonormal: Y_lm = P̄ e^{imφ}).
+    /// Values below 1e-280 of the start underflow to 0; they are far below every bound here.
+    pub fn each_m(&self, theta: f64, buf: &mut Vec<f64>, mut f: impl FnMut(usize, &[f64])) {
+        let (x, st) = (theta.cos(), theta.sin());
+        let mut smm = 1.0f64; // sin^m θ
+        for m in 0..=self.l_max {
+            if m > 0 {
+                smm *= st;
+            }
+            let pmm = self.mm[m] * smm;
+            buf.clear();
+            buf.push(pmm);
+            if m < self.l_max {
+                buf.push((2.0 * m as f64 + 3.0).sqrt() * x * pmm);
+            }
+            let (a, b) = (&self.a[self.off[m]..], &self.b[self.off[m]..]);
+            for k in 0..self.l_max.saturating_sub(m + 1) {
+                let n = buf.len();
+                let v = a[k] * (x * buf[n - 1] - b[k] * buf[n - 2]);
+                buf.push(v);
+            }
+            f(m, buf);
+            if pmm == 0.0 {
+                // sin^m θ underflowed: every higher m is 0 too.
+                break;
+            }
+        }
+    }
+}
+
+/// Point-sum coefficients c_lm (m ≥ 0), per channel, packed per m from l = m: index
+/// `coef_index(l_max, l, m)`.
+pub fn coef_index(l_max: usize, l: usize, m: usize) -> usize {
+    // Σ_{k<m} (l_max + 1 − k) + (l − m)
+    m * (l_max + 1) - m * m.saturating_sub(1) / 2 + (l - m)
+}
+
+/// Number of packed coefficients.
+pub fn coef_len(l_max: usize) -> usize {
+    (l_max + 1) * (l_max + 2) / 2
+}
+
+/// Analysis on the grid: c_lm = Σ_q V_q Y*_lm(ω_q), for l ≤ l_max, m ≥ 0.
+pub fn analyse(g: &Grid, vals: &[[f64; 3]], leg: &Legendre) -> Vec<[Complex64; 3]> {
+    let l_max = leg.l_max;
+    let rings: Vec<Vec<[Complex64; 3]>> = super::par_map_vec(g.nt, |q| {
+        let mut planner = RealFftPlanner::<f64>::new();
+        let fft = planner.plan_fft_forward(g.np);
+        let mut spec = [0, 1, 2].map(|_| fft.make_output_vec());
+        let mut input = fft.make_input_vec();
+        let row = &vals[q * g.np..(q + 1) * g.np];
+        for (c, sp) in spec.iter_mut().enumerate() {
+            for (x, v) in input.iter_mut().zip(row) {
+                *x = v[c];
+            }
+            fft.process(&mut input, sp).expect("FFT sizes");
+        }
+        let mut out = vec![[Complex64::new(0.0, 0.0); 3]; coef_len(l_max)];
+        let mut buf = Vec::with_capacity(l_max + 1);
+        leg.each_m(g.theta(q), &mut buf, |m, p| {
+            // realfft's forward transform is Σ_n x_n e^{−2πi mn/N} = Σ_n x_n e^{−imφ_n}.
+            let f = [spec[0][m], spec[1][m], spec[2][m]];
+            let base = coef_index(l_max, m, m);
+            for (k, &pv) in p.iter().enumerate() {
+                let o = &mut out[base + k];
+                for c in 0..3 {
+                    o[c] += f[c] * pv;
+                }
+            }
+        });
+        out
+    });
+    let mut c = vec![[Complex64::new(0.0, 0.0); 3]; coef_len(l_max)];
+    for r in rings {
+        for (a, b) in c.iter_mut().zip(r) {
+            for ch in 0..3 {
+                a[ch] += b[ch];
+            }
+        }
+    }
+    c
+}
+
+/// Synthesis of Σ_{l≤lk} λ_l c_lm Y_lm on the grid `g` (values `[ring][column][channel]`).
+pub fn synthesise(
+    g: &Grid,
+    c: &[[Complex64; 3]],
+    c_lmax: usize,
+    lambda: &[f64],
+    lk: usize,
+) -> Vec<[f64; 3]> {
+    let leg = Legendre::new(lk);
+    let rows = super::par_map_vec(g.nt, |q| {
+        let mut planner = RealFftPlanner::<f64>::new();
+        let ifft = planner.plan_fft_inverse(g.np);
+        let mut spec = [0, 1, 2].map(|_| ifft.make_input_vec());
+        let mut buf = Vec::with_capacity(lk + 1);
+        leg.each_m(g.theta(q), &mut buf, |m, p| {
+            let mut acc = [Complex64::new(0.0, 0.0); 3];
+            let base = coef_index(c_lmax, m, m);
+            for (k, &pv) in p.iter().enumerate() {
+                let w = pv * lambda[m + k];
+                let cc = &c[base + k];
+                for ch in 0..3 {
+                    acc[ch] += cc[ch] * w;
+                }
+            }
+            for ch in 0..3 {
+                spec[ch][m] = acc[ch];
+            }
+        });
+        let mut out = vec![[0.0f64; 3]; g.np];
+        let mut x = ifft.make_output_vec();
+        for (ch, sp) in spec.iter_mut().enumerate() {
+            sp[0].im = 0.0;
+            if let Some(last) = sp.last_mut() {
+                last.im = 0.0;
+            }
+            // realfft's inverse is Σ_k X_k e^{+ikφ_n} over the full Hermitian spectrum, i.e.
+            // X_0 + 2 Re Σ_{m>0} X_m e^{imφ_n}: the real synthesis of the m ≥ 0 coefficients.
+            ifft.process(sp, &mut x).expect("FFT sizes");
+            for (o, v) in out.iter_mut().zip(&x) {
+                o[ch] = *v;
+            }
+        }
+        out
+    });
+    rows.concat()
+}
+
+/// Interpolates grid values at a direction with the p-point tensor Lagrange stencil.
+pub fn interpolate(g: &Grid, p: usize, vals: &[[f64; 3]], d: DVec3) -> [f64; 3] {
+    let s = stencil(g, p, d);
+    let mut acc = [0.0f64; 3];
+    for i in 0..p {
+        let (q, shift) = s.rows[i];
+        let row = &vals[q * g.np..(q + 1) * g.np];
+        let mut r = [0.0f64; 3];
+        let start = (s.c0 + shift) % g.np;
+        if start + p <= g.np {
+            for (k, v) in row[start..start + p].iter().enumerate() {
+                for c in 0..3 {
+                    r[c] += s.wc[k] * v[c];
+                }
+            }
+        } else {
+            for k in 0..p {
+                let v = row[(start + k) % g.np];
+                for c in 0..3 {
+                    r[c] += s.wc[k] * v[c];
+                }
+            }
+        }
+        for c in 0..3 {
+            acc[c] += s.wr[i] * r[c];
+        }
+    }
+    acc
+}

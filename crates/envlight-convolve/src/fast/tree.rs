@@ -1,0 +1,336 @@
+//! The hemisphere tree: exact sums for the lobes that are polynomials on the positive hemisphere —
+//! the irradiance (clamped cosine, = Phong s = 1) and Phong s = 0 and s = 2.
+//!
+//! For these, max(0, r·ω)^s is r·ω-polynomial wherever r·ω > 0, so an input cell whose directions
+//! are all in r's open hemisphere contributes a contraction of its moments (Σ v, Σ v ω, Σ v ω ωᵀ;
+//! v = L Ω in steradian-weighted radiance), a cell wholly behind r contributes 0, and only cells
+//! the horizon of r passes through need the per-node sum (done by the exact method's SIMD kernel on
+//! the same f32 nodes, so its in/out decisions are the exact method's). The result equals the exact
+//! point sum up to rounding; no approximation is made. Cells form a quadtree over each face's pixel
+//! rectangle, so every cell is a contiguous node range. Cost per output ≈ nodes near its horizon,
+//! O(√N) instead of O(N).
+
+// Channel loops index several arrays in step.
+#![allow(clippy::needless_range_loop)]
+
+use super::super::kernel::{BlockJob, BlockOut, Isa, SoaNodes};
+use super::super::nodes::{pixel_nodes, Cone, InputNodes, OutputBlocks};
+use envlight_core::{EnvMap, Layout};
+use glam::DVec3;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+/// Moments of a cell, per channel: [Σv, Σv x, Σv y, Σv z, Σv xx, Σv yy, Σv zz, Σv xy, Σv xz, Σv yz].
+type Moments = [[f64; 10]; 3];
+
+#[derive(Clone, Debug)]
+struct Cell {
+    start: usize,
+    end: usize,
+    axis: DVec3,
+    sin_d: f64,
+    cos_d: f64,
+    /// Half-angle of the cone (radians).
+    half: f64,
+    children: Vec<usize>,
+    mom: Moments,
+}
+
+/// The input nodes in quadtree order with the cell hierarchy.
+pub struct Tree {
+    /// Nodes in tree order (the exact method's nodes, reordered).
+    pub nodes: InputNodes,
+    soa: SoaNodes,
+    cells: Vec<Cell>,
+    roots: Vec<usize>,
+}
+
+const LEAF_NODES: usize = 16;
+
+impl Tree {
+    /// Builds the tree of `map`'s nodes with k×k supersampling.
+    pub fn new(map: &EnvMap, supersample: usize, omega: &[f64]) -> Tree {
+        let shape = map.shape();
+        let k = supersample.max(1);
+        let leaf_px = (LEAF_NODES / (k * k)).max(1);
+        let mut t = Tree {
+            nodes: InputNodes::empty(),
+            soa: SoaNodes::default(),
+            cells: Vec::new(),
+            roots: Vec::new(),
+        };
+        let rects: Vec<(usize, usize, usize, usize)> = match shape.layout {
+            Layout::Angular => vec![(0, shape.width, 0, shape.height)],
+            Layout::Equirect => {
+                let h = shape.height;
+                vec![(0, h, 0, h), (h, shape.width, 0, h)]
+            }
+            Layout::Cube => {
+                let n = shape.width;
+                (0..6).map(|f| (0, n, f * n, (f + 1) * n)).collect()
+            }
+        };
+        for r in rects {
+            if let Some(c) = t.build(map, k, omega, r, leaf_px) {
+                t.roots.push(c);
+            }
+        }
+        let n = &t.nodes;
+        for j in 0..n.len() {
+            let d = n.dirs[j];
+            let w = n.weights[j];
+            let l = n.radiance[j];
+            t.soa.x.push(d.x as f32);
+            t.soa.y.push(d.y as f32);
+            t.soa.z.push(d.z as f32);
+            t.soa.r.push((l[0] as f64 * w) as f32);
+            t.soa.g.push((l[1] as f64 * w) as f32);
+            t.soa.b.push((l[2] as f64 * w) as f32);
+        }
+        t
+    }
+
+    fn build(
+        &mut self,
+        map: &EnvMap,
+        k: usize,
+        omega: &[f64],
+        (x0, x1, y0, y1): (usize, usize, usize, usize),
+        leaf_px: usize,
+    ) -> Option<usize> {
+        let w = map.shape().width;
+        let start = self.nodes.len();
+        let mut children = Vec::new();
+        if (x1 - x0) * (y1 - y0) <= leaf_px {
+            for j in y0..y1 {
+                for i in x0..x1 {
+                    if pixel_nodes(map, i, j, k, omega[j * w + i], &mut self.nodes) {
+                        self.nodes.valid_pixels += 1;
+                    }
+                }
+            }
+            if self.nodes.len() == start {
+                return None;
+            }
+        } else {
+            let xm = if x1 - x0 > 1 { (x0 + x1) / 2 } else { x1 };
+            let ym = if y1 - y0 > 1 { (y0 + y1) / 2 } else { y1 };
+            for (a, b) in [(x0, xm), (xm, x1)] {
+                for (c, d) in [(y0, ym), (ym, y1)] {
+                    if a < b && c < d {
+                        if let Some(ch) = self.build(map, k, omega, (a, b, c, d), leaf_px) {
+                            children.push(ch);
+                        }
+                    }
+                }
+            }
+            match children.len() {
+                0 => return None,
+                1 => return Some(children[0]),
+                _ => {}
+            }
+        }
+        let end = self.nodes.len();
+        let mut mom = [[0.0f64; 10]; 3];
+        if children.is_empty() {
+            for j in start..end {
+                let d = self.nodes.dirs[j];
+                let wj = self.nodes.weights[j];
+                let l = self.nodes.radiance[j];
+                let basis = [
+                    1.0,
+                    d.x,
+                    d.y,
+                    d.z,
+                    d.x * d.x,
+                    d.y * d.y,
+                    d.z * d.z,
+                    d.x * d.y,
+                    d.x * d.z,
+                    d.y * d.z,
+                ];
+                for c in 0..3 {
+                    let v = l[c] as f64 * wj;
+                    for (m, b) in mom[c].iter_mut().zip(basis) {
+                        *m += v * b;
+                    }
+                }
+            }
+        } else {
+            for &ch in &children {
+                for c in 0..3 {
+                    for (m, v) in mom[c].iter_mut().zip(self.cells[ch].mom[c]) {
+                        *m += v;
+                    }
+                }
+            }
+        }
+        let cone = Cone::of(&self.nodes.dirs, start, end);
+        self.cells.push(Cell {
+            start,
+            end,
+            axis: cone.axis,
+            sin_d: cone.half_angle.sin(),
+            cos_d: cone.half_angle.cos(),
+            half: cone.half_angle,
+            children,
+            mom,
+        });
+        Some(self.cells.len() - 1)
+    }
+
+    /// Number of nodes.
+    pub fn len(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// True without nodes.
+    pub fn is_empty(&self) -> bool {
+        self.nodes.is_empty()
+    }
+}
+
+/// What the tree computes: unnormalised sums per output slot for the irradiance lobe and for Phong
+/// s = 0 and s = 2 (`[slot] → [irr, s0, s2]`), and the nodes summed directly per output slot.
+pub struct TreeSums {
+    /// `[slot][0..3]`: irradiance, s = 0, s = 2, per channel.
+    pub sums: Vec<[[f64; 3]; 3]>,
+    /// Mean number of nodes summed one by one per output direction.
+    pub direct_nodes_per_output: f64,
+}
+
+/// Most nodes summed in f32 before a flush to f64 (as in the exact method).
+const MAX_RANGE: usize = 512;
+
+/// Sums of the tree lobes at every output slot of `out`. `need_s0`/`need_s2` add those lobes.
+#[allow(clippy::too_many_arguments)]
+pub fn sums(
+    tree: &Tree,
+    out: &OutputBlocks,
+    need_s0: bool,
+    need_s2: bool,
+    isa: Isa,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<TreeSums, crate::ConvolveError> {
+    let lanes = out.lanes;
+    let mut shin: Vec<f32> = Vec::new();
+    if need_s0 {
+        shin.push(0.0);
+    }
+    if need_s2 {
+        shin.push(2.0);
+    }
+    let nblocks = out.blocks.len();
+    let tiles = nblocks.div_ceil(8);
+    let done = AtomicUsize::new(0);
+    let direct = AtomicUsize::new(0);
+    let res = super::par_map_vec(tiles, |t| {
+        let mut res: Vec<[[f64; 3]; 3]> = Vec::new();
+        if cancel.load(Ordering::Relaxed) {
+            return res;
+        }
+        let mut stack = Vec::new();
+        let mut leaves: Vec<(usize, usize)> = Vec::new();
+        let mut ranges: Vec<(usize, usize)> = Vec::new();
+        let (mut ox, mut oy, mut oz) = (vec![0f32; lanes], vec![0f32; lanes], vec![0f32; lanes]);
+        for b in t * 8..((t + 1) * 8).min(nblocks) {
+            let bc = &out.blocks[b];
+            let (sr, cr) = (bc.half_angle.sin(), bc.half_angle.cos());
+            let mut mom = [[0.0f64; 10]; 3];
+            leaves.clear();
+            stack.clear();
+            stack.extend(tree.roots.iter().rev().copied());
+            while let Some(ci) = stack.pop() {
+                let c = &tree.cells[ci];
+                let dot = c.axis.dot(bc.axis);
+                if c.half + bc.half_angle < std::f64::consts::FRAC_PI_2 - 1e-4 {
+                    // sin(δ + ρ), plus a margin far above f32 rounding of the node directions, so
+                    // that "all positive" here is also all positive in the kernel's f32 cosines.
+                    let s = c.sin_d * cr + c.cos_d * sr + 1e-5;
+                    if dot > s {
+                        for ch in 0..3 {
+                            for (m, v) in mom[ch].iter_mut().zip(c.mom[ch]) {
+                                *m += v;
+                            }
+                        }
+                        continue;
+                    }
+                    if dot < -s {
+                        continue;
+                    }
+                }
+                if c.children.is_empty() {
+                    leaves.push((c.start, c.end));
+                } else {
+                    stack.extend(c.children.iter().rev().copied());
+                }
+            }
+            leaves.sort_unstable();
+            ranges.clear();
+            let mut visited = 0;
+            for &(s, e) in &leaves {
+                visited += e - s;
+                match ranges.last_mut() {
+                    Some((rs, re)) if *re == s && e - *rs <= MAX_RANGE => *re = e,
+                    _ => ranges.push((s, e)),
+                }
+            }
+            direct.fetch_add(visited * lanes, Ordering::Relaxed);
+            for l in 0..lanes {
+                let d = out.dirs[b * lanes + l];
+                ox[l] = d.x as f32;
+                oy[l] = d.y as f32;
+                oz[l] = d.z as f32;
+            }
+            let mut bo = BlockOut {
+                irr: vec![0.0; 3 * lanes],
+                spec: vec![0.0; 3 * lanes * shin.len()],
+            };
+            if !ranges.is_empty() {
+                let job = BlockJob {
+                    ox: &ox,
+                    oy: &oy,
+                    oz: &oz,
+                    shininess: &shin,
+                    ranges: &ranges,
+                    nodes: &tree.soa,
+                };
+                isa.run(&job, &mut bo);
+            }
+            for l in 0..lanes {
+                let r = out.dirs[b * lanes + l];
+                let mut s = [[0.0f64; 3]; 3];
+                for ch in 0..3 {
+                    let m = &mom[ch];
+                    s[0][ch] = bo.irr[ch * lanes + l] + r.x * m[1] + r.y * m[2] + r.z * m[3];
+                    let mut k = 0;
+                    if need_s0 {
+                        s[1][ch] = bo.spec[(k * 3 + ch) * lanes + l] + m[0];
+                        k += 1;
+                    }
+                    if need_s2 {
+                        let q = r.x * r.x * m[4]
+                            + r.y * r.y * m[5]
+                            + r.z * r.z * m[6]
+                            + 2.0 * (r.x * r.y * m[7] + r.x * r.z * m[8] + r.y * r.z * m[9]);
+                        s[2][ch] = bo.spec[(k * 3 + ch) * lanes + l] + q;
+                    }
+                }
+                res.push(s);
+            }
+        }
+        let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+        progress(d, tiles);
+        res
+    });
+    if cancel.load(Ordering::Relaxed) {
+        return Err(crate::ConvolveError::Cancelled);
+    }
+    let mut sums: Vec<[[f64; 3]; 3]> = res.into_iter().flatten().collect();
+    sums.truncate(out.valid);
+    Ok(TreeSums {
+        sums,
+        direct_nodes_per_output: direct.load(Ordering::Relaxed) as f64
+            / (nblocks * lanes).max(1) as f64,
+    })
+}
