@@ -262,22 +262,23 @@ pub fn convolve<'py>(
     };
     let mut notes = Vec::new();
     let backend_s = backend.to_string();
-    let res = py.detach(|| -> Result<_, String> {
-        let device = open_device(&backend_s, opts.method, &mut notes).map_err(|e| e.to_string())?;
+    let res = py.detach(|| -> PyResult<_> {
+        let device = open_device(&backend_s, opts.method, &mut notes)?;
         let mut work = || run(&device, &backend_s, &map, &opts, &report_progress, &cancel, &mut notes);
-        match threads {
+        let r = match threads {
             None => work(),
             Some(n) => rayon::ThreadPoolBuilder::new()
                 .num_threads(n)
                 .build()
-                .map_err(|e| e.to_string())?
+                .map_err(lib_err)?
                 .install(work),
-        }
+        };
+        r.map_err(lib_err)
     });
     if let Some(e) = cb_err.lock().expect("no panics while held").take() {
         return Err(e);
     }
-    let (out, gpu_report) = res.map_err(lib_err)?;
+    let (out, gpu_report) = res?;
     let report = out.report.clone();
     let (entries, maps) = lobe_entries(out);
     let json = serde_json::json!({
