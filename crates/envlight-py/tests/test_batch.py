@@ -1,0 +1,143 @@
+"""envlight.batch on a local Ray cluster (num_cpus=2): 20 small maps + 1 corrupt input, outputs
+checked against envlight.convolve on the same file, a second run that skips everything, a worker
+killed mid-task that Ray retries without leaving a torn folder, and the envlight-batch command."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import envlight
+from conftest import HDRI
+
+import ray  # noqa: E402  (a missing Ray is a failure here, not a skip)
+from envlight import batch  # noqa: E402
+
+PARAMS = dict(shininess=[1, 20], size=16, layout="angular")
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    yield ray.get_runtime_context().gcs_address
+    ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    """20 distinct 64×32 maps (5 HDRIs × 4 yaws and exposures) and one corrupt file."""
+    d = tmp_path_factory.mktemp("dataset")
+    for src in sorted(HDRI.glob("*.exr")):
+        m = envlight.read_map(src)
+        for k in range(4):
+            small = envlight.convert(m, "equirect", 32, out_yaw=90.0 * k)
+            envlight.write_map(d / f"{src.stem}_{k}.exr", small.array * (1 + 0.5 * k))
+    (d / "corrupt.exr").write_bytes(b"v/1\x01" + os.urandom(64))
+    files = sorted(d.glob("*.exr"))
+    assert len(files) == 21
+    return d
+
+
+def check_outputs(out: Path, inputs):
+    for p in inputs:
+        got = envlight.load_maps(out / p.stem)
+        want = envlight.convolve(p, backend="cpu", **PARAMS)
+        np.testing.assert_array_equal(got.irradiance, want.irradiance)
+        for s in want.specular:
+            np.testing.assert_array_equal(got.specular[s], want.specular[s])
+        assert got.report["batch"]["input_sha256"] == batch.sha256_of(p)
+
+
+def test_dataset_resume_and_command(cluster, dataset, tmp_path):
+    out = tmp_path / "out"
+    r = batch.convolve_dataset(dataset, out, progress=False, **PARAMS)
+    good = [p for p in sorted(dataset.glob("*.exr")) if p.stem != "corrupt"]
+    assert len(r.done) == 20 and not r.skipped
+    assert [Path(f.path).name for f in r.failed] == ["corrupt.exr"]
+    assert "corrupt.exr" in r.failed[0].error and "EnvlightError" in r.failed[0].error
+    check_outputs(out, good)
+    m = json.loads((out / "manifest.json").read_text())
+    assert (m["done"], m["skipped"], m["failed"], m["inputs"]) == (20, 0, 1, 21)
+    assert m["params"]["shininess"] == [1.0, 20.0] and m["cluster_cpus"] == 2
+    bad = [e for e in m["entries"] if e["status"] == "failed"]
+    assert len(bad) == 1 and bad[0]["input"].endswith("corrupt.exr") and bad[0]["error"]
+    assert all(e["seconds"] > 0 for e in m["entries"] if e["status"] == "done")
+    assert not list(out.glob(".*"))  # no temporary folders left
+
+    # Second run: everything done is skipped (the corrupt file fails again, as it should).
+    before = {p: (p / "maps.json").stat().st_mtime_ns for p in out.iterdir() if p.is_dir()}
+    r2 = batch.convolve_dataset(dataset, out, progress=False, **PARAMS)
+    assert not r2.done and len(r2.skipped) == 20 and len(r2.failed) == 1
+    assert before == {p: (p / "maps.json").stat().st_mtime_ns for p in out.iterdir() if p.is_dir()}
+
+    # Other parameters are another job: not skipped.
+    r3 = batch.convolve_dataset(sorted(dataset.glob("sky_*.exr")), out, progress=False, shininess=[1, 60], size=16)
+    assert len(r3.done) == 4 and not r3.skipped
+
+    # The console entry point, joined to the running cluster: all skipped, exit 1 for the failure.
+    exe = Path(sys.executable).with_name("envlight-batch")
+    cmd = [str(exe), "convolve", str(dataset), "--out", str(tmp_path / "out2"), "--shininess", "1,20",
+           "--size", "16", "--address", cluster, "--manifest", "manifest.json", "-q"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 1, p.stderr
+    assert "20 done, 0 skipped, 1 failed" in p.stdout, p.stdout
+    assert "corrupt.exr" in p.stderr
+    check_outputs(tmp_path / "out2", good[:3])
+
+
+def running_task_pids(name: str):
+    """Ray titles a worker process `ray::<task>` while it runs one."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                cmd = (d / "cmdline").read_bytes().split(b"\0")[0].decode(errors="replace")
+            except OSError:
+                continue
+            if cmd.startswith(f"ray::{name}"):
+                pids.append(int(d.name))
+    return pids
+
+
+def test_killed_worker_is_retried_and_nothing_is_torn(cluster, tmp_path):
+    # Four maps slow enough (f64 reference, ~1 s each) to be caught mid-task.
+    src = envlight.read_map(HDRI / "hall.exr")
+    inputs = []
+    for k in range(4):
+        p = tmp_path / f"hall_{k}.exr"
+        envlight.write_map(p, envlight.convert(src, "equirect", 48, out_yaw=45.0 * k))
+        inputs.append(p)
+    out = tmp_path / "out"
+    params = dict(shininess=[20], size=40, method="reference")
+    res = {}
+    t = threading.Thread(target=lambda: res.update(r=batch.convolve_dataset(inputs, out, progress=False, **params)))
+    t.start()
+    killed = None
+    deadline = time.time() + 120
+    while killed is None and time.time() < deadline and t.is_alive():
+        pids = running_task_pids("convolve_one")
+        if pids:
+            time.sleep(0.2)  # well into the convolution
+            try:
+                os.kill(pids[0], signal.SIGKILL)
+                killed = pids[0]
+            except ProcessLookupError:
+                pass
+        time.sleep(0.05)
+    t.join(timeout=300)
+    assert killed is not None, "no running task was seen to kill"
+    r = res["r"]
+    assert len(r.done) == 4 and not r.failed, r.failed
+    assert killed not in [e["pid"] for e in r.entries]  # the killed attempt's map ran again elsewhere
+    assert not list(out.glob(".*"))
+    for p in inputs:
+        got = envlight.load_maps(out / p.stem)
+        want = envlight.convolve(p, backend="cpu", **params)
+        np.testing.assert_array_equal(got.specular[20.0], want.specular[20.0])
