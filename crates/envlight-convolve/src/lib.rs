@@ -20,6 +20,7 @@
 #![warn(missing_docs)]
 
 pub mod fast;
+pub mod ggx;
 pub mod kernel;
 pub mod nodes;
 
