@@ -8,7 +8,7 @@
 //! * [`scene`] — the scene file; [`world`] — instances, materials, camera;
 //! * [`accel`] — the BVH (obvhs) shared by everything below;
 //! * [`ao`] — AO baking (lightmaps / per vertex, shadow ratios of real proxies);
-//! * [`render`] — the map renderer; [`mip`] — the MIP-mapping baseline;
+//! * [`render`] — the map renderer; [`lights`] — extracted lights as shadowed direct light; [`mip`] — the MIP-mapping baseline;
 //! * [`sampling`], [`pathtrace`] — importance sampling and the MIS path tracer;
 //! * [`metrics`] — RMSE, SSIM and difference images for `envlight compare`.
 //!
@@ -18,6 +18,7 @@
 
 pub mod accel;
 pub mod ao;
+pub mod lights;
 pub mod mesh;
 #[cfg(feature = "io")]
 pub mod meshio;

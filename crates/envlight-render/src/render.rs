@@ -9,8 +9,9 @@
 //! linear radiance in the environment's units, plus per-pixel coverage of virtual objects.
 
 use crate::ao::AoBake;
+use crate::lights::DirectLights;
 use crate::sampling::Rng;
-use crate::world::{reflect, World};
+use crate::world::{reflect, Material, World};
 use envlight_core::{EnvMap, ReflectionMaps};
 use glam::Vec3;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -115,34 +116,144 @@ pub fn trace_primary(
     o: Vec3,
     d: Vec3,
 ) -> ([f32; 3], bool) {
+    trace_primary_lit(world, lighting, None, ao, bg, x, y, o, d)
+}
+
+/// Which of the lights' samples one primary ray uses: those with index ≡ `group` (mod `groups`),
+/// weighted ×groups, so the k×k primary rays of a pixel share the shadow rays and their mean is
+/// the sum over every sample.
+#[derive(Clone, Copy, Debug)]
+pub struct LightGroup {
+    /// This ray's group.
+    pub group: usize,
+    /// Number of groups (1 = every sample on every ray).
+    pub groups: usize,
+}
+
+/// The lights' direct term at a surface point: (diffuse-only sum D = Σ V·max(0, n·ω)/π·P,
+/// full sum Σ V·(kd/π·cos + ks·Phong)·P), visibility tested with `keep(instance)` occluders.
+#[allow(clippy::too_many_arguments)]
+pub fn direct_light(
+    world: &World,
+    lights: &DirectLights,
+    g: LightGroup,
+    m: Material,
+    p: Vec3,
+    ng: Vec3,
+    n: Vec3,
+    r: Vec3,
+    keep: &dyn Fn(u32) -> bool,
+) -> ([f32; 3], [f32; 3]) {
+    let (mut diff, mut full) = ([0.0f32; 3], [0.0f32; 3]);
+    let total = lights.samples.len();
+    if total == 0 {
+        return (diff, full);
+    }
+    let groups = g.groups.clamp(1, total);
+    let gi = g.group % groups;
+    // Each sample belongs to one group: ×groups makes the pixel's mean over its groups the full sum.
+    let scale = groups as f32;
+    let o = p + ng * world.epsilon();
+    let s = m.shininess as f32;
+    let norm = (s + 1.0) / (2.0 * std::f32::consts::PI);
+    for ls in lights.samples.iter().skip(gi).step_by(groups) {
+        let w = ls.dir;
+        let c = n.dot(w);
+        if c <= 0.0 || w.dot(ng) <= 0.0 {
+            continue;
+        }
+        if world.accel.occluded_by(o, w, 0.0, f32::INFINITY, keep) {
+            continue;
+        }
+        let cr = r.dot(w);
+        let spec = if cr > 0.0 { norm * cr.powf(s) } else { 0.0 };
+        let cd = c / std::f32::consts::PI;
+        for k in 0..3 {
+            let e = ls.power[k] * scale;
+            diff[k] += cd * e;
+            full[k] += (m.kd[k] * cd + m.ks[k] * spec) * e;
+        }
+    }
+    (diff, full)
+}
+
+#[allow(clippy::too_many_arguments)]
+/// [`trace_primary`] with extracted lights (issue 18): virtual objects get kd·AO·Ed(n) + ks·Es(ωr)
+/// from `lighting` (the remainder's maps) plus the lights' shadowed direct term; a real proxy's
+/// photo is multiplied per channel by (A·Ed(n) + D_all) / (A_real·Ed(n) + D_real), D the lights'
+/// diffuse term with every occluder or only the real ones — the contact-shadow ratio extended to
+/// the lights' shadows. `lights = None` is exactly [`trace_primary`].
+pub fn trace_primary_lit(
+    world: &World,
+    lighting: &dyn Lighting,
+    lights: Option<(&DirectLights, LightGroup)>,
+    ao: &AoBake,
+    bg: &Background,
+    x: f32,
+    y: f32,
+    o: Vec3,
+    d: Vec3,
+) -> ([f32; 3], bool) {
     let Some(hit) = world.accel.intersect(o, d, 0.0, f32::INFINITY) else {
         return (bg.at(x, y, d), false);
     };
     let inst = hit.instance as usize;
     let i = &world.instances[inst];
     let sp = world.surface(&hit, d);
+    let r = reflect(d, sp.ns);
+    let lights = lights.filter(|(l, _)| !l.is_empty());
     if i.real {
+        let Some((dl, g)) = lights else {
+            let base = match bg {
+                Background::Environment(_) => {
+                    let a = ao.real_ao(inst, sp.uv);
+                    shade(lighting, i.material, i.lobe, a, sp.ns, r)
+                }
+                Background::Photo { .. } => bg.at(x, y, d),
+            };
+            let k = ao.shadow(inst, sp.uv);
+            return (base.map(|c| c * k), false);
+        };
+        let real = |k: u32| world.instances[k as usize].real;
+        let (a_all, a_real) = (
+            ao.real_ao(inst, sp.uv) * ao.shadow(inst, sp.uv),
+            ao.real_ao(inst, sp.uv),
+        );
+        let (d_real, f_real) = direct_light(world, dl, g, i.material, sp.p, sp.ng, sp.ns, r, &real);
+        let (d_all, _) = direct_light(world, dl, g, i.material, sp.p, sp.ng, sp.ns, r, &|_| true);
+        let ed = lighting.irradiance(sp.ns);
+        let k: [f32; 3] = [0, 1, 2].map(|c| {
+            let den = a_real * ed[c] + d_real[c];
+            if den <= 1e-30 {
+                1.0
+            } else {
+                ((a_all * ed[c] + d_all[c]) / den).clamp(0.0, 1.0)
+            }
+        });
         let base = match bg {
             Background::Environment(_) => {
-                let a = ao.real_ao(inst, sp.uv);
-                shade(lighting, i.material, i.lobe, a, sp.ns, reflect(d, sp.ns))
+                let s = shade(lighting, i.material, i.lobe, a_real, sp.ns, r);
+                [0, 1, 2].map(|c| s[c] + f_real[c])
             }
             Background::Photo { .. } => bg.at(x, y, d),
         };
-        let k = ao.shadow(inst, sp.uv);
-        return (base.map(|c| c * k), false);
+        return ([0, 1, 2].map(|c| base[c] * k[c]), false);
     }
     let a = ao.at(world, inst, hit.triangle, hit.b1, hit.b2, sp.uv);
-    (
-        shade(lighting, i.material, i.lobe, a, sp.ns, reflect(d, sp.ns)),
-        true,
-    )
+    let mut lo = shade(lighting, i.material, i.lobe, a, sp.ns, r);
+    if let Some((dl, g)) = lights {
+        let (_, f) = direct_light(world, dl, g, i.material, sp.p, sp.ng, sp.ns, r, &|_| true);
+        for c in 0..3 {
+            lo[c] += f[c];
+        }
+    }
+    (lo, true)
 }
 
 /// The paper's Eq. 4 with the AO factor: kd·AO·Ed(n) + ks·Es_s(ωr).
 pub fn shade(
     lighting: &dyn Lighting,
-    m: crate::world::Material,
+    m: Material,
     lobe: usize,
     ao: f32,
     n: Vec3,
@@ -159,6 +270,25 @@ pub fn render(
     world: &World,
     camera: &crate::world::Camera,
     lighting: &dyn Lighting,
+    ao: &AoBake,
+    bg: &Background,
+    settings: &RenderSettings,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Option<Image> {
+    render_lit(
+        world, camera, lighting, None, ao, bg, settings, progress, cancel,
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+/// [`render`] with extracted lights (see [`trace_primary_lit`]): `lighting` is then the remainder's
+/// maps. A pixel's k×k primary rays split the lights' samples between them ([`LightGroup`]).
+pub fn render_lit(
+    world: &World,
+    camera: &crate::world::Camera,
+    lighting: &dyn Lighting,
+    lights: Option<&DirectLights>,
     ao: &AoBake,
     bg: &Background,
     settings: &RenderSettings,
@@ -182,9 +312,14 @@ pub fn render(
                         let px = i as f32 + (a as f32 + rng.f32()) / k as f32;
                         let py = j as f32 + (b as f32 + rng.f32()) / k as f32;
                         let d = camera.ray(px, py);
-                        let (l, virt) = trace_primary(
+                        let g = LightGroup {
+                            group: a * k + b,
+                            groups: k * k,
+                        };
+                        let (l, virt) = trace_primary_lit(
                             world,
                             lighting,
+                            lights.map(|l| (l, g)),
                             ao,
                             bg,
                             px / w as f32,

@@ -1,0 +1,132 @@
+//! Extracted lights as direct lighting with shadows (issue 18, beyond the paper's §3.3–3.4): the
+//! lights of `envlight_core::lights` become a fixed set of sample directions, each carrying a part
+//! of its light's power P = ∫ (L − surroundings) dω (radiance·sr), spread over the light's own pixels
+//! (k×k points per pixel footprint, or power-stratified pixels for large lights). The renderer adds
+//!
+//!   Σ_samples V(x, ω) · (kd/π · max(0, n·ω) + ks · (s+1)/(2π) · max(0, ωr·ω)^s) · P_sample
+//!
+//! to kd·AO·Ed_rem(n) + ks·Es_rem(ωr) of the remainder's maps — the same integrand as the path
+//! tracer's BRDF, so the sum is a deterministic quadrature of what it estimates by sampling, and
+//! the shadow's penumbra is the visibility averaged over the light's area (soft shadows).
+//! Units: radiance in the map's units; directions +z up, towards the light.
+
+use envlight_core::envmap::luminance;
+use envlight_core::lights::Light;
+use envlight_core::MapShape;
+use glam::Vec3;
+
+/// One sample direction of a light and the RGB power it stands for.
+#[derive(Clone, Copy, Debug)]
+pub struct LightSample {
+    /// Unit direction towards the light.
+    pub dir: Vec3,
+    /// Power (radiance·sr) of this part of the light.
+    pub power: [f32; 3],
+}
+
+/// The lights as sample sets.
+#[derive(Clone, Debug, Default)]
+pub struct DirectLights {
+    /// All samples, light after light.
+    pub samples: Vec<LightSample>,
+    /// Each light's range in `samples`.
+    pub ranges: Vec<std::ops::Range<usize>>,
+}
+
+impl DirectLights {
+    /// No lights.
+    pub fn none() -> DirectLights {
+        DirectLights::default()
+    }
+
+    /// Sample sets from an extraction: `excess` is `Extraction::excess` of a map of `shape`; each
+    /// light gets k×k points per pixel footprint while its pixels number at most `max_samples`
+    /// (k = ⌈√(max_samples / pixels)⌉), otherwise `max_samples` pixels stratified by power.
+    pub fn from_lights(
+        shape: MapShape,
+        lights: &[Light],
+        excess: &[[f32; 3]],
+        max_samples: usize,
+    ) -> DirectLights {
+        let max_samples = max_samples.max(1);
+        let mut out = DirectLights::default();
+        for l in lights {
+            let start = out.samples.len();
+            let px = &l.pixels;
+            let w = shape.width;
+            if px.len() <= max_samples {
+                // k×k points per pixel, k = ⌈√(max / pixels)⌉ (≤ 4× max in all).
+                let k = (max_samples as f64 / px.len().max(1) as f64)
+                    .sqrt()
+                    .ceil()
+                    .max(1.0) as usize;
+                for &p in px {
+                    let (i, j) = (p % w, p / w);
+                    let omega = shape.solid_angle(i, j);
+                    let mut pts = Vec::with_capacity(k * k);
+                    let mut wsum = 0.0;
+                    shape.footprint_samples(i, j, k, |d, wt| {
+                        pts.push((d, wt));
+                        wsum += wt;
+                    });
+                    if wsum <= 0.0 {
+                        continue;
+                    }
+                    for (d, wt) in pts {
+                        let f = (omega * wt / wsum) as f32;
+                        out.samples.push(LightSample {
+                            dir: d.as_vec3(),
+                            power: excess[p].map(|e| e * f),
+                        });
+                    }
+                }
+            } else {
+                // Power-stratified pixels: sample m takes the pixel at CDF quantile (m + ½)/M and
+                // carries P_lum/M in that pixel's colour.
+                let lum: Vec<f64> = px
+                    .iter()
+                    .map(|&p| luminance(excess[p]) as f64 * shape.solid_angle(p % w, p / w))
+                    .collect();
+                let total: f64 = lum.iter().sum();
+                if total <= 0.0 {
+                    out.ranges.push(start..start);
+                    continue;
+                }
+                let m = max_samples;
+                let (mut acc, mut q) = (0.0, 0usize);
+                for (idx, &y) in lum.iter().enumerate() {
+                    acc += y;
+                    while q < m && (q as f64 + 0.5) / m as f64 * total <= acc {
+                        let p = px[idx];
+                        let e = excess[p];
+                        let ye = luminance(e).max(1e-30);
+                        let f = (total / m as f64) as f32 / ye;
+                        out.samples.push(LightSample {
+                            dir: shape.sample_dir(p % w, p / w).as_vec3(),
+                            power: e.map(|c| c * f),
+                        });
+                        q += 1;
+                    }
+                }
+            }
+            out.ranges.push(start..out.samples.len());
+        }
+        out
+    }
+
+    /// Whether there is nothing to add.
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+
+    /// Total RGB power.
+    pub fn power(&self) -> [f64; 3] {
+        let mut p = [0.0f64; 3];
+        for s in &self.samples {
+            for (a, b) in p.iter_mut().zip(s.power) {
+                *a += b as f64;
+            }
+        }
+        p
+    }
+}

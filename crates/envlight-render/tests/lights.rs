@@ -1,0 +1,268 @@
+//! Extracted lights in the renderer (issue 18): the sample sets carry the lights' power exactly, and
+//! a box's shadow on a real floor under a sun matches the path tracer within its noise (the
+//! environment is a constant sky + a sun disc, so the remainder is constant, AO·Ed is exact and
+//! the only differences left are the two estimators' noise).
+
+use envlight_convolve::{convolve, ConvolveOptions};
+use envlight_core::lights::{extract, LightOptions};
+use envlight_core::{EnvMap, MapShape, ReflectionMaps};
+use envlight_render::ao::{bake, AoSettings};
+use envlight_render::lights::DirectLights;
+use envlight_render::pathtrace::{path_trace, PtSettings};
+use envlight_render::render::{render_lit, Background, RenderSettings};
+use envlight_render::{Camera, Instance, Material, Mesh, World};
+use glam::{DVec3, Vec3};
+use std::sync::atomic::AtomicBool;
+
+fn maps_for(env: &EnvMap, shininess: &[f64], size: usize) -> ReflectionMaps {
+    let opts = ConvolveOptions::new(MapShape::cube(size), shininess.to_vec());
+    convolve(env, &opts, &|_, _| {}, &AtomicBool::new(false))
+        .unwrap()
+        .maps
+}
+
+/// Constant `sky` plus a uniform disc (centre, angular radius, radiance), 16×16 points per pixel
+/// near the disc.
+fn sun_map(s: MapShape, sky: f32, c: DVec3, r: f64, l: f32) -> EnvMap {
+    let near = r + 3.0 * (4.0 * std::f64::consts::PI / s.pixel_count() as f64).sqrt();
+    let mut data = Vec::with_capacity(s.pixel_count());
+    for j in 0..s.height {
+        for i in 0..s.width {
+            if s.pixel_dir(i, j).dot(c).clamp(-1.0, 1.0).acos() > near {
+                data.push([sky; 3]);
+                continue;
+            }
+            let (mut a, mut w) = (0.0f64, 0.0f64);
+            s.footprint_samples(i, j, 16, |d, wt| {
+                a += wt * if d.dot(c) >= r.cos() { l as f64 } else { 0.0 };
+                w += wt;
+            });
+            data.push([sky + (a / w.max(1e-300)) as f32; 3]);
+        }
+    }
+    EnvMap::from_data(s, data).unwrap()
+}
+
+fn dir(elev_deg: f64, az_deg: f64) -> DVec3 {
+    let (e, a) = (elev_deg.to_radians(), az_deg.to_radians());
+    DVec3::new(e.cos() * a.cos(), e.cos() * a.sin(), e.sin())
+}
+
+#[test]
+fn light_samples_carry_the_lights_power() {
+    let s = MapShape::equirect(64);
+    let map = sun_map(s, 0.5, dir(50.0, 20.0), 0.08, 300.0);
+    let ex = extract(&map, None, &LightOptions::default()).unwrap();
+    assert_eq!(ex.lights.len(), 1);
+    let want = ex.lights[0].power;
+    // Footprint points (few pixels) and power-stratified pixels (more pixels than samples).
+    for max in [256, 4] {
+        let dl = DirectLights::from_lights(s, &ex.lights, &ex.excess, max);
+        assert!(dl.samples.len() <= 4 * max);
+        let p = dl.power();
+        for c in 0..3 {
+            assert!(
+                (p[c] - want[c]).abs() < 1e-5 * want[c],
+                "max {max}: {p:?} vs {want:?}"
+            );
+        }
+        let centroid: Vec3 = dl.samples.iter().map(|s| s.dir * s.power[1]).sum();
+        let ang = centroid
+            .normalize()
+            .as_dvec3()
+            .dot(ex.lights[0].dir())
+            .acos();
+        // Exact for footprint points; four stratified pixels of a 4.6° disc: within half its radius.
+        let tol = if max >= 256 {
+            0.05
+        } else {
+            0.5 * 0.08f64.to_degrees()
+        };
+        assert!(ang.to_degrees() < tol, "{max}: {}", ang.to_degrees());
+    }
+}
+
+#[test]
+fn box_shadow_on_a_real_floor_matches_the_path_tracer() {
+    let sun = dir(50.0, 0.0);
+    let env = sun_map(MapShape::equirect(64), 0.5, sun, 4f64.to_radians(), 300.0);
+    let ex = extract(&env, None, &LightOptions::default()).unwrap();
+    assert_eq!(ex.lights.len(), 1, "{}", ex.report.stop);
+    let floor = Material {
+        kd: [0.8, 0.8, 0.8],
+        ks: [0.0; 3],
+        shininess: 1.0,
+    };
+    // A black box: no interreflection, which the map renderer leaves out by design.
+    let black = Material {
+        kd: [0.0; 3],
+        ks: [0.0; 3],
+        shininess: 1.0,
+    };
+    let cube = Mesh::cuboid(Vec3::new(0.6, 0.6, 1.0), false, 1)
+        .transformed(&glam::Affine3A::from_translation(Vec3::new(0.0, 0.0, 0.5)));
+    let world = World::new(vec![
+        Instance {
+            name: "floor".into(),
+            mesh: Mesh::plane(6.0, 6.0, 8),
+            material: floor,
+            real: true,
+            lobe: 0,
+        },
+        Instance {
+            name: "box".into(),
+            mesh: cube,
+            material: black,
+            real: false,
+            lobe: 0,
+        },
+    ]);
+    let maps = maps_for(&ex.remainder, &world.shininess, 16);
+    let dl = DirectLights::from_lights(env.shape(), &ex.lights, &ex.excess, 64);
+    let ao = bake(
+        &world,
+        &AoSettings {
+            samples: 256,
+            lightmap_size: 128,
+            ..Default::default()
+        },
+        &|_, _| {},
+        &AtomicBool::new(false),
+    )
+    .unwrap();
+    let (w, h) = (80, 60);
+    let cam = Camera::look_at(
+        w,
+        h,
+        40.0,
+        Vec3::new(0.0, -2.5, 2.5),
+        Vec3::new(-0.6, 0.0, 0.2),
+        Vec3::Z,
+    );
+    let no = AtomicBool::new(false);
+    let ours = render_lit(
+        &world,
+        &cam,
+        &maps,
+        Some(&dl),
+        &ao,
+        &Background::Environment(&env),
+        &RenderSettings { aa: 4, seed: 1 },
+        &|_, _| {},
+        &no,
+    )
+    .unwrap();
+    let pt = path_trace(
+        &world,
+        &cam,
+        &env,
+        &PtSettings {
+            batch: 64,
+            max_spp: 512,
+            target_noise: 0.0,
+            max_depth: 3,
+            seed: 5,
+        },
+        &|_, _, _| {},
+        &no,
+    )
+    .unwrap();
+    // Floor pixels whose whole footprint is in the umbra (every sun sample blocked) or fully lit.
+    let (mut umbra, mut lit) = (Vec::new(), Vec::new());
+    for j in 0..h {
+        'px: for i in 0..w {
+            let mut state = None;
+            for (a, b) in [(0.1, 0.1), (0.9, 0.1), (0.1, 0.9), (0.9, 0.9)] {
+                let d = cam.ray(i as f32 + a, j as f32 + b);
+                let Some(hit) = world.accel.intersect(cam.position, d, 0.0, f32::INFINITY) else {
+                    continue 'px;
+                };
+                if hit.instance != 0 {
+                    continue 'px;
+                }
+                let p = cam.position + d * hit.t + Vec3::Z * world.epsilon();
+                let blocked = dl
+                    .samples
+                    .iter()
+                    .filter(|s| world.accel.occluded(p, s.dir, 0.0, f32::INFINITY))
+                    .count();
+                let st = match blocked {
+                    0 => 1,
+                    n if n == dl.samples.len() => 0,
+                    _ => continue 'px,
+                };
+                if state.is_some_and(|s| s != st) {
+                    continue 'px;
+                }
+                state = Some(st);
+            }
+            match state {
+                Some(0) => umbra.push(j * w + i),
+                Some(_) => lit.push(j * w + i),
+                None => {}
+            }
+        }
+    }
+    assert!(
+        umbra.len() > 20 && lit.len() > 200,
+        "{} umbra, {} lit",
+        umbra.len(),
+        lit.len()
+    );
+    let y = |p: [f32; 3]| envlight_core::envmap::luminance(p) as f64;
+    let mean = |px: &[usize], img: &[[f32; 3]]| {
+        px.iter().map(|&k| y(img[k])).sum::<f64>() / px.len() as f64
+    };
+    // Standard error of a region mean: per-pixel errors are independent in the path tracer.
+    let se = |px: &[usize]| {
+        (px.iter()
+            .map(|&k| (pt.std_error[k] as f64).powi(2))
+            .sum::<f64>())
+        .sqrt()
+            / px.len() as f64
+    };
+    let (ou, ol) = (mean(&umbra, &ours.data), mean(&lit, &ours.data));
+    let (ru, rl) = (mean(&umbra, &pt.image.data), mean(&lit, &pt.image.data));
+    let (su, sl) = (se(&umbra), se(&lit));
+    // Our umbra is kd·A·0.5 with A from 256 stratified directions per texel: its binomial error
+    // bound √(A(1−A)/N), shared by neighbouring pixels (bilinear texels), taken in full.
+    let a_se = (ao.noise[0].1 as f64) * 0.8 * 0.5;
+    let (ratio_o, ratio_r) = (ou / ol, ru / rl);
+    let s_ratio = ratio_r * ((su / ru).powi(2) + (sl / rl).powi(2)).sqrt();
+    let s_ours = ratio_o * (a_se / ou);
+    eprintln!(
+        "shadow: {} umbra / {} lit pixels; umbra ours {ou:.4} ref {ru:.4} (se {su:.4}), lit ours {ol:.4} ref {rl:.4} (se {sl:.4}); ratio ours {ratio_o:.4} ref {ratio_r:.4} (se {s_ratio:.4}, ours {s_ours:.4}); {} spp",
+        umbra.len(),
+        lit.len(),
+        pt.spp
+    );
+    assert!(ratio_o < 0.5, "the box casts a shadow: ratio {ratio_o}");
+    let tol = 4.0 * (s_ratio.powi(2) + s_ours.powi(2)).sqrt();
+    assert!(
+        (ratio_o - ratio_r).abs() < tol,
+        "shadow ratio ours {ratio_o:.4} vs reference {ratio_r:.4} (tolerance {tol:.4})"
+    );
+    assert!(
+        (ol - rl).abs() < 4.0 * sl + 1e-3 * rl,
+        "lit {ol} vs {rl} (se {sl})"
+    );
+    // Without the lights the same render has no sun shadow at all (a negative control).
+    let sky_only = maps_for(&env, &world.shininess, 16);
+    let plain = render_lit(
+        &world,
+        &cam,
+        &sky_only,
+        None,
+        &ao,
+        &Background::Environment(&env),
+        &RenderSettings { aa: 2, seed: 1 },
+        &|_, _| {},
+        &no,
+    )
+    .unwrap();
+    let ratio_plain = mean(&umbra, &plain.data) / mean(&lit, &plain.data);
+    assert!(
+        (ratio_plain - ratio_r).abs() > 10.0 * tol,
+        "AO alone: {ratio_plain} vs {ratio_r}"
+    );
+}
