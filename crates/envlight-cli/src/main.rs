@@ -5,7 +5,6 @@
 mod bench;
 mod capture;
 mod demo;
-mod engine;
 mod gpu;
 mod lights;
 mod outdir;
@@ -65,8 +64,6 @@ enum Cmd {
     Compare(render::CompareArgs),
     /// The paper's Table 2: render time per Full HD frame, AO bake and path tracer times.
     BenchRender(render::BenchRenderArgs),
-    /// Convert a map folder to engine files (KTX2 cube maps with mip chains) or a KTX2 back to EXR.
-    Export(engine::ExportArgs),
     /// Find the map's dominant lights (sun, lamps): lights.json + the remainder map beside it.
     Lights(lights::LightsArgs),
 }
@@ -94,8 +91,6 @@ enum MethodArg {
     Exact,
     /// f64 with powf per pair (slow; verification).
     Reference,
-    /// The exact sums to --tolerance, proven per lobe and spot-checked against exact (CPU).
-    Fast,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
@@ -132,18 +127,9 @@ struct ConvolveArgs {
     /// enough for the narrowest lobe.
     #[arg(long, default_value = "1")]
     supersample: String,
-    /// Implementation: exact (the paper's sum), fast (the same sums to --tolerance) or reference.
+    /// Implementation.
     #[arg(long, value_enum, default_value = "exact")]
     method: MethodArg,
-    /// --method fast: largest |fast − exact| / (|exact| + 0.01·mean|exact|) per output value.
-    #[arg(long, default_value_t = 1e-4)]
-    tolerance: f64,
-    /// --method fast: output pixels re-computed by the exact method as a check (0 = none).
-    #[arg(long, default_value_t = 256)]
-    spot_check: usize,
-    /// --method fast: seed of the spot check's pixel choice.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
     /// Force an instruction set of the exact kernel.
     #[arg(long, value_enum, default_value = "auto")]
     isa: IsaArg,
@@ -152,16 +138,6 @@ struct ConvolveArgs {
     half: bool,
     #[command(flatten)]
     device: gpu::GpuArgs,
-    /// GGX roughness levels ("0,0.2,0.4,0.6,0.8,1", or gltf:N / filament:N for the engines' level
-    /// mappings): an exact split-sum GGX prefilter instead of Phong lobes (CPU).
-    #[arg(long)]
-    ggx: Option<String>,
-    /// Output container: exr (one map per lobe) or ktx2 (y-up cube maps, lobes as mip levels).
-    #[arg(long, value_enum, default_value = "exr")]
-    format: engine::FormatArg,
-    /// Face size of the irradiance cube written with --format ktx2.
-    #[arg(long, default_value_t = 32)]
-    irradiance_size: usize,
     /// No progress bar.
     #[arg(long, short)]
     quiet: bool,
@@ -248,7 +224,6 @@ fn main() {
         Some(Cmd::Render(a)) => render::cmd_render(a),
         Some(Cmd::Compare(a)) => render::cmd_compare(a),
         Some(Cmd::BenchRender(a)) => render::cmd_bench_render(a),
-        Some(Cmd::Export(a)) => engine::cmd_export(a),
         Some(Cmd::Lights(a)) => lights::cmd_lights(a),
         None => demo::run(demo::DemoArgs::default()),
     };
@@ -337,9 +312,6 @@ fn parse_supersample(s: &str, input: MapShape, shininess: &[f64]) -> Result<usiz
 }
 
 fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
-    if a.ggx.is_some() || a.format == engine::FormatArg::Ktx2 {
-        return engine::cmd_convolve(a);
-    }
     let shininess =
         envlight_core::lobe::parse_shininess_list(&a.shininess).map_err(anyhow::Error::msg)?;
     if !(1..=8192).contains(&a.size) {
@@ -354,17 +326,7 @@ fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
     opts.method = match a.method {
         MethodArg::Exact => Method::Exact,
         MethodArg::Reference => Method::Reference,
-        MethodArg::Fast => Method::Fast,
     };
-    if opts.method == Method::Fast {
-        let min = envlight_convolve::fast::MIN_TOLERANCE;
-        if !(min..=0.5).contains(&a.tolerance) {
-            bail!("--tolerance {} is outside [{min}, 0.5] (below {min} the exact method it is checked against rounds at the same size)", a.tolerance);
-        }
-        opts.tolerance = a.tolerance;
-        opts.spot_check = a.spot_check;
-        opts.seed = a.seed;
-    }
     opts.isa = match a.isa {
         IsaArg::Auto => None,
         IsaArg::Avx512 => Some(Isa::Avx512),
@@ -392,7 +354,6 @@ fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
         "lobes": json,
         "supersample": supersample,
         "method": out.report.method,
-        "tolerance": out.report.fast.as_ref().map(|f| f.tolerance),
         "backend": if gpu_report.is_some() { "gpu" } else { "cpu" },
         "gpu": gpu_report,
         "report": out.report,
