@@ -12,7 +12,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 
 /// The methods this build accepts, by name (the Python `method=` argument).
-const METHODS: &[(&str, Method)] = &[("exact", Method::Exact), ("reference", Method::Reference)];
+const METHODS: &[(&str, Method)] = &[
+    ("exact", Method::Exact),
+    ("reference", Method::Reference),
+    ("fast", Method::Fast),
+];
 
 /// Method names envlight-convolve offers here, for the Python side's checks and messages.
 #[pyfunction]
@@ -33,16 +37,37 @@ fn parse_method(s: &str) -> PyResult<Method> {
         })
 }
 
-/// `tolerance=` is the fast method's error bound; no method of this build takes one.
-fn apply_tolerance(opts: &mut ConvolveOptions, tolerance: Option<f64>) -> PyResult<()> {
-    let _ = opts;
-    match tolerance {
-        None => Ok(()),
-        Some(t) => Err(value(&format!(
-            "tolerance={t} applies to an approximate method; methods {:?} are exact and take none",
-            methods()
-        ))),
+/// `tolerance=` (and the spot check) of the fast method, checked as `envlight convolve` does;
+/// the other methods are exact and refuse one.
+fn apply_tolerance(
+    opts: &mut ConvolveOptions,
+    tolerance: Option<f64>,
+    spot_check: Option<usize>,
+    seed: Option<u64>,
+) -> PyResult<()> {
+    if opts.method != Method::Fast {
+        if let Some(t) = tolerance {
+            return Err(value(&format!(
+                "tolerance={t} applies to method='fast'; the other methods are exact and take none"
+            )));
+        }
+        return Ok(());
     }
+    let min = envlight_convolve::fast::MIN_TOLERANCE;
+    let t = tolerance.unwrap_or(opts.tolerance);
+    if !(min..=0.5).contains(&t) {
+        return Err(value(&format!(
+            "tolerance {t} is outside [{min}, 0.5] (below {min} the exact method it is checked against rounds at the same size)"
+        )));
+    }
+    opts.tolerance = t;
+    if let Some(n) = spot_check {
+        opts.spot_check = n;
+    }
+    if let Some(s) = seed {
+        opts.seed = s;
+    }
+    Ok(())
 }
 
 fn parse_isa(s: &str) -> PyResult<Option<Isa>> {
@@ -202,7 +227,7 @@ fn lobe_entries(out: Convolved) -> (Vec<serde_json::Value>, Vec<EnvMap>) {
 #[pyfunction]
 #[pyo3(signature = (array, shininess, size=256, layout="angular", in_layout=None, method="exact",
                     tolerance=None, backend="auto", supersample=None, isa="auto", threads=None,
-                    half=false, progress=None))]
+                    half=false, progress=None, spot_check=None, seed=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn convolve<'py>(
     py: Python<'py>,
@@ -219,6 +244,8 @@ pub fn convolve<'py>(
     threads: Option<usize>,
     half: bool,
     progress: Option<Py<PyAny>>,
+    spot_check: Option<usize>,
+    seed: Option<u64>,
 ) -> PyResult<(Vec<Bound<'py, PyArray3<f32>>>, String)> {
     if let Some(s) = shininess.iter().find(|s| !s.is_finite() || **s < 0.0 || **s > 1e6) {
         return Err(value(&format!(
@@ -241,7 +268,7 @@ pub fn convolve<'py>(
     opts.supersample = ss;
     opts.method = parse_method(method)?;
     opts.isa = parse_isa(isa)?;
-    apply_tolerance(&mut opts, tolerance)?;
+    apply_tolerance(&mut opts, tolerance, spot_check, seed)?;
     opts.validate().map_err(lib_err)?;
 
     // The callback runs on worker threads: it takes the GIL itself, and its first exception stops
@@ -288,6 +315,7 @@ pub fn convolve<'py>(
         "lobes": entries,
         "supersample": ss,
         "method": report.method,
+        "tolerance": report.fast.as_ref().map(|f| f.tolerance),
         "backend": if gpu_report.is_some() { "gpu" } else { "cpu" },
         "gpu": gpu_report,
         "report": report,

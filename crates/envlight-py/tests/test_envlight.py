@@ -132,20 +132,36 @@ def test_white_furnace_and_reference(small_map):
 
 
 def test_method_and_tolerance_checks(small_map):
-    assert "exact" in envlight.methods() and "reference" in envlight.methods()
+    assert envlight.methods() == ["exact", "reference", "fast"]
     with pytest.raises(ValueError, match="method 'nope'"):
         envlight.convolve(small_map, size=8, method="nope")
-    if "fast" not in envlight.methods():
-        with pytest.raises(ValueError, match="not available"):
-            envlight.convolve(small_map, size=8, method="fast", tolerance=1e-3)
     with pytest.raises(ValueError, match="tolerance"):
         envlight.convolve(small_map, size=8, method="exact", tolerance=1e-3)
+    with pytest.raises(ValueError, match="outside"):
+        envlight.convolve(small_map, size=8, method="fast", tolerance=1e-9)
     with pytest.raises(ValueError, match="GPU"):
         envlight.convolve(small_map, size=8, method="reference", backend="gpu")
     with pytest.raises(ValueError, match="shininess"):
         envlight.convolve(small_map, shininess=[-1], size=8)
     with pytest.raises(ValueError, match="size"):
         envlight.convolve(small_map, size=0)
+
+
+def test_fast_method_matches_cli_and_its_tolerance(cli, tmp_path, small_map):
+    out = tmp_path / "fast"
+    run_cli(cli, "convolve", small_map, "--out", out, "--shininess", "1,20", "--size", "16",
+            "--method", "fast", "--tolerance", "1e-3", "--backend", "cpu", "--quiet")
+    theirs = envlight.load_maps(out)
+    ours = envlight.convolve(small_map, shininess=[1, 20], size=16, method="fast", tolerance=1e-3, backend="cpu")
+    assert ours.report["tolerance"] == theirs.report["tolerance"] == 1e-3
+    np.testing.assert_array_equal(ours.irradiance, theirs.irradiance)
+    np.testing.assert_array_equal(ours.specular[20.0], theirs.specular[20.0])
+    # The stated metric against the exact method, on every pixel.
+    ex = envlight.convolve(small_map, shininess=[1, 20], size=16, method="exact", backend="cpu")
+    valid = np.linalg.norm(envlight.pixel_directions("angular", 16, 16), axis=-1) > 0
+    for f, e in [(ours.irradiance[valid], ex.irradiance[valid]), (ours.specular[20.0][valid], ex.specular[20.0][valid])]:
+        metric = np.abs(f - e) / (np.abs(e) + 0.01 * np.abs(e).mean(axis=0))
+        assert metric.max() <= 1e-3, metric.max()
 
 
 def test_lookup_at_pixel_centres_returns_the_pixels():

@@ -235,6 +235,8 @@ def convolve(
     isa: str = "auto",
     threads: Optional[int] = None,
     progress: Optional[Callable[[int, int], None]] = None,
+    spot_check: Optional[int] = None,
+    seed: Optional[int] = None,
 ) -> Maps:
     """Convolves an environment map into Ed and Es_s maps (paper §3.2, Eq. 1–3), every input pixel
     weighted by its exact solid angle, as ``envlight convolve`` does.
@@ -242,8 +244,9 @@ def convolve(
     ``map`` is a file path (read like the CLI: invalid values repaired and counted), an
     :class:`EnvMap`, or a float32 ``(H, W, 3)`` array whose layout is ``in_layout`` or its
     proportions (non-finite or negative values raise ``ValueError``). ``method`` is one of
-    :func:`methods` (``"exact"``: f32 SIMD; ``"reference"``: the f64 oracle); ``tolerance`` is the
-    error bound of an approximate method. ``backend`` is ``"auto"`` (a hardware GPU if one is
+    :func:`methods` (``"exact"``: f32 SIMD; ``"reference"``: the f64 oracle; ``"fast"``: the same
+    sums to ``tolerance``, default 1e-4, in |fast − exact| / (|exact| + 0.01·mean|exact|), proven
+    per lobe and spot-checked on ``spot_check`` pixels, default 256, chosen with ``seed``). ``backend`` is ``"auto"`` (a hardware GPU if one is
     found, else the CPU), ``"gpu"`` or ``"cpu"``. ``threads`` caps the CPU threads (default: all
     cores). ``progress(done, total)`` is called from worker threads as tiles finish; an exception
     it raises stops the work and is re-raised here.
@@ -277,6 +280,8 @@ def convolve(
         threads,
         False,
         progress,
+        spot_check,
+        seed,
     )
     report = json.loads(report)
     report = {"envlight_version": report.pop("envlight_version"), "input": input_info, **report}
