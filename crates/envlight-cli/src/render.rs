@@ -11,10 +11,11 @@ use envlight_core::io::{encode_exr_rgb, encode_png_rgb8, write_atomic, ExrPrecis
 use envlight_core::tonemap::{to_srgb8, Reinhard};
 use envlight_core::{EnvMap, Lobe, LobeMap, MapShape, ReflectionMaps};
 use envlight_render::ao::{bake, AoBake, AoData, AoSettings};
+use envlight_render::lights::DirectLights;
 use envlight_render::mesh::MeshReport;
 use envlight_render::mip::MipMaps;
 use envlight_render::pathtrace::{path_trace, PtImage, PtSettings};
-use envlight_render::render::{render, Background, Image, Lighting, RenderSettings};
+use envlight_render::render::{render, render_lit, Background, Image, Lighting, RenderSettings};
 use envlight_render::scene::SceneFile;
 use envlight_render::{Camera, Instance, Material, Mesh, World};
 use glam::Vec3;
@@ -63,6 +64,62 @@ pub fn render_image(
     );
     pb.finish_and_clear();
     r.ok_or_else(|| anyhow::anyhow!("cancelled"))
+}
+
+/// Renders with extracted lights (`render_lit`) and a progress bar; `lighting` is the remainder's.
+#[allow(clippy::too_many_arguments)]
+pub fn render_image_lit(
+    world: &World,
+    cam: &Camera,
+    lighting: &dyn Lighting,
+    lights: &DirectLights,
+    ao: &AoBake,
+    bg: &Background,
+    s: &RenderSettings,
+    quiet: bool,
+) -> Result<Image> {
+    let pb = crate::progress_bar(quiet, "rendering (+ lights)", "rows");
+    let r = render_lit(
+        world,
+        cam,
+        lighting,
+        Some(lights),
+        ao,
+        bg,
+        s,
+        &|d, t| {
+            pb.set_length(t as u64);
+            pb.set_position(d as u64);
+        },
+        &CANCEL,
+    );
+    pb.finish_and_clear();
+    r.ok_or_else(|| anyhow::anyhow!("cancelled"))
+}
+
+/// Extracts the map's lights (default options) and convolves the remainder for `shininess`:
+/// (remainder maps, light samples, number of lights). No lights → the map's own maps are not
+/// made here; the caller keeps its own.
+pub fn lights_for(
+    env: &EnvMap,
+    shininess: &[f64],
+    size: usize,
+    samples: usize,
+    quiet: bool,
+) -> Result<
+    Option<(
+        ReflectionMaps,
+        DirectLights,
+        envlight_core::lights::Extraction,
+    )>,
+> {
+    let ex = envlight_core::lights::extract(env, None, &Default::default())?;
+    if ex.lights.is_empty() {
+        return Ok(None);
+    }
+    let maps = maps_for(&ex.remainder, shininess, size, quiet)?;
+    let dl = DirectLights::from_lights(env.shape(), &ex.lights, &ex.excess, samples);
+    Ok(Some((maps, dl, ex)))
 }
 
 /// Path traces with a progress bar (samples per pixel and the current noise).
@@ -485,6 +542,13 @@ pub struct RenderArgs {
     /// AO directions per point (overrides the scene).
     #[arg(long)]
     ao_samples: Option<usize>,
+    /// --method ours: extract the environment's dominant lights (sun, lamps) and add them as
+    /// shadowed direct light (soft shadows from the light's area, also on the real proxies).
+    #[arg(long)]
+    lights: bool,
+    /// Sample directions per extracted light (shadow rays, shared by a pixel's k×k rays).
+    #[arg(long, default_value_t = 64)]
+    light_samples: usize,
     /// Path tracer: target mean relative noise (standard error) over object pixels.
     #[arg(long, default_value_t = 0.01)]
     noise: f32,
@@ -580,7 +644,41 @@ pub fn cmd_render(a: RenderArgs) -> Result<()> {
             };
             let bg = ls.background()?;
             let t = Instant::now();
-            let img = if a.method == MethodArg::Ours {
+            let lit = if a.lights && a.method == MethodArg::Ours {
+                let env = ls.env.as_ref().with_context(|| {
+                    format!(
+                        "{}: --lights needs environment.map (the lights are found in it)",
+                        a.scene.display()
+                    )
+                })?;
+                let size = ls.scene.environment.size.unwrap_or(64);
+                let r = lights_for(env, &ls.world.shininess, size, a.light_samples, a.quiet)?;
+                if !a.quiet {
+                    match &r {
+                        Some((_, dl, ex)) => {
+                            crate::lights::print_lights(ex);
+                            eprintln!(
+                                "envlight: {} light(s), {} shadow directions; {}",
+                                ex.lights.len(),
+                                dl.samples.len(),
+                                ex.report.stop
+                            );
+                        }
+                        None => eprintln!(
+                            "envlight: no dominant light found: rendering with the maps alone"
+                        ),
+                    }
+                }
+                r
+            } else {
+                if a.lights {
+                    bail!("--lights works with --method ours");
+                }
+                None
+            };
+            let img = if let Some((maps, dl, _)) = &lit {
+                render_image_lit(&ls.world, &cam, maps, dl, &ao, &bg, &rs, a.quiet)?
+            } else if a.method == MethodArg::Ours {
                 render_image(&ls.world, &cam, &ls.maps, &ao, &bg, &rs, a.quiet)?
             } else {
                 let env = ls.env.as_ref().with_context(|| {
@@ -807,8 +905,8 @@ pub fn cmd_compare(a: CompareArgs) -> Result<()> {
         a.width,
         a.height
     );
-    println!("| HDRI | ours rel. RMSE | MIP rel. RMSE | ours sRGB RMSE | MIP sRGB RMSE | ours SSIM | MIP SSIM | reference spp (noise) | closer |");
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("| HDRI | ours rel. RMSE | ours + lights rel. RMSE | MIP rel. RMSE | ours sRGB RMSE | ours + lights sRGB RMSE | MIP sRGB RMSE | ours SSIM | ours + lights SSIM | MIP SSIM | lights | reference spp (noise) | closer |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut all_ours_closer = true;
     for (name, env) in &hdris {
         let maps = maps_for(env, &world.shininess, 64, a.quiet)?;
@@ -817,6 +915,14 @@ pub fn cmd_compare(a: CompareArgs) -> Result<()> {
         let rs = RenderSettings { aa: 4, seed: 1 };
         let ours = render_image(&world, &cam, &maps, &ao, &bg, &rs, a.quiet)?;
         let mipimg = render_image(&world, &cam, &mip, &ao, &bg, &rs, a.quiet)?;
+        // Ours + lights: the remainder's maps plus the extracted lights' shadowed direct light
+        // (identical to ours when the map has no dominant light).
+        let lit = lights_for(env, &world.shininess, 64, 64, a.quiet)?;
+        let n_lights = lit.as_ref().map_or(0, |l| l.2.lights.len());
+        let ours_l = match &lit {
+            Some((m, dl, _)) => render_image_lit(&world, &cam, m, dl, &ao, &bg, &rs, a.quiet)?,
+            None => ours.clone(),
+        };
         let pt = path_trace_image(
             &world,
             &cam,
@@ -832,6 +938,7 @@ pub fn cmd_compare(a: CompareArgs) -> Result<()> {
             .map(|k| ours.coverage[k] >= 1.0 && pt.image.coverage[k] >= 1.0)
             .collect();
         let stats = &pt.image.data;
+        let d_ours_l = display(&tm, &ours_l.data, stats);
         let (d_ours, d_mip, d_ref) = (
             display(&tm, &ours.data, stats),
             display(&tm, &mipimg.data, stats),
@@ -845,15 +952,19 @@ pub fn cmd_compare(a: CompareArgs) -> Result<()> {
             )
         };
         let (o, mp) = (m(&ours, &d_ours), m(&mipimg, &d_mip));
+        let ol = m(&ours_l, &d_ours_l);
         let closer = o.0 < mp.0 && o.1 < mp.1 && o.2 > mp.2;
         all_ours_closer &= closer;
         println!(
-            "| {name} | {:.2} % | {:.2} % | {:.4} | {:.4} | {:.4} | {:.4} | {} ({:.2} %) | {} |",
+            "| {name} | {:.2} % | {:.2} % | {:.2} % | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {n_lights} | {} ({:.2} %) | {} |",
             100.0 * o.0,
+            100.0 * ol.0,
             100.0 * mp.0,
             o.1,
+            ol.1,
             mp.1,
             o.2,
+            ol.2,
             mp.2,
             pt.spp,
             100.0 * pt.noise,
@@ -873,6 +984,10 @@ pub fn cmd_compare(a: CompareArgs) -> Result<()> {
         let diff_m = to8(&envlight_render::metrics::difference_image(
             &d_mip, &d_ref, gain,
         ));
+        let r_ours_l = to8(&d_ours_l);
+        let diff_ol = to8(&envlight_render::metrics::difference_image(
+            &d_ours_l, &d_ref, gain,
+        ));
         // Bottom row of Fig. 4: the s-map of ours and of MIP, as equirect views.
         let (mw, mh) = (a.width, a.width / 2);
         let eq = MapShape::equirect(mh);
@@ -887,13 +1002,15 @@ pub fn cmd_compare(a: CompareArgs) -> Result<()> {
         let (gw, gh, fig) = grid(
             &[
                 Some(&r_ours),
+                Some(&r_ours_l),
                 Some(&r_mip),
                 Some(&r_ref),
                 Some(&diff_o),
+                Some(&diff_ol),
                 Some(&diff_m),
                 None,
             ],
-            3,
+            4,
             a.width,
             a.height,
             6,
@@ -906,6 +1023,8 @@ pub fn cmd_compare(a: CompareArgs) -> Result<()> {
             ("reference.png", a.width, a.height, &r_ref),
             ("diff_ours.png", a.width, a.height, &diff_o),
             ("diff_mip.png", a.width, a.height, &diff_m),
+            ("ours_lights.png", a.width, a.height, &r_ours_l),
+            ("diff_ours_lights.png", a.width, a.height, &diff_ol),
             ("figure.png", gw, gh, &fig),
             ("maps.png", mgw, mgh, &maps_fig),
         ] {
@@ -917,6 +1036,7 @@ pub fn cmd_compare(a: CompareArgs) -> Result<()> {
         for (f, img) in [
             ("ours.exr", &ours),
             ("mip.exr", &mipimg),
+            ("ours_lights.exr", &ours_l),
             ("reference.exr", &pt.image),
         ] {
             dir.write(
@@ -928,6 +1048,7 @@ pub fn cmd_compare(a: CompareArgs) -> Result<()> {
         rows.push(serde_json::json!({
             "hdri": name,
             "ours": { "relative_rmse": o.0, "srgb_rmse": o.1, "ssim": o.2 },
+            "ours_lights": { "relative_rmse": ol.0, "srgb_rmse": ol.1, "ssim": ol.2, "lights": n_lights },
             "mip": { "relative_rmse": mp.0, "srgb_rmse": mp.1, "ssim": mp.2, "irradiance_lod": mip.irradiance_lod, "specular_lod": mip.specular_lod[0] },
             "reference": { "spp": pt.spp, "noise": pt.noise, "seconds": pt.seconds },
             "object_pixels": mask.iter().filter(|&&m| m).count(),
@@ -947,7 +1068,7 @@ pub fn cmd_compare(a: CompareArgs) -> Result<()> {
     )?;
     let path = dir.commit()?;
     println!(
-        "{}: <hdri>_figure.png (ours | MIP | reference / |ours − ref| | |MIP − ref| ×5), <hdri>_maps.png (Es_{} ours | MIP); {}",
+        "{}: <hdri>_figure.png (ours | ours + lights | MIP | reference / |ours − ref| | |ours + lights − ref| | |MIP − ref| ×5), <hdri>_maps.png (Es_{} ours | MIP); {}",
         path.display(),
         envlight_core::lobe::fmt_shininess(a.shininess),
         if all_ours_closer { "ours is closer to the reference on every map" } else { "ours is NOT closer on every map" }
