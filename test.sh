@@ -29,4 +29,6 @@ else
 fi
 echo "== web app: wasm package, Vite build, browser tests in headless Chromium (WebGL2 and WebGPU on SwiftShader)"
 bash web/test.sh
+echo "== python: envlight wheel (maturin, abi3) into .venv-py, pytest: bindings vs the CLI, envlight.batch on a local Ray"
+bash crates/envlight-py/test.sh
 echo "== all tests passed"
