@@ -182,7 +182,11 @@ pub fn scalars_from_array(
         if let Ok(a64) = u.cast::<PyArrayDyn<f64>>() {
             a64.readonly().as_array().iter().copied().collect()
         } else if let Ok(a32) = u.cast::<PyArrayDyn<f32>>() {
-            a32.readonly().as_array().iter().map(|&x| x as f64).collect()
+            a32.readonly()
+                .as_array()
+                .iter()
+                .map(|&x| x as f64)
+                .collect()
         } else {
             return Err(type_err(&format!(
                 "{what}: expected float32 or float64, got dtype {}",

@@ -148,7 +148,9 @@ fn open_device(backend: &str, method: Method, notes: &mut Vec<String>) -> PyResu
     #[cfg(not(feature = "gpu"))]
     {
         if backend == "gpu" {
-            return Err(value("this build of envlight has no GPU support (feature 'gpu')"));
+            return Err(value(
+                "this build of envlight has no GPU support (feature 'gpu')",
+            ));
         }
         notes.push("built without GPU support; convolved on the CPU".into());
         Ok(Device::Cpu)
@@ -206,7 +208,8 @@ fn run(
 fn lobe_entries(out: Convolved) -> (Vec<serde_json::Value>, Vec<EnvMap>) {
     let mut entries: Vec<serde_json::Value> = Vec::new();
     let mut maps = Vec::new();
-    let all = std::iter::once(out.maps.irradiance).chain(out.maps.specular.into_iter().map(|m| m.map));
+    let all =
+        std::iter::once(out.maps.irradiance).chain(out.maps.specular.into_iter().map(|m| m.map));
     for (map, q) in all.zip(&out.report.quadrature) {
         let name = format!("{}.exr", q.lobe.file_stem());
         if entries.iter().any(|e| e["file"] == name.as_str()) {
@@ -247,7 +250,10 @@ pub fn convolve<'py>(
     spot_check: Option<usize>,
     seed: Option<u64>,
 ) -> PyResult<(Vec<Bound<'py, PyArray3<f32>>>, String)> {
-    if let Some(s) = shininess.iter().find(|s| !s.is_finite() || **s < 0.0 || **s > 1e6) {
+    if let Some(s) = shininess
+        .iter()
+        .find(|s| !s.is_finite() || **s < 0.0 || **s > 1e6)
+    {
         return Err(value(&format!(
             "shininess {s} must be a finite number in [0, 1e6]"
         )));
@@ -283,7 +289,10 @@ pub fn convolve<'py>(
         Python::attach(|py| {
             if let Err(e) = cb.call1(py, (done, total)) {
                 cancel.store(true, Ordering::Relaxed);
-                cb_err.lock().expect("no panics while held").get_or_insert(e);
+                cb_err
+                    .lock()
+                    .expect("no panics while held")
+                    .get_or_insert(e);
             }
         });
     };
@@ -291,7 +300,17 @@ pub fn convolve<'py>(
     let backend_s = backend.to_string();
     let res = py.detach(|| -> PyResult<_> {
         let device = open_device(&backend_s, opts.method, &mut notes)?;
-        let mut work = || run(&device, &backend_s, &map, &opts, &report_progress, &cancel, &mut notes);
+        let mut work = || {
+            run(
+                &device,
+                &backend_s,
+                &map,
+                &opts,
+                &report_progress,
+                &cancel,
+                &mut notes,
+            )
+        };
         let r = match threads {
             None => work(),
             Some(n) => rayon::ThreadPoolBuilder::new()
@@ -322,5 +341,8 @@ pub fn convolve<'py>(
         "notes": notes,
     });
     let text = serde_json::to_string(&json).map_err(internal)?;
-    Ok((maps.into_iter().map(|m| array_from_map(py, m)).collect(), text))
+    Ok((
+        maps.into_iter().map(|m| array_from_map(py, m)).collect(),
+        text,
+    ))
 }

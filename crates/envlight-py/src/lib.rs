@@ -223,9 +223,8 @@ fn pixel_directions<'py>(
     height: usize,
 ) -> PyResult<Bound<'py, PyAny>> {
     let l = parse_layout(layout)?;
-    let shape = MapShape::from_dims(l, width, height).ok_or_else(|| {
-        errors::value(&format!("a {width}×{height} image cannot be a {l} map"))
-    })?;
+    let shape = MapShape::from_dims(l, width, height)
+        .ok_or_else(|| errors::value(&format!("a {width}×{height} image cannot be a {l} map")))?;
     let mut out = Vec::with_capacity(3 * shape.pixel_count());
     for j in 0..height {
         for i in 0..width {
