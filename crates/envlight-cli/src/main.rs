@@ -5,6 +5,7 @@
 mod bench;
 mod capture;
 mod demo;
+mod engine;
 mod gpu;
 mod lights;
 mod outdir;
@@ -64,6 +65,8 @@ enum Cmd {
     Compare(render::CompareArgs),
     /// The paper's Table 2: render time per Full HD frame, AO bake and path tracer times.
     BenchRender(render::BenchRenderArgs),
+    /// Convert a map folder to engine files (KTX2 cube maps with mip chains) or a KTX2 back to EXR.
+    Export(engine::ExportArgs),
     /// Find the map's dominant lights (sun, lamps): lights.json + the remainder map beside it.
     Lights(lights::LightsArgs),
 }
@@ -138,6 +141,16 @@ struct ConvolveArgs {
     half: bool,
     #[command(flatten)]
     device: gpu::GpuArgs,
+    /// GGX roughness levels ("0,0.2,0.4,0.6,0.8,1", or gltf:N / filament:N for the engines' level
+    /// mappings): an exact split-sum GGX prefilter instead of Phong lobes (CPU).
+    #[arg(long)]
+    ggx: Option<String>,
+    /// Output container: exr (one map per lobe) or ktx2 (y-up cube maps, lobes as mip levels).
+    #[arg(long, value_enum, default_value = "exr")]
+    format: engine::FormatArg,
+    /// Face size of the irradiance cube written with --format ktx2.
+    #[arg(long, default_value_t = 32)]
+    irradiance_size: usize,
     /// No progress bar.
     #[arg(long, short)]
     quiet: bool,
@@ -224,6 +237,7 @@ fn main() {
         Some(Cmd::Render(a)) => render::cmd_render(a),
         Some(Cmd::Compare(a)) => render::cmd_compare(a),
         Some(Cmd::BenchRender(a)) => render::cmd_bench_render(a),
+        Some(Cmd::Export(a)) => engine::cmd_export(a),
         Some(Cmd::Lights(a)) => lights::cmd_lights(a),
         None => demo::run(demo::DemoArgs::default()),
     };
@@ -312,6 +326,9 @@ fn parse_supersample(s: &str, input: MapShape, shininess: &[f64]) -> Result<usiz
 }
 
 fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
+    if a.ggx.is_some() || a.format == engine::FormatArg::Ktx2 {
+        return engine::cmd_convolve(a);
+    }
     let shininess =
         envlight_core::lobe::parse_shininess_list(&a.shininess).map_err(anyhow::Error::msg)?;
     if !(1..=8192).contains(&a.size) {

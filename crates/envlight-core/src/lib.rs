@@ -8,6 +8,7 @@
 //! * [`lights`] — dominant-light extraction (sun, lamps) and the remainder map;
 //! * [`lobe`] — the irradiance and modified-Phong lobes (paper Eq. 2–3);
 //! * [`tonemap`] — Reinhard 2002 and sRGB;
+//! * [`ktx2`] (feature `io`) — KTX 2.0 cube maps with mip chains for engines;
 //! * [`io`] (feature `io`) — EXR, Radiance `.hdr`, PNG/JPEG with allocation limits and atomic writes.
 //!
 //! Conventions: right-handed, +z up, directions point towards the light, solid angles in steradians.
@@ -18,6 +19,8 @@ pub mod envmap;
 pub mod error;
 #[cfg(feature = "io")]
 pub mod io;
+#[cfg(feature = "io")]
+pub mod ktx2;
 pub mod layout;
 pub mod lights;
 pub mod lobe;

@@ -1,0 +1,390 @@
+//! Maps that engines load: `envlight convolve … --ggx LIST` (exact GGX split-sum mip chains) and
+//! `--format ktx2` (KTX 2.0 cube maps in the engines' y-up frame), and `envlight export` between
+//! envlight map folders and KTX2 files. See envlight_convolve::ggx and envlight_core::ktx2.
+
+use crate::{load, outdir, progress_bar, ConvolveArgs, CANCEL};
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use envlight_convolve::ggx::{self, GgxOptions};
+use envlight_convolve::ConvolveOptions;
+use envlight_core::io::{encode_exr, ExrPrecision};
+use envlight_core::ktx2::{self, Ktx2Format};
+use envlight_core::{EnvMap, Frame, Layout, MapShape};
+use std::path::PathBuf;
+
+/// What `envlight:frame` says of the files written here (the frame, engine = (x, z, −y)).
+pub const FRAME_Y_UP: &str =
+    "y-up: texel direction c of the Vulkan cube table holds envlight's radiance from direction (c_x, -c_z, c_y)";
+
+/// Output container of `envlight convolve`.
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum FormatArg {
+    /// One EXR per lobe plus maps.json (envlight's own layouts, +z up).
+    Exr,
+    /// KTX 2.0 cube maps with the lobes as mip levels, y-up, plus maps.json.
+    Ktx2,
+}
+
+/// `envlight export`.
+#[derive(Args)]
+pub struct ExportArgs {
+    /// An envlight map folder (maps.json) or a .ktx2 file written by envlight.
+    input: PathBuf,
+    /// Output format: ktx2 (from a map folder) or exr (from a .ktx2: one cube-layout EXR per level).
+    #[arg(long, value_enum)]
+    format: FormatArg,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Face size of level 0 (default: the maps' size); later levels halve it.
+    #[arg(long)]
+    size: Option<usize>,
+    /// Half floats (R16G16B16A16_SFLOAT / half EXR); refused if a value exceeds 65504.
+    #[arg(long)]
+    half: bool,
+    /// Replace an existing output folder.
+    #[arg(long)]
+    force: bool,
+}
+
+fn ktx_format(half: bool) -> Ktx2Format {
+    if half {
+        Ktx2Format::Rgba16F
+    } else {
+        Ktx2Format::Rgba32F
+    }
+}
+
+/// A z-up cube map re-indexed into the y-up file frame. Exact: the frame change is a rotation of
+/// the cube onto itself, so every texel maps onto one texel (a permutation, no resampling).
+pub fn cube_to_frame(map: &EnvMap, frame: Frame) -> EnvMap {
+    let s = map.shape();
+    let m = frame.to_world();
+    let mut out = EnvMap::constant(s, [0.0; 3]);
+    for j in 0..s.height {
+        for i in 0..s.width {
+            let (si, sj) = s.nearest_pixel(m * s.pixel_dir(i, j));
+            out.data_mut()[j * s.width + i] = map.data()[sj * s.width + si];
+        }
+    }
+    out
+}
+
+fn write_ktx(
+    dir: &outdir::OutDir,
+    name: &str,
+    levels: &[EnvMap],
+    format: Ktx2Format,
+    levels_json: serde_json::Value,
+) -> Result<()> {
+    let refs: Vec<&EnvMap> = levels.iter().collect();
+    let kv = [
+        ("envlight:frame", FRAME_Y_UP.to_string()),
+        ("envlight:levels", levels_json.to_string()),
+    ];
+    let bytes = ktx2::encode_cube(&refs, format, &kv)
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("{}", dir.path().join(name).display()))?;
+    dir.write(name, &bytes)
+}
+
+fn irradiance_cube(input: &EnvMap, size: usize, quiet: bool) -> Result<EnvMap> {
+    let mut opts = ConvolveOptions::new(MapShape::cube(size), vec![]);
+    opts.quadrature_probes = 0;
+    let c = crate::run_convolution(input, &opts, quiet)?;
+    Ok(cube_to_frame(&c.maps.irradiance, Frame::Y_UP))
+}
+
+/// `envlight convolve` with `--ggx` and/or `--format ktx2`.
+pub fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
+    if !(1..=8192).contains(&a.size) {
+        bail!("--size must be between 1 and 8192");
+    }
+    if !(1..=4096).contains(&a.irradiance_size) {
+        bail!("--irradiance-size must be between 1 and 4096");
+    }
+    let ktx = a.format == FormatArg::Ktx2;
+    if ktx && a.layout != crate::LayoutArg::Angular && a.layout != crate::LayoutArg::Cube {
+        bail!("--format ktx2 always writes cube maps; drop --layout");
+    }
+    let supersample: usize = a
+        .supersample
+        .parse()
+        .with_context(|| format!("--supersample '{}' must be a number here", a.supersample))?;
+    let dir = outdir::OutDir::create(&a.out, a.force)?;
+    let loaded = load(&a.input, a.in_layout)?;
+    let input = &loaded.map;
+    let format = ktx_format(a.half);
+    let mut files = Vec::new();
+    let report;
+    if let Some(list) = &a.ggx {
+        let rough = ggx::parse_roughness_list(list).map_err(anyhow::Error::msg)?;
+        let (shapes, frame): (Vec<MapShape>, Frame) = if ktx {
+            if a.size >> (rough.len() - 1) == 0 {
+                bail!(
+                    "--size {} has fewer than {} mip levels",
+                    a.size,
+                    rough.len()
+                );
+            }
+            (
+                (0..rough.len())
+                    .map(|k| MapShape::cube(a.size >> k))
+                    .collect(),
+                Frame::Y_UP,
+            )
+        } else {
+            (
+                vec![MapShape::with_size(a.layout.into(), a.size); rough.len()],
+                Frame::Z_UP,
+            )
+        };
+        let opts = GgxOptions {
+            roughness: rough.clone(),
+            shapes,
+            frame,
+            supersample,
+            quadrature_probes: 32,
+        };
+        let pb = progress_bar(a.quiet, "GGX prefilter", "blocks");
+        let chain = ggx::prefilter(
+            input,
+            &opts,
+            &|d, t| {
+                pb.set_length(t as u64);
+                pb.set_position(d as u64);
+            },
+            &CANCEL,
+        );
+        pb.finish_and_clear();
+        let chain = chain?;
+        for l in &chain.report.levels {
+            if let Some(w) = &l.warning {
+                eprintln!("envlight: warning: {w}");
+            }
+        }
+        let levels_json: Vec<_> = chain
+            .levels
+            .iter()
+            .enumerate()
+            .map(|(k, l)| serde_json::json!({"level": k, "lobe": "ggx", "roughness": l.roughness, "alpha": ggx::alpha(l.roughness), "size": l.map.shape().width}))
+            .collect();
+        if ktx {
+            let maps: Vec<EnvMap> = chain.levels.iter().map(|l| l.map.clone()).collect();
+            write_ktx(
+                &dir,
+                "specular_ggx.ktx2",
+                &maps,
+                format,
+                serde_json::json!(levels_json),
+            )?;
+            files.push(serde_json::json!({"file": "specular_ggx.ktx2", "levels": levels_json}));
+        } else {
+            let precision = if a.half {
+                ExrPrecision::F16
+            } else {
+                ExrPrecision::F32
+            };
+            for l in &chain.levels {
+                let name = format!(
+                    "ggx_r{}.exr",
+                    envlight_core::lobe::fmt_shininess(l.roughness)
+                );
+                let bytes = encode_exr(&l.map, precision).map_err(anyhow::Error::msg)?;
+                dir.write(&name, &bytes)?;
+                files.push(
+                    serde_json::json!({"file": name, "lobe": "ggx", "roughness": l.roughness}),
+                );
+            }
+        }
+        report = serde_json::to_value(&chain.report)?;
+    } else {
+        // Phong lobes as mip levels, sharpest first, each convolved exactly at its own size.
+        let mut shin =
+            envlight_core::lobe::parse_shininess_list(&a.shininess).map_err(anyhow::Error::msg)?;
+        shin.sort_by(|x, y| y.total_cmp(x));
+        shin.dedup();
+        if shin.is_empty() || a.size >> (shin.len() - 1) == 0 {
+            bail!("--size {} cannot hold {} mip levels", a.size, shin.len());
+        }
+        let mut maps = Vec::new();
+        for (k, &s) in shin.iter().enumerate() {
+            let mut opts = ConvolveOptions::new(MapShape::cube(a.size >> k), vec![s]);
+            opts.supersample = supersample;
+            let c = crate::run_convolution(input, &opts, a.quiet)?;
+            maps.push(cube_to_frame(&c.maps.specular[0].map, Frame::Y_UP));
+        }
+        let levels_json: Vec<_> = shin
+            .iter()
+            .enumerate()
+            .map(|(k, s)| serde_json::json!({"level": k, "lobe": "phong", "shininess": s, "size": a.size >> k}))
+            .collect();
+        write_ktx(
+            &dir,
+            "specular_phong.ktx2",
+            &maps,
+            format,
+            serde_json::json!(levels_json),
+        )?;
+        files.push(serde_json::json!({"file": "specular_phong.ktx2", "levels": levels_json}));
+        report = serde_json::json!(null);
+    }
+    if ktx {
+        let irr = irradiance_cube(input, a.irradiance_size, a.quiet)?;
+        let lj = serde_json::json!([{"level": 0, "lobe": "irradiance", "size": a.irradiance_size}]);
+        write_ktx(&dir, "irradiance.ktx2", &[irr], format, lj.clone())?;
+        files.push(serde_json::json!({"file": "irradiance.ktx2", "levels": lj}));
+    }
+    let manifest = serde_json::json!({
+        "envlight_version": env!("CARGO_PKG_VERSION"),
+        "input": crate::input_json(&a.input, &loaded),
+        "format": if ktx { "ktx2" } else { "exr" },
+        "texel_format": if ktx { format.name() } else if a.half { "f16" } else { "f32" },
+        "frame": if ktx { FRAME_Y_UP } else { "z-up" },
+        "files": files,
+        "ggx_report": report,
+    });
+    dir.write(
+        "maps.json",
+        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
+    let path = dir.commit()?;
+    println!("{}: {} files", path.display(), files.len() + 1);
+    Ok(())
+}
+
+/// `envlight export`.
+pub fn cmd_export(a: ExportArgs) -> Result<()> {
+    let is_ktx = a.input.extension().and_then(|e| e.to_str()) == Some("ktx2");
+    match (is_ktx, a.format) {
+        (true, FormatArg::Exr) => export_exr(&a),
+        (false, FormatArg::Ktx2) => export_ktx(&a),
+        (true, FormatArg::Ktx2) => bail!("{}: already KTX2; use --format exr", a.input.display()),
+        (false, FormatArg::Exr) => bail!(
+            "{}: a map folder is already EXR; use --format ktx2",
+            a.input.display()
+        ),
+    }
+}
+
+fn export_exr(a: &ExportArgs) -> Result<()> {
+    let bytes = std::fs::read(&a.input).with_context(|| format!("{}", a.input.display()))?;
+    let cube = ktx2::decode_cube(&bytes)
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("{}", a.input.display()))?;
+    let dir = outdir::OutDir::create(&a.out, a.force)?;
+    let precision = if a.half {
+        ExrPrecision::F16
+    } else {
+        ExrPrecision::F32
+    };
+    let mut files = Vec::new();
+    for (k, m) in cube.levels.iter().enumerate() {
+        let name = format!("level{k}.exr");
+        let b = encode_exr(m, precision).map_err(anyhow::Error::msg)?;
+        dir.write(&name, &b)?;
+        files.push(name);
+    }
+    let manifest = serde_json::json!({
+        "source": a.input.display().to_string(),
+        "texel_format": cube.format.name(),
+        "layout": "cube (GL/Vulkan face order, vertical strip)",
+        "frame": cube.value("envlight:frame"),
+        "levels": cube.value("envlight:levels").and_then(|v| serde_json::from_str::<serde_json::Value>(v).ok()),
+        "files": files,
+    });
+    dir.write(
+        "maps.json",
+        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
+    let p = dir.commit()?;
+    println!("{}: {} levels", p.display(), cube.levels.len());
+    Ok(())
+}
+
+fn export_ktx(a: &ExportArgs) -> Result<()> {
+    let mj = a.input.join("maps.json");
+    let text = std::fs::read_to_string(&mj).with_context(|| format!("{}", mj.display()))?;
+    let json: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", mj.display()))?;
+    let frame = match json["output"]["frame"].as_str() {
+        Some("z-up") | None => Frame::Z_UP,
+        Some(f) => bail!("{}: frame '{f}' is not envlight's z-up", mj.display()),
+    };
+    let lobes = json["lobes"].as_array().with_context(|| {
+        format!(
+            "{}: no \"lobes\" list (not written by envlight convolve)",
+            mj.display()
+        )
+    })?;
+    let read = |file: &str| -> Result<EnvMap> {
+        if file.contains('/') || file.contains('\\') || file.starts_with('.') {
+            bail!("{}: file name '{file}' leaves the folder", mj.display());
+        }
+        Ok(load(&a.input.join(file), None)?.map)
+    };
+    let mut irr = None;
+    let mut spec: Vec<(f64, EnvMap)> = Vec::new();
+    for l in lobes {
+        let file = l["file"]
+            .as_str()
+            .with_context(|| format!("{}: lobe without a file", mj.display()))?;
+        match l["lobe"]["kind"].as_str() {
+            Some("irradiance") => irr = Some(read(file)?),
+            Some("phong") => {
+                let s = l["lobe"]["shininess"]
+                    .as_f64()
+                    .with_context(|| format!("{}: phong lobe without shininess", mj.display()))?;
+                spec.push((s, read(file)?));
+            }
+            other => bail!("{}: unknown lobe kind {other:?}", mj.display()),
+        }
+    }
+    spec.sort_by(|x, y| y.0.total_cmp(&x.0));
+    let size = a
+        .size
+        .or(json["output"]["size"].as_u64().map(|s| s as usize))
+        .unwrap_or(256);
+    if !(1..=8192).contains(&size) || (!spec.is_empty() && size >> (spec.len() - 1) == 0) {
+        bail!("face size {size} cannot hold {} mip levels", spec.len());
+    }
+    let dir = outdir::OutDir::create(&a.out, a.force)?;
+    let format = ktx_format(a.half);
+    let to_cube = |m: &EnvMap, n: usize| -> EnvMap {
+        if m.shape() == MapShape::cube(n) && m.shape().layout == Layout::Cube {
+            cube_to_frame(m, Frame::Y_UP)
+        } else {
+            m.resample(MapShape::cube(n), None, frame, Frame::Y_UP)
+        }
+    };
+    let mut files = Vec::new();
+    if !spec.is_empty() {
+        let maps: Vec<EnvMap> = spec
+            .iter()
+            .enumerate()
+            .map(|(k, (_, m))| to_cube(m, size >> k))
+            .collect();
+        let lj: Vec<_> = spec
+            .iter()
+            .enumerate()
+            .map(|(k, (s, _))| serde_json::json!({"level": k, "lobe": "phong", "shininess": s, "size": size >> k}))
+            .collect();
+        write_ktx(
+            &dir,
+            "specular_phong.ktx2",
+            &maps,
+            format,
+            serde_json::json!(lj),
+        )?;
+        files.push("specular_phong.ktx2");
+    }
+    if let Some(m) = irr {
+        let n = m.shape().size().min(size).max(1);
+        let lj = serde_json::json!([{"level": 0, "lobe": "irradiance", "size": n}]);
+        write_ktx(&dir, "irradiance.ktx2", &[to_cube(&m, n)], format, lj)?;
+        files.push("irradiance.ktx2");
+    }
+    let p = dir.commit()?;
+    println!("{}: {}", p.display(), files.join(", "));
+    Ok(())
+}
