@@ -17,7 +17,7 @@ out = Path(sys.argv[1] if len(sys.argv) > 1 else "envlight-notebook-out")
 
 # %% The two lines a researcher types first
 env = envlight.read_map(root / "fixtures" / "hdri" / "studio.exr")
-maps = envlight.convolve(env, shininess=[1, 20, 160], size=64, backend="cpu")
+maps = envlight.convolve(env, shininess=[1, 20, 160], size=32, backend="cpu")
 print(env.layout, env.array.shape, "→", maps.layout, maps.irradiance.shape, "lobes", maps.shininess)
 print("quadrature errors:", [round(e["quadrature_error"], 6) for e in maps.report["lobes"]])
 
