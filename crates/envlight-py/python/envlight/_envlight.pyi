@@ -1,0 +1,70 @@
+"""Type stubs of the extension module (the Rust side of envlight; use the `envlight` package)."""
+
+from typing import Callable, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+class EnvlightError(Exception):
+    """An envlight operation failed; the message names the file and the problem."""
+
+F32Map = npt.NDArray[np.float32]  # (H, W, 3)
+Vectors = Union[npt.NDArray[np.float32], npt.NDArray[np.float64]]  # (..., 3)
+
+def read_map(path: str, in_layout: Optional[str] = None) -> Tuple[F32Map, str, str]:
+    """(array, layout, info JSON) of a map file, repaired and counted as the CLI reads it."""
+
+def write_map(
+    path: str, array: F32Map, layout: Optional[str] = None, half: bool = False, force: bool = False
+) -> None:
+    """Atomic .exr (with the layout attribute) or .hdr."""
+
+def convert(
+    array: F32Map,
+    layout: str,
+    size: int,
+    in_layout: Optional[str] = None,
+    supersample: Optional[int] = None,
+    in_y_up: bool = False,
+    in_yaw: float = 0.0,
+    out_y_up: bool = False,
+    out_yaw: float = 0.0,
+) -> F32Map: ...
+def map_stats(array: F32Map, layout: Optional[str] = None) -> str:
+    """JSON of `envlight info`'s statistics plus the energy per channel."""
+
+def lookup(array: F32Map, directions: Vectors, layout: Optional[str] = None) -> npt.NDArray[np.float32]: ...
+def shade(
+    irradiance: F32Map,
+    specular: F32Map,
+    normals: Vectors,
+    views: Vectors,
+    kd: Sequence[float],
+    ks: Sequence[float],
+    ao: Union[float, npt.NDArray[np.floating], None] = None,
+    layout: Optional[str] = None,
+    specular_layout: Optional[str] = None,
+) -> npt.NDArray[np.float32]: ...
+def constant(layout: str, size: int, value: Sequence[float]) -> F32Map: ...
+def pixel_directions(layout: str, width: int, height: int) -> npt.NDArray[np.float64]: ...
+def methods() -> List[str]: ...
+def convolve(
+    array: F32Map,
+    shininess: Sequence[float],
+    size: int = 256,
+    layout: str = "angular",
+    in_layout: Optional[str] = None,
+    method: str = "exact",
+    tolerance: Optional[float] = None,
+    backend: str = "auto",
+    supersample: Union[int, str, None] = None,
+    isa: str = "auto",
+    threads: Optional[int] = None,
+    half: bool = False,
+    progress: Optional[Callable[[int, int], None]] = None,
+    spot_check: Optional[int] = None,
+    seed: Optional[int] = None,
+) -> Tuple[List[F32Map], str]:
+    """([irradiance, specular per distinct shininess...], maps.json fields as JSON without `input`)."""
