@@ -2,7 +2,8 @@
 //! Filament cmgen; mip-filtered lookups) makes against envlight's exact prefilter, on real HDRIs.
 //! Prints a markdown table (README). Both methods see the same input: the HDRI resampled to a cube
 //! with 128² texels per face. Output: a mip chain of cube faces 64, 32, 16, 8 for roughness
-//! 0.1, 0.3, 0.6, 1.0 (one level each). Errors are per-texel relative errors of the luminance.
+//! 0.1, 0.3, 0.6, 1.0 (one level each), the exact one with 2×2 nodes per input texel. Errors are
+//! per-texel relative errors of the luminance.
 //!
 //! `cargo run --release -p envlight-convolve --example ggx_mc_error [HDRI …]`
 
@@ -38,7 +39,7 @@ fn main() {
             roughness: rough.to_vec(),
             shapes: shapes.clone(),
             frame: Frame::Z_UP,
-            supersample: 1,
+            supersample: 2,
             quadrature_probes: 64,
         };
         let chain = ggx::prefilter(&cube_in, &opts, &|_, _| {}, &AtomicBool::new(false))
@@ -73,7 +74,7 @@ fn main() {
         ));
     }
     println!();
-    println!("| HDRI | exact GGX chain (4 levels, 64²…8² faces, 98 304 input nodes) | threads | kernel |");
+    println!("| HDRI | exact GGX chain (4 levels, 64²…8² faces, 98 304 input pixels × 2×2 nodes) | threads | kernel |");
     println!("|---|---|---|---|");
     for (n, t, th, isa) in times {
         println!("| {n} | {t:.2} s | {th} | {isa} |");
