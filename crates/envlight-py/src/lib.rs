@@ -8,6 +8,7 @@
 //! with the GIL released. The friendly layer (EnvMap, Maps, docstrings) is `python/envlight`.
 
 mod arrays;
+mod capture;
 
 mod conv;
 mod errors;
@@ -255,6 +256,7 @@ fn _envlight(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(pixel_directions, m)?)?;
     m.add_function(wrap_pyfunction!(conv::convolve, m)?)?;
     m.add_function(wrap_pyfunction!(conv::methods, m)?)?;
+    capture::register(m)?;
 
     Ok(())
 }

@@ -44,6 +44,9 @@ __all__ = [
     "constant",
     "pixel_directions",
     "methods",
+    "simulate_scan",
+    "calibrate",
+    "capture",
 ]
 
 PathLike = Union[str, "os.PathLike[str]"]
@@ -350,6 +353,69 @@ def pixel_directions(layout: str, width: int, height: int) -> np.ndarray:
     """The unit direction of every pixel centre, ``(H, W, 3)`` float64 (0 where the layout has no
     pixel, outside the angular disc)."""
     return _envlight.pixel_directions(layout, width, height)
+
+
+def simulate_scan(
+    map: MapLike,
+    out: PathLike,
+    *,
+    in_layout: Optional[str] = None,
+    width: int = 640,
+    height: int = 480,
+    hfov: float = 65.0,
+    duration: float = 52.0,
+    fps: float = 8.0,
+    drift_deg: float = 6.0,
+    sweep: bool = True,
+    seed: int = 1,
+    frames: str = "jpeg",
+    quality: int = 95,
+    force: bool = False,
+) -> Dict[str, Any]:
+    """Simulates a phone's rotational scan of an HDR map (paper §3.1) and writes the capture
+    folder ``envlight simulate-scan`` writes (capture.json, frames/, bracket/, truth.json),
+    atomically. Returns a summary (frames, bracket frames, largest IMU error in degrees)."""
+    src = _as_envmap(map, in_layout)
+    with atomic_dir(out, force=force) as tmp:
+        summary = _envlight.simulate_scan(
+            src.array, tmp, src.layout, width, height, hfov, duration, fps, drift_deg, sweep, seed,
+            frames, quality,
+        )
+    return json.loads(summary)
+
+
+def calibrate(
+    bracket: PathLike, out: Optional[PathLike] = None, *, samples: int = 20000, force: bool = False
+) -> Dict[str, Any]:
+    """Robertson (2003) inverse camera response from a static bracket folder (``envlight
+    calibrate``). Returns ``{"response": <the response file's JSON>, **summary}``; with ``out``
+    the response file is written atomically, byte for byte what the CLI writes."""
+    resp, summary = _envlight.calibrate(os.fspath(bracket), samples)
+    if out is not None:
+        out = Path(out)
+        if out.exists() and not force:
+            raise FileExistsError(f"{out}: already exists (pass force=True to replace it)")
+        tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+        tmp.write_text(resp)
+        os.replace(tmp, out)
+    return {"response": json.loads(resp), **json.loads(summary)}
+
+
+def capture(
+    folder: PathLike,
+    layout: str = "angular",
+    size: int = 256,
+    *,
+    drift: bool = True,
+    fill: bool = False,
+    ignore_exposures: bool = False,
+):
+    """Merges a capture folder (capture.json + frames) into an HDR map (``envlight capture``):
+    returns ``(map, coverage, stats)``; coverage R = Σ weights, G = observations, B = 1 where the
+    value is only a lower bound."""
+    m, cov, stats = _envlight.capture(os.fspath(folder), layout, size, drift, fill, ignore_exposures)
+    name = _layout_name(layout)
+    return EnvMap(m, name), EnvMap(cov, name), json.loads(stats)
 
 
 # --- helpers -----------------------------------------------------------------------------------

@@ -68,3 +68,32 @@ def convolve(
     seed: Optional[int] = None,
 ) -> Tuple[List[F32Map], str]:
     """([irradiance, specular per distinct shininess...], maps.json fields as JSON without `input`)."""
+def simulate_scan(
+    array: F32Map,
+    dir: str,
+    layout: Optional[str] = None,
+    width: int = 640,
+    height: int = 480,
+    hfov: float = 65.0,
+    duration: float = 52.0,
+    fps: float = 8.0,
+    drift_deg: float = 6.0,
+    sweep: bool = True,
+    seed: int = 1,
+    frames: str = "jpeg",
+    quality: int = 95,
+) -> str:
+    """Writes a simulated capture folder's files into `dir`; summary JSON."""
+
+def calibrate(bracket: str, samples: int = 20000) -> Tuple[str, str]:
+    """(response JSON as `envlight calibrate` writes it, summary JSON)."""
+
+def capture(
+    folder: str,
+    layout: str = "angular",
+    size: int = 256,
+    drift: bool = True,
+    fill: bool = False,
+    ignore_exposures: bool = False,
+) -> Tuple[F32Map, F32Map, str]:
+    """(map, coverage, stats JSON) of a capture folder."""
