@@ -304,3 +304,14 @@ def test_notebook_example_runs(tmp_path):
     r = subprocess.run([sys.executable, str(ex), str(tmp_path)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "white furnace ok" in r.stdout
+
+
+def test_type_stubs_cover_the_extension_module():
+    import ast
+
+    import envlight._envlight as ext
+
+    stub = Path(envlight.__file__).with_name("_envlight.pyi")
+    names = {n.name for n in ast.parse(stub.read_text()).body if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
+    public = {n for n in dir(ext) if not n.startswith("_") and callable(getattr(ext, n))}
+    assert public == names, (public - names, names - public)
