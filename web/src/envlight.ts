@@ -161,7 +161,7 @@ function webgpuAdapterInfo(): Promise<string> {
 }
 
 /** Convolves `map` on `backend` (auto: WebGPU, else WebGL2, else the CPU worker), with progress;
- * `signal` cancels it (the CPU worker is stopped, the GPU stops between tile passes) with Cancelled. */
+ * `method` is the CPU worker's (the GPUs run the exact kernel); `signal` cancels it (the CPU worker is stopped, the GPU stops between tile passes) with Cancelled. */
 export async function convolve(
   map: Pkg.Map,
   size: number,
@@ -170,6 +170,7 @@ export async function convolve(
   progress: (done: number, total: number) => void = () => {},
   variant = 'auto',
   signal?: AbortSignal,
+  method: 'fast' | 'exact' = 'fast',
 ): Promise<Result> {
   const w = await wasm();
   if (signal?.aborted) throw new Cancelled();
@@ -192,7 +193,7 @@ export async function convolve(
         let r;
         try {
           r = await runInWorker<{ files: [string, Uint8Array][]; exps: number[]; mapsJson: string }>(
-            { op: 'convolve', layout: map.layout, width: map.width, height: map.height, rgb: map.rgb, size, shininess },
+            { op: 'convolve', layout: map.layout, width: map.width, height: map.height, rgb: map.rgb, size, shininess, method },
             [],
             ([d, t]: [number, number]) => progress(d, t),
             'convolve',
@@ -207,7 +208,7 @@ export async function convolve(
           fileName: (i) => r.files[i][0],
           mapsJson: () => r.mapsJson,
         };
-        return { maps, backend: 'cpu', adapter: 'CPU (wasm, in a worker)', seconds: (performance.now() - t0) / 1e3, skipped: errors.join('; ') };
+        return { maps, backend: 'cpu', adapter: `CPU (wasm, in a worker; ${method === 'fast' ? 'fast method, tolerance 1e-4' : 'exact method'})`, seconds: (performance.now() - t0) / 1e3, skipped: errors.join('; ') };
       }
       if (b === 'webgl2' && !webglFloatTargets()) throw new Error('no float render targets (EXT_color_buffer_float) in this browser');
       const dev = await gpu(b as 'webgpu' | 'webgl2');

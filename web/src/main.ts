@@ -280,6 +280,9 @@ function setMaps(maps: Pkg.Map[], exponents: number[], files: [string, Uint8Arra
   $<HTMLButtonElement>('ar').disabled = false;
 }
 
+/** The CPU worker's method (Settings): the fast one to a 1e-4 tolerance, or the paper's exact sums. */
+const method = () => ($<HTMLSelectElement>('method').value === 'exact' ? 'exact' : 'fast');
+
 function parseShininess(): number[] {
   const s = $<HTMLInputElement>('shininess').value.split(',').map((v) => Number(v.trim()));
   if (s.some((v) => !Number.isFinite(v) || v < 0) || s.length === 0 || s.length > 8) {
@@ -377,7 +380,7 @@ async function compute(size = Number($<HTMLSelectElement>('size').value), quiet 
   if (quiet) {
     // The live scan's small maps: never in place of a job a person started.
     if (job) return;
-    const r = await convolve(input, size, shininess, backend);
+    const r = await convolve(input, size, shininess, backend, () => {}, 'auto', undefined, method());
     if (envSource.id !== source.id) return;
     const { maps, exps, files } = await mapsFrom(r.maps, source);
     setMaps(maps, exps, files, source);
@@ -396,7 +399,7 @@ async function compute(size = Number($<HTMLSelectElement>('size').value), quiet 
     for (const [map, n, quick] of steps) {
       const label = quick ? `Quick maps from ${source.file}` : `${n}² maps from ${source.file}`;
       jobProgress(j, 0, 1, label);
-      const r = await convolve(map, n, shininess, backend, (d, t) => jobProgress(j, d, t, label), 'auto', j.abort.signal);
+      const r = await convolve(map, n, shininess, backend, (d, t) => jobProgress(j, d, t, label), 'auto', j.abort.signal, method());
       if (j.abort.signal.aborted || envSource.id !== source.id) return; // a newer job or room: drop it
       result = r;
       const { maps, exps, files, aliased } = await mapsFrom(r.maps, source);
@@ -1400,8 +1403,8 @@ function modelBox(): number[] {
   return [Math.min(...xs), Math.min(...ys), Math.max(...xs), Math.max(...ys)];
 }
 
-/** An exported maps zip (base64) against maps `envlight convolve` wrote to `cli`: the max relative
- * error over every map the zip's maps.json lists, by the metric of compareWithCli. */
+/** An exported maps zip (base64) against maps `envlight convolve` (exact) wrote to `cli`: the max
+ * over every map of |got − cli| / (|cli| + 0.01 · mean|cli| of that map), the fast method's metric. */
 async function compareZipWithCli(o: { zip: string; cli: string }) {
   const w = await wasm();
   const entries = unzip(Uint8Array.from(atob(o.zip), (c) => c.charCodeAt(0)), 'export.zip');
@@ -1411,11 +1414,11 @@ async function compareZipWithCli(o: { zip: string; cli: string }) {
     const got = w.readMap(entries.get(l.file)!, l.file).rgb;
     const ref = w.readMap(await fetchBytes(`${o.cli}/${l.file}`), l.file).rgb;
     if (got.length !== ref.length) return { maxRel: Infinity, environment: meta.environment };
-    let peak = 0;
-    for (const v of ref) peak = Math.max(peak, Math.abs(v));
-    for (let k = 0; k < ref.length; k++) maxRel = Math.max(maxRel, Math.abs(got[k] - ref[k]) / Math.max(Math.abs(ref[k]), 1e-6 * peak, 1e-30));
+    let mean = 0;
+    for (const v of ref) mean += Math.abs(v) / ref.length;
+    for (let k = 0; k < ref.length; k++) maxRel = Math.max(maxRel, Math.abs(got[k] - ref[k]) / (Math.abs(ref[k]) + 0.01 * mean + 1e-30));
   }
-  return { maxRel, environment: meta.environment, maps: meta.lobes.length };
+  return { maxRel, environment: meta.environment, maps: meta.lobes.length, method: meta.method };
 }
 
 /** The canvas as PNG bytes (base64) after two rendered frames. */
@@ -1436,6 +1439,7 @@ if (params.has('size')) {
   sel.value = v;
 }
 if (params.has('backend')) $<HTMLSelectElement>('backend').value = params.get('backend')!;
+if (params.has('method')) $<HTMLSelectElement>('method').value = params.get('method')!;
 if (params.has('shininess')) $<HTMLInputElement>('shininess').value = params.get('shininess')!;
 if (params.has('model')) $<HTMLSelectElement>('model').value = params.get('model')!;
 

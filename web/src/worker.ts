@@ -1,11 +1,12 @@
-// The CPU work off the page's thread: the exact convolution (envlight-convolve), the CLI's whole
+// The CPU work off the page's thread: the convolution (envlight-convolve: the fast method by
+// default, the exact one on request), the CLI's whole
 // capture pipeline (drift correction, exposure estimation) and the Robertson calibration run here so the page stays
 // responsive. Messages carry plain arrays and bytes; maps come back as EXR files + maps.json (what
 // Export writes) and as RGB.
 import init, * as w from './pkg/envlight_wasm.js';
 
 export type Job =
-  | { op: 'convolve'; layout: string; width: number; height: number; rgb: Float32Array; size: number; shininess: number[] }
+  | { op: 'convolve'; layout: string; width: number; height: number; rgb: Float32Array; size: number; shininess: number[]; method: 'fast' | 'exact' }
   | { op: 'capture'; manifest: string; response?: string; frames: Uint8Array[]; size: number; drift: boolean; fill: boolean }
   | { op: 'calibrate'; images: Uint8Array[]; exposures: number[]; pixels: number }
   // The live merge's CPU fallback: one merger per worker, frames streamed in.
@@ -26,7 +27,7 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
     if (job.op === 'convolve') {
       const map = new w.Map(job.layout, job.width, job.height, job.rgb);
       const t0 = performance.now();
-      const r = w.convolveCpu(map, 'angular', job.size, new Float64Array(job.shininess), (d: number, t: number) => post({ progress: [d, t] }));
+      const r = w.convolveCpu(map, 'angular', job.size, new Float64Array(job.shininess), (d: number, t: number) => post({ progress: [d, t] }), job.method);
       const seconds = (performance.now() - t0) / 1e3;
       const files: [string, Uint8Array][] = [];
       const exps: number[] = [];

@@ -103,6 +103,7 @@ const stopPreview = () => {
   } catch {}
 };
 process.on('exit', stopPreview);
+for (const sig of ['SIGINT', 'SIGTERM']) process.on(sig, () => process.exit(130));
 
 const browser = await chromium.launch({
   executablePath: chromiumPath,
@@ -274,7 +275,7 @@ async function uiTests() {
   const race = await browser.newPage({ viewport: { width: 412, height: 915 } });
   race.on('pageerror', (e) => logs.push(`race pageerror: ${e.message}`));
   try {
-    await race.goto(`${base}/?size=128&backend=cpu`);
+    await race.goto(`${base}/?size=128&backend=cpu&method=exact`); // exact: the 128² job must outlast the import
     await until(race, () => (window.envlight?.state().maps && window.envlight.state().job) || window.envlight?.state().error, null, 60000);
     const r0 = await race.evaluate(() => window.envlight.state());
     await inSettings(race, async () => {
@@ -289,7 +290,7 @@ async function uiTests() {
     const cmp = await race.evaluate((o) => window.envlight.compareZipWithCli(o), { zip: exported.toString('base64'), cli: `${fx}/test-output/cli_hall32` });
     check(r0.maps?.quick && /venice/.test(r0.job) && r1.s.maps?.file === 'room.exr' && r1.s.maps?.sha256 === hallSha && r1.s.maps?.size === 32 && !r1.s.job && /cancelled: Lighting the model with venice\.exr \(128² maps\)/.test(r1.s.status) && r1.menu === 'room.exr' &&
       cmp.environment?.file === 'room.exr' && cmp.environment?.sha256 === hallSha && cmp.maxRel <= 1e-3,
-      `a 128² compute of venice.exr running ("${r0.job}"), then room.exr imported: the model shows room.exr's 32² maps (sha256 ${r1.s.maps?.sha256?.slice(0, 12)}…, the file's ${hallSha.slice(0, 12)}…) 5 s later too; the exported maps.json names ${cmp.environment?.file} (${cmp.environment?.sha256?.slice(0, 12)}…) and its ${cmp.maps} maps match envlight convolve of the file to ${cmp.maxRel?.toExponential(2)}; the status says "${r1.s.status.split('\n').find((l) => /cancelled/.test(l))}"`);
+      `a 128² compute of venice.exr running ("${r0.job}"), then room.exr imported: the model shows room.exr's 32² maps (sha256 ${r1.s.maps?.sha256?.slice(0, 12)}…, the file's ${hallSha.slice(0, 12)}…) 5 s later too; the exported maps.json names ${cmp.environment?.file} (${cmp.environment?.sha256?.slice(0, 12)}…) and its ${cmp.maps} maps (method ${JSON.stringify(cmp.method)}) match envlight convolve (exact) of the file to ${cmp.maxRel?.toExponential(2)} (|Δ| / (|exact| + 1 % of the mean)); the status says "${r1.s.status.split('\n').find((l) => /cancelled/.test(l))}"`);
     // Cancel: a 128² compute stopped; the maps in use stay.
     await inSettings(race, async () => {
       await race.selectOption('#size', '128');
@@ -369,6 +370,7 @@ try {
     check(false, `calibration: ${e.message.split('\n')[0]}`);
   }
   await page.screenshot({ path: join(out, 'replay_test_mode.png') });
+  await page.close(); // pages left open keep computing and slow the ones after them
 
   // The flow a person uses on the desktop: open → maps computed (auto back end) → the model is lit
   // by them → change the material → export the maps.
@@ -505,6 +507,7 @@ try {
   const off = await app.evaluate(() => window.envlight.state());
   await app.context().setOffline(false);
   check(sw && off.result && !off.error, `service worker installed (${sw}); offline reload computes maps: ${off.status}${off.error ? ' — error: ' + off.error : ''}`);
+  await app.close();
 
   // ---- The scan flow with Chromium's fake camera (a still room) and injected orientations.
   const camCtx = await browser.newContext({ viewport: { width: 960, height: 540 }, permissions: ['camera'] });
@@ -593,6 +596,7 @@ try {
   await inSettings(flow, async () => ([dl2] = await Promise.all([flow.waitForEvent('download'), flow.click('#scan-export')])));
   const cap2 = await readFile(await dl2.path());
   check(!imported.error && Buffer.compare(cap1, cap2) === 0, `import capture → export capture round trip is byte-equal (${cap2.length} bytes)${imported.error ? ' — error: ' + imported.error : ''}`);
+  await flow.close();
 
   // ---- The AR fallback view against a stored reference (FLIP).
   const arPage = await camCtx.newPage();
@@ -669,14 +673,14 @@ try {
     Object.defineProperty(Navigator.prototype, 'gpu', { get: () => undefined });
   });
   await nofloat.goto(`${base}/?size=16`);
-  await settled(nofloat);
+  await fullMaps(nofloat);
   const nf = await nofloat.evaluate(() => window.envlight.state());
   check(nf.result && /on cpu/.test(nf.status) && /no float render targets/.test(nf.status), `no float render targets: ${nf.status.replace(/\n/g, ' — ')}${nf.error ? ' — error: ' + nf.error : ''}`);
   await nofloat.close();
   // A lost GPU context: a message, then the view comes back with the same maps.
   const lost = await browser.newPage({ viewport: { width: 960, height: 540 } });
   await lost.goto(`${base}/?size=16`);
-  await settled(lost);
+  await fullMaps(lost);
   await lost.evaluate(() => window.envlight.loseContext(1500));
   await until(lost, () => /GPU context was lost/.test(window.envlight.state().error), null, 10000);
   const le = (await lost.evaluate(() => window.envlight.state())).error;
@@ -728,7 +732,7 @@ try {
 const plain = await chromium.launch({ executablePath: chromiumPath, args: ['--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--disable-features=WebGPU'] });
 try {
   const p = await plain.newPage({ viewport: { width: 640, height: 360 } });
-  const settle = () => p.waitForFunction(() => window.envlight?.state().result || window.envlight?.state().error, null, { timeout: 180000 });
+  const settle = () => fullMaps(p);
   await p.goto(`${base}/?size=16`);
   await settle();
   const a = await p.evaluate(() => window.envlight.state());

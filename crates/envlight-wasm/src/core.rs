@@ -1,6 +1,6 @@
 //! The web API's logic without wasm-bindgen types (tested natively).
 
-use envlight_convolve::{convolve, ConvolveOptions, Convolved};
+use envlight_convolve::{convolve, ConvolveOptions, Convolved, Method};
 use envlight_core::io::{encode_exr, read_map_bytes, ExrPrecision, ReadOptions};
 use envlight_core::{EnvMap, Frame, Layout, MapShape};
 use std::path::Path;
@@ -88,6 +88,18 @@ pub fn options(
         return Err("at most 8 shininess values".into());
     }
     let o = ConvolveOptions::new(MapShape::with_size(layout, out_size), shininess.to_vec());
+    o.validate().map_err(|e| e.to_string())?;
+    Ok(o)
+}
+
+/// `method` for the CPU: "exact" (the paper's sums) or "fast" (the same sums to the default
+/// tolerance, 1e-4 of |exact| + 1 % of the map's mean, spot-checked against the exact method).
+pub fn with_method(mut o: ConvolveOptions, method: &str) -> Result<ConvolveOptions, String> {
+    o.method = match method {
+        "exact" => Method::Exact,
+        "fast" => Method::Fast,
+        m => return Err(format!("unknown method {m:?} (exact or fast)")),
+    };
     o.validate().map_err(|e| e.to_string())?;
     Ok(o)
 }
@@ -481,6 +493,40 @@ mod tests {
         let c = convolve_cpu(&m, &o, &|_, _| {}).unwrap();
         let j: serde_json::Value = serde_json::from_str(&maps_json(&c, "cpu", None)).unwrap();
         assert_eq!(j["lobes"][1]["file"], "specular_s10.exr");
+    }
+
+    #[test]
+    fn fast_method_matches_exact() {
+        // A sun on a dim sky: the fast method's error, in its own metric, within its tolerance.
+        let mut rgb = vec![0.2f32; 16 * 16 * 3];
+        rgb[3 * (5 * 16 + 9)..3 * (5 * 16 + 9) + 3].copy_from_slice(&[500.0, 450.0, 400.0]);
+        let m = map_from("angular", 16, 16, &rgb).unwrap();
+        let o = options("angular", 8, &[1.0, 60.0]).unwrap();
+        let exact =
+            convolve_cpu(&m, &with_method(o.clone(), "exact").unwrap(), &|_, _| {}).unwrap();
+        let fast = convolve_cpu(&m, &with_method(o.clone(), "fast").unwrap(), &|_, _| {}).unwrap();
+        let pairs = std::iter::once((&exact.maps.irradiance, &fast.maps.irradiance)).chain(
+            exact
+                .maps
+                .specular
+                .iter()
+                .map(|l| &l.map)
+                .zip(fast.maps.specular.iter().map(|l| &l.map)),
+        );
+        for (e, f) in pairs {
+            let mean = e
+                .data()
+                .iter()
+                .flatten()
+                .map(|v| v.abs() as f64)
+                .sum::<f64>()
+                / (3 * e.data().len()) as f64;
+            for (a, b) in e.data().iter().flatten().zip(f.data().iter().flatten()) {
+                let err = (*a as f64 - *b as f64).abs() / ((*a as f64).abs() + 0.01 * mean);
+                assert!(err <= 1e-4 + 1e-6, "fast {b} vs exact {a}: {err:e}");
+            }
+        }
+        assert!(with_method(o, "nope").unwrap_err().contains("nope"));
     }
 
     #[test]
