@@ -1,6 +1,10 @@
 //! Atomic output folders: everything is written into a hidden temporary folder beside the target and
 //! renamed into place at the end, so an error or Ctrl-C leaves nothing behind (the temporary folder
 //! is removed on drop) and an existing folder is replaced only with `--force`.
+//!
+//! `kill -9` skips the drop: the next run for the same target removes such leftovers, but only
+//! folders that are provably ours and dead: named `.<target>.tmp-<PID>`, holding [`MARKER`], and
+//! whose PID is not a running process (Linux `/proc`; elsewhere none are removed).
 
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
@@ -11,6 +15,78 @@ pub struct OutDir {
     tmp: PathBuf,
     force: bool,
     committed: bool,
+}
+
+/// File created first in every temporary folder: what marks a `.tmp-<PID>` folder as envlight's.
+pub const MARKER: &str = ".envlight-partial";
+
+/// Whether a process with this PID is running (unknown off Linux: reported as running, so that
+/// nothing is removed there).
+fn pid_alive(pid: u32) -> bool {
+    if cfg!(target_os = "linux") {
+        Path::new("/proc").join(pid.to_string()).exists()
+    } else {
+        true
+    }
+}
+
+/// Removes `.<name>.tmp-<PID>` folders beside `target` left by killed runs (see the module docs);
+/// returns how many were removed.
+pub fn remove_stale(target: &Path) -> usize {
+    let Some(name) = target.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+        return 0;
+    };
+    let parent = match target.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let prefix = format!(".{name}.tmp-");
+    let Ok(entries) = parent.read_dir() else {
+        return 0;
+    };
+    let mut removed = 0;
+    for e in entries.flatten() {
+        let file_name = e.file_name().to_string_lossy().into_owned();
+        let Some(pid) = file_name
+            .strip_prefix(&prefix)
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        let path = e.path();
+        let ours = path.join(MARKER).is_file() && !path.is_symlink();
+        if ours
+            && pid != std::process::id()
+            && !pid_alive(pid)
+            && std::fs::remove_dir_all(&path).is_ok()
+        {
+            removed += 1;
+        }
+    }
+    removed
+}
+
+/// Checks an output file before any work: its folder exists (a mistyped folder is not created) and
+/// the file itself is absent unless `force`.
+pub fn check_file_target(path: &Path, force: bool) -> Result<()> {
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    if !parent.is_dir() {
+        bail!(
+            "{}: folder {} does not exist (create it first)",
+            path.display(),
+            parent.display()
+        );
+    }
+    if path.exists() && !force {
+        bail!(
+            "{}: already exists (pass --force to overwrite)",
+            path.display()
+        );
+    }
+    Ok(())
 }
 
 fn sibling(target: &Path, tag: &str) -> PathBuf {
@@ -51,12 +127,22 @@ impl OutDir {
             std::fs::create_dir_all(parent)
                 .with_context(|| format!("{}: cannot create", parent.display()))?;
         }
+        remove_stale(target);
         let tmp = sibling(target, "tmp");
         if tmp.exists() {
+            // Our own PID on a leftover: a killed earlier process had it. Only with the marker.
+            if !tmp.join(MARKER).is_file() {
+                bail!(
+                    "{}: exists and is not an envlight temporary folder; remove it",
+                    tmp.display()
+                );
+            }
             std::fs::remove_dir_all(&tmp)
                 .with_context(|| format!("{}: cannot remove stale folder", tmp.display()))?;
         }
         std::fs::create_dir(&tmp).with_context(|| format!("{}: cannot create", tmp.display()))?;
+        std::fs::write(tmp.join(MARKER), b"envlight output being written\n")
+            .with_context(|| format!("{}: cannot write", tmp.join(MARKER).display()))?;
         Ok(OutDir {
             target: target.to_path_buf(),
             tmp,
@@ -99,6 +185,8 @@ impl OutDir {
             });
         }
         self.committed = true;
+        // Removed only once in place, so that every leftover temporary folder carries it.
+        let _ = std::fs::remove_file(self.target.join(MARKER));
         if had_old {
             let _ = std::fs::remove_dir_all(&old);
         }

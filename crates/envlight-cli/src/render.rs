@@ -601,12 +601,7 @@ pub fn cmd_render(a: RenderArgs) -> Result<()> {
     }
     let exr = png.with_extension("exr");
     for p in [&png, &exr] {
-        if p.exists() && !a.force {
-            bail!(
-                "{}: already exists (pass --force to overwrite)",
-                p.display()
-            );
-        }
+        crate::outdir::check_file_target(p, a.force)?;
     }
     let t0 = Instant::now();
     let ls = load_scene(&a.scene, a.quiet)?;
