@@ -68,9 +68,11 @@ impl CaptureFolder {
     pub fn load_frame(&self, i: usize) -> Result<Vec<u8>> {
         let f = &self.manifest.frames[i];
         let path = self.dir.join(&f.file);
+        // Both files named: a size mismatch may be the manifest's fault as much as the frame's.
+        let manifest = self.dir.join(MANIFEST);
         let ferr = |msg: String| CaptureError::Frame {
             path: path.display().to_string(),
-            msg: format!("frame {i}: {msg}"),
+            msg: format!("frame {i} of {}: {msg}", manifest.display()),
         };
         let bytes = std::fs::read(&path).map_err(|e| io_err(&path, e))?;
         crate::manifest::decode_frame(&bytes, self.manifest.image_size, 1 << 30).map_err(ferr)

@@ -40,11 +40,16 @@ impl CaptureOptions {
     }
 }
 
+/// Partial accumulators of the merge, also the frames per batch of the exposure estimate. Fixed,
+/// not the thread count: f32 sums split over W planes round differently for each W, so a W taken
+/// from the machine made `capture` differ between 1 and 2 threads (issue 16). Rayon maps the W
+/// workers onto however many threads there are; memory is about 80 bytes per map pixel each.
+pub const MERGE_WORKERS: usize = 4;
+
+/// The worker count [`CaptureOptions::new`] uses: [`MERGE_WORKERS`], with or without threads (so
+/// a build without the `parallel` feature gives the same bits too).
 pub fn default_workers() -> usize {
-    #[cfg(feature = "parallel")]
-    return rayon::current_num_threads().clamp(1, 8);
-    #[cfg(not(feature = "parallel"))]
-    1
+    MERGE_WORKERS
 }
 
 #[derive(Clone, Debug, Default, Serialize)]

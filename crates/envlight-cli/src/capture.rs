@@ -577,8 +577,9 @@ pub fn cmd_bench(a: BenchCaptureArgs) -> Result<()> {
     let resp = scan.truth.response.inverse();
     let threads = envlight_capture::pipeline::default_workers();
     println!(
-        "\nCapture throughput: {n} frames 1280×720 → {0}×{0} angular map, {threads} threads",
-        a.size
+        "\nCapture throughput: {n} frames 1280×720 → {0}×{0} angular map, {threads} merge workers on {1} threads",
+        a.size,
+        envlight_convolve::threads()
     );
     println!("| stage | time | frames/s | camera pixels/s |");
     println!("|---|---|---|---|");
