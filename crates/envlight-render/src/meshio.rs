@@ -121,14 +121,29 @@ struct Raw {
     indices: Vec<[u64; 3]>,
 }
 
+const OBJ_OPTIONS: tobj::LoadOptions = tobj::LoadOptions {
+    triangulate: true,
+    single_index: true,
+    ignore_points: true,
+    ignore_lines: true,
+};
+
 fn read_obj(path: &Path) -> Result<Raw, MeshFileError> {
-    let opts = tobj::LoadOptions {
-        triangulate: true,
-        single_index: true,
-        ignore_points: true,
-        ignore_lines: true,
-    };
-    let (models, _) = tobj::load_obj(path, &opts).map_err(|e| parse_err(path, e))?;
+    let (models, _) = tobj::load_obj(path, &OBJ_OPTIONS).map_err(|e| parse_err(path, e))?;
+    obj_raw(models)
+}
+
+/// Loads a Wavefront OBJ from memory (materials are not read); `path` names it in messages.
+pub fn load_obj_bytes(path: &Path, bytes: &[u8]) -> Result<(Mesh, MeshReport), MeshFileError> {
+    let mut reader = std::io::BufReader::new(bytes);
+    let (models, _) = tobj::load_obj_buf(&mut reader, &OBJ_OPTIONS, |_| {
+        Err(tobj::LoadError::OpenFileFailed)
+    })
+    .map_err(|e| parse_err(path, e))?;
+    validate(path, obj_raw(models)?)
+}
+
+fn obj_raw(models: Vec<tobj::Model>) -> Result<Raw, MeshFileError> {
     let mut raw = Raw {
         positions: Vec::new(),
         normals: Some(Vec::new()),
@@ -342,6 +357,70 @@ fn check_gltf_indices(root: &gltf::json::Root) -> Result<(), String> {
             }
         }
     }
+    // The sparse index reader panics (`unreachable!`) on a component type other than u8/u16/u32.
+    use gltf::json::accessor::ComponentType as C;
+    use gltf::json::validation::Checked;
+    for (a, acc) in root.accessors.iter().enumerate() {
+        if let Some(sp) = &acc.sparse {
+            let ok = matches!(
+                sp.indices.component_type,
+                Checked::Valid(gltf::json::accessor::IndexComponentType(
+                    C::U8 | C::U16 | C::U32
+                ))
+            );
+            if !ok {
+                return Err(format!(
+                    "accessor {a}: sparse indices must be unsigned integers"
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Checks the component types of the accessors we read against the spec: the gltf crate's
+/// readers hit `unreachable!()` on others (a `TEXCOORD_1` of u32, indices of f32: found by the
+/// fuzz target), and its validation does not look at them.
+fn check_gltf_types(doc: &gltf::Document) -> Result<(), String> {
+    use gltf::accessor::{DataType as D, Dimensions};
+    use gltf::Semantic;
+    for mesh in doc.meshes() {
+        for prim in mesh.primitives() {
+            let at = || format!("mesh {} primitive {}", mesh.index(), prim.index());
+            for (sem, acc) in prim.attributes() {
+                let (dt, dim) = (acc.data_type(), acc.dimensions());
+                let ok = match &sem {
+                    Semantic::Positions | Semantic::Normals => {
+                        dt == D::F32 && dim == Dimensions::Vec3
+                    }
+                    Semantic::TexCoords(_) => {
+                        matches!(dt, D::F32 | D::U8 | D::U16) && dim == Dimensions::Vec2
+                    }
+                    _ => true, // not read
+                };
+                if !ok {
+                    return Err(format!(
+                        "{}: attribute {sem:?} (accessor {}) is {dt:?} {dim:?}, which glTF does not allow",
+                        at(),
+                        acc.index()
+                    ));
+                }
+            }
+            if let Some(acc) = prim.indices() {
+                let ok = matches!(acc.data_type(), D::U8 | D::U16 | D::U32)
+                    && acc.dimensions() == Dimensions::Scalar;
+                if !ok {
+                    return Err(format!(
+                        "{}: indices (accessor {}) are {:?} {:?}, not unsigned integer scalars",
+                        at(),
+                        acc.index(),
+                        acc.data_type(),
+                        acc.dimensions()
+                    ));
+                }
+            }
+        }
+    }
     Ok(())
 }
 
@@ -482,6 +561,7 @@ fn gltf_from_bytes(
     let json = document.into_json();
     check_gltf_indices(&json).map_err(|m| parse_err(path, m))?;
     let doc = gltf::Document::from_json(json).map_err(|e| parse_err(path, e))?;
+    check_gltf_types(&doc).map_err(|m| parse_err(path, m))?;
     let buffers = gltf::import_buffers(&doc, base, blob).map_err(|e| parse_err(path, e))?;
     Ok((doc, buffers))
 }

@@ -213,3 +213,44 @@ fn glb_length_fields_are_checked_against_the_file() {
         "{msg}"
     );
 }
+
+/// Found by the `gltf` fuzz target: accessor component types the spec forbids for an attribute
+/// reached `unreachable!()` in the gltf crate's readers (a TEXCOORD_1 of u32, from one mutated
+/// digit of the seed), as do indices of f32 and sparse indices of a signed type.
+#[test]
+fn gltf_accessors_of_the_wrong_type_are_errors_not_panics() {
+    let seed = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz/seeds/gltf/tri.gltf");
+    let seed: serde_json::Value = serde_json::from_slice(&std::fs::read(seed).unwrap()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let cases: [(&str, &dyn Fn(&mut serde_json::Value), &str); 3] = [
+        (
+            "uv_u32.gltf",
+            &|g| g["accessors"][1]["componentType"] = 5125.into(),
+            "TexCoords(1)",
+        ),
+        (
+            "index_f32.gltf",
+            &|g| g["accessors"][2]["componentType"] = 5126.into(),
+            "indices (accessor 2)",
+        ),
+        (
+            "sparse_i8.gltf",
+            &|g| {
+                g["accessors"][0]["sparse"] = serde_json::json!({"count": 1,
+                    "indices": {"bufferView": 2, "componentType": 5120},
+                    "values": {"bufferView": 0}})
+            },
+            "sparse indices",
+        ),
+    ];
+    for (name, edit, want) in cases {
+        let mut g = seed.clone();
+        edit(&mut g);
+        let p = write(dir.path(), name, g.to_string().as_bytes());
+        let msg = load_mesh(&p).unwrap_err().to_string();
+        assert!(msg.contains(name) && msg.contains(want), "{name}: {msg}");
+    }
+    // The seed itself loads.
+    let p = write(dir.path(), "seed.gltf", seed.to_string().as_bytes());
+    assert_eq!(load_mesh(&p).unwrap().1.triangles, 2);
+}
