@@ -177,6 +177,11 @@ pub fn read_map_bytes(bytes: &[u8], path: &Path, opts: &ReadOptions) -> Result<L
                 ));
             }
             opts.limits.check(path, hdr.width, hdr.height)?;
+            // A 1.4 kB file declaring huge tiles made the exr crate allocate 1 GB for one block
+            // (found by fuzzing): tiles are held to the same limits as the image.
+            if let Some((tw, th)) = hdr.tile {
+                opts.limits.check(path, tw, th)?;
+            }
             let (w, h, data) = decode_exr(bytes).map_err(decode_err)?;
             let attr = match hdr.layout_attr.as_deref() {
                 None => None,
@@ -346,6 +351,8 @@ struct ExrHeader {
     compression: u8,
     deep: bool,
     layout_attr: Option<String>,
+    /// Tile size (`tiles` attribute), if tiled: the exr crate sizes block buffers by it.
+    tile: Option<(u64, u64)>,
 }
 
 fn compression_name(c: u8) -> &'static str {
@@ -379,7 +386,7 @@ fn exr_prescan(b: &[u8]) -> std::result::Result<ExrHeader, String> {
         *pos += end + 1;
         Ok(s)
     };
-    let (mut window, mut compression, mut layout_attr) = (None, None, None);
+    let (mut window, mut compression, mut layout_attr, mut tile) = (None, None, None, None);
     loop {
         let name = cstr(&mut pos)?;
         if name.is_empty() {
@@ -405,6 +412,13 @@ fn exr_prescan(b: &[u8]) -> std::result::Result<ExrHeader, String> {
                 window = Some((g(0), g(1), g(2), g(3)));
             }
             ("compression", "compression") if val.len() == 1 => compression = Some(val[0]),
+            ("tiles", "tiledesc") if val.len() == 9 => {
+                let g = |k: usize| {
+                    u32::from_le_bytes([val[4 * k], val[4 * k + 1], val[4 * k + 2], val[4 * k + 3]])
+                        as u64
+                };
+                tile = Some((g(0), g(1)));
+            }
             (LAYOUT_ATTRIBUTE, "string") => {
                 layout_attr = Some(String::from_utf8_lossy(val).into_owned())
             }
@@ -424,6 +438,7 @@ fn exr_prescan(b: &[u8]) -> std::result::Result<ExrHeader, String> {
         compression,
         deep,
         layout_attr,
+        tile,
     })
 }
 
