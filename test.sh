@@ -13,6 +13,8 @@ echo "== cargo clippy --all-targets -- -D warnings"
 cargo clippy --workspace --all-targets -- -D warnings
 echo "== cargo test --workspace --release"
 cargo test --workspace --release
+echo "== fuzzing: every parser 5 s under libFuzzer (scripts/fuzz.sh; a crash, panic, OOM or timeout fails)"
+bash scripts/fuzz.sh "${ENVLIGHT_FUZZ_SECONDS:-5}"
 echo "== the GPU tests again on wgpu's GL back end (Mesa llvmpipe through EGL; skipped loudly if absent)"
 WGPU_BACKEND=gl ENVLIGHT_REQUIRE_GPU=0 cargo test --release -p envlight-gpu
 echo "== wasm32-unknown-unknown build of envlight-core, envlight-convolve, envlight-capture and envlight-render (no I/O, no threads)"
