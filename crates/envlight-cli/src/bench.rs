@@ -23,7 +23,7 @@ const TEGRA_K1: [(usize, f64); 6] = [
     (1024, 1381.650),
 ];
 
-#[derive(Args)]
+#[derive(Args, Clone)]
 pub struct BenchArgs {
     /// Include the 1024² row.
     #[arg(long)]
@@ -37,6 +37,17 @@ pub struct BenchArgs {
     /// Output sizes to run (default 32,64,128,256,512).
     #[arg(long)]
     sizes: Option<String>,
+    /// Sizes N of the fast method's rows (N² angular in → N² angular out; default 256,512,1024, and
+    /// 2048 with --full; "none" skips the table).
+    #[arg(long)]
+    fast_sizes: Option<String>,
+    /// Tolerance of the fast method's rows.
+    #[arg(long, default_value_t = 1e-4)]
+    tolerance: f64,
+    /// Run the exact method beside a fast row when its lobe-pairs are at most this (the same-run
+    /// baseline; larger rows print the spot check only).
+    #[arg(long, default_value_t = 2e11)]
+    exact_budget: f64,
     #[command(flatten)]
     device: crate::gpu::GpuArgs,
 }
@@ -163,6 +174,136 @@ pub fn run(a: BenchArgs) -> Result<()> {
         base_rate,
         last_rate / base_rate
     );
+    fast_table(&a, &loaded.map, &shininess)?;
+    Ok(())
+}
+
+/// Largest |a − b| / (|b| + 0.01·mean|b|) over the valid pixels of two sets of maps.
+fn max_metric(a: &envlight_core::ReflectionMaps, b: &envlight_core::ReflectionMaps) -> f64 {
+    let ma = std::iter::once(&a.irradiance).chain(a.specular.iter().map(|m| &m.map));
+    let mb = std::iter::once(&b.irradiance).chain(b.specular.iter().map(|m| &m.map));
+    let mut worst = 0.0f64;
+    for (x, y) in ma.zip(mb) {
+        let s = y.shape();
+        let valid: Vec<usize> = (0..s.pixel_count())
+            .filter(|&p| s.is_valid(p % s.width, p / s.width))
+            .collect();
+        let mean = valid
+            .iter()
+            .map(|&p| y.data()[p].iter().map(|v| v.abs() as f64).sum::<f64>())
+            .sum::<f64>()
+            / (3.0 * valid.len().max(1) as f64);
+        for &p in &valid {
+            for c in 0..3 {
+                let (u, v) = (x.data()[p][c] as f64, y.data()[p][c] as f64);
+                worst = worst.max((u - v).abs() / (v.abs() + 0.01 * mean));
+            }
+        }
+    }
+    worst
+}
+
+fn fast_row(
+    label: &str,
+    input: &envlight_core::EnvMap,
+    out: MapShape,
+    shininess: &[f64],
+    a: &BenchArgs,
+) -> Result<()> {
+    let mut opts = ConvolveOptions::new(out, shininess.to_vec());
+    opts.method = envlight_convolve::Method::Fast;
+    opts.tolerance = a.tolerance;
+    let f = crate::run_convolution(input, &opts, true)?;
+    let r = &f.report;
+    let fr = r.fast.as_ref().expect("fast report");
+    let bound = fr.lobes.iter().map(|l| l.bound_metric).fold(0.0, f64::max);
+    let strategies: Vec<String> = fr
+        .lobes
+        .iter()
+        .map(|l| match l.l_max {
+            Some(lm) => format!("{}{lm}", &l.strategy[..1]),
+            None => l.strategy[..1].to_string(),
+        })
+        .collect();
+    let (exact_s, measured) = if r.lobe_pairs <= a.exact_budget {
+        let e =
+            crate::run_convolution(input, &ConvolveOptions::new(out, shininess.to_vec()), true)?;
+        (
+            format!("{:.3}", e.report.wall_seconds),
+            format!(
+                "{:.2e} | {:.1}×",
+                max_metric(&f.maps, &e.maps),
+                e.report.wall_seconds / r.wall_seconds
+            ),
+        )
+    } else {
+        ("–".into(), "– | –".into())
+    };
+    println!(
+        "| {label} | {:.3e} | {exact_s} | {:.3} | {measured} | {:.2e} | {:.2e} | {:.3e} | {} |",
+        r.lobe_pairs,
+        r.wall_seconds,
+        bound,
+        fr.spot_check.as_ref().map_or(0.0, |s| s.max_error_all),
+        r.lobe_pairs_per_second,
+        strategies.join(" ")
+    );
+    Ok(())
+}
+
+/// The fast method beside the exact one (issue: exact maps at harmonic speed).
+fn fast_table(a: &BenchArgs, hdri: &envlight_core::EnvMap, shininess: &[f64]) -> Result<()> {
+    let sizes: Vec<usize> = match a.fast_sizes.as_deref() {
+        Some("none") => return Ok(()),
+        Some(s) => s
+            .split(',')
+            .map(|v| v.trim().parse())
+            .collect::<std::result::Result<_, _>>()?,
+        None if a.full => vec![256, 512, 1024, 2048],
+        None => vec![256, 512, 1024],
+    };
+    println!();
+    println!(
+        "fast method (--method fast, tolerance {:.0e}): N² angular in (venice, resampled) → N² angular out, irradiance + s = {}; error = max over every output value of |fast − exact| / (|exact| + 0.01·mean|exact|), exact run in the same process where its lobe-pairs ≤ {:.0e}; bound = the largest a-priori bound (same metric); spot check = 256 seeded pixels against the exact sum; plan: t = tree, hL = harmonics to degree L, c = cap, d = direct",
+        a.tolerance,
+        a.shininess,
+        a.exact_budget
+    );
+    println!();
+    println!("| job | lobe-pairs (exact) | exact (s) | fast (s) | error vs exact | speed-up | bound | spot check | equivalent lobe-pairs/s | plan |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for &n in &sizes {
+        if !(8..=4096).contains(&n) {
+            anyhow::bail!("--fast-sizes values must be between 8 and 4096");
+        }
+        let input = hdri.resample(MapShape::angular(n), None, Frame::Z_UP, Frame::Z_UP);
+        fast_row(
+            &format!("{n}² → {n}²"),
+            &input,
+            MapShape::angular(n),
+            shininess,
+            a,
+        )?;
+    }
+    // The job the issue timed cmft on: 512×256 equirect in, 256×128 out, Phong n = 64, a sun.
+    let sun = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/hdri/esplanade.exr");
+    if let Ok(l) = envlight_core::io::read_map(&sun, &ReadOptions::default()) {
+        let input = l
+            .map
+            .resample(MapShape::equirect(256), None, Frame::Z_UP, Frame::Z_UP);
+        let b = BenchArgs {
+            exact_budget: f64::INFINITY,
+            ..a.clone()
+        };
+        fast_row(
+            "esplanade 512×256 → 256×128 equirect, s = 64 only",
+            &input,
+            MapShape::equirect(128),
+            &[64.0],
+            &b,
+        )?;
+        println!("(cmft on this job, as measured in the issue on this machine: 3.5 s at 36 % max error; cmft is not installable here, so it is not re-run)");
+    }
     Ok(())
 }
 

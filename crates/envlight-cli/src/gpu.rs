@@ -81,6 +81,12 @@ pub fn open(args: &GpuArgs, method: Method, quiet: bool) -> Result<Device> {
         }
         return Ok(Device::Cpu);
     }
+    if method == Method::Fast {
+        if args.backend == BackendArg::Gpu {
+            bail!("--method fast runs on the CPU only so far (its tree and harmonic transforms have no GPU port yet); drop --backend gpu or use --method exact");
+        }
+        return Ok(Device::Cpu);
+    }
     let opts = GpuOptions {
         adapter: args.gpu.clone(),
         deny_cpu: args.backend == BackendArg::Auto,

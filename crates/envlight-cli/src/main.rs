@@ -94,6 +94,8 @@ enum MethodArg {
     Exact,
     /// f64 with powf per pair (slow; verification).
     Reference,
+    /// The exact sums to --tolerance, proven per lobe and spot-checked against exact (CPU).
+    Fast,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
@@ -130,9 +132,18 @@ struct ConvolveArgs {
     /// enough for the narrowest lobe.
     #[arg(long, default_value = "1")]
     supersample: String,
-    /// Implementation.
+    /// Implementation: exact (the paper's sum), fast (the same sums to --tolerance) or reference.
     #[arg(long, value_enum, default_value = "exact")]
     method: MethodArg,
+    /// --method fast: largest |fast − exact| / (|exact| + 0.01·mean|exact|) per output value.
+    #[arg(long, default_value_t = 1e-4)]
+    tolerance: f64,
+    /// --method fast: output pixels re-computed by the exact method as a check (0 = none).
+    #[arg(long, default_value_t = 256)]
+    spot_check: usize,
+    /// --method fast: seed of the spot check's pixel choice.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
     /// Force an instruction set of the exact kernel.
     #[arg(long, value_enum, default_value = "auto")]
     isa: IsaArg,
@@ -343,7 +354,17 @@ fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
     opts.method = match a.method {
         MethodArg::Exact => Method::Exact,
         MethodArg::Reference => Method::Reference,
+        MethodArg::Fast => Method::Fast,
     };
+    if opts.method == Method::Fast {
+        let min = envlight_convolve::fast::MIN_TOLERANCE;
+        if !(min..=0.5).contains(&a.tolerance) {
+            bail!("--tolerance {} is outside [{min}, 0.5] (below {min} the exact method it is checked against rounds at the same size)", a.tolerance);
+        }
+        opts.tolerance = a.tolerance;
+        opts.spot_check = a.spot_check;
+        opts.seed = a.seed;
+    }
     opts.isa = match a.isa {
         IsaArg::Auto => None,
         IsaArg::Avx512 => Some(Isa::Avx512),
@@ -371,6 +392,7 @@ fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
         "lobes": json,
         "supersample": supersample,
         "method": out.report.method,
+        "tolerance": out.report.fast.as_ref().map(|f| f.tolerance),
         "backend": if gpu_report.is_some() { "gpu" } else { "cpu" },
         "gpu": gpu_report,
         "report": out.report,

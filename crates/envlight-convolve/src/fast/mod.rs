@@ -9,13 +9,18 @@
 //! * **tree** (irradiance, Phong s ∈ {0, 1, 2}): exact up to rounding, see [`tree`];
 //! * **harmonics** (every other s whose Funk–Hecke tail allows it): B = S·τ_L + 2 terms of
 //!   interpolation error (spreading and synthesis), S = Σ_j |L_j| Ω_j; see [`sh`];
-//! * **direct**: the exact method's kernel (lobes whose band limit would cost more, e.g. s = 0.5).
+//! * **cap** (narrow lobes): the exact kernel over the input cells within θ_cut of r, B = K(cos θ_cut)·S
+//!   for the part of the sphere left out;
+//! * **direct**: the exact method's kernel (lobes none of the others serve cheaper, e.g. s = 0.5).
 //!
 //! m is not known before the maps exist: the plan uses a lower estimate from the input's energy and
 //! the output grid's solid angles, and after the maps are made each harmonic lobe's bound is checked
 //! against its own map's mean (minus the bound); a lobe that fails is rebuilt tighter, then direct.
 //! Finally a **spot check** evaluates the exact method at K seeded random output pixels and a measured
 //! error above T is an error.
+
+// Channel loops index several arrays in step.
+#![allow(clippy::needless_range_loop)]
 
 pub mod sh;
 pub mod tree;
@@ -37,7 +42,7 @@ pub(crate) fn par_map_vec<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync + Sen
 pub struct LobePlan {
     /// The lobe.
     pub lobe: Lobe,
-    /// "tree", "harmonics" or "direct".
+    /// "tree", "harmonics", "cap", "direct" or "zero" (a black map).
     pub strategy: &'static str,
     /// Band limit (harmonics).
     pub l_max: Option<usize>,
@@ -52,6 +57,10 @@ pub struct LobePlan {
     pub grid_in: Option<(usize, usize, usize)>,
     /// Synthesis grid and stencil.
     pub grid_out: Option<(usize, usize, usize)>,
+    /// Cap: the angle around r beyond which the lobe is dropped (degrees).
+    pub cap_deg: Option<f64>,
+    /// Cap: nodes summed per output direction.
+    pub cap_nodes_per_output: Option<f64>,
     /// Times the lobe was re-planned after the a-posteriori check.
     pub replans: usize,
 }
@@ -93,7 +102,12 @@ const L_CAP: usize = 2048;
 const GRID_CAP: usize = 1 << 24;
 
 /// Work units of one direct lobe-pair relative to one flop of the harmonic transforms.
-const DIRECT_PAIR_COST: f64 = 0.3;
+const DIRECT_PAIR_COST: f64 = 4.0;
+/// The same for the f64 cap kernel (a logarithm and an exponential per pair).
+const CAP_PAIR_COST: f64 = 40.0;
+/// Above this shininess the f32 kernel's cosine rounding (s·6e-8 relative) is no longer far below
+/// the tolerances offered: such lobes are summed in f64 (direct fallback and spot check alike).
+pub const F64_SHININESS: f64 = 100.0;
 
 struct Harm {
     k: usize,
@@ -164,6 +178,8 @@ pub(crate) fn run(
             parts: None,
             grid_in: None,
             grid_out: None,
+            cap_deg: None,
+            cap_nodes_per_output: None,
             replans: 0,
         })
         .collect();
@@ -180,7 +196,6 @@ pub(crate) fn run(
         .any(|l| matches!(l, Lobe::Phong { shininess } if *shininess == 2.0));
     let tree = tree::Tree::new(map, opts.supersample, &omega);
     let ts = tree::sums(&tree, out, need_s0, need_s2, isa, progress, cancel)?;
-    drop(tree);
     for (k, lobe) in lobes.iter().enumerate() {
         if !is_tree(lobe) {
             continue;
@@ -200,8 +215,9 @@ pub(crate) fn run(
     }
     seconds[0] = crate::secs(t0);
 
-    // 2. Harmonic lobes, planned against the cost of the direct sum.
+    // 2. The other lobes: harmonics, a cap around r, or the direct sum, by a cost model.
     let t1 = crate::now();
+    let leaf_half = tree.leaf_half_angle();
     let mut direct: Vec<usize> = Vec::new();
     let mut pending: Vec<(usize, f64)> = lobes
         .iter()
@@ -209,6 +225,7 @@ pub(crate) fn run(
         .filter(|(_, l)| !is_tree(l))
         .map(|(k, _)| (k, m_est0))
         .collect();
+    let direct_cost = n_in * n_out * 0.5 * DIRECT_PAIR_COST;
     for round in 0..4 {
         if pending.is_empty() {
             break;
@@ -217,159 +234,191 @@ pub(crate) fn run(
             return Err(ConvolveError::Cancelled);
         }
         let mut harm: Vec<Harm> = Vec::new();
+        let mut caps: Vec<(usize, f64, f64)> = Vec::new(); // (lobe, cos θ_cut, eps)
         for &(k, m_est) in &pending {
             let lobe = lobes[k];
             let s = lobe.exponent();
             let eps = tol * 0.01 * m_est;
-            if s < 3.0 || round == 3 || eps <= 0.0 || s_max <= 0.0 {
-                // Slow Funk–Hecke decay (kinked at the horizon) or nothing to bound against.
-                if s_max <= 0.0 {
-                    plans[k].strategy = "harmonics";
-                    plans[k].l_max = Some(0);
-                } else {
-                    direct.push(k);
-                }
+            if s_max <= 0.0 {
+                // A black map: every sum is exactly 0.
+                plans[k].strategy = "zero";
                 continue;
             }
-            let lambda = sh::funk_hecke(lobe);
-            let tails = sh::tails(&lambda, s);
-            let Some(l) = (0..sh::L_TABLE.min(L_CAP)).find(|&l| s_max * tails[l] <= 0.5 * eps)
-            else {
+            if round == 3 || eps <= 0.0 {
                 direct.push(k);
                 continue;
-            };
-            let a = sh::sup_bound(&lambda, l);
-            let e = eps / (4.0 * a * s_max);
-            harm.push(Harm {
-                k,
-                lambda,
-                tails,
-                l,
-                a,
-                e,
-                eps,
-            });
-        }
-        // Cost model: drop lobes to direct while that is cheaper.
-        let direct_cost = n_in * n_out * 0.5 * DIRECT_PAIR_COST;
-        let (mut grid_in, mut p_in, mut cost_in);
-        loop {
-            (grid_in, p_in, cost_in) = plan_analysis(&harm, n_in);
-            let mut worst: Option<(usize, f64)> = None;
-            for (i, h) in harm.iter().enumerate() {
-                let (_, _, c) = plan_synthesis(h, n_out);
-                let share = c + cost_in / harm.len() as f64;
-                let over = share - direct_cost;
-                if over > 0.0 && !opts.prefer_harmonics && worst.is_none_or(|(_, w)| over > w) {
-                    worst = Some((i, over));
-                }
             }
-            if grid_in.len() > GRID_CAP {
-                // Drop the lobe with the highest band limit.
-                let i = (0..harm.len())
-                    .max_by_key(|&i| harm[i].l)
-                    .expect("non-empty");
-                worst = Some((i, f64::INFINITY));
-            }
-            match worst {
-                Some((i, _)) => {
-                    direct.push(harm.remove(i).k);
-                    if harm.is_empty() {
-                        break;
-                    }
+            // Cap: K(c)·S ≤ eps beyond the cut.
+            let cap = (s > 0.0)
+                .then(|| (eps / (s_max * lobe.norm())).powf(1.0 / s))
+                .filter(|c| *c > 0.0 && *c < 1.0)
+                .map(|c| {
+                    let reach = (c.acos() + 2.0 * leaf_half).min(PI);
+                    (c, n_in * n_out * 0.5 * (1.0 - reach.cos()) * CAP_PAIR_COST)
+                });
+            // Harmonics: slow Funk–Hecke decay below s = 3 (kinked at the horizon).
+            let h = (s >= 3.0)
+                .then(|| {
+                    let lambda = sh::funk_hecke(lobe);
+                    let tails = sh::tails(&lambda, s);
+                    let l = (0..sh::L_TABLE.min(L_CAP)).find(|&l| s_max * tails[l] <= 0.5 * eps)?;
+                    let a = sh::sup_bound(&lambda, l);
+                    let e = eps / (4.0 * a * s_max);
+                    let hm = Harm {
+                        k,
+                        lambda,
+                        tails,
+                        l,
+                        a,
+                        e,
+                        eps,
+                    };
+                    let (g, _, c) = plan_synthesis(&hm, n_out);
+                    let (gi, _, ci) = plan_analysis(std::slice::from_ref(&hm), n_in);
+                    (g.len() <= GRID_CAP && gi.len() <= GRID_CAP).then_some((hm, c + ci))
+                })
+                .flatten();
+            let c_cap = cap.map_or(f64::INFINITY, |c| c.1);
+            match h {
+                Some((hm, c_h))
+                    if opts.prefer_harmonics || (c_h <= c_cap && c_h <= direct_cost) =>
+                {
+                    harm.push(hm)
                 }
-                None => break,
+                _ if c_cap <= direct_cost => caps.push((k, cap.expect("finite cost").0, eps)),
+                _ => direct.push(k),
             }
         }
         pending.clear();
-        if harm.is_empty() {
-            continue;
-        }
-        let _ = cost_in;
-        let l_all = harm.iter().map(|h| h.l).max().expect("non-empty");
-        let values: Vec<[f64; 3]> = std_nodes
-            .radiance
-            .iter()
-            .zip(&std_nodes.weights)
-            .map(|(l, w)| [0, 1, 2].map(|c| l[c] as f64 * w))
-            .collect();
-        let spread = sh::spread(&grid_in, p_in, &std_nodes.dirs, &values);
-        if cancel.load(Ordering::Relaxed) {
-            return Err(ConvolveError::Cancelled);
-        }
-        let leg = sh::Legendre::new(l_all);
-        let coef = sh::analyse(&grid_in, &spread, &leg);
-        drop(spread);
-        let h_in = PI / grid_in.nt as f64;
-        for h in &harm {
+        // Harmonics: one analysis for the group.
+        if !harm.is_empty() {
+            let (grid_in, p_in, _) = plan_analysis(&harm, n_in);
+            let l_all = harm.iter().map(|h| h.l).max().expect("non-empty");
+            let values: Vec<[f64; 3]> = std_nodes
+                .radiance
+                .iter()
+                .zip(&std_nodes.weights)
+                .map(|(l, w)| [0, 1, 2].map(|c| l[c] as f64 * w))
+                .collect();
+            let spread = sh::spread(&grid_in, p_in, &std_nodes.dirs, &values);
+            drop(values);
             if cancel.load(Ordering::Relaxed) {
                 return Err(ConvolveError::Cancelled);
             }
-            let (gout, p_out, _) = plan_synthesis(h, n_out);
-            let vals = sh::synthesise(&gout, &coef, l_all, &h.lambda, h.l);
-            let res = par_map_vec(out.valid, |o| {
-                sh::interpolate(&gout, p_out, &vals, out.dirs[o])
-            });
-            drop(vals);
-            let lobe = lobes[h.k];
-            let norm = lobe.norm();
-            let mut mean = 0.0;
-            for (slot, v) in res.iter().enumerate() {
-                sums[slot][h.k] = v.map(|x| x / norm);
-                mean += v.iter().map(|x| x.abs()).sum::<f64>();
+            let leg = sh::Legendre::new(l_all);
+            let coef = sh::analyse(&grid_in, &spread, &leg);
+            drop(spread);
+            let h_in = PI / grid_in.nt as f64;
+            for h in &harm {
+                if cancel.load(Ordering::Relaxed) {
+                    return Err(ConvolveError::Cancelled);
+                }
+                let (gout, p_out, _) = plan_synthesis(h, n_out);
+                let vals = sh::synthesise(&gout, &coef, l_all, &h.lambda, h.l);
+                let res = par_map_vec(out.valid, |o| {
+                    sh::interpolate(&gout, p_out, &vals, out.dirs[o])
+                });
+                drop(vals);
+                let norm = lobes[h.k].norm();
+                for (slot, v) in res.iter().enumerate() {
+                    sums[slot][h.k] = v.map(|x| x / norm);
+                }
+                let trunc = s_max * h.tails[h.l];
+                let e_in = sh::interp(p_in).error(h_in * h.l as f64) * h.a * s_max;
+                let e_out = sh::interp(p_out).error(PI / gout.nt as f64 * h.l as f64) * h.a * s_max;
+                let plan = &mut plans[h.k];
+                plan.strategy = "harmonics";
+                plan.l_max = Some(h.l);
+                plan.bound = trunc + e_in + e_out;
+                plan.parts = Some([trunc, e_in, e_out]);
+                plan.grid_in = Some((grid_in.nt, grid_in.np, p_in));
+                plan.grid_out = Some((gout.nt, gout.np, p_out));
+                debug_assert!(plan.bound <= h.eps * 1.0001);
             }
-            mean /= 3.0 * n_out;
-            let trunc = s_max * h.tails[h.l];
-            let e_in = sh::interp(p_in).error(h_in * h.l as f64) * h.a * s_max;
-            let e_out = sh::interp(p_out).error(PI / gout.nt as f64 * h.l as f64) * h.a * s_max;
-            let bound = trunc + e_in + e_out;
-            let floor = mean - bound;
-            let plan = &mut plans[h.k];
-            plan.strategy = "harmonics";
-            plan.l_max = Some(h.l);
-            plan.bound = bound;
-            plan.parts = Some([trunc, e_in, e_out]);
-            plan.grid_in = Some((grid_in.nt, grid_in.np, p_in));
-            plan.grid_out = Some((gout.nt, gout.np, p_out));
+            progress(1, 1);
+        }
+        // Caps: one traversal, cut at the widest cap.
+        if !caps.is_empty() {
+            let cos_cut = caps.iter().map(|c| c.1).fold(1.0, f64::min);
+            let shin: Vec<f64> = caps.iter().map(|c| lobes[c.0].exponent()).collect();
+            let (cs, per_out) = tree::cap_sums_f64(&tree, out, &shin, cos_cut, progress, cancel)?;
+            for (slot, v) in cs.iter().enumerate() {
+                for (i, c) in caps.iter().enumerate() {
+                    sums[slot][c.0] = v[i];
+                }
+            }
+            for c in &caps {
+                let lobe = lobes[c.0];
+                let plan = &mut plans[c.0];
+                plan.strategy = "cap";
+                plan.bound = lobe.norm() * cos_cut.powf(lobe.exponent()) * s_max;
+                plan.cap_deg = Some(cos_cut.acos().to_degrees());
+                plan.cap_nodes_per_output = Some(per_out);
+            }
+        }
+        // A-posteriori: each bound against its own map's mean (minus the bound).
+        for &k in harm.iter().map(|h| &h.k).chain(caps.iter().map(|c| &c.0)) {
+            let norm = lobes[k].norm();
+            let mean = sums
+                .iter()
+                .map(|s| s[k].iter().map(|x| (x * norm).abs()).sum::<f64>())
+                .sum::<f64>()
+                / (3.0 * n_out);
+            let plan = &mut plans[k];
+            let floor = mean - plan.bound;
             plan.bound_metric = if floor > 0.0 {
-                bound / (0.01 * floor)
+                plan.bound / (0.01 * floor)
             } else {
                 f64::INFINITY
             };
-            debug_assert!(bound <= h.eps * 1.0001);
             if plan.bound_metric > tol {
                 // The map's mean is below the plan's estimate: rebuild to the measured floor.
                 plan.replans += 1;
-                pending.push((h.k, if floor > 0.0 { 0.5 * floor } else { 0.0 }));
+                pending.push((k, if floor > 0.0 { 0.5 * floor } else { 0.0 }));
             }
         }
-        progress(1, 1);
     }
+    drop(tree);
     seconds[1] = crate::secs(t1);
 
     // 3. Direct lobes with the exact kernel.
     let t2 = crate::now();
     direct.sort_unstable();
     direct.dedup();
-    if !direct.is_empty() {
-        let shin: Vec<f64> = direct.iter().map(|&k| lobes[k].exponent()).collect();
+    let (wide, narrow): (Vec<usize>, Vec<usize>) = direct
+        .iter()
+        .partition(|&&k| lobes[k].exponent() <= F64_SHININESS);
+    if !wide.is_empty() {
+        let shin: Vec<f64> = wide.iter().map(|&k| lobes[k].exponent()).collect();
         let soa = crate::soa(&std_nodes, false);
         let (ds, _) = crate::exact_sums(&std_nodes, &soa, out, &shin, isa, progress, cancel)?;
         for (slot, s) in ds.iter().enumerate() {
-            for (i, &k) in direct.iter().enumerate() {
+            for (i, &k) in wide.iter().enumerate() {
                 sums[slot][k] = s[1 + i];
             }
         }
-        for &k in &direct {
-            let p = &mut plans[k];
-            p.strategy = "direct";
-            p.l_max = None;
-            p.bound = 0.0;
-            p.bound_metric = 0.0;
-            p.parts = None;
-            p.grid_in = None;
-            p.grid_out = None;
+    }
+    if !narrow.is_empty() {
+        let shin: Vec<f64> = narrow.iter().map(|&k| lobes[k].exponent()).collect();
+        let tree = tree::Tree::new(map, opts.supersample, &omega);
+        let (ds, _) = tree::cap_sums_f64(&tree, out, &shin, 0.0, progress, cancel)?;
+        for (slot, s) in ds.iter().enumerate() {
+            for (i, &k) in narrow.iter().enumerate() {
+                sums[slot][k] = s[i];
+            }
         }
+    }
+    for &k in &direct {
+        let p = &mut plans[k];
+        p.strategy = "direct";
+        p.l_max = None;
+        p.bound = 0.0;
+        p.bound_metric = 0.0;
+        p.parts = None;
+        p.grid_in = None;
+        p.grid_out = None;
+        p.cap_deg = None;
+        p.cap_nodes_per_output = None;
     }
     seconds[2] = crate::secs(t2);
 
@@ -495,7 +544,39 @@ fn spot_check(
     let dirs: Vec<_> = slots.iter().map(|&s| out.dirs[s]).collect();
     let blocks = OutputBlocks::from_dirs(slots.clone(), dirs, isa.lanes());
     let soa = crate::soa(nodes, false);
-    let (exact, _) = crate::exact_sums(nodes, &soa, &blocks, shininess, isa, &|_, _| {}, cancel)?;
+    let (mut exact, _) =
+        crate::exact_sums(nodes, &soa, &blocks, shininess, isa, &|_, _| {}, cancel)?;
+    // Narrow lobes: the f64 sum over every node (the f32 kernel rounds the cosine too coarsely).
+    let narrow: Vec<usize> = (0..lobes.len())
+        .filter(|&k| lobes[k].exponent() > F64_SHININESS)
+        .collect();
+    if !narrow.is_empty() {
+        let f64_sums = par_map_vec(slots.len(), |i| {
+            let r = out.dirs[slots[i]];
+            let mut acc = vec![[0.0f64; 3]; narrow.len()];
+            for j in 0..nodes.len() {
+                let c = r.dot(nodes.dirs[j]);
+                if c <= 0.0 {
+                    continue;
+                }
+                let lc = c.ln();
+                let l = nodes.radiance[j];
+                let w = nodes.weights[j];
+                for (a, &k) in acc.iter_mut().zip(&narrow) {
+                    let p = (lobes[k].exponent() * lc).exp() * w;
+                    for ch in 0..3 {
+                        a[ch] += p * l[ch] as f64;
+                    }
+                }
+            }
+            acc
+        });
+        for (i, s) in f64_sums.into_iter().enumerate() {
+            for (n, &k) in narrow.iter().enumerate() {
+                exact[i][k] = s[n];
+            }
+        }
+    }
     let mut max_error = vec![0.0f64; lobes.len()];
     for (k, lobe) in lobes.iter().enumerate() {
         let norm = lobe.norm();

@@ -1,0 +1,363 @@
+//! `Method::Fast` against the f64 reference (the definition summed pair by pair) on real fixtures and
+//! adversarial maps, for every input × output layout pair, s ∈ {0, 0.5, 1, 60, 1000, 5000} and the
+//! irradiance, at tolerances 1e-2, 1e-3, 1e-4: the measured error in the tolerance metric
+//! |fast − ref| / (|ref| + 0.01·mean|ref|) must be ≤ T in every case. The reference is f64 (for the
+//! step lobe s = 0 the exact method, see below). Also: each strategy is exercised (harmonics forced, caps for narrow lobes,
+//! direct for s = 0.5), the white furnace, the a-priori bounds hold, spot-check reporting, and
+//! invalid tolerances.
+
+use envlight_convolve::{convolve, reference, ConvolveOptions, Method};
+use envlight_core::io::{read_map, ReadOptions};
+use envlight_core::{EnvMap, Frame, Layout, MapShape, ReflectionMaps};
+use glam::DVec3;
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
+
+const SHININESS: [f64; 6] = [0.0, 0.5, 1.0, 60.0, 1000.0, 5000.0];
+
+fn fixture(name: &str) -> EnvMap {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../fixtures/hdri/{name}.exr"));
+    read_map(&p, &ReadOptions::default()).expect("fixture").map
+}
+
+fn input_shape(layout: Layout) -> MapShape {
+    match layout {
+        Layout::Angular => MapShape::angular(48),
+        Layout::Equirect => MapShape::equirect(24),
+        Layout::Cube => MapShape::cube(12),
+    }
+}
+
+fn output_shape(layout: Layout) -> MapShape {
+    match layout {
+        Layout::Angular => MapShape::angular(20),
+        Layout::Equirect => MapShape::equirect(10),
+        Layout::Cube => MapShape::cube(7),
+    }
+}
+
+fn from_fn(shape: MapShape, f: impl Fn(usize, usize, DVec3) -> [f32; 3]) -> EnvMap {
+    let mut m = EnvMap::constant(shape, [0.0; 3]);
+    for j in 0..shape.height {
+        for i in 0..shape.width {
+            if shape.is_valid(i, j) {
+                m.data_mut()[j * shape.width + i] = f(i, j, shape.pixel_dir(i, j));
+            }
+        }
+    }
+    m
+}
+
+/// The adversarial maps and two real fixtures, on `shape`.
+fn maps(shape: MapShape) -> Vec<(&'static str, EnvMap)> {
+    let esplanade = fixture("esplanade").resample(shape, None, Frame::Z_UP, Frame::Z_UP);
+    let venice = fixture("venice").resample(shape, None, Frame::Z_UP, Frame::Z_UP);
+    // The valid pixel nearest a direction away from every layout's seams.
+    let target = DVec3::new(0.3, -0.5, 0.6).normalize();
+    let (si, sj) = shape.nearest_pixel(target);
+    let pixel = (4.0 * std::f64::consts::PI / shape.pixel_count() as f64).sqrt();
+    vec![
+        ("esplanade (real sun)", esplanade),
+        ("venice", venice),
+        (
+            "single 1e5 pixel on black",
+            from_fn(shape, |i, j, _| {
+                if (i, j) == (si, sj) {
+                    [1e5; 3]
+                } else {
+                    [0.0; 3]
+                }
+            }),
+        ),
+        (
+            "checkerboard at Nyquist",
+            from_fn(shape, |i, j, _| {
+                if (i + j) % 2 == 0 {
+                    [1.0, 0.5, 0.25]
+                } else {
+                    [0.0; 3]
+                }
+            }),
+        ),
+        (
+            "thin bright line",
+            from_fn(shape, |_, _, d| {
+                if d.dot(DVec3::new(0.6, 0.0, 0.8)).abs() < 0.5 * pixel {
+                    [100.0, 80.0, 60.0]
+                } else {
+                    [0.0; 3]
+                }
+            }),
+        ),
+        (
+            "zero except near the horizon",
+            from_fn(shape, |_, _, d| {
+                if d.z.abs() < 0.1 {
+                    [2.0, 1.0, 0.5]
+                } else {
+                    [0.0; 3]
+                }
+            }),
+        ),
+    ]
+}
+
+fn all_maps(m: &ReflectionMaps) -> Vec<&EnvMap> {
+    std::iter::once(&m.irradiance)
+        .chain(m.specular.iter().map(|l| &l.map))
+        .collect()
+}
+
+/// Largest |a − b| / (|b| + 0.01·mean|b|) over valid pixels and channels.
+fn metric(a: &EnvMap, b: &EnvMap) -> f64 {
+    let s = b.shape();
+    let (mut mean, mut n) = (0.0f64, 0.0f64);
+    for j in 0..s.height {
+        for i in 0..s.width {
+            if s.is_valid(i, j) {
+                mean += b.data()[j * s.width + i]
+                    .iter()
+                    .map(|v| v.abs() as f64)
+                    .sum::<f64>();
+                n += 3.0;
+            }
+        }
+    }
+    mean /= n;
+    let mut err = 0.0f64;
+    for j in 0..s.height {
+        for i in 0..s.width {
+            if s.is_valid(i, j) {
+                let (x, y) = (a.data()[j * s.width + i], b.data()[j * s.width + i]);
+                for c in 0..3 {
+                    let d = (x[c] as f64 - y[c] as f64).abs();
+                    if d > 0.0 {
+                        err = err.max(d / (y[c].abs() as f64 + 0.01 * mean));
+                    }
+                }
+            }
+        }
+    }
+    err
+}
+
+fn fast(
+    map: &EnvMap,
+    out: MapShape,
+    shin: &[f64],
+    tol: f64,
+    prefer_harmonics: bool,
+) -> envlight_convolve::Convolved {
+    let mut o = ConvolveOptions::new(out, shin.to_vec());
+    o.method = Method::Fast;
+    o.tolerance = tol;
+    o.prefer_harmonics = prefer_harmonics;
+    o.quadrature_probes = 0;
+    convolve(map, &o, &|_, _| {}, &AtomicBool::new(false)).expect("fast convolution")
+}
+
+const LAYOUTS: [Layout; 3] = [Layout::Angular, Layout::Equirect, Layout::Cube];
+
+#[test]
+fn fast_matches_reference_within_tolerance_everywhere() {
+    let mut worst = 0.0f64;
+    let mut strategies = std::collections::BTreeMap::<&str, usize>::new();
+    for &li in &LAYOUTS {
+        let ishape = input_shape(li);
+        for (name, map) in maps(ishape) {
+            for &lo in &LAYOUTS {
+                let oshape = output_shape(lo);
+                let r = reference(&map, oshape, &SHININESS, 1);
+                // s = 0 is a step at r·ω = 0: for nodes exactly on r's horizon (symmetric grids have
+                // them) rounding decides, so its oracle is the exact method, whose f32 cosines the
+                // tree shares; every other lobe is checked against the f64 reference.
+                let mut eo = ConvolveOptions::new(oshape, vec![0.0]);
+                eo.quadrature_probes = 0;
+                let e0 = convolve(&map, &eo, &|_, _| {}, &AtomicBool::new(false)).expect("exact");
+                for tol in [1e-2, 1e-3, 1e-4] {
+                    let f = fast(&map, oshape, &SHININESS, tol, false);
+                    let rep = f.report.fast.as_ref().expect("fast report");
+                    for (k, (a, b)) in all_maps(&f.maps).into_iter().zip(all_maps(&r)).enumerate() {
+                        let b = if k == 1 { &e0.maps.specular[0].map } else { b };
+                        let e = metric(a, b);
+                        let plan = &rep.lobes[k];
+                        *strategies.entry(plan.strategy).or_default() += 1;
+                        assert!(
+                            e <= tol,
+                            "{name}: {li} → {lo}, lobe {:?} ({}), T = {tol}: measured {e:.3e}",
+                            plan.lobe,
+                            plan.strategy
+                        );
+                        assert!(plan.bound_metric <= tol, "bound {} > T", plan.bound_metric);
+                        worst = worst.max(e / tol);
+                    }
+                    let sc = rep.spot_check.as_ref().expect("spot check");
+                    assert!(sc.max_error_all <= tol);
+                }
+            }
+        }
+    }
+    eprintln!("fast vs reference: worst error / tolerance = {worst:.3}; strategies {strategies:?}");
+    // Every strategy but harmonics appears here (harmonics are forced in the next test).
+    for s in ["tree", "cap", "direct"] {
+        assert!(
+            strategies.contains_key(s),
+            "strategy {s} never chosen: {strategies:?}"
+        );
+    }
+}
+
+#[test]
+fn harmonics_match_reference_within_tolerance() {
+    // Harmonics forced for every lobe they can bound (s ≥ 3), bigger inputs so that they matter.
+    let shin = [5.0, 60.0, 300.0];
+    let mut used = 0;
+    for &li in &LAYOUTS {
+        let ishape = match li {
+            Layout::Angular => MapShape::angular(64),
+            Layout::Equirect => MapShape::equirect(32),
+            Layout::Cube => MapShape::cube(16),
+        };
+        let all = maps(ishape);
+        for (name, map) in all.iter().filter(|(n, _)| {
+            n.starts_with("esplanade") || n.starts_with("checker") || n.starts_with("single")
+        }) {
+            for &lo in &LAYOUTS {
+                let oshape = output_shape(lo);
+                let r = reference(map, oshape, &shin, 1);
+                for tol in [1e-4] {
+                    let f = fast(map, oshape, &shin, tol, true);
+                    let rep = f.report.fast.as_ref().expect("fast report");
+                    for (k, (a, b)) in all_maps(&f.maps).into_iter().zip(all_maps(&r)).enumerate() {
+                        let e = metric(a, b);
+                        let plan = &rep.lobes[k];
+                        if plan.strategy == "harmonics" {
+                            used += 1;
+                            let [t, si, so] = plan.parts.expect("parts");
+                            assert!((t + si + so - plan.bound).abs() <= 1e-12 * plan.bound);
+                        }
+                        assert!(
+                            e <= tol,
+                            "{name}: {li} → {lo}, lobe {:?} ({} L={:?}), T = {tol}: measured {e:.3e}, bound {:.3e}",
+                            plan.lobe,
+                            plan.strategy,
+                            plan.l_max,
+                            plan.bound_metric
+                        );
+                        assert!(plan.bound_metric <= tol);
+                    }
+                }
+            }
+        }
+    }
+    assert!(used >= 40, "harmonics used only {used} times");
+}
+
+#[test]
+fn white_furnace_stays_one() {
+    // A constant environment: the fast maps equal the exact method's (whose difference from 1 is the
+    // point quadrature's own error, reported in maps.json) within 1e-5, and 1 within 1e-5 plus that.
+    let map = EnvMap::constant(MapShape::equirect(128), [1.0; 3]);
+    let shin = [0.0, 1.0, 2.0, 5.0, 20.0, 60.0];
+    for &lo in &LAYOUTS {
+        let f = fast(&map, output_shape(lo), &shin, 1e-4, false);
+        let mut o = ConvolveOptions::new(output_shape(lo), shin.to_vec());
+        o.quadrature_probes = 0;
+        let e = convolve(&map, &o, &|_, _| {}, &AtomicBool::new(false)).expect("exact");
+        for (k, (m, x)) in all_maps(&f.maps)
+            .into_iter()
+            .zip(all_maps(&e.maps))
+            .enumerate()
+        {
+            let s = m.shape();
+            for j in 0..s.height {
+                for i in 0..s.width {
+                    if s.is_valid(i, j) {
+                        let p = j * s.width + i;
+                        for c in 0..3 {
+                            let (v, w) = (m.data()[p][c] as f64, x.data()[p][c] as f64);
+                            assert!((v - w).abs() <= 1e-5, "{lo} lobe {k}: fast {v}, exact {w}");
+                            assert!(
+                                (v - 1.0).abs() <= 1e-5 + (w - 1.0).abs(),
+                                "{lo} lobe {k}: {v}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn tree_lobes_are_exact_to_rounding() {
+    // The tree makes no approximation: irradiance, s = 0, 1, 2 agree with the f64 reference to the
+    // f32 kernel's rounding (well below 1e-5 in the metric) on a map with a sun.
+    let map = fixture("esplanade").resample(MapShape::angular(96), None, Frame::Z_UP, Frame::Z_UP);
+    let shin = [0.0, 1.0, 2.0];
+    let out = MapShape::angular(32);
+    let f = fast(&map, out, &shin, 1e-4, false);
+    let r = reference(&map, out, &shin, 1);
+    for (a, b) in all_maps(&f.maps).into_iter().zip(all_maps(&r)) {
+        assert!(metric(a, b) < 1e-5, "{}", metric(a, b));
+    }
+    let rep = f.report.fast.expect("report");
+    assert!(rep
+        .lobes
+        .iter()
+        .all(|l| l.strategy == "tree" && l.bound == 0.0));
+    assert!(rep.tree_direct_nodes_per_output < map.shape().pixel_count() as f64 * 0.8);
+}
+
+#[test]
+fn supersampling_is_kept() {
+    let map = fixture("sky").resample(MapShape::equirect(16), None, Frame::Z_UP, Frame::Z_UP);
+    let shin = [1.0, 60.0, 1000.0];
+    let out = MapShape::angular(16);
+    let mut o = ConvolveOptions::new(out, shin.to_vec());
+    o.method = Method::Fast;
+    o.supersample = 3;
+    let f = convolve(&map, &o, &|_, _| {}, &AtomicBool::new(false)).expect("fast");
+    let r = reference(&map, out, &shin, 3);
+    for (a, b) in all_maps(&f.maps).into_iter().zip(all_maps(&r)) {
+        assert!(metric(a, b) <= 1e-4);
+    }
+    assert_eq!(f.report.input_nodes, 9 * f.report.input_pixels);
+}
+
+#[test]
+fn black_map_and_bad_tolerance() {
+    let map = EnvMap::constant(MapShape::equirect(8), [0.0; 3]);
+    let f = fast(&map, MapShape::angular(8), &[60.0], 1e-4, false);
+    assert!(f.maps.specular[0].map.data().iter().all(|v| *v == [0.0; 3]));
+    for t in [0.0, 1e-9, 0.9, f64::NAN] {
+        let mut o = ConvolveOptions::new(MapShape::angular(8), vec![1.0]);
+        o.method = Method::Fast;
+        o.tolerance = t;
+        let e = convolve(&map, &o, &|_, _| {}, &AtomicBool::new(false));
+        assert!(e.is_err(), "tolerance {t} accepted");
+    }
+}
+
+#[test]
+fn spot_check_is_seeded_and_reported() {
+    let map = fixture("studio").resample(MapShape::angular(48), None, Frame::Z_UP, Frame::Z_UP);
+    let out = MapShape::equirect(16);
+    let run = |seed| {
+        let mut o = ConvolveOptions::new(out, vec![20.0]);
+        o.method = Method::Fast;
+        o.spot_check = 40;
+        o.seed = seed;
+        convolve(&map, &o, &|_, _| {}, &AtomicBool::new(false))
+            .expect("fast")
+            .report
+            .fast
+            .expect("report")
+            .spot_check
+            .expect("spot check")
+    };
+    let (a, b) = (run(7), run(7));
+    assert_eq!(a.pixels, 40);
+    assert_eq!(a.max_error, b.max_error);
+    assert!(a.max_error_all <= 1e-4);
+}
