@@ -369,8 +369,9 @@ function cancelJob() {
   status(`Cancelled: ${what}. ${current ? `The model keeps the maps of ${current.source.file}.` : ''}`);
 }
 
-/** Maps ladder: a quick 32² set from a 128² copy of the room (lit in about a second on a CPU),
- * then the chosen size from the full map; each step replaces the last if the room is unchanged. */
+/** Maps ladder: a quick 32² set from a 128² copy of the room on the CPU worker (lit in about a
+ * second), then the chosen size from the full map on the chosen back end; each step replaces the
+ * last if the room is unchanged. */
 async function compute(size = Number($<HTMLSelectElement>('size').value), quiet = false) {
   if (!env) throw new Error('no environment: choose a room or open a file first');
   const shininess = parseShininess();
@@ -399,7 +400,9 @@ async function compute(size = Number($<HTMLSelectElement>('size').value), quiet 
     for (const [map, n, quick] of steps) {
       const label = quick ? `Quick maps from ${source.file}` : `${n}² maps from ${source.file}`;
       jobProgress(j, 0, 1, label);
-      const r = await convolve(map, n, shininess, backend, (d, t) => jobProgress(j, d, t, label), 'auto', j.abort.signal, method());
+      // The quick set always on the CPU worker (fast method): a GPU's start-up (device, shaders)
+      // costs more than these few thousand pixels.
+      const r = await convolve(map, n, shininess, quick ? 'cpu' : backend, (d, t) => jobProgress(j, d, t, label), 'auto', j.abort.signal, quick ? 'fast' : method());
       if (j.abort.signal.aborted || envSource.id !== source.id) return; // a newer job or room: drop it
       result = r;
       const { maps, exps, files, aliased } = await mapsFrom(r.maps, source);
@@ -1447,7 +1450,7 @@ resize();
 const ready = (async () => {
   status('Loading…');
   // The CPU worker compiles its wasm while the page does its own.
-  if ($<HTMLSelectElement>('backend').value === 'cpu' || !('gpu' in navigator)) warmWorker('convolve');
+  warmWorker('convolve'); // the quick maps run there
   await wasm();
   timing.wasm = performance.now();
   const name = $<HTMLSelectElement>('model').value;
