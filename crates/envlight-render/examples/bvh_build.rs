@@ -90,24 +90,29 @@ fn main() {
     let tiny = Mesh::sphere(1e-30, 128);
     let mut tiny_scene = tris_of(&tiny, 1);
     tiny_scene.extend(tris_of(&Mesh::plane(4.0, 4.0, 64), 1));
-    let cases: Vec<(String, Vec<Triangle>)> = vec![
+    // (name, triangles, rays): a ray into the copies tests every copy, so fewer rays there.
+    let cases: Vec<(String, Vec<Triangle>, usize)> = vec![
         (
             "2 000 copies of a quad's 2 faces".into(),
             tris_of(&quad, 1000),
+            2000,
         ),
-        ("8 000 copies".into(), tris_of(&quad, 4000)),
-        ("30 000 copies".into(), tris_of(&quad, 15_000)),
+        ("8 000 copies".into(), tris_of(&quad, 4000), 500),
+        ("30 000 copies".into(), tris_of(&quad, 15_000), 100),
         (
             format!("grid, {} triangles", grid.indices.len()),
             tris_of(&grid, 1),
+            200_000,
         ),
         (
             format!("sphere, {} triangles", sphere.indices.len()),
             tris_of(&sphere, 1),
+            200_000,
         ),
         (
             format!("1e-30 sphere + floor, {} triangles", tiny_scene.len()),
             tiny_scene,
+            200_000,
         ),
     ];
     println!(

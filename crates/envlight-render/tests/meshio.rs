@@ -222,7 +222,8 @@ fn gltf_accessors_of_the_wrong_type_are_errors_not_panics() {
     let seed = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz/seeds/gltf/tri.gltf");
     let seed: serde_json::Value = serde_json::from_slice(&std::fs::read(seed).unwrap()).unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let cases: [(&str, &dyn Fn(&mut serde_json::Value), &str); 3] = [
+    type Edit<'a> = &'a dyn Fn(&mut serde_json::Value);
+    let cases: [(&str, Edit, &str); 3] = [
         (
             "uv_u32.gltf",
             &|g| g["accessors"][1]["componentType"] = 5125.into(),
