@@ -740,7 +740,8 @@ try {
   await p.goto(`${base}/?size=16&backend=webgpu`);
   await settle();
   const b = await p.evaluate(() => window.envlight.state());
-  check(/webgpu/i.test(b.error) && !b.result, `no WebGPU, forced: the page says "${(b.error || '').split('\n')[0]}"`);
+  // Only the quick first maps (always the CPU worker's) may light the model; the forced WebGPU set fails.
+  check(/webgpu/i.test(b.error) && (!b.result || b.maps?.quick), `no WebGPU, forced: the page says "${(b.error || '').split('\n')[0]}"`);
   const good = await readFile(join(root, 'fixtures/hdri/studio.exr'));
   const key = Buffer.from('dataWindow\0box2i\0');
   const at = good.indexOf(key) + key.length + 4;
