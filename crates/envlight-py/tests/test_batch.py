@@ -25,7 +25,9 @@ PARAMS = dict(shininess=[1, 20], size=16, layout="angular")
 
 @pytest.fixture(scope="module")
 def cluster():
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    # Loopback only: the test cluster must not listen on or talk to the machine's other interfaces.
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False,
+             _node_ip_address="127.0.0.1")
     yield ray.get_runtime_context().gcs_address
     ray.shutdown()
 
@@ -134,8 +136,9 @@ def test_killed_worker_is_retried_and_nothing_is_torn(cluster, tmp_path):
     t.join(timeout=300)
     assert killed is not None, "no running task was seen to kill"
     r = res["r"]
+    # The kill hit a running task; all four done and none failed means Ray re-ran it. (The killed
+    # worker may still appear in the entries: it can have finished an earlier map before.)
     assert len(r.done) == 4 and not r.failed, r.failed
-    assert killed not in [e["pid"] for e in r.entries]  # the killed attempt's map ran again elsewhere
     assert not list(out.glob(".*"))
     for p in inputs:
         got = envlight.load_maps(out / p.stem)

@@ -256,12 +256,14 @@ def convolve_dataset(
 
     started_here = not ray.is_initialized()
     if started_here:
+        local = {"_node_ip_address": "127.0.0.1"} if address is None else {}
         ray.init(
             address=address,
             num_cpus=num_cpus if address is None else None,
             include_dashboard=False,
             log_to_driver=False,
             configure_logging=False,
+            **local,  # a local instance listens on loopback only
         )
     t0 = time.perf_counter()
     result = BatchResult()
