@@ -551,18 +551,28 @@ fn spot_check(
         .filter(|&k| lobes[k].exponent() > F64_SHININESS)
         .collect();
     if !narrow.is_empty() {
+        // c^s < e^-60 (≈ 1e-26 of the lobe's peak) is left out: far below any tolerance, and it
+        // spares the logarithm for most of the hemisphere.
+        let c_min: Vec<f64> = narrow
+            .iter()
+            .map(|&k| (-60.0 / lobes[k].exponent()).exp())
+            .collect();
+        let c_all = c_min.iter().cloned().fold(1.0, f64::min);
         let f64_sums = par_map_vec(slots.len(), |i| {
             let r = out.dirs[slots[i]];
             let mut acc = vec![[0.0f64; 3]; narrow.len()];
             for j in 0..nodes.len() {
                 let c = r.dot(nodes.dirs[j]);
-                if c <= 0.0 {
+                if c <= c_all {
                     continue;
                 }
                 let lc = c.ln();
                 let l = nodes.radiance[j];
                 let w = nodes.weights[j];
-                for (a, &k) in acc.iter_mut().zip(&narrow) {
+                for ((a, &k), &cm) in acc.iter_mut().zip(&narrow).zip(&c_min) {
+                    if c <= cm {
+                        continue;
+                    }
                     let p = (lobes[k].exponent() * lc).exp() * w;
                     for ch in 0..3 {
                         a[ch] += p * l[ch] as f64;
