@@ -338,112 +338,6 @@ pub fn sums(
     })
 }
 
-/// Sums of narrow Phong lobes over the input cells within angle θ_cut of each output block (`cos_cut`
-/// = cos θ_cut): the rest of the sphere is dropped, an error of at most K(cos θ_cut)·Σ|v| per value
-/// (the lobe is below K(cos θ_cut) there). Returns `[slot][lobe]` unnormalised sums.
-#[allow(clippy::too_many_arguments)]
-pub fn cap_sums(
-    tree: &Tree,
-    out: &OutputBlocks,
-    shininess: &[f64],
-    cos_cut: f64,
-    isa: Isa,
-    progress: &(dyn Fn(usize, usize) + Sync),
-    cancel: &AtomicBool,
-) -> Result<(LobeSums, f64), crate::ConvolveError> {
-    let lanes = out.lanes;
-    let s32: Vec<f32> = shininess.iter().map(|&s| s as f32).collect();
-    let passes: Vec<&[f32]> = s32.chunks(crate::kernel::MAX_LOBES).collect();
-    let nl = shininess.len();
-    let theta_cut = cos_cut.clamp(-1.0, 1.0).acos();
-    let nblocks = out.blocks.len();
-    let tiles = nblocks.div_ceil(8);
-    let done = AtomicUsize::new(0);
-    let direct = AtomicUsize::new(0);
-    let res = super::par_map_vec(tiles, |t| {
-        let mut res: Vec<Vec<[f64; 3]>> = Vec::new();
-        if cancel.load(Ordering::Relaxed) {
-            return res;
-        }
-        let mut stack = Vec::new();
-        let mut leaves: Vec<(usize, usize)> = Vec::new();
-        let mut ranges: Vec<(usize, usize)> = Vec::new();
-        let (mut ox, mut oy, mut oz) = (vec![0f32; lanes], vec![0f32; lanes], vec![0f32; lanes]);
-        for b in t * 8..((t + 1) * 8).min(nblocks) {
-            let bc = &out.blocks[b];
-            leaves.clear();
-            stack.clear();
-            stack.extend(tree.roots.iter().rev().copied());
-            while let Some(ci) = stack.pop() {
-                let c = &tree.cells[ci];
-                let reach = theta_cut + c.half + bc.half_angle;
-                // Skip a cell only when every pair is strictly beyond θ_cut (with a margin for
-                // rounding of the cosine: the bound then still holds for the nodes kept).
-                if reach < std::f64::consts::PI && c.axis.dot(bc.axis) < reach.cos() - 1e-9 {
-                    continue;
-                }
-                if c.children.is_empty() {
-                    leaves.push((c.start, c.end));
-                } else {
-                    stack.extend(c.children.iter().rev().copied());
-                }
-            }
-            leaves.sort_unstable();
-            ranges.clear();
-            let mut visited = 0;
-            for &(s, e) in &leaves {
-                visited += e - s;
-                match ranges.last_mut() {
-                    Some((rs, re)) if *re == s && e - *rs <= MAX_RANGE => *re = e,
-                    _ => ranges.push((s, e)),
-                }
-            }
-            direct.fetch_add(visited * lanes, Ordering::Relaxed);
-            for l in 0..lanes {
-                let d = out.dirs[b * lanes + l];
-                ox[l] = d.x as f32;
-                oy[l] = d.y as f32;
-                oz[l] = d.z as f32;
-            }
-            let mut block = vec![vec![[0.0f64; 3]; nl]; lanes];
-            for (p, sh) in passes.iter().enumerate() {
-                let mut bo = BlockOut {
-                    irr: vec![0.0; 3 * lanes],
-                    spec: vec![0.0; 3 * lanes * sh.len()],
-                };
-                if !ranges.is_empty() {
-                    let job = BlockJob {
-                        ox: &ox,
-                        oy: &oy,
-                        oz: &oz,
-                        shininess: sh,
-                        ranges: &ranges,
-                        nodes: &tree.soa,
-                    };
-                    isa.run(&job, &mut bo);
-                }
-                for (l, bl) in block.iter_mut().enumerate() {
-                    for k in 0..sh.len() {
-                        bl[p * crate::kernel::MAX_LOBES + k] =
-                            [0, 1, 2].map(|c| bo.spec[(k * 3 + c) * lanes + l]);
-                    }
-                }
-            }
-            res.extend(block);
-        }
-        let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-        progress(d, tiles);
-        res
-    });
-    if cancel.load(Ordering::Relaxed) {
-        return Err(crate::ConvolveError::Cancelled);
-    }
-    let mut sums: Vec<Vec<[f64; 3]>> = res.into_iter().flatten().collect();
-    sums.truncate(out.valid);
-    let per_output = direct.load(Ordering::Relaxed) as f64 / (nblocks * lanes).max(1) as f64;
-    Ok((sums, per_output))
-}
-
 impl Tree {
     /// Mean half-angle of the leaf cells (radians): the cap strategy's cost model widens caps by it.
     pub fn leaf_half_angle(&self) -> f64 {
@@ -462,7 +356,8 @@ impl Tree {
     }
 }
 
-/// As [`cap_sums`] in f64 per output direction: for narrow lobes the f32 cosine's rounding alone
+/// Sums of narrow Phong lobes over the input cells within angle θ_cut of each output direction, in
+/// f64 (`[slot][lobe]`, unnormalised): for narrow lobes the f32 cosine's rounding alone
 /// (s·6e-8 relative) would exceed the tolerance (3e-4 at s = 5000). Nodes with r·ω below `cos_cut`
 /// are left out (the bound covers them); `cos_cut` ≤ 0 sums the whole hemisphere (exact).
 pub fn cap_sums_f64(
