@@ -378,7 +378,6 @@ pub(crate) fn run(
             }
         }
     }
-    drop(tree);
     seconds[1] = crate::secs(t1);
 
     // 3. Direct lobes with the exact kernel.
@@ -400,7 +399,6 @@ pub(crate) fn run(
     }
     if !narrow.is_empty() {
         let shin: Vec<f64> = narrow.iter().map(|&k| lobes[k].exponent()).collect();
-        let tree = tree::Tree::new(map, opts.supersample, &omega);
         let (ds, _) = tree::cap_sums_f64(&tree, out, &shin, 0.0, progress, cancel)?;
         for (slot, s) in ds.iter().enumerate() {
             for (i, &k) in narrow.iter().enumerate() {
@@ -420,6 +418,7 @@ pub(crate) fn run(
         p.cap_deg = None;
         p.cap_nodes_per_output = None;
     }
+    drop(tree);
     seconds[2] = crate::secs(t2);
 
     // 4. Spot check against the exact method.
