@@ -607,31 +607,12 @@ pub fn dfg(nv: f64, roughness: f64, n: usize) -> (f64, f64) {
     (sa, sb)
 }
 
-/// Gauss–Legendre nodes and weights on [−1, 1] (Newton on the Legendre recurrence).
+/// Gauss–Legendre nodes and weights on [−1, 1]: the core's [0, 1] rule, mapped.
 fn gauss_legendre(n: usize) -> Vec<(f64, f64)> {
-    let mut out = Vec::with_capacity(n);
-    for i in 0..n {
-        let mut x = (PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
-        let mut dp = 1.0;
-        for _ in 0..100 {
-            let (mut p0, mut p1) = (1.0, x);
-            for k in 2..=n {
-                let kf = k as f64;
-                let p2 = ((2.0 * kf - 1.0) * x * p1 - (kf - 1.0) * p0) / kf;
-                p0 = p1;
-                p1 = p2;
-            }
-            let pn = if n == 0 { 1.0 } else { p1 };
-            dp = n as f64 * (x * pn - p0) / (x * x - 1.0);
-            let dx = pn / dp;
-            x -= dx;
-            if dx.abs() < 1e-15 {
-                break;
-            }
-        }
-        out.push((x, 2.0 / ((1.0 - x * x) * dp * dp)));
-    }
-    out
+    envlight_core::layout::gauss_legendre_nodes(n)
+        .into_iter()
+        .map(|(x, w)| (2.0 * x - 1.0, 2.0 * w))
+        .collect()
 }
 
 #[cfg(test)]

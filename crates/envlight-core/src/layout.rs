@@ -150,7 +150,8 @@ fn gauss_legendre(long: bool) -> &'static [(f64, f64)] {
     }
 }
 
-fn gauss_legendre_nodes(n: usize) -> Vec<(f64, f64)> {
+/// n-point Gauss–Legendre nodes and weights on [0, 1] (Newton on the Legendre recurrence).
+pub fn gauss_legendre_nodes(n: usize) -> Vec<(f64, f64)> {
     let mut out = Vec::with_capacity(n);
     for i in 0..n {
         let mut x = (PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
