@@ -557,29 +557,39 @@ fn spot_check(
             .map(|&k| (-60.0 / lobes[k].exponent()).exp())
             .collect();
         let c_all = c_min.iter().cloned().fold(1.0, f64::min);
-        let f64_sums = par_map_vec(slots.len(), |i| {
-            let r = out.dirs[slots[i]];
-            let mut acc = vec![[0.0f64; 3]; narrow.len()];
+        // Groups of pixels share each pass over the nodes: one pass per pixel was memory-bound
+        // (24 bytes per node read 256 times, 3 s at 1024²).
+        const GROUP: usize = 16;
+        let groups = par_map_vec(slots.len().div_ceil(GROUP), |g| {
+            let rs: Vec<_> = slots[g * GROUP..((g + 1) * GROUP).min(slots.len())]
+                .iter()
+                .map(|&s| out.dirs[s])
+                .collect();
+            let mut acc = vec![vec![[0.0f64; 3]; narrow.len()]; rs.len()];
             for j in 0..nodes.len() {
-                let c = r.dot(nodes.dirs[j]);
-                if c <= c_all {
-                    continue;
-                }
-                let lc = c.ln();
-                let l = nodes.radiance[j];
-                let w = nodes.weights[j];
-                for ((a, &k), &cm) in acc.iter_mut().zip(&narrow).zip(&c_min) {
-                    if c <= cm {
+                let d = nodes.dirs[j];
+                for (r, a) in rs.iter().zip(acc.iter_mut()) {
+                    let c = r.dot(d);
+                    if c <= c_all {
                         continue;
                     }
-                    let p = (lobes[k].exponent() * lc).exp() * w;
-                    for ch in 0..3 {
-                        a[ch] += p * l[ch] as f64;
+                    let lc = c.ln();
+                    let l = nodes.radiance[j];
+                    let w = nodes.weights[j];
+                    for ((a, &k), &cm) in a.iter_mut().zip(&narrow).zip(&c_min) {
+                        if c <= cm {
+                            continue;
+                        }
+                        let p = (lobes[k].exponent() * lc).exp() * w;
+                        for ch in 0..3 {
+                            a[ch] += p * l[ch] as f64;
+                        }
                     }
                 }
             }
             acc
         });
+        let f64_sums: Vec<Vec<[f64; 3]>> = groups.into_iter().flatten().collect();
         for (i, s) in f64_sums.into_iter().enumerate() {
             for (n, &k) in narrow.iter().enumerate() {
                 exact[i][k] = s[n];

@@ -35,6 +35,21 @@ struct Cell {
     mom: Moments,
 }
 
+/// A cell as the traversals read it: 40 bytes, children contiguous (breadth-first layout), so a
+/// block's traversal (≈ 5000 cells at 1024²) stays in cache; the axis in f32 is covered by the
+/// tests' margins (1e-5 in the cosine, ≫ the 2e-7 the rounding adds).
+#[derive(Clone, Copy, Debug)]
+struct Flat {
+    axis: [f32; 3],
+    sin_d: f32,
+    cos_d: f32,
+    half: f32,
+    start: u32,
+    end: u32,
+    child: u32,
+    nchild: u32,
+}
+
 /// The input nodes in quadtree order with the cell hierarchy.
 pub struct Tree {
     /// Nodes in tree order (the exact method's nodes, reordered).
@@ -42,6 +57,13 @@ pub struct Tree {
     soa: SoaNodes,
     cells: Vec<Cell>,
     roots: Vec<usize>,
+    /// Breadth-first copy of `cells`; the roots are `flat[..n_roots]`.
+    flat: Vec<Flat>,
+    n_roots: usize,
+    /// Per flat cell: Σv (s = 0), Σv ω (irradiance), Σv ωωᵀ (s = 2: xx yy zz xy xz yz), per channel.
+    m0: Vec<[f64; 3]>,
+    m1: Vec<[[f64; 3]; 3]>,
+    m2: Vec<[[f64; 6]; 3]>,
 }
 
 const LEAF_NODES: usize = 16;
@@ -57,6 +79,11 @@ impl Tree {
             soa: SoaNodes::default(),
             cells: Vec::new(),
             roots: Vec::new(),
+            flat: Vec::new(),
+            n_roots: 0,
+            m0: Vec::new(),
+            m1: Vec::new(),
+            m2: Vec::new(),
         };
         let rects: Vec<(usize, usize, usize, usize)> = match shape.layout {
             Layout::Angular => vec![(0, shape.width, 0, shape.height)],
@@ -86,7 +113,43 @@ impl Tree {
             t.soa.g.push((l[1] as f64 * w) as f32);
             t.soa.b.push((l[2] as f64 * w) as f32);
         }
+        t.flatten();
         t
+    }
+
+    /// Lays the cells out breadth first with each cell's children contiguous.
+    fn flatten(&mut self) {
+        let mut order: Vec<usize> = self.roots.clone();
+        let mut first_child = vec![0u32; 0];
+        let mut i = 0;
+        while i < order.len() {
+            let c = order[i];
+            first_child.push(order.len() as u32);
+            order.extend(self.cells[c].children.iter().copied());
+            i += 1;
+        }
+        self.n_roots = self.roots.len();
+        self.flat = Vec::with_capacity(order.len());
+        for (i, &c) in order.iter().enumerate() {
+            let cell = &self.cells[c];
+            let m = &cell.mom;
+            self.flat.push(Flat {
+                axis: [cell.axis.x as f32, cell.axis.y as f32, cell.axis.z as f32],
+                sin_d: cell.sin_d as f32,
+                cos_d: cell.cos_d as f32,
+                half: cell.half as f32,
+                start: cell.start as u32,
+                end: cell.end as u32,
+                child: first_child[i],
+                nchild: cell.children.len() as u32,
+            });
+            self.m0.push([m[0][0], m[1][0], m[2][0]]);
+            self.m1
+                .push([0, 1, 2].map(|ch| [m[ch][1], m[ch][2], m[ch][3]]));
+            self.m2.push(
+                [0, 1, 2].map(|ch| [m[ch][4], m[ch][5], m[ch][6], m[ch][7], m[ch][8], m[ch][9]]),
+            );
+        }
     }
 
     fn build(
@@ -227,45 +290,97 @@ pub fn sums(
     let tiles = nblocks.div_ceil(8);
     let done = AtomicUsize::new(0);
     let direct = AtomicUsize::new(0);
+    // Cell tests in f32 (see `Flat`): sin(δ + ρ) plus this margin.
+    const MARGIN: f32 = 1e-5;
+    let acc = |ci: usize, m0: &mut [f64; 3], m1: &mut [[f64; 3]; 3], m2: &mut [[f64; 6]; 3]| {
+        for ch in 0..3 {
+            for i in 0..3 {
+                m1[ch][i] += tree.m1[ci][ch][i];
+            }
+        }
+        if need_s0 {
+            for ch in 0..3 {
+                m0[ch] += tree.m0[ci][ch];
+            }
+        }
+        if need_s2 {
+            for ch in 0..3 {
+                for i in 0..6 {
+                    m2[ch][i] += tree.m2[ci][ch][i];
+                }
+            }
+        }
+    };
     let res = super::par_map_vec(tiles, |t| {
         let mut res: Vec<[[f64; 3]; 3]> = Vec::new();
         if cancel.load(Ordering::Relaxed) {
             return res;
         }
-        let mut stack = Vec::new();
+        let mut stack: Vec<u32> = Vec::new();
         let mut leaves: Vec<(usize, usize)> = Vec::new();
         let mut ranges: Vec<(usize, usize)> = Vec::new();
         let (mut ox, mut oy, mut oz) = (vec![0f32; lanes], vec![0f32; lanes], vec![0f32; lanes]);
-        for b in t * 8..((t + 1) * 8).min(nblocks) {
-            let bc = &out.blocks[b];
-            let (sr, cr) = (bc.half_angle.sin(), bc.half_angle.cos());
-            let mut mom = [[0.0f64; 10]; 3];
-            leaves.clear();
+        let b_end = ((t + 1) * 8).min(nblocks);
+        // The tile's cells: what is decided for the cone of all its blocks is shared by them (the
+        // upper levels), the rest (`frontier`) is refined per block.
+        let tc = Cone::of(&out.dirs, t * 8 * lanes, b_end * lanes);
+        let (tm0, tm1, tm2, frontier) = {
+            let (mut m0, mut m1, mut m2) = ([0.0f64; 3], [[0.0f64; 3]; 3], [[0.0f64; 6]; 3]);
+            let mut frontier: Vec<u32> = Vec::new();
+            let (sr, cr) = (tc.half_angle.sin() as f32, tc.half_angle.cos() as f32);
+            let a = tc.axis.as_vec3();
+            let th = tc.half_angle as f32;
             stack.clear();
-            stack.extend(tree.roots.iter().rev().copied());
+            stack.extend((0..tree.n_roots as u32).rev());
             while let Some(ci) = stack.pop() {
-                let c = &tree.cells[ci];
-                let dot = c.axis.dot(bc.axis);
-                if c.half + bc.half_angle < std::f64::consts::FRAC_PI_2 - 1e-4 {
-                    // sin(δ + ρ), plus a margin far above f32 rounding of the node directions, so
-                    // that "all positive" here is also all positive in the kernel's f32 cosines.
-                    let s = c.sin_d * cr + c.cos_d * sr + 1e-5;
+                let c = &tree.flat[ci as usize];
+                if c.half + th < std::f32::consts::FRAC_PI_2 - 1e-4 {
+                    let dot = c.axis[0] * a.x + c.axis[1] * a.y + c.axis[2] * a.z;
+                    let s = c.sin_d * cr + c.cos_d * sr + MARGIN;
                     if dot > s {
-                        for ch in 0..3 {
-                            for (m, v) in mom[ch].iter_mut().zip(c.mom[ch]) {
-                                *m += v;
-                            }
-                        }
+                        acc(ci as usize, &mut m0, &mut m1, &mut m2);
                         continue;
                     }
                     if dot < -s {
                         continue;
                     }
                 }
-                if c.children.is_empty() {
-                    leaves.push((c.start, c.end));
+                if c.nchild == 0 || c.half < th {
+                    frontier.push(ci);
                 } else {
-                    stack.extend(c.children.iter().rev().copied());
+                    stack.extend((c.child..c.child + c.nchild).rev());
+                }
+            }
+            (m0, m1, m2, frontier)
+        };
+        for b in t * 8..b_end {
+            let bc = &out.blocks[b];
+            let (sr, cr) = (bc.half_angle.sin() as f32, bc.half_angle.cos() as f32);
+            let a = bc.axis.as_vec3();
+            let bh = bc.half_angle as f32;
+            let (mut m0, mut m1, mut m2) = (tm0, tm1, tm2);
+            leaves.clear();
+            stack.clear();
+            stack.extend(frontier.iter().rev().copied());
+            while let Some(ci) = stack.pop() {
+                let c = &tree.flat[ci as usize];
+                if c.half + bh < std::f32::consts::FRAC_PI_2 - 1e-4 {
+                    // sin(δ + ρ), plus a margin far above f32 rounding of the node directions and of
+                    // this test, so that "all positive" here is also all positive in the kernel.
+                    let dot = c.axis[0] * a.x + c.axis[1] * a.y + c.axis[2] * a.z;
+                    let s = c.sin_d * cr + c.cos_d * sr + MARGIN;
+                    if dot > s {
+                        acc(ci as usize, &mut m0, &mut m1, &mut m2);
+                        continue;
+                    }
+                    if dot < -s {
+                        continue;
+                    }
+                }
+                if c.nchild == 0 {
+                    leaves.push((c.start as usize, c.end as usize));
+                } else {
+                    stack.extend((c.child..c.child + c.nchild).rev());
                 }
             }
             leaves.sort_unstable();
@@ -304,18 +419,19 @@ pub fn sums(
                 let r = out.dirs[b * lanes + l];
                 let mut s = [[0.0f64; 3]; 3];
                 for ch in 0..3 {
-                    let m = &mom[ch];
-                    s[0][ch] = bo.irr[ch * lanes + l] + r.x * m[1] + r.y * m[2] + r.z * m[3];
+                    let m = &m1[ch];
+                    s[0][ch] = bo.irr[ch * lanes + l] + r.x * m[0] + r.y * m[1] + r.z * m[2];
                     let mut k = 0;
                     if need_s0 {
-                        s[1][ch] = bo.spec[(k * 3 + ch) * lanes + l] + m[0];
+                        s[1][ch] = bo.spec[(k * 3 + ch) * lanes + l] + m0[ch];
                         k += 1;
                     }
                     if need_s2 {
-                        let q = r.x * r.x * m[4]
-                            + r.y * r.y * m[5]
-                            + r.z * r.z * m[6]
-                            + 2.0 * (r.x * r.y * m[7] + r.x * r.z * m[8] + r.y * r.z * m[9]);
+                        let m = &m2[ch];
+                        let q = r.x * r.x * m[0]
+                            + r.y * r.y * m[1]
+                            + r.z * r.z * m[2]
+                            + 2.0 * (r.x * r.y * m[3] + r.x * r.z * m[4] + r.y * r.z * m[5]);
                         s[2][ch] = bo.spec[(k * 3 + ch) * lanes + l] + q;
                     }
                 }
