@@ -6,7 +6,7 @@
 //  * the fallback everywhere else (iOS, desktops): the camera as a background quad, 3-DoF tracking
 //    from the orientation sensors, a virtual floor `eye` metres below the camera.
 import * as THREE from 'three';
-import { wasm } from './envlight';
+import { runInWorker, cancelWorker, Cancelled } from './envlight';
 import { type Orientation, type Q } from './scan';
 
 /** Envlight (z up) → three.js (y up) for rotations: a quarter turn about x. */
@@ -28,23 +28,35 @@ function toEnvPositions(g: THREE.BufferGeometry): { pos: Float32Array; idx: Uint
 }
 
 export interface Baked {
+  /** Per-vertex AO (the geometry's vertex order): set it as the geometry's `aoVertex`. */
+  vertex: Float32Array;
   floor: THREE.Mesh;
   seconds: number;
   vertices: number;
 }
 
 /** Bakes AO for `geometry` standing on y = 0 (its own bounding box's bottom is moved there by
- * the caller) and builds the floor proxy's shadow mesh. Sets the geometry's `aoVertex`. */
-export async function bake(geometry: THREE.BufferGeometry, samples = 64, lightmap = 64): Promise<Baked> {
-  const w = await wasm();
+ * the caller) in the "ao" worker, with `progress(done, total)`, and builds the floor proxy's
+ * shadow mesh; nothing of the geometry is changed (the caller applies `vertex` if the bake is
+ * still wanted). `signal` stops the worker at once: the promise rejects with Cancelled. */
+export async function bake(geometry: THREE.BufferGeometry, samples = 64, lightmap = 64, progress: (done: number, total: number) => void = () => {}, signal?: AbortSignal): Promise<Baked> {
+  if (signal?.aborted) throw new Cancelled();
   const t0 = performance.now();
   geometry.computeBoundingBox();
   const b = geometry.boundingBox!;
   // The floor proxy reaches 2.5 model widths out, where the model occludes < 1 % of the sky.
   const half = 2.5 * Math.max(b.max.x - b.min.x, b.max.z - b.min.z) + 0.02;
   const { pos, idx } = toEnvPositions(geometry);
-  const r = w.bakeAo(pos, idx, b.min.y, half, samples, lightmap);
-  geometry.setAttribute('aoVertex', new THREE.BufferAttribute(r.vertex, 1));
+  const vertices = pos.length / 3; // before the buffers move to the worker
+  const stop = () => cancelWorker('ao');
+  signal?.addEventListener('abort', stop, { once: true });
+  let r: { vertex: Float32Array; shadow: Float32Array; size: number };
+  try {
+    r = await runInWorker({ op: 'bake-ao', positions: pos, indices: idx, floorZ: b.min.y, floorHalf: half, samples, lightmap }, [pos.buffer, idx.buffer], ([d, t]: [number, number]) => progress(d, t), 'ao');
+  } finally {
+    signal?.removeEventListener('abort', stop);
+  }
+  if (signal?.aborted) throw new Cancelled();
   const n = r.size;
   const s = r.shadow;
   const rgba = new Uint8Array(n * n * 4);
@@ -88,7 +100,7 @@ export async function bake(geometry: THREE.BufferGeometry, samples = 64, lightma
     }),
   );
   floor.renderOrder = 1;
-  return { floor, seconds: (performance.now() - t0) / 1e3, vertices: pos.length / 3 };
+  return { vertex: r.vertex, floor, seconds: (performance.now() - t0) / 1e3, vertices };
 }
 
 /** The camera image as a background quad that covers the canvas (cropped, not stretched); returns

@@ -161,7 +161,7 @@ function webgpuAdapterInfo(): Promise<string> {
 }
 
 /** Convolves `map` on `backend` (auto: WebGPU, else WebGL2, else the CPU worker), with progress;
- * `method` is the CPU worker's (the GPUs run the exact kernel); `signal` cancels it (the CPU worker is stopped, the GPU stops between tile passes) with Cancelled. */
+ * `method` is the CPU worker's (the GPUs run the exact kernel), `worker` which CPU worker; `signal` cancels it (the CPU worker is stopped, the GPU stops between tile passes) with Cancelled. */
 export async function convolve(
   map: Pkg.Map,
   size: number,
@@ -171,6 +171,7 @@ export async function convolve(
   variant = 'auto',
   signal?: AbortSignal,
   method: 'fast' | 'exact' = 'fast',
+  worker = 'convolve',
 ): Promise<Result> {
   const w = await wasm();
   if (signal?.aborted) throw new Cancelled();
@@ -187,8 +188,9 @@ export async function convolve(
   for (const b of order) {
     try {
       if (b === 'cpu') {
-        // Its own worker, so cancelling it never stops a scan's processing.
-        const stop = () => cancelWorker('convolve');
+        // Its own worker ("convolve"; the scan's live maps use "live"), so cancelling it never
+        // stops a scan's processing.
+        const stop = () => cancelWorker(worker);
         signal?.addEventListener('abort', stop, { once: true });
         let r;
         try {
@@ -196,7 +198,7 @@ export async function convolve(
             { op: 'convolve', layout: map.layout, width: map.width, height: map.height, rgb: map.rgb, size, shininess, method },
             [],
             ([d, t]: [number, number]) => progress(d, t),
-            'convolve',
+            worker,
           );
         } finally {
           signal?.removeEventListener('abort', stop);

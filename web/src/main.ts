@@ -96,11 +96,17 @@ group.add(mesh);
 scene.add(group);
 let floor: THREE.Mesh | null = null;
 let modelName = '';
+/** The screens: home (the lit model, the three actions), scan (camera, coverage, Stop), ar (camera
+ * + model, the toolbar). The settings sheet opens over any of them. */
+let shown: 'home' | 'scan' | 'ar' = 'home';
+/** The model on screen (modelName is set once its AO is baked). */
+let modelInUse = '';
 
 /** Uses model `name` (or a given geometry), baking its AO and its floor's contact shadow
  * (`bakeNow` false: shown without AO; bakeModel() adds it — the first lit frame need not wait). */
 async function useModel(name: string, g?: THREE.BufferGeometry, bakeNow = true) {
   const geo = g ?? (await models[name]());
+  modelInUse = name;
   mesh.geometry.dispose();
   mesh.geometry = geo;
   if (floor) group.remove(floor);
@@ -109,6 +115,14 @@ async function useModel(name: string, g?: THREE.BufferGeometry, bakeNow = true) 
   if (bakeNow) await bakeModel(name);
 }
 
+/** AO directions per point (Settings → Model: more is smoother and slower). */
+const aoSamples = () => Math.max(1, Math.min(4096, Math.round(Number($<HTMLSelectElement>('ao-samples').value) || 64)));
+/** The geometry the AO in use was baked (or loaded) for. */
+let aoFor: THREE.BufferGeometry | null = null;
+
+/** Bakes AO for the model in use as an "ao" job in its own worker (progress on the status line,
+ * Cancel stops it at once): the result is applied only to the geometry it was baked for, so a
+ * cancelled bake, or one overtaken by a new model, leaves the AO in use as it was. */
 async function bakeModel(name: string) {
   const geo = mesh.geometry;
   const n = geo.getAttribute('position').count;
@@ -118,11 +132,26 @@ async function bakeModel(name: string) {
     status(`${name}: ${n} vertices; AO is baked in the browser up to 60 000 (bake larger meshes with \`envlight bake-ao\` and load its .ao.json)`);
     return;
   }
-  const b = await bake(geo, 64, 96);
+  const samples = aoSamples();
+  const j = beginJob(`Baking AO for ${name} (${samples} directions)`, () => {}, 'ao');
+  let b;
+  try {
+    b = await bake(geo, samples, 96, (d, t) => jobProgress(j, d, t), j.abort.signal);
+  } catch (e) {
+    if (e instanceof Cancelled || j.abort.signal.aborted) return;
+    throw e;
+  } finally {
+    endJob(j);
+  }
+  if (mesh.geometry !== geo) return; // another model since: not for it
+  geo.setAttribute('aoVertex', new THREE.BufferAttribute(b.vertex, 1));
+  aoFor = geo;
+  if (floor) group.remove(floor);
   floor = b.floor;
   floor.visible = mode === 'ar';
   group.add(floor);
-  aoNote = `AO baked for ${name}: ${b.vertices} vertices + a 96² floor map, 64 directions each, in ${b.seconds.toFixed(2)} s`;
+  aoNote = `AO baked for ${name}: ${b.vertices} vertices + a 96² floor map, ${samples} directions each, in ${b.seconds.toFixed(2)} s`;
+  if (!job) status(`${$('status').textContent}`, `${$('status').title.split('\n').filter((l) => !/^AO baked for/.test(l)).join('\n')}\n${aoNote}`);
   frameModel();
   modelName = name; // last: tests wait for it
 }
@@ -132,13 +161,20 @@ let aoNote = '';
  * min(devicePixelRatio, PIXEL_CAP) buffer pixels per CSS pixel. */
 function resize() {
   renderer.setPixelRatio(Math.min(devicePixelRatio, PIXEL_CAP));
-  renderer.setSize(innerWidth, innerHeight, true);
-  camera.aspect = innerWidth / innerHeight;
+  // On the scan screen the canvas is the small preview of the lit model (#view.preview: a
+  // corner above the Stop button, clear of the camera's centre); elsewhere the whole viewport.
+  const preview = shown === 'scan';
+  canvas.classList.toggle('preview', preview);
+  const [w, h] = preview ? [previewSize(), previewSize()] : [innerWidth, innerHeight];
+  renderer.setSize(w, h, true);
+  camera.aspect = w / h;
   camera.updateProjectionMatrix();
   if (passthrough && arCamera) camera.fov = passthrough.fit(arCamera.width, arCamera.height, canvas.width, canvas.height, arCamera.fov);
   frameModel();
 }
 addEventListener('resize', resize);
+/** The scan screen's model preview: a square of at most 128 CSS px and 30 % of either side. */
+const previewSize = () => Math.round(Math.min(128, 0.3 * innerWidth, 0.3 * innerHeight));
 
 /** In the viewer, the model is framed in the part of the screen the status line and the dock
  * leave free: the projection is shifted (setViewOffset) to that band's centre and the camera
@@ -149,11 +185,12 @@ function frameModel() {
     camera.updateProjectionMatrix();
     return;
   }
-  const W = innerWidth;
-  const H = innerHeight;
-  const top = Math.min($('statusline').getBoundingClientRect().bottom + 8, H / 3);
-  const shown = [...$('dock').children].filter((e) => (e as HTMLElement).offsetParent !== null);
-  const bottom = Math.max(Math.min(H, ...shown.map((e) => e.getBoundingClientRect().top)) - 8, top + H / 4);
+  const preview = shown === 'scan';
+  const W = preview ? previewSize() : innerWidth;
+  const H = preview ? previewSize() : innerHeight;
+  const docked = [...$('dock').children].filter((e) => (e as HTMLElement).offsetParent !== null);
+  const top = preview ? 0 : Math.min($('statusline').getBoundingClientRect().bottom + 8, H / 3);
+  const bottom = preview ? H : Math.max(Math.min(H, ...docked.map((e) => e.getBoundingClientRect().top)) - 8, top + H / 4);
   const free = bottom - top;
   camera.setViewOffset(W, H, 0, H / 2 - (top + bottom) / 2, W, H);
   const box = new THREE.Box3().setFromObject(mesh);
@@ -311,62 +348,104 @@ async function mapsFrom(r: MapsLike, source: typeof envSource) {
 }
 
 // ---------------------------------------------------------------------------------------------
-// One job at a time: computing maps or processing a scan. A new job cancels the running one (the
-// status says so); Cancel stops it and keeps the maps in use. Results carry the environment they
-// were computed from and are only applied while it is still the one in use.
+// One job at a time: computing maps or processing a scan ("maps" jobs), and baking AO ("ao"
+// jobs: they touch only the model, so they run beside a maps job). A new job cancels the running
+// one of its kind (the status says so); Cancel stops the job the status line shows (the latest
+// started) and keeps what is in use. Results carry what they were computed from and are only
+// applied while it is still the one in use.
+type JobKind = 'maps' | 'ao';
 interface Job {
   id: number;
+  kind: JobKind;
   what: string;
   abort: AbortController;
   t0: number;
+  /** The last progress shown (fraction, null = not yet) and its line, to show again when the
+   * job it was hidden behind ends. */
+  frac: number | null;
+  line: string;
+  /** What this job cancelled when it began ("" if nothing). */
+  cancelled: string;
 }
+/** The running maps job and AO job (at most one of each). */
 let job: Job | null = null;
+let aoJob: Job | null = null;
 let jobs = 0;
 /** What the last new job cancelled ("" if nothing). */
 let lastCancelled = '';
-
-function beginJob(what: string, onCancel: () => void = () => {}): Job {
-  lastCancelled = '';
-  if (job) {
-    lastCancelled = job.what;
-    job.abort.abort();
-  }
-  const j: Job = { id: ++jobs, what, abort: new AbortController(), t0: performance.now() };
-  j.abort.signal.addEventListener('abort', onCancel, { once: true });
-  job = j;
-  $('cancel').hidden = false;
+const slot = (k: JobKind) => (k === 'maps' ? job : aoJob);
+function setSlot(k: JobKind, j: Job | null) {
+  if (k === 'maps') job = j;
+  else aoJob = j;
+}
+/** The job the status line shows: the latest started of those running. */
+function shownJob(): Job | null {
+  return [job, aoJob].filter((j): j is Job => !!j).sort((x, y) => y.id - x.id)[0] ?? null;
+}
+/** The status line's bar and Cancel for the shown job (hidden when none runs). */
+function showJobBar() {
+  const j = shownJob();
+  $('cancel').hidden = !j;
+  $('cancel').setAttribute('aria-label', j ? `Cancel: ${j.what}` : 'Cancel the running job');
   const bar = $<HTMLProgressElement>('progress');
-  bar.hidden = false;
-  bar.removeAttribute('value'); // indeterminate until the first progress report
-  status(`${what}…${lastCancelled ? `\n(cancelled: ${lastCancelled})` : ''}`);
+  bar.hidden = !j;
+  if (!j) return;
+  if (j.frac === null) bar.removeAttribute('value'); // indeterminate until the first progress report
+  else bar.value = j.frac;
+  if (j.line) status(j.line);
+}
+
+function beginJob(what: string, onCancel: () => void = () => {}, kind: JobKind = 'maps'): Job {
+  const old = slot(kind);
+  old?.abort.abort();
+  const cancelled = old?.what ?? '';
+  if (kind === 'maps') lastCancelled = cancelled; // what the maps' status lines name
+  const j: Job = { id: ++jobs, kind, what, abort: new AbortController(), t0: performance.now(), frac: null, line: '', cancelled };
+  j.abort.signal.addEventListener('abort', onCancel, { once: true });
+  setSlot(kind, j);
+  j.line = `${what}…${cancelled ? `\n(cancelled: ${cancelled})` : ''}`;
+  showJobBar();
   return j;
 }
 
-/** Progress of `j`: the bar, and an estimate from the rate so far. */
+/** Progress of `j`: the bar, and an estimate from the rate so far (on the status line if `j` is the job it shows). */
 function jobProgress(j: Job, done: number, total: number, label = j.what) {
-  if (job !== j || total <= 0) return;
+  if (slot(j.kind) !== j || total <= 0) return;
   const f = Math.min(done / total, 1);
-  $<HTMLProgressElement>('progress').value = f;
   const el = (performance.now() - j.t0) / 1e3;
   const left = f > 0 && el > 0.5 ? (el * (1 - f)) / f : NaN;
   const eta = Number.isFinite(left) ? (left < 1 ? ' · almost done' : ` · about ${left < 90 ? `${Math.ceil(left)} s` : `${Math.ceil(left / 60)} min`} left`) : '';
-  status(`${label}… ${Math.round(100 * f)} %${eta}${lastCancelled ? `\n(cancelled: ${lastCancelled})` : ''}`);
+  j.frac = f;
+  j.line = `${label}… ${Math.round(100 * f)} %${eta}${j.cancelled ? `\n(cancelled: ${j.cancelled})` : ''}`;
+  if (shownJob() === j) showJobBar();
 }
 
 function endJob(j: Job) {
-  if (job !== j) return;
-  job = null;
-  $('cancel').hidden = true;
-  $('progress').hidden = true;
+  if (slot(j.kind) !== j) return;
+  setSlot(j.kind, null);
+  const next = shownJob();
+  $('cancel').hidden = !next;
+  $('progress').hidden = !next;
+  if (next) {
+    // The other job goes on: its bar again (its line only if the ended job's status was a busy one).
+    const busy = /…/.test($('status').textContent ?? '');
+    const line = next.line;
+    if (!busy) next.line = '';
+    showJobBar();
+    next.line = line;
+  }
 }
 
-/** Stops the running job (the Cancel button); the maps in use stay. */
-function cancelJob() {
-  if (!job) return;
-  const what = job.what;
-  job.abort.abort();
-  endJob(job);
-  status(`Cancelled: ${what}. ${current ? `The model keeps the maps of ${current.source.file}.` : ''}`);
+/** Stops the job the status line shows (the Cancel button); what is in use stays. */
+function cancelJob(j = shownJob()) {
+  if (!j) return;
+  j.abort.abort();
+  endJob(j);
+  status(
+    j.kind === 'ao'
+      ? `Cancelled: ${j.what}. The model keeps ${aoFor === mesh.geometry ? 'the AO it had' : 'no AO'}.`
+      : `Cancelled: ${j.what}. ${current ? `The model keeps the maps of ${current.source.file}.` : ''}`,
+  );
 }
 
 /** Maps ladder: a quick 32² set from a 128² copy of the room on the CPU worker (lit in about a
@@ -525,7 +604,6 @@ let autoStop = '';
 let scanCamera: Camera | null = null;
 let scanOrientation: Orientation | null = null;
 let coverage = 0;
-let progressive = 0;
 const scanSize = () => Number($<HTMLSelectElement>('scan-size').value);
 const fov = () => {
   const v = Number($<HTMLInputElement>('fov').value);
@@ -579,20 +657,126 @@ async function updateLive() {
   const view = viewDirection();
   const gd = guidance(m.coverage.rgb, m.map.width, view);
   drawLive(m, view, gd.target);
-  $('coverage').textContent = `${(100 * coverage).toFixed(0)} % of the room · ${plural(session.frames.length, 'frame')}${scanning && gd.text ? `\n${gd.text}` : ''}`;
+  $('coverage').textContent = `${(100 * coverage).toFixed(0)} % of the room · ${plural(session.frames.length, 'frame')}${scanning && gd.text ? `\n${gd.text}` : ''}${scanning && live.note ? `\n${live.note}` : ''}`;
   $('coverage').title = `merging on ${session.backend}${session.exposuresKnown ? '' : ' (exposures unknown: relative radiance)'}`;
-  // Progressive maps while scanning: small, from the holes-filled map so far.
-  if (scanning && ++progressive % 4 === 0 && !job) {
-    try {
-      const w = await wasm();
-      const filled = await session.preview(true);
-      await setEnv(new w.Map('angular', filled.map.width, filled.map.height, filled.map.rgb).resample('angular', 64), 'the scan so far');
-      await compute(16, true);
-    } catch {
-      // Best effort: the final maps are computed when the scan stops.
+  if (scanning && coverage >= 0.98) autoStop = 'the whole sphere is covered';
+}
+
+// ---------------------------------------------------------------------------------------------
+// Maps that follow the scan: while scanning, the model (the small preview on the scan screen) is
+// lit by maps of the scan so far, computed with the fast method in their own CPU worker ("live",
+// so neither a person's maps job nor the scan's merge waits for it). Coalesced: a frame merged
+// while a refresh runs marks one pending refresh (never more), started when the running one is
+// done, so new frames supersede a refresh, they do not cancel it. Every refresh carries the
+// scan's generation (a new one at each start, resume and stop): a stale result is dropped.
+const live = {
+  gen: 0,
+  running: false,
+  pending: false,
+  /** Frames in the maps on the model. */
+  applied: 0,
+  refreshes: 0,
+  dropped: 0,
+  /** Per frame merged while scanning: ms from its merge to the maps that hold it on the model. */
+  delays: [] as number[],
+  /** Seconds of the last refresh's convolution in the worker, and its map size. */
+  seconds: 0,
+  size: 0,
+  note: '',
+  /** The last refresh by stage (ms): the merge's snapshot (waiting for the merge queue + read-back), the convolution (worker round trip), applying the maps. */
+  stages: { queued: 0, preview: 0, convolve: 0, apply: 0 },
+};
+/** The live maps' size (Settings → Scan, ?livesize=): "full" is the scan's map size (input and
+ * output); a smaller size resamples the scan so far to it first (the cost is input × output). */
+function liveSize(s: ScanSession): number {
+  const v = $<HTMLSelectElement>('live-size').value;
+  return v === 'full' ? s.header.mapSize : Math.min(Number(v) || 32, s.header.mapSize);
+}
+
+/** Starts the "live" worker and runs a tiny convolution there (its wasm compiled and the fast
+ * method's code warm), so the first maps of a scan cost what the later ones do. */
+async function liveWarm() {
+  try {
+    const w = await wasm();
+    const tiny = new w.Map('angular', 16, 16, new Float32Array(16 * 16 * 3).fill(1));
+    await convolve(tiny, 8, parseShininess(), 'cpu', () => {}, 'auto', undefined, 'fast', 'live');
+  } catch {
+    // Best effort: the first refresh starts the worker itself.
+  }
+}
+
+/** A new generation of live maps for the scan in `session` (a start or a resume). */
+function liveBegin() {
+  liveEnd();
+  live.applied = session?.merged ?? 0;
+  live.delays = [];
+  live.refreshes = live.dropped = 0;
+  live.note = '';
+  if (!session) return;
+  session.onMerged = liveFrame;
+  if (session.merged > 0) liveFrame(); // a resumed scan: its frames so far light the model at once
+}
+
+/** Ends the live maps of this generation (a refresh in flight is stopped and would be dropped). */
+function liveEnd() {
+  live.gen++;
+  if (live.running) cancelWorker('live'); // else it stays, warm, for the next scan
+  live.running = live.pending = false;
+  if (session) session.onMerged = () => {};
+}
+
+/** A frame was merged: refresh now, or mark the one pending refresh. */
+function liveFrame() {
+  if (!scanning) return;
+  if (live.running) live.pending = true;
+  else void liveRefresh();
+}
+
+async function liveRefresh() {
+  const gen = live.gen;
+  const s = session;
+  if (!s || !scanning) return;
+  live.running = true;
+  live.pending = false;
+  try {
+    const t0 = performance.now();
+    const { m, frames, started } = await s.previewCounted(true);
+    const t1 = performance.now();
+    if (gen !== live.gen) return;
+    const full = m.map;
+    const n = liveSize(s);
+    const input = n < full.width ? full.resample('angular', n) : full;
+    const r = await convolve(input, n, parseShininess(), 'cpu', () => {}, 'auto', undefined, 'fast', 'live');
+    const t2 = performance.now();
+    // Stale (the scan stopped or started again), or a job a person started: dropped.
+    if (gen !== live.gen || !scanning || job) {
+      live.dropped++;
+      return;
+    }
+    await setEnv(full, 'the scan so far');
+    const source = envSource;
+    const { maps, exps, files } = await mapsFrom(r.maps, source);
+    if (gen !== live.gen || envSource.id !== source.id) {
+      live.dropped++;
+      return;
+    }
+    setMaps(maps, exps, files, source, true);
+    const now = performance.now();
+    live.stages = { queued: started - t0, preview: t1 - started, convolve: t2 - t1, apply: now - t2 };
+    for (let k = live.applied; k < frames; k++) if (Number.isFinite(s.mergedAt[k])) live.delays.push(now - s.mergedAt[k]);
+    live.applied = Math.max(live.applied, frames);
+    live.refreshes++;
+    live.seconds = r.seconds;
+    live.size = n;
+    live.note = `Model lit by ${plural(frames, 'frame')} (${n}² maps, ${r.seconds.toFixed(1)} s)`;
+  } catch (e) {
+    if (!(e instanceof Cancelled) && gen === live.gen) live.note = `Live maps failed: ${(e as Error).message ?? e}`;
+  } finally {
+    if (gen === live.gen) {
+      live.running = false;
+      if (live.pending && scanning) void liveRefresh();
     }
   }
-  if (scanning && coverage >= 0.98) autoStop = 'the whole sphere is covered';
 }
 
 /** Frame size for merging: at most 640 pixels on the long side (plenty for a 512² map, light on a phone). */
@@ -631,6 +815,7 @@ async function startScan() {
   const kept = await store.load().catch(() => null);
   if (kept && !confirm(`An unfinished scan with ${kept.frames.length} frames is kept. Start a new one and discard it?`)) return;
   status('Opening the camera…');
+  const warm = liveWarm(); // while the camera opens: the first live maps need not wait for start-up
   const [cam, o] = await openCameraAndSensors();
   const sweep = await exposureSweep(cam.track).catch(() => null);
   const [w, h] = mergeSize(cam);
@@ -641,9 +826,13 @@ async function startScan() {
     mapSize: scanSize(),
   };
   session = await ScanSession.create(header, true);
+  await warm;
+  await session.preview(true).catch(() => {}); // compiles the merge's read-back (GPU) before the first frame
   scanCamera = cam;
   scanOrientation = o;
+  if (job) cancelJob(job); // the scan lights the model from now on
   scanning = true;
+  liveBegin();
   showCamera(cam.video);
   $('details').textContent = (`scanning: ${w}×${h} frames, response ${header.response === 'srgb' ? 'sRGB (bundled default)' : 'calibrated here'}, orientation from ${o.kind}, ${sweep ? `exposure sweep ${sweep.times.map((t) => (t * 1e3).toFixed(2)).join('/')} ms` : 'exposure unknown (this browser has no manual exposure): estimated when the scan stops'}, ${header.intrinsics.fx.toFixed(0)} px focal length from ${fov()}°`);
   status('Scanning: turn slowly all around you, up and down; the circle fills in as you go');
@@ -735,9 +924,6 @@ function showCamera(v: HTMLVideoElement | null) {
   setScreen(v ? 'scan' : mode === 'ar' ? 'ar' : 'home');
 }
 
-/** The screens: home (the lit model, the three actions), scan (camera, coverage, Stop), ar (camera
- * + model, the toolbar). The settings sheet opens over any of them. */
-let shown: 'home' | 'scan' | 'ar' = 'home';
 function setScreen(s: 'home' | 'scan' | 'ar') {
   shown = s;
   $('actions').hidden = s !== 'home';
@@ -748,7 +934,7 @@ function setScreen(s: 'home' | 'scan' | 'ar') {
   $('ar-exit').hidden = s !== 'ar';
   if (s !== 'home') showSamples(false);
   if (s === 'scan') showMaterial(false);
-  frameModel();
+  resize();
 }
 function showSamples(on: boolean) {
   $('samples').hidden = !on;
@@ -765,6 +951,7 @@ function showMaterial(on: boolean) {
 async function stopScan(why: string) {
   if (!scanning) return;
   scanning = false;
+  liveEnd();
   status('Stopping the scan…');
   $<HTMLButtonElement>('scan-stop').disabled = true;
   await scanLoopDone;
@@ -992,7 +1179,7 @@ $('go').onclick = guard(() => {
   closeSettings();
   return compute();
 });
-$('cancel').onclick = cancelJob;
+$('cancel').onclick = () => cancelJob();
 $('error-close').onclick = () => fail('');
 const settings = $<HTMLDialogElement>('settings');
 function closeSettings() {
@@ -1067,6 +1254,8 @@ $<HTMLInputElement>('file').onchange = guard(async () => {
   await compute();
 });
 $<HTMLSelectElement>('model').onchange = guard(() => useModel($<HTMLSelectElement>('model').value));
+// More AO directions: baked again (a job: Cancel keeps the AO in use).
+$<HTMLSelectElement>('ao-samples').onchange = guard(() => bakeModel(modelInUse));
 /** The last .glb opened (the Model menu's "your model" entry). */
 let glbGeometry: THREE.BufferGeometry | null = null;
 models.glb = async () => glbGeometry!.clone();
@@ -1116,7 +1305,9 @@ $<HTMLInputElement>('aojson').onchange = guard(async () => {
   if (!Array.isArray(j.ao) || j.ao.length !== n || j.ao.some((v) => !(v >= 0 && v <= 1))) {
     throw new Error(`${f.name}: expected ${n} AO values in [0, 1] (one per vertex of ${modelName}), found ${Array.isArray(j.ao) ? j.ao.length : 'none'}`);
   }
+  if (aoJob) cancelJob(aoJob); // a bake running for this mesh would replace the AO just loaded
   mesh.geometry.setAttribute('aoVertex', new THREE.BufferAttribute(Float32Array.from(j.ao), 1));
+  aoFor = mesh.geometry;
   status(`AO of ${modelName} from ${f.name}`);
 });
 for (const k of ['kd', 'ks'] as const) {
@@ -1131,12 +1322,16 @@ $('scan-start').onclick = guard(async () => {
     resumeNext = false;
     const kept = session;
     status('Opening the camera…');
+    const warm = liveWarm();
     const [cam, o] = await openCameraAndSensors();
     const sweep = kept.exposuresKnown ? await exposureSweep(cam.track).catch(() => null) : null;
     const [w, h] = kept.header.image_size;
+    await warm;
     scanCamera = cam;
     scanOrientation = o;
+    if (job) cancelJob(job); // the scan lights the model from now on
     scanning = true;
+    liveBegin();
     showCamera(cam.video);
     $<HTMLButtonElement>('scan-stop').disabled = false;
     scanLoopDone = scanLoop(cam, o, sweep, w, h);
@@ -1283,14 +1478,16 @@ async function calibrateWithCli(o: { bracket: string; cli: string }) {
 }
 
 // Benchmarks (web/tests/bench.mjs): timings only, no assertions.
-async function benchConvolve(o: { input: string; size: number; shininess: number[]; backend: Backend; repeat: number }) {
+async function benchConvolve(o: { input: string; size: number; shininess: number[]; backend: Backend; repeat: number; warm?: boolean; method?: 'fast' | 'exact' }) {
   const w = await wasm();
   const map = w.readMap(await fetchBytes(o.input), o.input.split('/').pop()!);
-  await convolve(map, 8, o.shininess, o.backend); // warm-up: device, shader compile, auto's calibration
+  // Warm-up: device, shader compile, auto's calibration; the CPU worker's wasm (a tiny map).
+  if (o.warm !== false) await convolve(map, 8, o.shininess, o.backend);
+  else await convolve(map.resample('angular', 16), 8, o.shininess, o.backend);
   let best = Infinity;
   let r: Result | null = null;
   for (let i = 0; i < o.repeat; i++) {
-    r = await convolve(map, o.size, o.shininess, o.backend);
+    r = await convolve(map, o.size, o.shininess, o.backend, () => {}, 'auto', undefined, o.method ?? 'fast');
     best = Math.min(best, r.seconds);
   }
   return { seconds: best, backend: r!.backend, adapter: r!.adapter, inputPixels: map.width * map.height };
@@ -1443,6 +1640,18 @@ if (params.has('size')) {
 }
 if (params.has('backend')) $<HTMLSelectElement>('backend').value = params.get('backend')!;
 if (params.has('method')) $<HTMLSelectElement>('method').value = params.get('method')!;
+if (params.has('livesize')) {
+  const sel = $<HTMLSelectElement>('live-size');
+  const v = params.get('livesize')!;
+  if (![...sel.options].some((o) => o.value === v) && Number(v) >= 8 && Number(v) <= 1024) sel.add(new Option(`${v}²`, v));
+  sel.value = v;
+}
+if (params.has('aosamples')) {
+  const sel = $<HTMLSelectElement>('ao-samples');
+  const v = String(Math.round(Number(params.get('aosamples'))));
+  if (![...sel.options].some((o) => o.value === v) && Number(v) >= 1 && Number(v) <= 4096) sel.add(new Option(v, v));
+  sel.value = v;
+}
 if (params.has('shininess')) $<HTMLInputElement>('shininess').value = params.get('shininess')!;
 if (params.has('model')) $<HTMLSelectElement>('model').value = params.get('model')!;
 
@@ -1502,7 +1711,10 @@ const ready = (async () => {
     model: modelName,
     maps: current ? { size: current.size, quick: current.quick, file: current.source.file, sha256: current.source.sha256, id: current.source.id } : null,
     environment: { ...envSource },
-    job: job?.what ?? '',
+    job: (job ?? aoJob)?.what ?? '',
+    aoJob: aoJob?.what ?? '',
+    live: { gen: live.gen, refreshes: live.refreshes, dropped: live.dropped, applied: live.applied, delays: live.delays, seconds: live.seconds, size: live.size, running: live.running, pending: live.pending, stages: live.stages },
+    ao: aoFor === mesh.geometry ? { note: aoNote, sum: (mesh.geometry.getAttribute('aoVertex').array as Float32Array).reduce((a, v) => a + v, 0), floor: floor?.uuid ?? '' } : null,
     timing,
   }),
 };

@@ -317,6 +317,12 @@ async function workerMerger(h: StoredHeader): Promise<LiveMerger> {
 export class ScanSession {
   frames: StoredFrame[] = [];
   pngs: Uint8Array[] = [];
+  /** Frames merged so far, and when each was (performance.now(), ms; NaN for restored frames):
+   * what the maps that follow the scan measure their delay from. */
+  merged = 0;
+  mergedAt: number[] = [];
+  /** Called after each frame is merged (the maps that follow the scan listen). */
+  onMerged: (n: number) => void = () => {};
   /** Where the live merge runs: WebGPU in the page, or the CPU in a worker. */
   backend: 'webgpu' | 'cpu' = 'cpu';
   private merger!: LiveMerger;
@@ -370,7 +376,12 @@ export class ScanSession {
       orientation: { w: q[0], x: q[1], y: q[2], z: q[3] },
       ...(exposure !== null ? { exposure_s: exposure, gain: 1 } : {}),
     };
-    await this.serial(() => this.merger.add(rgb, q, exposure ?? 1));
+    await this.serial(async () => {
+      await this.merger.add(rgb, q, exposure ?? 1);
+      this.mergedAt.push(performance.now());
+      this.merged++;
+    });
+    this.onMerged(this.merged);
     const bytes = png ?? (await encodePng(rgb, this.header.image_size[0], this.header.image_size[1]));
     this.frames.push(f);
     this.pngs.push(bytes);
@@ -380,6 +391,15 @@ export class ScanSession {
   /** The map so far and its coverage (for the live view and guidance). */
   async preview(fill = false): Promise<MergedLike> {
     return this.serial(() => this.merger.preview(fill));
+  }
+
+  /** The map so far, and how many frames it holds (read in the same turn of the queue). */
+  async previewCounted(fill = false): Promise<{ m: MergedLike; frames: number; started: number }> {
+    return this.serial(async () => {
+      const frames = this.merged;
+      const started = performance.now();
+      return { m: await this.merger.preview(fill), frames, started };
+    });
   }
 
   /** The capture manifest (capture.json) of the frames so far. */
@@ -414,6 +434,8 @@ export class ScanSession {
       const o = frames[i].orientation;
       const rgb = scan.decode(i, pngs[i]);
       await s.serial(() => s.merger.add(rgb, [o.w, o.x, o.y, o.z], frames[i].exposure_s !== undefined ? frames[i].exposure_s! * (frames[i].gain ?? 1) : 1));
+      s.merged++;
+      s.mergedAt.push(NaN);
       s.frames.push(frames[i]);
       s.pngs.push(pngs[i]);
       progress(i + 1, frames.length);

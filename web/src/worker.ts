@@ -1,7 +1,7 @@
 // The CPU work off the page's thread: the convolution (envlight-convolve: the fast method by
 // default, the exact one on request), the CLI's whole
-// capture pipeline (drift correction, exposure estimation) and the Robertson calibration run here so the page stays
-// responsive. Messages carry plain arrays and bytes; maps come back as EXR files + maps.json (what
+// capture pipeline (drift correction, exposure estimation), the Robertson calibration and the AO
+// bake run here so the page stays responsive (and a job is cancelled by terminating its worker). Messages carry plain arrays and bytes; maps come back as EXR files + maps.json (what
 // Export writes) and as RGB.
 import init, * as w from './pkg/envlight_wasm.js';
 
@@ -9,6 +9,8 @@ export type Job =
   | { op: 'convolve'; layout: string; width: number; height: number; rgb: Float32Array; size: number; shininess: number[]; method: 'fast' | 'exact' }
   | { op: 'capture'; manifest: string; response?: string; frames: Uint8Array[]; size: number; drift: boolean; fill: boolean }
   | { op: 'calibrate'; images: Uint8Array[]; exposures: number[]; pixels: number }
+  // The AO bake (envlight-render's baker) for a model on its floor proxy, with progress.
+  | { op: 'bake-ao'; positions: Float32Array; indices: Uint32Array; floorZ: number; floorHalf: number; samples: number; lightmap: number }
   // The live merge's CPU fallback: one merger per worker, frames streamed in.
   | { op: 'merge-begin'; width: number; height: number; intrinsics: string; response: string; size: number }
   | { op: 'merge-add'; rgb: Uint8Array; q: number[]; exposure: number }
@@ -51,6 +53,14 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
       const m = (await merger.preview(job.fill)) as w.Merged;
       const map = m.map;
       post({ ok: true, width: map.width, rgb: map.rgb, coverage: m.coverage.rgb, stats: m.stats });
+    } else if (job.op === 'bake-ao') {
+      const t0 = performance.now();
+      const r = w.bakeAo(job.positions, job.indices, job.floorZ, job.floorHalf, job.samples, job.lightmap, (d: number, t: number) => post({ progress: [d, t] }));
+      const vertex = r.vertex;
+      const shadow = r.shadow;
+      const size = r.size;
+      r.free();
+      post({ ok: true, vertex, shadow, size, seconds: (performance.now() - t0) / 1e3 }, [vertex.buffer, shadow.buffer]);
     } else if (job.op === 'calibrate') {
       const t0 = performance.now();
       const [response, summary] = w.calibrateResponse(job.images, new Float64Array(job.exposures), job.pixels);

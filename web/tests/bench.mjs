@@ -2,6 +2,7 @@
 // WebGL2 run on SwiftShader — a CPU — so the numbers are a CPU's; on a phone run the same page.
 //   node tests/bench.mjs     (after `npm run build` and a release build of the CLI)
 //   ONLY=open node tests/bench.mjs    just the time to the first lit model and to full-size maps
+//   ONLY=fast node tests/bench.mjs    just the 1024² → 256² row (CPU worker, fast method)
 import { chromium } from 'playwright-core';
 import { createServer } from 'node:http';
 import { readFile, mkdir } from 'node:fs/promises';
@@ -16,6 +17,8 @@ const envlight = join(root, 'target/release/envlight');
 await mkdir(out, { recursive: true });
 const input = join(out, 'venice128.exr');
 execFileSync(envlight, ['convert', join(root, 'fixtures/hdri/venice.exr'), '--layout', 'angular', '--size', '128', '--out', input, '--force'], { stdio: 'pipe' });
+const input1024 = join(out, 'venice1024.exr');
+execFileSync(envlight, ['convert', join(root, 'fixtures/hdri/venice.exr'), '--layout', 'angular', '--size', '1024', '--out', input1024, '--force'], { stdio: 'pipe' });
 const scan = join(out, 'scan720');
 if (!existsSync(join(scan, 'response.json'))) {
   console.log('simulating 30 frames of 1280×720 (PNG) for the merge rate…');
@@ -42,8 +45,31 @@ const browser = await chromium.launch({
   args: ['--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--enable-unsafe-webgpu', '--ignore-gpu-blocklist'],
 });
 try {
+  if (!process.env.ONLY || process.env.ONLY === 'fast') {
+    // The issue's browser row: 256² maps (irradiance + 8 lobes) from a 1024² angular map in the CPU
+    // worker with the fast method (tolerance 1e-4); the GPUs run the exact sums, which at this size
+    // take hours on SwiftShader: they are timed at 16² from the same input and scaled by the output
+    // pixel count (the exact cost is input × output pixels × lobes).
+    const page = await browser.newPage({ viewport: { width: 640, height: 360 } });
+    await page.goto(`http://127.0.0.1:${server.address().port}/?test`);
+    await page.evaluate(() => window.envlight.ready);
+    const shininess = [1, 5, 10, 20, 40, 60, 100, 160];
+    const cpu = await page.evaluate((o) => window.envlight.benchConvolve(o), { input: '/bench/venice1024.exr', size: 256, shininess, backend: 'cpu', repeat: 1, warm: false, method: 'fast' });
+    const gpu = {};
+    for (const backend of ['webgpu', 'webgl2']) {
+      gpu[backend] = await page.evaluate((o) => window.envlight.benchConvolve(o), { input: '/bench/venice1024.exr', size: 16, shininess, backend, repeat: 1, warm: false });
+    }
+    // Valid output pixels of an N² angular map grow as N²: 256² has 256 times 16²'s.
+    const scale = (256 * 256) / (16 * 16);
+    console.log(`\nvenice → 1024² angular (${cpu.inputPixels} valid px) → 256² angular, irradiance + 8 Phong lobes (s = ${shininess.join(', ')}), one run`);
+    console.log('| CPU worker, wasm, 1 thread, fast (s) | WebGPU, exact (s) | WebGL2, exact (s) |');
+    console.log('|---|---|---|');
+    console.log(`| ${cpu.seconds.toFixed(2)} | ≈ ${(gpu.webgpu.seconds * scale).toFixed(0)} (16²: ${gpu.webgpu.seconds.toFixed(2)} s × ${scale}) | ≈ ${(gpu.webgl2.seconds * scale).toFixed(0)} (16²: ${gpu.webgl2.seconds.toFixed(2)} s × ${scale}) |`);
+    await page.close();
+  }
   // Opening the app as a person does (no test mode): the first lit model (quick 32² maps from a
   // 128² copy of the room) and the maps of the chosen size, from navigation.
+  if (!process.env.ONLY || process.env.ONLY === 'open') {
   console.log('\nOpening the app (venice, shininess 10, 60, 300; a 390×844 phone viewport at scale 3, drawn at 2×)');
   console.log('| map size | back end | first lit model (s) | full-size maps (s) |');
   console.log('|---|---|---|---|');
@@ -56,7 +82,8 @@ try {
     console.log(`| ${size}² | ${st.error ? `error: ${st.error}` : st.status.match(/on (\w+)/)?.[1] ?? backend} | ${(st.timing.firstLit / 1e3).toFixed(2)} | ${(st.timing.fullMaps / 1e3).toFixed(2)} |`);
     await ctx.close();
   }
-  if (process.env.ONLY !== 'open') {
+  }
+  if (!process.env.ONLY) {
   const page = await browser.newPage({ viewport: { width: 1280, height: 720 } });
   await page.goto(`http://127.0.0.1:${server.address().port}/?test`);
   await page.evaluate(() => window.envlight.ready);

@@ -308,9 +308,103 @@ async function uiTests() {
   await race.close();
 }
 
-if (process.env.ONLY === 'ui') {
+/** ms delays → "n frames, median …, max …". */
+const delaySummary = (d) => {
+  const s = [...d].sort((a, b) => a - b);
+  const q = (f) => (s.length ? s[Math.min(s.length - 1, Math.floor(f * s.length))] : NaN);
+  return { n: s.length, median: q(0.5), p90: q(0.9), max: s.length ? s[s.length - 1] : NaN, text: `${s.length} frames: median ${(q(0.5) / 1e3).toFixed(2)} s, 90 % ${(q(0.9) / 1e3).toFixed(2)} s, max ${(s.length ? s[s.length - 1] / 1e3 : NaN).toFixed(2)} s` };
+};
+/** The bound asserted on the live maps' refresh delay (the issue's 2 s) at the app's default live
+ * size, 32² maps from a 32² copy of the scan so far: the largest that meets it on this shared
+ * 2-core VM (measured with the machine at load 4–6: 32² max 1.7 s, 48² 1.98 s, 64² 3.1 s, the
+ * scan's full 256² 7–9 s; a refresh is a snapshot of the merge, the convolution and applying the
+ * maps, and a frame merged just after a snapshot waits for that refresh and the next: ≈ 2×). */
+const LIVE_MAX_MS = 2000;
+/** The layout of the scan screen's model preview (CSS px): its box, whether it is what shows at its
+ * centre (above the camera), whether it reaches into the camera's central half. */
+const previewLayout = (p) =>
+  p.evaluate(() => {
+    const W = innerWidth;
+    const H = innerHeight;
+    const c = document.getElementById('view');
+    const r = c.getBoundingClientRect();
+    const top = document.elementFromPoint((r.left + r.right) / 2, (r.top + r.bottom) / 2);
+    const central = r.right > W / 4 && r.left < (3 * W) / 4 && r.bottom > H / 4 && r.top < (3 * H) / 4;
+    const inside = r.left >= 0 && r.top >= 0 && r.right <= W && r.bottom <= H && r.width >= 60;
+    return { W, H, box: [r.left, r.top, r.right, r.bottom].map(Math.round), onTop: top === c, central, inside, camera: getComputedStyle(document.getElementById('camera')).display };
+  });
+
+/** Maps that follow the scan (ONLY=live; LIVE_SIZE=64 just that size): a scan with the fake camera
+ * on a 390×844 phone, at the default live size, 32² (asserted: every frame's maps on the model
+ * within LIVE_MAX_MS of its merge), then 64² and the scan's full map size (256² from 256²), which
+ * do not meet 2 s on this VM: measured and printed. */
+async function liveTests() {
+  for (const [livesize, seconds, assert] of (process.env.LIVE_SIZE ? [[process.env.LIVE_SIZE, 14, process.env.LIVE_SIZE === '32']] : [['32', 14, true], ['64', 14, false], ['full', 24, false]])) {
+    const ctx = await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 2, isMobile: true, hasTouch: true, permissions: ['camera'] });
+    const p = await ctx.newPage();
+    p.on('pageerror', (e) => logs.push(`live pageerror: ${e.message}`));
+    p.on('dialog', (d) => d.accept());
+    try {
+      await p.goto(`${base}/?test&sensors=inject&livesize=${livesize}`);
+      await p.evaluate(() => window.envlight.ready);
+      await turn(p);
+      await p.click('#scan-start');
+      await until(p, () => window.envlight.state().scanning || window.envlight.state().error, null, 30000);
+      await p.waitForTimeout(seconds * 1000);
+      const st = await p.evaluate(() => window.envlight.state());
+      const lay = await previewLayout(p);
+      const d = delaySummary(st.live.delays);
+      const what = `live maps (${livesize === 'full' ? `the scan's full map size: ${st.live.size}² maps from the 256² scan map` : `${st.live.size}² maps from the 256² scan map resampled to ${st.live.size}²`}), ${seconds} s of scanning, ${st.frames} frames merged: ${st.live.refreshes} refreshes (${st.live.seconds.toFixed(2)} s in the worker the last), ${st.live.dropped} dropped (the last by stage: waiting for the merge queue ${st.live.stages.queued.toFixed(0)} ms, snapshot ${st.live.stages.preview.toFixed(0)} ms, convolution ${st.live.stages.convolve.toFixed(0)} ms, applying ${st.live.stages.apply.toFixed(0)} ms); delay from a frame's merge to the maps holding it on the model: ${d.text}`;
+      if (process.env.LIVE_DEBUG) console.log(st.live.delays.map((v) => Math.round(v)).join(' '));
+      if (assert) {
+        check(!st.error && st.live.refreshes >= 3 && d.n >= 5 && d.max <= LIVE_MAX_MS && st.maps?.file === 'the scan so far' && lay.onTop && lay.inside && !lay.central && lay.camera === 'block',
+          `${what} (≤ ${LIVE_MAX_MS / 1e3} s asserted); the model preview ${lay.box.join(',')} on a ${lay.W}×${lay.H} screen shows above the camera, outside its central half${st.error ? ' — error: ' + st.error : ''}`);
+      } else {
+        console.log(`note ${what}`);
+        if (process.env.LIVE_DEBUG) console.log(st.live.delays.map((v) => Math.round(v)).join(' '));
+        check(!st.error && st.live.refreshes >= 1, `live maps at ${livesize === 'full' ? 'the full scan map size' : `${livesize}²`} refresh (${st.live.refreshes} refreshes)${st.error ? ' — error: ' + st.error : ''}`);
+      }
+    } catch (e) {
+      check(false, `live maps (${livesize}): ${e.message.split('\n')[0]}`);
+    }
+    await ctx.close();
+  }
+}
+
+/** The AO bake is a job (ONLY=ao): progress on the status line, Cancel stops it and the AO in use
+ * stays; a bake that finishes changes it (the check can fail). */
+async function aoTests() {
+  const p = await browser.newPage({ viewport: { width: 412, height: 915 } });
+  p.on('pageerror', (e) => logs.push(`ao pageerror: ${e.message}`));
   try {
-    await uiTests();
+    await p.goto(`${base}/?test`);
+    await p.evaluate(() => window.envlight.ready);
+    const a0 = await p.evaluate(() => window.envlight.state());
+    await inSettings(p, () => p.selectOption('#ao-samples', '1024'));
+    await until(p, () => /Baking AO/.test(window.envlight.state().aoJob) && document.getElementById('progress').value > 0, null, 60000);
+    const shown = await p.evaluate(() => ({ line: document.getElementById('status').textContent, bar: document.getElementById('progress').value, barShown: !document.getElementById('progress').hidden, cancel: !document.getElementById('cancel').hidden }));
+    await p.click('#cancel');
+    const a1 = await p.evaluate(() => window.envlight.state());
+    await p.waitForTimeout(3000); // a cancelled bake must not land afterwards
+    const a2 = await p.evaluate(() => window.envlight.state());
+    check(a0.ao && !a0.error && shown.barShown && shown.cancel && shown.bar > 0 && /Baking AO for teapot \(1024 directions\)… \d+ %/.test(shown.line) && !a1.aoJob && /Cancelled: Baking AO/.test(a1.line) &&
+      a2.ao?.sum === a0.ao.sum && a2.ao?.floor === a0.ao.floor && a2.ao?.note === a0.ao.note && !a2.error,
+      `AO bake at 1024 directions: the status line shows "${shown.line.replace(/\n/g, ' ')}" with its bar (${(100 * shown.bar).toFixed(0)} %) and Cancel; Cancel → "${a1.line}"; 3 s later the model keeps the AO it had (sum of its ${a0.ao?.note?.match(/(\d+) vertices/)?.[1]} vertex values ${a2.ao?.sum?.toFixed(3)} = ${a0.ao?.sum?.toFixed(3)}, same floor shadow)`);
+    // Positive control: a bake left to finish (16 directions) replaces the AO.
+    await inSettings(p, () => p.selectOption('#ao-samples', '16'));
+    await until(p, () => /16 directions/.test(window.envlight.state().ao?.note ?? '') || window.envlight.state().error, null, 60000);
+    const a3 = await p.evaluate(() => window.envlight.state());
+    check(a3.ao && a3.ao.sum !== a0.ao.sum && a3.ao.floor !== a0.ao.floor && !a3.error, `a bake left to finish replaces the AO (${a3.ao?.note}; sum ${a3.ao?.sum?.toFixed(3)})`);
+  } catch (e) {
+    check(false, `AO bake job: ${e.message.split('\n')[0]}`);
+  }
+  await p.close();
+}
+
+const only = { ui: uiTests, live: liveTests, ao: aoTests }[process.env.ONLY ?? ''];
+if (only) {
+  try {
+    await only();
   } finally {
     await browser.close();
     server.close();
@@ -543,10 +637,15 @@ try {
   await flow.waitForTimeout(4000);
   const st2 = await flow.evaluate(() => window.envlight.state());
   check(!resumed.error && resumed.frames === keptFrames && st2.frames > resumed.frames && st2.coverage >= resumed.coverage, `resume: ${resumed.frames} frames restored (${(100 * resumed.coverage).toFixed(1)} %), scanning on: ${st2.frames} frames, ${(100 * st2.coverage).toFixed(1)} %${resumed.error ? ' — error: ' + resumed.error : ''}`);
+  // The maps that follow the scan: the model (the scan screen's preview) was lit by maps of the
+  // scan so far, refreshed as frames merged, before the reload and after the resume.
+  const dAll = delaySummary([...st1.live.delays, ...st2.live.delays]);
+  check(st1.live.refreshes + st2.live.refreshes >= 2 && dAll.n >= 3 && dAll.max <= LIVE_MAX_MS && st2.maps?.file === 'the scan so far',
+    `scan flow: the model is lit by ${st2.live.size}² maps of the scan so far (${st1.live.refreshes} + ${st2.live.refreshes} refreshes, ${st1.live.dropped + st2.live.dropped} dropped); refresh delay from a frame's merge to the maps holding it on the model: ${dAll.text} (≤ ${LIVE_MAX_MS / 1e3} s asserted)`);
   await flow.click('#scan-stop');
   await until(flow, () => /the scan's map/.test(window.envlight.state().status) || window.envlight.state().error);
   const processed = await flow.evaluate(() => window.envlight.state());
-  check(processed.result && !processed.error && !processed.scanning, `stop → process: ${processed.status.replace(/\n/g, ' — ')}${processed.error ? ' — error: ' + processed.error : ''}`);
+  check(processed.result && !processed.error && !processed.scanning && processed.maps?.file === 'the scan' && !processed.live.running, `stop → process (the live maps stop; the final maps are the scan's): ${processed.status.replace(/\n/g, ' — ')}${processed.error ? ' — error: ' + processed.error : ''}`);
   await lookDown(flow);
   await flow.click('#ar');
   await until(flow, () => window.envlight.state().mode === 'ar' || window.envlight.state().error, null, 30000);
@@ -637,6 +736,8 @@ try {
   await arPage.close();
 
   await uiTests();
+  await liveTests();
+  await aoTests();
 
   // ---- Failures a person meets.
   // Camera permission denied (no grant in this context): a message, and the page goes on.

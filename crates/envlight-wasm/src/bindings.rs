@@ -650,7 +650,9 @@ impl AoBaked {
 
 /// Bakes AO (paper §3.4) for a model standing on a floor proxy: positions in envlight world
 /// coordinates (+z up, metres), triangle indices, the floor plane z = `floor_z` with half-size
-/// `floor_half` centred under the model, `samples` directions per point, a `lightmap`² floor map.
+/// `floor_half` centred under the model, `samples` directions per point, a `lightmap`² floor map;
+/// `progress(done, total)` per chunk of points (blocks: the page calls it from a worker, and
+/// cancels by terminating the worker).
 #[wasm_bindgen(js_name = bakeAo)]
 pub fn bake_ao(
     positions: &[f32],
@@ -659,9 +661,25 @@ pub fn bake_ao(
     floor_half: f32,
     samples: usize,
     lightmap: usize,
+    progress: Option<js_sys::Function>,
 ) -> Result<AoBaked, JsError> {
-    let (vertex, shadow, seconds) =
-        core::bake_ao(positions, indices, floor_z, floor_half, samples, lightmap).map_err(err)?;
+    CPU_PROGRESS.with(|p| *p.borrow_mut() = progress);
+    let cb = |d: usize, t: usize| {
+        CPU_PROGRESS.with(|p| {
+            if let Some(f) = &*p.borrow() {
+                let _ = f.call2(
+                    &JsValue::NULL,
+                    &JsValue::from(d as u32),
+                    &JsValue::from(t as u32),
+                );
+            }
+        })
+    };
+    let r = core::bake_ao(
+        positions, indices, floor_z, floor_half, samples, lightmap, &cb,
+    );
+    CPU_PROGRESS.with(|p| *p.borrow_mut() = None);
+    let (vertex, shadow, seconds) = r.map_err(err)?;
     Ok(AoBaked {
         vertex,
         shadow,

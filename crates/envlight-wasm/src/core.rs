@@ -394,6 +394,7 @@ pub fn bake_ao(
     floor_half: f32,
     samples: usize,
     lightmap: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<(Vec<f32>, Vec<f32>, f64), String> {
     use envlight_render::ao::{bake, AoData, AoSettings};
     use envlight_render::{Instance, Material, Mesh, World};
@@ -434,7 +435,7 @@ pub fn bake_ao(
         lightmap_size: lightmap,
         seed: 1,
     };
-    let b = bake(&world, &settings, &|_, _| {}, &AtomicBool::new(false))
+    let b = bake(&world, &settings, progress, &AtomicBool::new(false))
         .map_err(|e| format!("AO: {e}"))?;
     let vertex = match &b.data[0] {
         AoData::Vertex(v) if v.len() == nv => v.clone(),
@@ -635,7 +636,8 @@ mod tests {
         let positions = [-a, -a, h, a, -a, h, a, a, h, -a, a, h];
         let indices = [0, 1, 2, 0, 2, 3];
         let n = 33;
-        let (vertex, shadow, _) = bake_ao(&positions, &indices, 0.0, 1.0, 4096, n).unwrap();
+        let (vertex, shadow, _) =
+            bake_ao(&positions, &indices, 0.0, 1.0, 4096, n, &|_, _| {}).unwrap();
         let x = (a / h) as f64;
         let r = (1.0 + x * x).sqrt();
         let f = 4.0 / std::f64::consts::PI * x / r * (x / r).atan();
@@ -648,8 +650,8 @@ mod tests {
         assert!(vertex.iter().all(|&v| v > 0.99), "{vertex:?}");
         // The floor's corner is far from the square: almost unshadowed.
         assert!(shadow[0] > 0.9, "{}", shadow[0]);
-        assert!(bake_ao(&positions, &[0, 1, 9], 0.0, 1.0, 16, 8).is_err());
-        assert!(bake_ao(&positions, &indices, 0.0, f32::NAN, 16, 8).is_err());
+        assert!(bake_ao(&positions, &[0, 1, 9], 0.0, 1.0, 16, 8, &|_, _| {}).is_err());
+        assert!(bake_ao(&positions, &indices, 0.0, f32::NAN, 16, 8, &|_, _| {}).is_err());
     }
 
     /// The page's tone mapping is the core's: the scale is key / L̄w, the white point the brightest
