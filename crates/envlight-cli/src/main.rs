@@ -132,9 +132,11 @@ struct ConvolveArgs {
     /// enough for the narrowest lobe.
     #[arg(long, default_value = "1")]
     supersample: String,
-    /// Implementation: exact (the paper's sum), fast (the same sums to --tolerance) or reference.
-    #[arg(long, value_enum, default_value = "exact")]
-    method: MethodArg,
+    /// Implementation: fast (the exact sums to --tolerance, proven per lobe and spot-checked; the
+    /// default), exact (the paper's sum, the oracle; the default with --backend gpu, which has only
+    /// it) or reference (f64).
+    #[arg(long, value_enum)]
+    method: Option<MethodArg>,
     /// --method fast: largest |fast − exact| / (|exact| + 0.01·mean|exact|) per output value.
     #[arg(long, default_value_t = 1e-4)]
     tolerance: f64,
@@ -351,7 +353,14 @@ fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
     let supersample = parse_supersample(&a.supersample, loaded.map.shape(), &shininess)?;
     let mut opts = ConvolveOptions::new(shape, shininess);
     opts.supersample = supersample;
-    opts.method = match a.method {
+    let method = a
+        .method
+        .unwrap_or(if a.device.backend == gpu::BackendArg::Gpu {
+            MethodArg::Exact
+        } else {
+            MethodArg::Fast
+        });
+    opts.method = match method {
         MethodArg::Exact => Method::Exact,
         MethodArg::Reference => Method::Reference,
         MethodArg::Fast => Method::Fast,

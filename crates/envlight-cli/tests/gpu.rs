@@ -101,6 +101,8 @@ fn auto_prefers_hardware_and_says_when_it_falls_back() {
         out.to_str().unwrap(),
         "--size",
         "16",
+        "--method",
+        "exact",
         "-q",
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -112,6 +114,38 @@ fn auto_prefers_hardware_and_says_when_it_falls_back() {
         assert!(err.contains("convolving on the CPU"), "{err}");
     } else {
         assert_eq!(j["backend"], "gpu");
+    }
+}
+
+#[test]
+fn default_method_is_fast_on_the_cpu_and_exact_on_a_named_gpu() {
+    let dir = tempfile::tempdir().unwrap();
+    let hall_s = hall();
+    let method = |extra: &[&str]| -> Option<(String, String)> {
+        let out = dir.path().join(format!("m{}", extra.len()));
+        let mut args = vec![
+            "convolve",
+            &hall_s,
+            "--out",
+            out.to_str().unwrap(),
+            "--size",
+            "16",
+        ];
+        args.extend_from_slice(extra);
+        let o = envlight(&args);
+        if !o.status.success() {
+            return None;
+        }
+        let j: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("maps.json")).unwrap()).unwrap();
+        Some((
+            j["method"].as_str()?.to_string(),
+            j["backend"].as_str()?.to_string(),
+        ))
+    };
+    assert_eq!(method(&[]), Some(("fast".into(), "cpu".into())));
+    if let Some((m, b)) = method(&["--backend", "gpu"]) {
+        assert_eq!((m.as_str(), b.as_str()), ("exact", "gpu"));
     }
 }
 

@@ -119,6 +119,44 @@ fn block<const L: usize, const K: usize, const FMA: bool>(job: &BlockJob, out: &
         let mut spec = [[[0.0f32; L]; 3]; K];
         let (xs, ys, zs) = (&n.x[start..end], &n.y[start..end], &n.z[start..end]);
         let (rs, gs, bs) = (&n.r[start..end], &n.g[start..end], &n.b[start..end]);
+        if K == 0 {
+            // Irradiance only (the tree's horizon cells): max(0, c)·L, two nodes per step into
+            // separate accumulators (the FMA chains' latency, not their count, bounds this loop).
+            let mut irr2 = [[0.0f32; L]; 3];
+            let pairs = xs.len() / 2;
+            for p in 0..pairs {
+                let (j0, j1) = (2 * p, 2 * p + 1);
+                for l in 0..L {
+                    let c0 =
+                        fmadd::<FMA>(ox[l], xs[j0], fmadd::<FMA>(oy[l], ys[j0], oz[l] * zs[j0]));
+                    let c1 =
+                        fmadd::<FMA>(ox[l], xs[j1], fmadd::<FMA>(oy[l], ys[j1], oz[l] * zs[j1]));
+                    let (c0, c1) = (c0.max(0.0), c1.max(0.0));
+                    irr[0][l] = fmadd::<FMA>(c0, rs[j0], irr[0][l]);
+                    irr[1][l] = fmadd::<FMA>(c0, gs[j0], irr[1][l]);
+                    irr[2][l] = fmadd::<FMA>(c0, bs[j0], irr[2][l]);
+                    irr2[0][l] = fmadd::<FMA>(c1, rs[j1], irr2[0][l]);
+                    irr2[1][l] = fmadd::<FMA>(c1, gs[j1], irr2[1][l]);
+                    irr2[2][l] = fmadd::<FMA>(c1, bs[j1], irr2[2][l]);
+                }
+            }
+            if xs.len() % 2 == 1 {
+                let j = xs.len() - 1;
+                for l in 0..L {
+                    let c = fmadd::<FMA>(ox[l], xs[j], fmadd::<FMA>(oy[l], ys[j], oz[l] * zs[j]));
+                    let c = c.max(0.0);
+                    irr2[0][l] = fmadd::<FMA>(c, rs[j], irr2[0][l]);
+                    irr2[1][l] = fmadd::<FMA>(c, gs[j], irr2[1][l]);
+                    irr2[2][l] = fmadd::<FMA>(c, bs[j], irr2[2][l]);
+                }
+            }
+            for ch in 0..3 {
+                for l in 0..L {
+                    irr64[ch][l] += irr[ch][l] as f64 + irr2[ch][l] as f64;
+                }
+            }
+            continue;
+        }
         for j in 0..xs.len() {
             let (wx, wy, wz) = (xs[j], ys[j], zs[j]);
             let lr = [rs[j], gs[j], bs[j]];

@@ -309,6 +309,7 @@ pub(crate) fn run(
             let coef = sh::analyse(&grid_in, &spread, &leg);
             drop(spread);
             let h_in = PI / grid_in.nt as f64;
+            let angles = par_map_vec(out.valid, |o| sh::angles(out.dirs[o]));
             for h in &harm {
                 if cancel.load(Ordering::Relaxed) {
                     return Err(ConvolveError::Cancelled);
@@ -316,7 +317,7 @@ pub(crate) fn run(
                 let (gout, p_out, _) = plan_synthesis(h, n_out);
                 let vals = sh::synthesise(&gout, &coef, l_all, &h.lambda, h.l);
                 let res = par_map_vec(out.valid, |o| {
-                    sh::interpolate(&gout, p_out, &vals, out.dirs[o])
+                    sh::interpolate_at(&gout, p_out, &vals, angles[o])
                 });
                 drop(vals);
                 let norm = lobes[h.k].norm();

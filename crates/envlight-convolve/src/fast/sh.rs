@@ -148,6 +148,10 @@ fn lagrange_weights(nodes: &[f64], u: f64) -> Vec<f64> {
 /// Lagrange basis of the nodes −p/2+1..=p/2 at u, without allocation: ℓ_i(u) = Π_{k≠i}(u − x_k) /
 /// Π_{k≠i}(x_i − x_k), numerators from prefix and suffix products.
 fn lagrange_into(p: usize, u: f64, w: &mut [f64; 12]) {
+    // k! for k < 12: Π_{k≠i} (x_i − x_k) = (−1)^(p−1−i) · i! · (p−1−i)!
+    const FACT: [f64; 12] = [
+        1.0, 1.0, 2.0, 6.0, 24.0, 120.0, 720.0, 5040.0, 40320.0, 362880.0, 3628800.0, 39916800.0,
+    ];
     let half = (p / 2) as f64;
     let x = |i: usize| i as f64 - half + 1.0;
     let mut pre = [1.0f64; 13];
@@ -156,18 +160,9 @@ fn lagrange_into(p: usize, u: f64, w: &mut [f64; 12]) {
     }
     let mut suf = 1.0f64;
     for i in (0..p).rev() {
-        // Π_{k≠i} (x_i − x_k) = (−1)^(p−1−i) · i! · (p−1−i)!
-        let mut den = 1.0f64;
-        for k in 1..=i {
-            den *= k as f64;
-        }
-        for k in 1..p - i {
-            den *= k as f64;
-        }
-        if (p - 1 - i) % 2 == 1 {
-            den = -den;
-        }
-        w[i] = pre[i] * suf / den;
+        let den = FACT[i] * FACT[p - 1 - i];
+        let sign = if (p - 1 - i) % 2 == 1 { -1.0 } else { 1.0 };
+        w[i] = sign * pre[i] * suf / den;
         suf *= u - x(i);
     }
 }
@@ -217,13 +212,22 @@ struct Stencil {
     wc: [f64; 12],
 }
 
-fn stencil(g: &Grid, p: usize, d: DVec3) -> Stencil {
-    let h = g.h();
+/// (θ, φ ∈ [0, 2π)) of a unit direction, as the stencils want them.
+pub fn angles(d: DVec3) -> (f64, f64) {
     let theta = (d.x * d.x + d.y * d.y).sqrt().atan2(d.z);
     let mut phi = d.y.atan2(d.x);
     if phi < 0.0 {
         phi += 2.0 * PI;
     }
+    (theta, phi)
+}
+
+fn stencil(g: &Grid, p: usize, d: DVec3) -> Stencil {
+    stencil_at(g, p, angles(d))
+}
+
+fn stencil_at(g: &Grid, p: usize, (theta, phi): (f64, f64)) -> Stencil {
+    let h = g.h();
     let half = (p / 2) as i64;
     let ut = theta / h - 0.5;
     let bt = ut.floor();
@@ -477,9 +481,10 @@ pub fn synthesise(
     rows.concat()
 }
 
-/// Interpolates grid values at a direction with the p-point tensor Lagrange stencil.
-pub fn interpolate(g: &Grid, p: usize, vals: &[[f64; 3]], d: DVec3) -> [f64; 3] {
-    let s = stencil(g, p, d);
+/// Interpolates the grid values at the direction with [`angles`] `tp` (computed once per output
+/// direction and shared by every lobe of a run).
+pub fn interpolate_at(g: &Grid, p: usize, vals: &[[f64; 3]], tp: (f64, f64)) -> [f64; 3] {
+    let s = stencil_at(g, p, tp);
     let mut acc = [0.0f64; 3];
     for i in 0..p {
         let (q, shift) = s.rows[i];
