@@ -310,6 +310,37 @@ fn tree_lobes_are_exact_to_rounding() {
 }
 
 #[test]
+fn antipodal_outputs_follow_from_moments_exactly() {
+    // Cube and equirect grids are antipodally symmetric: without s = 0 the tree sums only half of
+    // the outputs and gets the others from max(0,t) − max(0,−t) = t, max(0,t)² + max(0,−t)² = t².
+    // Against the f64 reference that must be as exact as the direct sums (metric < 1e-5), on a map
+    // with a sun, and the tree must have visited half the horizon nodes per output.
+    let map = fixture("esplanade").resample(MapShape::angular(96), None, Frame::Z_UP, Frame::Z_UP);
+    let shin = [1.0, 2.0];
+    for out in [MapShape::cube(12), MapShape::equirect(16)] {
+        let f = fast(&map, out, &shin, 1e-4, false);
+        let r = reference(&map, out, &shin, 1);
+        for (a, b) in all_maps(&f.maps).into_iter().zip(all_maps(&r)) {
+            assert!(metric(a, b) < 1e-5, "{:?}: {}", out.layout, metric(a, b));
+        }
+        let with_s0 = fast(&map, out, &[0.0, 1.0, 2.0], 1e-4, false);
+        let (half, all) = (
+            f.report.fast.expect("report").tree_direct_nodes_per_output,
+            with_s0
+                .report
+                .fast
+                .expect("report")
+                .tree_direct_nodes_per_output,
+        );
+        assert!(
+            (half / all - 0.5).abs() < 0.01,
+            "{:?}: {half} vs {all}",
+            out.layout
+        );
+    }
+}
+
+#[test]
 fn supersampling_is_kept() {
     let map = fixture("sky").resample(MapShape::equirect(16), None, Frame::Z_UP, Frame::Z_UP);
     let shin = [1.0, 60.0, 1000.0];

@@ -195,7 +195,52 @@ pub(crate) fn run(
         .iter()
         .any(|l| matches!(l, Lobe::Phong { shininess } if *shininess == 2.0));
     let tree = tree::Tree::new(map, opts.supersample, &omega);
-    let ts = tree::sums(&tree, out, need_s0, need_s2, isa, progress, cancel)?;
+    // Antipodal grids (cube, equirect): max(0, t) − max(0, −t) = t and max(0, t)² + max(0, −t)² =
+    // t², so the sums at −n follow from those at n and the map's first and second moments, in f64
+    // (the tree's f32 part is only the horizon band, far below the budget either way). Not for
+    // s = 0: its step at t = 0 is decided by rounding in the exact method, not by an identity.
+    let partner = if need_s0 {
+        vec![None; out.valid]
+    } else {
+        antipodes(&oshape, out)
+    };
+    let primary: Vec<usize> = (0..out.valid)
+        .filter(|&o| partner[o].is_none_or(|p| o < p))
+        .collect();
+    let ts = if primary.len() < out.valid {
+        let sub = OutputBlocks::from_dirs(
+            primary.clone(),
+            primary.iter().map(|&o| out.dirs[o]).collect(),
+            out.lanes,
+        );
+        let sub_sums = tree::sums(&tree, &sub, need_s0, need_s2, isa, progress, cancel)?;
+        let (m1, m2) = tree.total_moments();
+        let mut full = vec![[[0.0f64; 3]; 3]; out.valid];
+        for (i, &o) in primary.iter().enumerate() {
+            let s = sub_sums.sums[i];
+            full[o] = s;
+            if let Some(p) = partner[o] {
+                let n = out.dirs[o];
+                for ch in 0..3 {
+                    let m = &m1[ch];
+                    full[p][0][ch] = s[0][ch] - (n.x * m[0] + n.y * m[1] + n.z * m[2]);
+                    let m = &m2[ch];
+                    let q = n.x * n.x * m[0]
+                        + n.y * n.y * m[1]
+                        + n.z * n.z * m[2]
+                        + 2.0 * (n.x * n.y * m[3] + n.x * n.z * m[4] + n.y * n.z * m[5]);
+                    full[p][2][ch] = q - s[2][ch];
+                }
+            }
+        }
+        tree::TreeSums {
+            sums: full,
+            direct_nodes_per_output: sub_sums.direct_nodes_per_output * primary.len() as f64
+                / out.valid as f64,
+        }
+    } else {
+        tree::sums(&tree, out, need_s0, need_s2, isa, progress, cancel)?
+    };
     for (k, lobe) in lobes.iter().enumerate() {
         if !is_tree(lobe) {
             continue;
@@ -460,6 +505,22 @@ pub(crate) fn run(
         }
     }
     Ok((sums, report, std_nodes))
+}
+
+/// For each output slot, the slot whose pixel direction is its exact antipode (to 1e-12), if any.
+fn antipodes(shape: &envlight_core::MapShape, out: &OutputBlocks) -> Vec<Option<usize>> {
+    let mut slot_of = std::collections::HashMap::with_capacity(out.valid);
+    for (o, &px) in out.pixels.iter().take(out.valid).enumerate() {
+        slot_of.insert(px, o);
+    }
+    (0..out.valid)
+        .map(|o| {
+            let d = out.dirs[o];
+            let (i, j) = shape.nearest_pixel(-d);
+            let p = *slot_of.get(&(j * shape.width + i))?;
+            ((out.dirs[p] + d).length() < 1e-12 && p != o).then_some(p)
+        })
+        .collect()
 }
 
 fn fft_cost(g: &sh::Grid) -> f64 {

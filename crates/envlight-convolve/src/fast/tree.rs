@@ -241,6 +241,22 @@ impl Tree {
         Some(self.cells.len() - 1)
     }
 
+    /// Σv ω and Σv ωωᵀ (xx yy zz xy xz yz) over every node, per channel.
+    pub fn total_moments(&self) -> ([[f64; 3]; 3], [[f64; 6]; 3]) {
+        let (mut m1, mut m2) = ([[0.0f64; 3]; 3], [[0.0f64; 6]; 3]);
+        for r in 0..self.n_roots {
+            for ch in 0..3 {
+                for i in 0..3 {
+                    m1[ch][i] += self.m1[r][ch][i];
+                }
+                for i in 0..6 {
+                    m2[ch][i] += self.m2[r][ch][i];
+                }
+            }
+        }
+        (m1, m2)
+    }
+
     /// Number of nodes.
     pub fn len(&self) -> usize {
         self.nodes.len()
