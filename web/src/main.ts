@@ -176,8 +176,8 @@ addEventListener('resize', resize);
 /** The scan screen's model preview: a square of at most 128 CSS px and 30 % of either side. */
 const previewSize = () => Math.round(Math.min(128, 0.3 * innerWidth, 0.3 * innerHeight));
 
-/** In the viewer, the model is framed in the part of the screen the status line and the dock
- * leave free: the projection is shifted (setViewOffset) to that band's centre and the camera
+/** In the viewer, the model is framed in the part of the screen the status line (at its tallest)
+ * and the dock leave free: the projection is shifted (setViewOffset) to that band's centre and the camera
  * backs off until the model's bounding sphere fits it. */
 function frameModel() {
   camera.clearViewOffset();
@@ -189,7 +189,10 @@ function frameModel() {
   const W = preview ? previewSize() : innerWidth;
   const H = preview ? previewSize() : innerHeight;
   const docked = [...$('dock').children].filter((e) => (e as HTMLElement).offsetParent !== null);
-  const top = preview ? 0 : Math.min($('statusline').getBoundingClientRect().bottom + 8, H / 3);
+  // The status line's tallest (two lines and a progress bar, 58 px) is kept free, so the model
+  // does not move as jobs come and go or the text wraps.
+  const sl = $('statusline').getBoundingClientRect();
+  const top = preview ? 0 : Math.min(Math.max(sl.bottom, sl.top + 58) + 8, H / 3);
   const bottom = preview ? H : Math.max(Math.min(H, ...docked.map((e) => e.getBoundingClientRect().top)) - 8, top + H / 4);
   const free = bottom - top;
   camera.setViewOffset(W, H, 0, H / 2 - (top + bottom) / 2, W, H);
@@ -651,7 +654,11 @@ function viewDirection(): [number, number, number] | null {
 
 async function updateLive() {
   if (!session || !session.frames.length) return;
-  const m = await session.preview(false);
+  // While scanning, the live maps' latest snapshot (holes filled; its coverage is the merge's, so
+  // the missing parts still show) saves a read-back of its own when it is recent: one fewer turn
+  // of the merge queue for the next refresh to wait for.
+  const snap = live.snap;
+  const m = scanning && snap && snap.gen === live.gen && performance.now() - snap.at < 1200 ? snap.m : await session.preview(false);
   const stats = JSON.parse(m.stats);
   coverage = stats.coverage_solid_angle;
   const view = viewDirection();
@@ -685,6 +692,8 @@ const live = {
   note: '',
   /** The last refresh by stage (ms): the merge's snapshot (waiting for the merge queue + read-back), the convolution (worker round trip), applying the maps. */
   stages: { queued: 0, preview: 0, convolve: 0, apply: 0 },
+  /** The last snapshot of the merge (the live view draws it when it is recent). */
+  snap: null as { m: MergedLike; at: number; gen: number } | null,
 };
 /** The live maps' size (Settings → Scan, ?livesize=): "full" is the scan's map size (input and
  * output); a smaller size resamples the scan so far to it first (the cost is input × output). */
@@ -743,6 +752,7 @@ async function liveRefresh() {
     const { m, frames, started } = await s.previewCounted(true);
     const t1 = performance.now();
     if (gen !== live.gen) return;
+    live.snap = { m, at: t1, gen };
     const full = m.map;
     const n = liveSize(s);
     const input = n < full.width ? full.resample('angular', n) : full;

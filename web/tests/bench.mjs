@@ -20,13 +20,14 @@ execFileSync(envlight, ['convert', join(root, 'fixtures/hdri/venice.exr'), '--la
 const input1024 = join(out, 'venice1024.exr');
 execFileSync(envlight, ['convert', join(root, 'fixtures/hdri/venice.exr'), '--layout', 'angular', '--size', '1024', '--out', input1024, '--force'], { stdio: 'pipe' });
 const scan = join(out, 'scan720');
-if (!existsSync(join(scan, 'response.json'))) {
+// The simulated scans only for the full run (ONLY=open / ONLY=fast need none).
+if (!process.env.ONLY && !existsSync(join(scan, 'response.json'))) {
   console.log('simulating 30 frames of 1280×720 (PNG) for the merge rate…');
   execFileSync(envlight, ['simulate-scan', join(root, 'fixtures/hdri/venice.exr'), '--out', scan, '--width', '1280', '--height', '720', '--duration', '2', '--fps', '15', '--frames', 'png'], { stdio: 'pipe' });
   execFileSync(envlight, ['calibrate', join(scan, 'bracket'), '--out', join(scan, 'response.json')], { stdio: 'pipe' });
 }
 const scan480 = join(out, 'scan480');
-if (!existsSync(join(scan480, 'response.json'))) {
+if (!process.env.ONLY && !existsSync(join(scan480, 'response.json'))) {
   console.log('simulating 20 frames of 640×480 (PNG) for scan mode…');
   execFileSync(envlight, ['simulate-scan', join(root, 'fixtures/hdri/venice.exr'), '--out', scan480, '--width', '640', '--height', '480', '--duration', '2', '--fps', '10', '--frames', 'png'], { stdio: 'pipe' });
   execFileSync(envlight, ['calibrate', join(scan480, 'bracket'), '--out', join(scan480, 'response.json')], { stdio: 'pipe' });
@@ -61,7 +62,7 @@ try {
     }
     // Valid output pixels of an N² angular map grow as N²: 256² has 256 times 16²'s.
     const scale = (256 * 256) / (16 * 16);
-    console.log(`\nvenice → 1024² angular (${cpu.inputPixels} valid px) → 256² angular, irradiance + 8 Phong lobes (s = ${shininess.join(', ')}), one run`);
+    console.log(`\nvenice → 1024² angular → 256² angular, irradiance + 8 Phong lobes (s = ${shininess.join(', ')}), one run`);
     console.log('| CPU worker, wasm, 1 thread, fast (s) | WebGPU, exact (s) | WebGL2, exact (s) |');
     console.log('|---|---|---|');
     console.log(`| ${cpu.seconds.toFixed(2)} | ≈ ${(gpu.webgpu.seconds * scale).toFixed(0)} (16²: ${gpu.webgpu.seconds.toFixed(2)} s × ${scale}) | ≈ ${(gpu.webgl2.seconds * scale).toFixed(0)} (16²: ${gpu.webgl2.seconds.toFixed(2)} s × ${scale}) |`);

@@ -52,12 +52,15 @@ const shininess = [4, 32, 256];
 execFileSync(envlight, ['convert', join(root, 'fixtures/hdri/hall.exr'), '--layout', 'angular', '--size', '64', '--out', input], { stdio: 'pipe' });
 execFileSync(envlight, ['convolve', input, '--size', '32', '--shininess', shininess.join(','), '--backend', 'cpu', '--out', join(out, 'cli'), '-q'], { stdio: 'pipe' });
 
-// A simulated scan (lossless frames), calibrated, merged by the CLI without drift correction.
+// A simulated scan (lossless frames), calibrated, merged by the CLI without drift correction (not
+// needed by ONLY=ui, live or ao).
 const scanDir = join(out, 'scan');
-execFileSync(envlight, ['simulate-scan', join(root, 'fixtures/hdri/hall.exr'), '--out', scanDir, '--width', '320', '--height', '240', '--duration', '13', '--fps', '4', '--frames', 'png', '--drift-deg', '0'], { stdio: 'pipe' });
-execFileSync(envlight, ['calibrate', join(scanDir, 'bracket'), '--out', join(scanDir, 'response.json')], { stdio: 'pipe' });
-execFileSync(envlight, ['capture', scanDir, '--out', join(out, 'cli_env.exr'), '--coverage', join(out, 'cli_cov.exr'), '--no-drift', '--size', '128', '-q'], { stdio: 'pipe' });
-execFileSync(envlight, ['capture', scanDir, '--out', join(out, 'cli_env_drift.exr'), '--coverage', join(out, 'cli_cov_drift.exr'), '--size', '128', '-q'], { stdio: 'pipe' });
+if (!['ui', 'live', 'ao'].includes(process.env.ONLY ?? '')) {
+  execFileSync(envlight, ['simulate-scan', join(root, 'fixtures/hdri/hall.exr'), '--out', scanDir, '--width', '320', '--height', '240', '--duration', '13', '--fps', '4', '--frames', 'png', '--drift-deg', '0'], { stdio: 'pipe' });
+  execFileSync(envlight, ['calibrate', join(scanDir, 'bracket'), '--out', join(scanDir, 'response.json')], { stdio: 'pipe' });
+  execFileSync(envlight, ['capture', scanDir, '--out', join(out, 'cli_env.exr'), '--coverage', join(out, 'cli_cov.exr'), '--no-drift', '--size', '128', '-q'], { stdio: 'pipe' });
+  execFileSync(envlight, ['capture', scanDir, '--out', join(out, 'cli_env_drift.exr'), '--coverage', join(out, 'cli_cov_drift.exr'), '--size', '128', '-q'], { stdio: 'pipe' });
+}
 
 const room = join(out, 'room.y4m');
 await writeRoomY4m(room);
