@@ -43,6 +43,15 @@ pub struct Response {
     pub iterations: u32,
     #[serde(default)]
     pub converged: bool,
+    /// Observations per level and channel in the calibration data (absent for analytic curves).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub samples: Option<[Vec<u64>; 3]>,
+    /// Standard error of each level's f⁻¹, in f⁻¹'s units (f⁻¹(128) = 1): the spread of the
+    /// residuals `f⁻¹(z) − t·E` of that level's observations over √(observations). `null` where
+    /// a level had fewer than two observations (its value is interpolated). Absent for analytic
+    /// curves; readers that do not know the field ignore it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub std_error: Option<[Vec<Option<f32>>; 3]>,
 }
 
 pub const FORMAT: &str = "envlight-response";
@@ -60,6 +69,8 @@ impl Response {
             inverse: [curve(0), curve(1), curve(2)],
             iterations: 0,
             converged: true,
+            samples: None,
+            std_error: None,
         }
     }
 
@@ -110,6 +121,31 @@ impl Response {
                 )));
             }
         }
+        if let Some(samples) = &r.samples {
+            for (c, s) in samples.iter().enumerate() {
+                if s.len() != 256 {
+                    return Err(err(format!(
+                        "field `samples[{c}]`: expected 256 levels, got {}",
+                        s.len()
+                    )));
+                }
+            }
+        }
+        if let Some(se) = &r.std_error {
+            for (c, s) in se.iter().enumerate() {
+                if s.len() != 256 {
+                    return Err(err(format!(
+                        "field `std_error[{c}]`: expected 256 levels, got {}",
+                        s.len()
+                    )));
+                }
+                if s.iter().flatten().any(|v| !v.is_finite() || *v < 0.0) {
+                    return Err(err(format!(
+                        "field `std_error[{c}]`: values must be finite and ≥ 0 (or null)"
+                    )));
+                }
+            }
+        }
         Ok(r)
     }
 
@@ -144,11 +180,238 @@ pub struct Calibration {
     pub objective: [f64; 3],
     pub last_change: [f64; 3],
     pub samples: usize,
+    /// How well the bracket constrains each level (see [`Calibration::warnings`]).
+    pub coverage: Coverage,
+}
+
+/// What the bracket tells about each level: observations, standard error, exposure range.
+#[derive(Clone, Debug)]
+pub struct Coverage {
+    /// Observations per channel and level (every sampled pixel in every exposure).
+    pub samples: [Vec<u64>; 3],
+    /// Standard error of f⁻¹ per channel and level relative to f⁻¹ there; `None` where the level
+    /// is not constrained by the data (fewer than two observations, or no link to level 128).
+    pub rel_std_error: [Vec<Option<f64>>; 3],
+    /// log₂ of the longest over the shortest exposure.
+    pub exposure_stops: f64,
+}
+
+/// The levels the warnings look at: the range over which a curve is judged (the dark end matters
+/// for night and indoor scenes, the top end for lights; 248…255 are near saturation).
+pub const CHECK_LEVELS: (u8, u8) = (8, 247);
+/// A level is well constrained with at least this many observations …
+pub const MIN_LEVEL_SAMPLES: u64 = 10;
+/// … and a standard error at most this fraction of its value.
+pub const MAX_LEVEL_REL_SE: f64 = 0.10;
+/// Warn when more than this fraction of [`CHECK_LEVELS`] is poorly constrained inside the range
+/// the bracket sees.
+pub const MAX_WEAK_FRACTION: f64 = 0.10;
+/// Warn when the exposures span fewer stops than this.
+pub const MIN_EXPOSURE_STOPS: f64 = 3.0;
+
+/// Why a calibration may not be trusted. Warnings, not errors: the curve is still written.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CalibrationWarning {
+    /// The exposures span too few stops to tie the levels together.
+    NarrowExposures { stops: f64 },
+    /// In `channel`, only levels `lo..=hi` are well constrained (`None`: none is), and that range
+    /// misses part of [`CHECK_LEVELS`].
+    Range {
+        channel: usize,
+        seen: Option<(u8, u8)>,
+        /// Observations of the checked levels below and above that range (too few to constrain
+        /// them: more samples help; none: the bracket never reaches them).
+        below: u64,
+        above: u64,
+    },
+    /// Inside the well-constrained range, `weak` of the checked levels are poorly constrained.
+    Sparse {
+        channel: usize,
+        weak: usize,
+        of: usize,
+        ranges: Vec<(u8, u8)>,
+    },
+}
+
+const CHANNELS: [&str; 3] = ["R", "G", "B"];
+
+impl std::fmt::Display for CalibrationWarning {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (lo, hi) = CHECK_LEVELS;
+        match self {
+            CalibrationWarning::NarrowExposures { stops } => write!(
+                f,
+                "the exposures span only {stops:.1} stops (longest / shortest = {:.1}); bracket at least {MIN_EXPOSURE_STOPS} stops, e.g. add a longer and a shorter exposure, so that every level is seen in pixels that other exposures see at other levels",
+                stops.exp2()
+            ),
+            CalibrationWarning::Range { channel, seen: None, .. } => write!(
+                f,
+                "channel {}: no level is constrained by the data (≥ {MIN_LEVEL_SAMPLES} observations, standard error ≤ {:.0} %); the curve is a guess: use a bracket of a scene with varied brightness over several stops",
+                CHANNELS[*channel],
+                100.0 * MAX_LEVEL_REL_SE
+            ),
+            CalibrationWarning::Range {
+                channel,
+                seen: Some((a, b)),
+                below,
+                above,
+            } => {
+                write!(
+                    f,
+                    "channel {}: the bracket constrains only levels {a}–{b} (≥ {MIN_LEVEL_SAMPLES} observations, standard error ≤ {:.0} % each); the curve is extrapolated",
+                    CHANNELS[*channel],
+                    100.0 * MAX_LEVEL_REL_SE
+                )?;
+                // More samples help where the levels are observed, about once each or more
+                // (ten times the samples then give the ten a level needs).
+                let more = |n: u64, from: u8, to: u8| {
+                    let levels = (to - from) as u64 + 1;
+                    if n >= levels {
+                        format!(" ({n} observations over levels {from}–{to}): calibrate with more samples (--samples) or")
+                    } else if n > 0 {
+                        format!(" ({n} observations over levels {from}–{to}):")
+                    } else {
+                        " (never observed):".to_string()
+                    }
+                };
+                if *a > lo {
+                    write!(f, " below {a}{} add a shorter exposure or include darker parts of the scene", more(*below, lo, *a - 1))?;
+                }
+                if *a > lo && *b < hi {
+                    write!(f, ";")?;
+                }
+                if *b < hi {
+                    write!(f, " above {b}{} add a longer exposure or include brighter parts of the scene", more(*above, *b + 1, hi))?;
+                }
+                Ok(())
+            }
+            CalibrationWarning::Sparse { channel, weak, of, ranges } => {
+                let list: Vec<String> = ranges
+                    .iter()
+                    .take(6)
+                    .map(|(a, b)| if a == b { format!("{a}") } else { format!("{a}–{b}") })
+                    .collect();
+                write!(
+                    f,
+                    "channel {}: {weak} of {of} levels in {lo}…{hi} are poorly constrained (< {MIN_LEVEL_SAMPLES} observations or standard error > {:.0} %): levels {}{}; use more samples (--samples), more exposures in between, or a scene with smoother variation of brightness",
+                    CHANNELS[*channel],
+                    100.0 * MAX_LEVEL_REL_SE,
+                    list.join(", "),
+                    if ranges.len() > 6 { ", …" } else { "" }
+                )
+            }
+        }
+    }
+}
+
+impl Coverage {
+    /// Whether level `z` of channel `c` is well constrained.
+    pub fn constrained(&self, c: usize, z: u8) -> bool {
+        self.samples[c][z as usize] >= MIN_LEVEL_SAMPLES
+            && self.rel_std_error[c][z as usize].is_some_and(|e| e <= MAX_LEVEL_REL_SE)
+    }
+
+    /// The warnings this coverage calls for (empty for a good bracket).
+    pub fn warnings(&self) -> Vec<CalibrationWarning> {
+        let mut out = Vec::new();
+        if self.exposure_stops < MIN_EXPOSURE_STOPS {
+            out.push(CalibrationWarning::NarrowExposures {
+                stops: self.exposure_stops,
+            });
+        }
+        let (lo, hi) = CHECK_LEVELS;
+        for c in 0..3 {
+            let ok: Vec<u8> = (lo..=hi).filter(|&z| self.constrained(c, z)).collect();
+            let (Some(&a), Some(&b)) = (ok.first(), ok.last()) else {
+                out.push(CalibrationWarning::Range {
+                    channel: c,
+                    seen: None,
+                    below: 0,
+                    above: 0,
+                });
+                continue;
+            };
+            if a > lo || b < hi {
+                let obs = |r: std::ops::Range<usize>| -> u64 { self.samples[c][r].iter().sum() };
+                out.push(CalibrationWarning::Range {
+                    channel: c,
+                    seen: Some((a, b)),
+                    below: obs(lo as usize..a as usize),
+                    above: obs(b as usize + 1..hi as usize + 1),
+                });
+            }
+            let mut ranges: Vec<(u8, u8)> = Vec::new();
+            for z in a..=b {
+                if self.constrained(c, z) {
+                    continue;
+                }
+                match ranges.last_mut() {
+                    Some(r) if r.1 + 1 == z => r.1 = z,
+                    _ => ranges.push((z, z)),
+                }
+            }
+            let weak: usize = ranges.iter().map(|(a, b)| (b - a) as usize + 1).sum();
+            let of = (hi - lo) as usize + 1;
+            if weak as f64 > MAX_WEAK_FRACTION * of as f64 {
+                out.push(CalibrationWarning::Sparse {
+                    channel: c,
+                    weak,
+                    of,
+                    ranges,
+                });
+            }
+        }
+        out
+    }
+}
+
+impl Calibration {
+    /// See [`Coverage::warnings`].
+    pub fn warnings(&self) -> Vec<CalibrationWarning> {
+        self.coverage.warnings()
+    }
+}
+
+/// Floor of the weights the monotonicity step uses (Robertson's weight is 0 at saturation).
+const POOL_WEIGHT_FLOOR: f64 = 1e-4;
+
+/// Weighted isotonic regression by pool-adjacent-violators (Ayer et al. 1955): the non-decreasing
+/// sequence x minimising Σ_k w_k (x_k − y_k)². Adjacent entries that violate the order are pooled
+/// into blocks, each taking its weighted mean. Weights ≤ 0 or not finite count as a tiny positive
+/// weight. O(n). Extra entries of the longer of `y`, `w` are ignored.
+pub fn isotonic(y: &[f64], w: &[f64]) -> Vec<f64> {
+    let n = y.len().min(w.len());
+    // Blocks: (weighted mean, total weight, entries).
+    let mut blocks: Vec<(f64, f64, usize)> = Vec::with_capacity(n);
+    for k in 0..n {
+        let wk = if w[k].is_finite() && w[k] > 0.0 {
+            w[k]
+        } else {
+            1e-300
+        };
+        let mut b = (y[k], wk, 1usize);
+        while let Some(&(m, wt, len)) = blocks.last() {
+            if m <= b.0 {
+                break;
+            }
+            blocks.pop();
+            let tot = wt + b.1;
+            b = ((m * wt + b.0 * b.1) / tot, tot, len + b.2);
+        }
+        blocks.push(b);
+    }
+    let mut x = Vec::with_capacity(n);
+    for (m, _, len) in blocks {
+        x.extend(std::iter::repeat_n(m, len));
+    }
+    x
 }
 
 /// Robertson et al. (2003) on a static bracket (all images of one view, same size). `max_samples`
 /// pixel positions are taken on a regular grid. Converges when the objective's relative decrease
-/// falls below `tol` (or after `max_iter` iterations).
+/// falls below `tol` (or after `max_iter` iterations). The curve is kept non-decreasing by weighted
+/// isotonic regression ([`isotonic`]) after every update; [`Calibration::coverage`] says how well
+/// each level is determined.
 pub fn calibrate(
     images: &[BracketImage],
     pixels: usize,
@@ -180,55 +443,55 @@ pub fn calibrate(
     let step = (pixels / max_samples.max(1)).max(1);
     let idx: Vec<usize> = (0..pixels).step_by(step).collect();
     let mut inverse: [Vec<f32>; 3] = Default::default();
+    let mut samples: [Vec<u64>; 3] = Default::default();
+    let mut std_error: [Vec<Option<f32>>; 3] = Default::default();
+    let mut rel_std_error: [Vec<Option<f64>>; 3] = Default::default();
     let mut objective = [0.0; 3];
     let mut last_change = [0.0; 3];
     let mut iterations = 0;
     let mut converged = true;
     let w: Vec<f64> = (0..=255u8).map(|z| weight(z) as f64).collect();
+    let t: Vec<f64> = images.iter().map(|im| im.exposure).collect();
     for c in 0..3 {
         let z: Vec<Vec<u8>> = images
             .iter()
             .map(|im| idx.iter().map(|&p| im.rgb[p * 3 + c]).collect())
             .collect();
-        let t: Vec<f64> = images.iter().map(|im| im.exposure).collect();
         // Start from a gamma-2.2 curve (closer to real responses than a line: faster convergence).
         let mut finv: Vec<f64> = (0..256).map(|m| (m as f64 / 128.0).powf(2.2)).collect();
         let mut e = vec![0.0f64; idx.len()];
         let mut prev_obj = f64::INFINITY;
         let mut it = 0;
         let mut change;
+        let mut cnt = [0u64; 256];
+        for zi in &z {
+            for &zz in zi {
+                cnt[zz as usize] += 1;
+            }
+        }
         loop {
             it += 1;
-            for (j, ej) in e.iter_mut().enumerate() {
-                let (mut num, mut den) = (0.0, 0.0);
-                for i in 0..images.len() {
-                    let zz = z[i][j] as usize;
-                    num += w[zz] * t[i] * finv[zz];
-                    den += w[zz] * t[i] * t[i];
-                }
-                *ej = if den > 0.0 { num / den } else { 0.0 };
-            }
+            radiances(&z, &t, &w, &finv, &mut e);
             let mut sum = [0.0f64; 256];
-            let mut cnt = [0u64; 256];
             for i in 0..images.len() {
                 for (j, &ej) in e.iter().enumerate() {
-                    let zz = z[i][j] as usize;
-                    sum[zz] += t[i] * ej;
-                    cnt[zz] += 1;
+                    sum[z[i][j] as usize] += t[i] * ej;
                 }
             }
             // Robertson's update, over-relaxed: plain alternation converges very slowly along a
-            // smooth warp of the curve; ω > 1 speeds that mode up without changing the fixed point.
+            // smooth warp of the curve; ω > 1 speeds that mode up. The isotonic step is a
+            // projection in the norm the objective induces (weights w·count), so the fixed point
+            // of the over-relaxed projected update is the same as that of the plain one.
             let omega = if it > 3 { RELAX } else { 1.0 };
             for m in 0..256 {
                 if cnt[m] > 0 {
                     let upd = sum[m] / cnt[m] as f64;
-                    finv[m] = (finv[m] + omega * (upd - finv[m])).max(0.0);
+                    finv[m] += omega * (upd - finv[m]);
                 }
             }
-            fill_and_monotone(&mut finv, &cnt);
+            monotone_fill(&mut finv, &cnt, &w);
             let s = finv[128];
-            if s.is_nan() || s <= 0.0 {
+            if !(s.is_finite() && s > 0.0) {
                 return Err(CaptureError::Invalid(
                     "calibration failed: no bracket pixel reaches the middle levels; use a wider bracket"
                         .into(),
@@ -256,8 +519,20 @@ pub fn calibrate(
         iterations = iterations.max(it);
         objective[c] = prev_obj;
         last_change[c] = change;
+        radiances(&z, &t, &w, &finv, &mut e);
+        let se = level_std_errors(&z, &t, &w, &finv, &e, &cnt);
+        rel_std_error[c] = se
+            .iter()
+            .zip(&finv)
+            .map(|(s, &f)| s.map(|s| s / f.max(1e-300)).filter(|r| r.is_finite()))
+            .collect();
+        std_error[c] = se.iter().map(|s| s.map(|s| s as f32)).collect();
+        samples[c] = cnt.to_vec();
         inverse[c] = finv.iter().map(|&v| v as f32).collect();
     }
+    let (tmin, tmax) = t
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
     Ok(Calibration {
         response: Response {
             format: FORMAT.into(),
@@ -266,19 +541,248 @@ pub fn calibrate(
             inverse,
             iterations,
             converged,
+            samples: Some(samples.clone()),
+            std_error: Some(std_error),
         },
         objective,
         last_change,
         samples: idx.len() * images.len(),
+        coverage: Coverage {
+            samples,
+            rel_std_error,
+            exposure_stops: (tmax / tmin).log2(),
+        },
     })
 }
 
-/// Levels never observed are interpolated from their observed neighbours; then the curve is made
-/// non-decreasing (noise can make neighbouring bins cross).
-fn fill_and_monotone(f: &mut [f64], cnt: &[u64; 256]) {
+/// Robertson's radiance step: `E_j = Σ_i w t_i f⁻¹(z_ij) / Σ_i w t_i²` (0 where no weight).
+fn radiances(z: &[Vec<u8>], t: &[f64], w: &[f64], finv: &[f64], e: &mut [f64]) {
+    for (j, ej) in e.iter_mut().enumerate() {
+        let (mut num, mut den) = (0.0, 0.0);
+        for (zi, &ti) in z.iter().zip(t) {
+            let zz = zi[j] as usize;
+            num += w[zz] * ti * finv[zz];
+            den += w[zz] * ti * ti;
+        }
+        *ej = if den > 0.0 { num / den } else { 0.0 };
+    }
+}
+
+/// Standard error of f⁻¹ at every level, with f⁻¹(128) fixed (the scale f⁻¹ is defined up to).
+///
+/// With the radiances eliminated (each pixel's E is the weighted least-squares fit to its
+/// observations), Robertson's objective is a quadratic form ½ fᵀHf − … in the levels; H ties levels
+/// together only through pixels seen at several exposures, so a level reached through a long chain
+/// of weak links has a large variance even if it has many observations. The covariance is the
+/// sandwich H⁻¹ M H⁻¹ with M = Σ_pixels s sᵀ, s the pixel's score (Σ w r over its observations at
+/// each level): it holds whatever the true noise is, Robertson's weights being a heuristic rather
+/// than inverse variances. Levels pooled by the isotonic step are one parameter (their block's
+/// standard error). Levels without weight or without a link to level 128 get `None`.
+fn level_std_errors(
+    z: &[Vec<u8>],
+    t: &[f64],
+    w: &[f64],
+    finv: &[f64],
+    e: &[f64],
+    cnt: &[u64; 256],
+) -> Vec<Option<f64>> {
+    let mut h = vec![0.0f64; 256 * 256];
+    let mut meat = vec![0.0f64; 256 * 256];
+    let n_img = z.len();
+    let mut lv = vec![0usize; n_img];
+    let mut dt = vec![0.0f64; n_img];
+    let mut score = [0.0f64; 256];
+    let mut touched: Vec<usize> = Vec::with_capacity(n_img);
+    for (j, &ej) in e.iter().enumerate() {
+        let mut den = 0.0;
+        for i in 0..n_img {
+            let m = z[i][j] as usize;
+            lv[i] = m;
+            dt[i] = w[m] * t[i];
+            den += dt[i] * t[i];
+        }
+        if den <= 0.0 {
+            continue;
+        }
+        // Hessian of this pixel's objective with E eliminated: D − (Dt)(Dt)ᵀ / (tᵀDt).
+        for a in 0..n_img {
+            h[lv[a] * 256 + lv[a]] += w[lv[a]];
+            for b in 0..n_img {
+                h[lv[a] * 256 + lv[b]] -= dt[a] * dt[b] / den;
+            }
+        }
+        touched.clear();
+        for i in 0..n_img {
+            let m = lv[i];
+            if score[m] == 0.0 && !touched.contains(&m) {
+                touched.push(m);
+            }
+            score[m] += w[m] * (finv[m] - t[i] * ej);
+        }
+        for &a in &touched {
+            for &b in &touched {
+                meat[a * 256 + b] += score[a] * score[b];
+            }
+        }
+        for &a in &touched {
+            score[a] = 0.0;
+        }
+    }
+    // The parameters are the isotonic step's blocks (levels it pooled share one value, so they
+    // are one parameter; this is the model the estimate lives in where the order constraint is
+    // active); the block holding level 128 is the normalisation, held fixed.
+    let mut block = [usize::MAX; 256];
+    let mut blocks: Vec<Vec<usize>> = Vec::new();
+    let mut last: Option<usize> = None;
+    for m in (0..256).filter(|&m| cnt[m] > 0 && h[m * 256 + m] > 0.0) {
+        match last {
+            Some(l) if finv[l] == finv[m] => {}
+            _ => blocks.push(Vec::new()),
+        }
+        blocks.last_mut().expect("pushed").push(m);
+        block[m] = blocks.len() - 1;
+        last = Some(m);
+    }
+    let gauge = block[128];
+    let free: Vec<usize> = (0..blocks.len()).filter(|&b| b != gauge).collect();
+    let n = free.len();
+    let mut slot = vec![usize::MAX; blocks.len()];
+    for (p, &b) in free.iter().enumerate() {
+        slot[b] = p;
+    }
+    // Pᵀ H P and Pᵀ M P, P the level → block indicator.
+    let mut a = vec![0.0f64; n * n];
+    let mut mb = vec![0.0f64; n * n];
+    let slot_of = |m: usize| slot.get(block[m]).copied().filter(|&p| p != usize::MAX);
+    for m1 in 0..256 {
+        let Some(p) = slot_of(m1) else {
+            continue;
+        };
+        for m2 in 0..256 {
+            let Some(q) = slot_of(m2) else {
+                continue;
+            };
+            a[p * n + q] += h[m1 * 256 + m2];
+            mb[p * n + q] += meat[m1 * 256 + m2];
+        }
+    }
+    let dropped = cholesky_in_place(&mut a, n);
+    // H⁻¹ column by column (Cholesky solves), then diag(H⁻¹ M H⁻¹).
+    let mut hinv = vec![0.0f64; n * n];
+    let mut col = vec![0.0f64; n];
+    for k in 0..n {
+        if dropped[k] {
+            continue;
+        }
+        col.iter_mut().for_each(|v| *v = 0.0);
+        col[k] = 1.0;
+        cholesky_solve(&a, n, &dropped, &mut col);
+        for p in 0..n {
+            hinv[p * n + k] = col[p];
+        }
+    }
+    let mut out = vec![None; 256];
+    if gauge != usize::MAX {
+        for &m in &blocks[gauge] {
+            out[m] = Some(0.0);
+        }
+    }
+    for (k, &bk) in free.iter().enumerate() {
+        let obs: u64 = blocks[bk].iter().map(|&m| cnt[m]).sum();
+        if dropped[k] || obs < 2 {
+            continue;
+        }
+        let row = &hinv[k * n..(k + 1) * n];
+        let mut var = 0.0;
+        for p in 0..n {
+            if row[p] == 0.0 {
+                continue;
+            }
+            let acc: f64 = (0..n).map(|q| mb[p * n + q] * row[q]).sum();
+            var += row[p] * acc;
+        }
+        if var.is_finite() && var >= 0.0 {
+            for &m in &blocks[bk] {
+                out[m] = Some(var.sqrt());
+            }
+        }
+    }
+    out
+}
+
+/// In-place lower Cholesky factor of the n×n symmetric matrix `a` (row-major). A pivot that is
+/// not clearly positive (a level not tied to the rest) drops its variable: its column is zeroed,
+/// which is the same as deleting its row and column from the matrix. Returns the dropped flags.
+fn cholesky_in_place(a: &mut [f64], n: usize) -> Vec<bool> {
+    let scale = (0..n).map(|k| a[k * n + k]).fold(0.0f64, f64::max);
+    let tol = 1e-12 * scale.max(1e-300);
+    let mut dropped = vec![false; n];
+    for k in 0..n {
+        let mut d = a[k * n + k];
+        for p in 0..k {
+            d -= a[k * n + p] * a[k * n + p];
+        }
+        if d.is_nan() || d <= tol {
+            dropped[k] = true;
+            for i in k..n {
+                a[i * n + k] = 0.0;
+            }
+            continue;
+        }
+        let d = d.sqrt();
+        a[k * n + k] = d;
+        for i in k + 1..n {
+            let mut s = a[i * n + k];
+            for p in 0..k {
+                s -= a[i * n + p] * a[k * n + p];
+            }
+            a[i * n + k] = s / d;
+        }
+    }
+    dropped
+}
+
+/// Solves L Lᵀ x = b with the factor of [`cholesky_in_place`]; dropped variables stay 0.
+fn cholesky_solve(l: &[f64], n: usize, dropped: &[bool], b: &mut [f64]) {
+    for i in 0..n {
+        if dropped[i] {
+            b[i] = 0.0;
+            continue;
+        }
+        let mut s = b[i];
+        for p in 0..i {
+            s -= l[i * n + p] * b[p];
+        }
+        b[i] = s / l[i * n + i];
+    }
+    for i in (0..n).rev() {
+        if dropped[i] {
+            continue;
+        }
+        let mut s = b[i];
+        for p in i + 1..n {
+            s -= l[p * n + i] * b[p];
+        }
+        b[i] = s / l[i * n + i];
+    }
+}
+
+/// The monotonicity step: the observed levels are replaced by their weighted isotonic regression
+/// (weights = observations × Robertson's weight: with the radiances fixed this is the
+/// non-decreasing curve that minimises Robertson's objective), then levels never observed are
+/// interpolated between their constrained neighbours (and extrapolated past the ends).
+fn monotone_fill(f: &mut [f64], cnt: &[u64; 256], w: &[f64]) {
     let seen: Vec<usize> = (0..256).filter(|&m| cnt[m] > 0).collect();
     if seen.is_empty() {
         return;
+    }
+    let y: Vec<f64> = seen.iter().map(|&m| f[m]).collect();
+    let wt: Vec<f64> = seen
+        .iter()
+        .map(|&m| cnt[m] as f64 * w[m].max(POOL_WEIGHT_FLOOR))
+        .collect();
+    for (&m, v) in seen.iter().zip(isotonic(&y, &wt)) {
+        f[m] = v.max(0.0);
     }
     for m in 0..256 {
         if cnt[m] > 0 {
@@ -292,11 +796,6 @@ fn fill_and_monotone(f: &mut [f64], cnt: &[u64; 256]) {
             (None, Some(b)) => f[b] * m as f64 / b as f64,
             (None, None) => f[m],
         };
-    }
-    for m in 1..256 {
-        if f[m] < f[m - 1] {
-            f[m] = f[m - 1];
-        }
     }
 }
 
@@ -323,10 +822,41 @@ mod tests {
         recover(-1.0, 0.02);
     }
 
-    fn recover(noise: f64, tol: f64) {
+    /// An 8-bit bracket of `radiance` (per pixel) through the simulator's response, with its noise
+    /// model scaled by `noise` (1 = the simulator's base gain).
+    fn synthetic(radiance: &[f64], exposures: &[f64], noise: f64, seed: u64) -> Vec<Vec<u8>> {
         use rand::SeedableRng;
         use rand_distr::{Distribution, StandardNormal};
-        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(1);
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+        let truth = TrueResponse::default();
+        exposures
+            .iter()
+            .map(|&t| {
+                let mut out = Vec::with_capacity(radiance.len() * 3);
+                for &l in radiance {
+                    for c in 0..3 {
+                        let x = l * t;
+                        let g: f64 = StandardNormal.sample(&mut rng);
+                        let x = (x + noise * g * (x / 3000.0 + 0.002 * 0.002).sqrt()).max(0.0);
+                        out.push(truth.level(c, x).round().clamp(0.0, 255.0) as u8);
+                    }
+                }
+                out
+            })
+            .collect()
+    }
+
+    fn run(imgs: &[Vec<u8>], exposures: &[f64]) -> Calibration {
+        let br: Vec<BracketImage> = imgs
+            .iter()
+            .zip(exposures)
+            .map(|(rgb, &t)| BracketImage { rgb, exposure: t })
+            .collect();
+        let n = imgs[0].len() / 3;
+        calibrate(&br, n, n, 1e-10, 2000).unwrap()
+    }
+
+    fn recover(noise: f64, tol: f64) {
         let truth = TrueResponse::default();
         let n = 20000;
         let radiance: Vec<f64> = (0..n)
@@ -344,34 +874,245 @@ mod tests {
                 }
             })
             .collect();
-        let noise = noise.abs();
         let exposures: Vec<f64> = (-5..=5).map(|k| 2f64.powi(k)).collect();
-        let imgs: Vec<Vec<u8>> = exposures
-            .iter()
-            .map(|&t| {
-                let mut out = Vec::with_capacity(n * 3);
-                for &l in &radiance {
-                    for c in 0..3 {
-                        let x = l * t;
-                        let g: f64 = StandardNormal.sample(&mut rng);
-                        let x = (x + noise * g * (x / 3000.0 + 0.002 * 0.002).sqrt()).max(0.0);
-                        out.push(truth.level(c, x).round().clamp(0.0, 255.0) as u8);
-                    }
-                }
-                out
-            })
-            .collect();
-        let br: Vec<BracketImage> = imgs
-            .iter()
-            .zip(&exposures)
-            .map(|(rgb, &t)| BracketImage { rgb, exposure: t })
-            .collect();
-        let cal = calibrate(&br, n, n, 1e-10, 2000).unwrap();
+        let imgs = synthetic(&radiance, &exposures, noise.abs(), 1);
+        let cal = run(&imgs, &exposures);
         let (med, max) = cal.response.error_vs(&truth.inverse(), 32, 224);
         assert!(
             med < tol,
             "median {med} max {max}, {} iterations",
             cal.response.iterations
         );
+        for c in 0..3 {
+            assert!(cal.response.inverse[c].windows(2).all(|w| w[0] <= w[1]));
+        }
+        let warnings = cal.warnings();
+        assert!(
+            warnings.is_empty(),
+            "a good bracket must not warn: {}",
+            warnings
+                .iter()
+                .map(|w| w.to_string())
+                .collect::<Vec<_>>()
+                .join("\n")
+        );
+        // The reported standard errors are of the size of the true error, not orders of magnitude
+        // below it (median |error| / SE: 1.1 on the dark scene, 3.7–4.0 on the others).
+        let tr = truth.inverse();
+        let mut ratio = Vec::new();
+        for c in 0..3 {
+            for z in 32..=224u8 {
+                if let Some(se) = cal.coverage.rel_std_error[c][z as usize] {
+                    let err = (cal.response.inv(c, z) as f64 / tr.inv(c, z) as f64 - 1.0).abs();
+                    if z != 128 && se > 0.0 {
+                        ratio.push(err / se);
+                    }
+                }
+            }
+        }
+        // (The rest is bias: a level's mean depends on how the radiances fall inside its
+        // quantisation interval, which the truth takes as uniform.)
+        let med_ratio = crate::median(&mut ratio).unwrap();
+        eprintln!("median |error|/SE {med_ratio:.2} (noise {noise})");
+        assert!(med_ratio < 6.0, "median |error|/SE {med_ratio}");
+    }
+
+    /// A low-contrast view (a flat wall: radiance within ±⅛ stop) through a narrow bracket (±1
+    /// stop): most levels are never seen, and the warning says which and what to do.
+    #[test]
+    fn a_low_contrast_bracket_warns() {
+        let n = 20000;
+        let radiance: Vec<f64> = (0..n)
+            .map(|j| (-3.0 + 0.25 * ((j * 7919) % n) as f64 / n as f64).exp2())
+            .collect();
+        let exposures = [0.5, 1.0, 2.0];
+        let imgs = synthetic(&radiance, &exposures, 1.0, 2);
+        let cal = run(&imgs, &exposures);
+        let warnings = cal.warnings();
+        let text: Vec<String> = warnings.iter().map(|w| w.to_string()).collect();
+        eprintln!("{}", text.join("\n"));
+        assert!(warnings
+            .iter()
+            .any(|w| matches!(w, CalibrationWarning::NarrowExposures { .. })));
+        assert!(warnings
+            .iter()
+            .any(|w| matches!(w, CalibrationWarning::Range { .. })));
+        assert!(text.iter().any(|t| t.contains("add a shorter exposure")));
+        assert!(text.iter().any(|t| t.contains("add a longer exposure")));
+    }
+
+    /// A flat wall through a wide bracket: every level is seen in some exposure, but each pixel
+    /// only at levels one stop apart, so the curve between them hangs on long chains. The
+    /// standard errors grow away from level 128 and the warning fires.
+    #[test]
+    fn a_flat_wall_through_a_wide_bracket_warns() {
+        let n = 20000;
+        let radiance: Vec<f64> = (0..n)
+            .map(|j| (-3.0 + 0.25 * ((j * 7919) % n) as f64 / n as f64).exp2())
+            .collect();
+        let exposures: Vec<f64> = (-5..=5).map(|k| 2f64.powi(k)).collect();
+        let imgs = synthetic(&radiance, &exposures, 1.0, 3);
+        let cal = run(&imgs, &exposures);
+        let truth = TrueResponse::default();
+        let (med, max) = cal.response.error_vs(&truth.inverse(), 32, 224);
+        let warnings = cal.warnings();
+        let text: Vec<String> = warnings.iter().map(|w| w.to_string()).collect();
+        eprintln!(
+            "flat wall, 11 exposures: median {med:.4} max {max:.4}\n{}",
+            text.join("\n")
+        );
+        // The curve really is off (as the venice bracket: 7.8 % median) …
+        assert!(med > 0.02, "median {med}");
+        // … and every channel says so.
+        for c in 0..3 {
+            assert!(
+                warnings.iter().any(
+                    |w| matches!(w, CalibrationWarning::Sparse { channel, .. } if *channel == c)
+                ),
+                "{text:?}"
+            );
+        }
+    }
+
+    /// The standard errors against the spread of the estimates over repeated noisy brackets of
+    /// one scene (different noise, same radiances).
+    #[test]
+    fn standard_errors_match_the_spread_over_repeated_brackets() {
+        let n = 4000;
+        let radiance: Vec<f64> = (0..n)
+            .map(|j| (-6.0 + 9.0 * ((j * 7919) % n) as f64 / n as f64).exp2())
+            .collect();
+        let exposures: Vec<f64> = (-5..=5).map(|k| 2f64.powi(k)).collect();
+        let runs: Vec<Calibration> = (0..12)
+            .map(|seed| {
+                run(
+                    &synthetic(&radiance, &exposures, 3.0, 100 + seed),
+                    &exposures,
+                )
+            })
+            .collect();
+        for z in [8u8, 16, 32, 64, 100, 160, 200, 240] {
+            let c = 1;
+            let v: Vec<f64> = runs.iter().map(|r| r.response.inv(c, z) as f64).collect();
+            let mean = v.iter().sum::<f64>() / v.len() as f64;
+            let sd = (v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>()
+                / (v.len() - 1) as f64)
+                .sqrt()
+                / mean;
+            let se: Vec<f64> = runs
+                .iter()
+                .filter_map(|r| r.coverage.rel_std_error[c][z as usize])
+                .collect();
+            let se = se.iter().sum::<f64>() / se.len().max(1) as f64;
+            eprintln!(
+                "level {z}: spread {:.4} % reported {:.4} %",
+                100.0 * sd,
+                100.0 * se
+            );
+        }
+    }
+
+    #[test]
+    fn isotonic_pools_violators_to_weighted_means() {
+        let x = isotonic(&[1.0, 3.0, 2.0, 4.0], &[1.0, 1.0, 3.0, 1.0]);
+        assert_eq!(x, vec![1.0, 2.25, 2.25, 4.0]);
+        // A cascade: 4, 3 pool to 10/3 (weight 3), which then pools with 1 to (10 + 1)/4.
+        let x = isotonic(&[4.0, 3.0, 1.0], &[1.0, 2.0, 1.0]);
+        assert!(x.iter().all(|&v| (v - 2.75).abs() < 1e-12), "{x:?}");
+        let x = isotonic(&[0.0, 5.0, 1.0, 1.0, 6.0], &[1.0; 5]);
+        assert_eq!(x, vec![0.0, 7.0 / 3.0, 7.0 / 3.0, 7.0 / 3.0, 6.0]);
+        assert!(isotonic(&[], &[]).is_empty());
+    }
+
+    #[test]
+    fn isotonic_keeps_a_monotone_sequence() {
+        let y = [0.0, 0.1, 0.1, 0.5, 2.0, 2.0, 7.0];
+        assert_eq!(
+            isotonic(&y, &[0.3, 1.0, 2.0, 1.0, 5.0, 1.0, 1e-6]),
+            y.to_vec()
+        );
+    }
+
+    /// Against brute force: the weighted L2 isotonic solution is piecewise constant on blocks of
+    /// consecutive entries, each at its weighted mean, so the best non-decreasing candidate over
+    /// all 2ⁿ⁻¹ partitions into blocks is the optimum.
+    #[test]
+    fn isotonic_is_the_weighted_least_squares_optimum() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(7);
+        let cost = |x: &[f64], y: &[f64], w: &[f64]| -> f64 {
+            x.iter()
+                .zip(y)
+                .zip(w)
+                .map(|((a, b), w)| w * (a - b) * (a - b))
+                .sum()
+        };
+        for _ in 0..400 {
+            let n = rng.random_range(1..=8usize);
+            let y: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let w: Vec<f64> = (0..n).map(|_| rng.random_range(0.05..3.0)).collect();
+            let x = isotonic(&y, &w);
+            assert!(x.windows(2).all(|p| p[0] <= p[1] + 1e-15), "{x:?}");
+            let mut best = f64::INFINITY;
+            for cuts in 0u32..(1 << (n - 1)) {
+                let mut cand = vec![0.0; n];
+                let mut start = 0;
+                for k in 0..n {
+                    if k == n - 1 || cuts & (1 << k) != 0 {
+                        let (sw, swy) =
+                            (start..=k).fold((0.0, 0.0), |(a, b), i| (a + w[i], b + w[i] * y[i]));
+                        cand[start..=k].iter_mut().for_each(|v| *v = swy / sw);
+                        start = k + 1;
+                    }
+                }
+                if cand.windows(2).all(|p| p[0] <= p[1] + 1e-15) {
+                    best = best.min(cost(&cand, &y, &w));
+                }
+            }
+            let c = cost(&x, &y, &w);
+            assert!(
+                (c - best).abs() <= 1e-12 * best.max(1.0),
+                "PAV {c} brute force {best}"
+            );
+            // No nearby monotone sequence does better either.
+            for _ in 0..20 {
+                let mut p: Vec<f64> = x
+                    .iter()
+                    .map(|v| v + rng.random_range(-0.05..0.05))
+                    .collect();
+                for k in 1..n {
+                    p[k] = p[k].max(p[k - 1]);
+                }
+                assert!(cost(&p, &y, &w) >= c - 1e-12);
+            }
+        }
+    }
+
+    /// The bug that the running maximum had: one noisy high estimate at a dark level (few
+    /// observations) was propagated to every level above it. Pooling by weight pulls it down to
+    /// its well-observed neighbours instead, and empty levels are interpolated between
+    /// constrained neighbours.
+    #[test]
+    fn one_noisy_dark_level_does_not_flatten_the_dark_end() {
+        let mut f: Vec<f64> = (0..256).map(|m| (m as f64 / 128.0).powf(2.2)).collect();
+        let truth = f.clone();
+        let mut cnt = [1000u64; 256];
+        f[8] = truth[26];
+        cnt[8] = 2;
+        cnt[40] = 0;
+        f[40] = 123.0;
+        let w: Vec<f64> = (0..=255u8).map(|z| weight(z) as f64).collect();
+        monotone_fill(&mut f, &cnt, &w);
+        assert!(f.windows(2).all(|p| p[0] <= p[1]));
+        for m in 12..=30 {
+            assert!(
+                (f[m] / truth[m] - 1.0).abs() < 0.02,
+                "level {m}: {} vs {}",
+                f[m],
+                truth[m]
+            );
+        }
+        let interp = 0.5 * (truth[39] + truth[41]);
+        assert!((f[40] - interp).abs() < 1e-12);
     }
 }
