@@ -9,7 +9,7 @@ use envlight_convolve::ggx::{self, GgxOptions};
 use envlight_convolve::ConvolveOptions;
 use envlight_core::io::{encode_exr, ExrPrecision};
 use envlight_core::ktx2::{self, Ktx2Format};
-use envlight_core::{EnvMap, Frame, Layout, MapShape};
+use envlight_core::{sh, EnvMap, Frame, Layout, MapShape};
 use std::path::PathBuf;
 
 /// What `envlight:frame` says of the files written here (the frame, engine = (x, z, −y)).
@@ -25,14 +25,35 @@ pub enum FormatArg {
     Ktx2,
 }
 
+/// SH probe conventions of `envlight export --sh`.
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum ShArg {
+    /// three.js `LightProbe` JSON (`ObjectLoader` format, order 2): lightprobe.json.
+    Three,
+    /// Filament cmgen's sh.txt (order 2: pre-scaled for `IndirectLight::irradiance(3, sh)`).
+    Filament,
+}
+
 /// `envlight export`.
 #[derive(Args)]
 pub struct ExportArgs {
-    /// An envlight map folder (maps.json) or a .ktx2 file written by envlight.
+    /// An envlight map folder (maps.json), a .ktx2 file written by envlight, or (with --sh) a
+    /// radiance map (EXR, .hdr, …).
     input: PathBuf,
     /// Output format: ktx2 (from a map folder) or exr (from a .ktx2: one cube-layout EXR per level).
     #[arg(long, value_enum)]
-    format: FormatArg,
+    format: Option<FormatArg>,
+    /// SH irradiance probe of a radiance map, exact projection: three (lightprobe.json) or filament
+    /// (sh.txt), in the engines' y-up frame (engine (x, y, z) = envlight (x, z, -y)).
+    #[arg(long, value_enum)]
+    sh: Option<ShArg>,
+    /// SH order (highest band l): 2 (9 coefficients; three.js has only this) up to 4 for filament.
+    #[arg(long, default_value_t = 2)]
+    sh_order: usize,
+    /// Deringing window: none (exact truncation), auto (cmgen's default: the largest sinc^4 cutoff
+    /// keeping the irradiance >= 0) or a cutoff band (cmgen's sinc^4 window).
+    #[arg(long, default_value = "none")]
+    sh_window: String,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -256,7 +277,22 @@ pub fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
 /// `envlight export`.
 pub fn cmd_export(a: ExportArgs) -> Result<()> {
     let is_ktx = a.input.extension().and_then(|e| e.to_str()) == Some("ktx2");
-    match (is_ktx, a.format) {
+    if let Some(sh) = a.sh {
+        if a.format.is_some() {
+            bail!("--sh writes its own folder: run export once with --format and once with --sh");
+        }
+        if is_ktx || a.input.is_dir() {
+            bail!(
+                "{}: SH probes are projected exactly from the radiance map; pass the EXR/.hdr the maps were convolved from",
+                a.input.display()
+            );
+        }
+        return export_sh(&a, sh);
+    }
+    let Some(format) = a.format else {
+        bail!("give --format ktx2|exr (map folder / KTX2) or --sh three|filament (radiance map)");
+    };
+    match (is_ktx, format) {
         (true, FormatArg::Exr) => export_exr(&a),
         (false, FormatArg::Ktx2) => export_ktx(&a),
         (true, FormatArg::Ktx2) => bail!("{}: already KTX2; use --format exr", a.input.display()),
@@ -387,4 +423,184 @@ fn export_ktx(a: &ExportArgs) -> Result<()> {
     let p = dir.commit()?;
     println!("{}: {}", p.display(), files.join(", "));
     Ok(())
+}
+
+/// Normals at which `export --sh` reports the SH irradiance against envlight's exact one.
+const SH_CHECK_NORMALS: usize = 64;
+
+/// A deterministic UUID-shaped id (FNV-1a of the coefficients), so equal probes give equal files.
+fn probe_uuid(coeffs: &[[f64; 3]]) -> String {
+    let mut h: u128 = 0x6c62272e07bb014262b821756295c58d;
+    for v in coeffs.iter().flatten() {
+        for b in v.to_le_bytes() {
+            h ^= b as u128;
+            h = h.wrapping_mul(0x0000000001000000000000000000013B);
+        }
+    }
+    let x = format!("{h:032x}");
+    format!(
+        "{}-{}-4{}-a{}-{}",
+        &x[0..8],
+        &x[8..12],
+        &x[13..16],
+        &x[17..20],
+        &x[20..32]
+    )
+}
+
+/// three.js `LightProbe.toJSON()`'s shape (what `ObjectLoader.parse` reads), with envlight's
+/// description of the probe in `userData`.
+fn three_json(coeffs: &[[f64; 3]], user: serde_json::Value) -> serde_json::Value {
+    let sh: Vec<f64> = coeffs.iter().flatten().copied().collect();
+    serde_json::json!({
+        "metadata": {"version": 4.7, "type": "Object", "generator": "envlight export --sh three"},
+        "object": {
+            "uuid": probe_uuid(coeffs),
+            "type": "LightProbe",
+            "name": "envlight SH irradiance probe",
+            "castShadow": false,
+            "receiveShadow": false,
+            "visible": true,
+            "frustumCulled": true,
+            "renderOrder": 0,
+            "static": false,
+            "matrixAutoUpdate": true,
+            "layers": 1,
+            "matrix": [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1],
+            "up": [0, 1, 0],
+            "userData": {"envlight": user},
+            "color": 16777215,
+            "intensity": 1,
+            "sh": sh,
+        }
+    })
+}
+
+/// cmgen's `outputSh` text: one `(r, g, b); // Llm, irradiance[, pre-scaled base]` line per
+/// coefficient, l(l+1)+m order, 15 decimals in 18 columns.
+fn filament_text(coeffs: &[[f64; 3]], order: usize, prescaled: bool) -> String {
+    let mut t = String::new();
+    for l in 0..=order {
+        for m in -(l as i64)..=l as i64 {
+            let c = coeffs[sh::index(l, m)];
+            t += &format!(
+                "({:18.15}, {:18.15}, {:18.15}); // L{l}{m}, irradiance{}\n",
+                c[0],
+                c[1],
+                c[2],
+                if prescaled { ", pre-scaled base" } else { "" }
+            );
+        }
+    }
+    t
+}
+
+fn export_sh(a: &ExportArgs, kind: ShArg) -> Result<()> {
+    let order = a.sh_order;
+    match kind {
+        ShArg::Three if order != 2 => {
+            bail!("--sh three: three.js's SphericalHarmonics3 holds order 2 only (got --sh-order {order})")
+        }
+        ShArg::Filament if !(2..=sh::MAX_ORDER).contains(&order) => {
+            bail!("--sh filament: --sh-order must be 2, 3 or 4 (got {order})")
+        }
+        _ => {}
+    }
+    let window = sh::Window::parse(&a.sh_window)
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("--sh-window '{}'", a.sh_window))?;
+    let dir = outdir::OutDir::create(&a.out, a.force)?;
+    let loaded = load(&a.input, None)?;
+    let nodes = sh::map_nodes(&loaded.map);
+    let to_engine = sh::engine_y_up();
+    let probe = sh::ShProbe::project_nodes(&nodes, order, to_engine)
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("{}", a.input.display()))?;
+    let (factors, cutoff) = probe.window_factors(window);
+    let probe = probe.windowed(&factors);
+    // The check: SH irradiance (as written) vs envlight's exact irradiance at well-spread normals.
+    let to_world = to_engine.transpose();
+    let mut check = Vec::new();
+    let (mut max_rel, mut sum_rel, mut count) = (0.0f64, 0.0f64, 0usize);
+    for n in sh::fibonacci_dirs(SH_CHECK_NORMALS) {
+        let exact = sh::exact_irradiance(&nodes, to_world * n);
+        let approx = probe.irradiance_at(n);
+        let (le, la) = (lum(exact), lum(approx));
+        if le > 0.0 {
+            let r = (la - le).abs() / le;
+            max_rel = max_rel.max(r);
+            sum_rel += r;
+            count += 1;
+        }
+        check.push(serde_json::json!({"normal": [n.x, n.y, n.z], "exact": exact, "sh": approx}));
+    }
+    let mean_rel = sum_rel / count.max(1) as f64;
+    let frame = "y-up: engine direction (x, y, z) is envlight's (x, -z, y) (the KTX2 files' frame)";
+    let window_json = serde_json::json!({
+        "kind": match window { sh::Window::None => "none", sh::Window::Auto => "auto (cmgen)", sh::Window::Sinc4 { .. } => "sinc4 (cmgen)" },
+        "cutoff": cutoff,
+        "factors": factors,
+    });
+    let (file, bytes, convention) = match kind {
+        ShArg::Three => {
+            let c = probe.three_coeffs().expect("order 2 checked above");
+            let user = serde_json::json!({
+                "frame": frame, "order": order, "window": window_json,
+                "source": a.input.display().to_string(),
+                "coefficients": "radiance SH L_lm, three.js basis; getIrradianceAt(n) = pi * Ed(n)",
+            });
+            let j = three_json(&c, user);
+            (
+                "lightprobe.json",
+                serde_json::to_string_pretty(&j)?.into_bytes(),
+                "three.js LightProbe (ObjectLoader JSON): sh = 9 radiance coefficients x RGB; three's getIrradianceAt(n) / pi = Ed(n)",
+            )
+        }
+        ShArg::Filament if order == 2 => (
+            "sh.txt",
+            filament_text(&probe.filament_prescaled().expect("order 2"), 2, true).into_bytes(),
+            "Filament cmgen --sh-shader (deploy sh.txt): pre-scaled, Ed(n) = sum c_i p_i(n), p = (1, y, z, x, yx, yz, 3z^2-1, zx, x^2-y^2); IndirectLight::Builder::irradiance(3, sh)",
+        ),
+        ShArg::Filament => (
+            "sh.txt",
+            filament_text(&probe.filament_irradiance(), order, false).into_bytes(),
+            "Filament cmgen --sh=N --sh-irradiance: c_lm = A_l L_lm in Filament's basis (Condon-Shortley phase); Ed(n) = (1/pi) sum c_lm Y_lm(n); Filament's runtime takes at most 3 bands",
+        ),
+    };
+    dir.write(file, &bytes)?;
+    let manifest = serde_json::json!({
+        "envlight_version": env!("CARGO_PKG_VERSION"),
+        "input": crate::input_json(&a.input, &loaded),
+        "sh": {
+            "file": file,
+            "convention": convention,
+            "order": order,
+            "frame": frame,
+            "window": window_json,
+            "truncation_bound": sh::irradiance_tail_bound(order),
+            "check": {
+                "what": "SH irradiance as written vs envlight's exact irradiance (1/pi) sum L_j Omega_j max(0, n.w_j), at Fibonacci normals in the engine frame; relative error of the luminance",
+                "max_rel_error": max_rel,
+                "mean_rel_error": mean_rel,
+                "normals": check,
+            },
+        },
+    });
+    dir.write(
+        "maps.json",
+        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
+    let p = dir.commit()?;
+    println!(
+        "{}: {file} (order {order}, window {}); SH vs exact irradiance at {SH_CHECK_NORMALS} normals: max {:.3}%, mean {:.3}%",
+        p.display(),
+        cutoff.map_or("none".to_string(), |c| format!("sinc4 cutoff {c:.3}")),
+        100.0 * max_rel,
+        100.0 * mean_rel
+    );
+    Ok(())
+}
+
+fn lum(c: [f64; 3]) -> f64 {
+    0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
 }

@@ -8,6 +8,7 @@
 //! * [`lights`] — dominant-light extraction (sun, lamps) and the remainder map;
 //! * [`lobe`] — the irradiance and modified-Phong lobes (paper Eq. 2–3);
 //! * [`tonemap`] — Reinhard 2002 and sRGB;
+//! * [`sh`] — exact SH projection (l ≤ 4), irradiance SH, deringing, three.js/Filament conventions;
 //! * [`ktx2`] (feature `io`) — KTX 2.0 cube maps with mip chains for engines;
 //! * [`io`] (feature `io`) — EXR, Radiance `.hdr`, PNG/JPEG with allocation limits and atomic writes.
 //!
@@ -24,6 +25,7 @@ pub mod ktx2;
 pub mod layout;
 pub mod lights;
 pub mod lobe;
+pub mod sh;
 pub mod tonemap;
 
 pub use envmap::{EnvMap, LobeMap, MapStats, ReflectionMaps, SanitizeStats};
