@@ -185,6 +185,35 @@ pub fn simulate_scan(a: SimulateArgs) -> Result<()> {
     Ok(())
 }
 
+/// One line per channel: the levels the bracket constrains and the standard errors there.
+fn print_coverage(cal: &envlight_capture::response::Calibration) {
+    use envlight_capture::response::{CHECK_LEVELS, MAX_LEVEL_REL_SE, MIN_LEVEL_SAMPLES};
+    let (lo, hi) = CHECK_LEVELS;
+    let mut parts = Vec::new();
+    for (c, name) in ["R", "G", "B"].iter().enumerate() {
+        let cov = &cal.coverage;
+        let ok = (lo..=hi).filter(|&z| cov.constrained(c, z)).count();
+        let mut se: Vec<f64> = (lo..=hi)
+            .filter_map(|z| cov.rel_std_error[c][z as usize])
+            .collect();
+        se.sort_by(|a, b| a.total_cmp(b));
+        let med = se.get(se.len() / 2).copied().unwrap_or(f64::NAN);
+        let max = se.last().copied().unwrap_or(f64::NAN);
+        parts.push(format!(
+            "{name} {ok}/{} (standard error median {:.2} %, max {:.1} %)",
+            hi - lo + 1,
+            100.0 * med,
+            100.0 * max
+        ));
+    }
+    println!(
+        "levels {lo}…{hi} constrained (≥ {MIN_LEVEL_SAMPLES} observations, standard error ≤ {:.0} %): {}; exposures span {:.1} stops",
+        100.0 * MAX_LEVEL_REL_SE,
+        parts.join(", "),
+        cal.coverage.exposure_stops
+    );
+}
+
 #[derive(Args)]
 pub struct CalibrateArgs {
     /// A capture folder holding a static bracket (same view, several exposures).
@@ -253,6 +282,20 @@ pub fn cmd_calibrate(a: CalibrateArgs) -> Result<()> {
         cal.last_change.iter().copied().fold(0.0, f64::max),
         t0.elapsed().as_secs_f64()
     );
+    print_coverage(&cal);
+    // Warnings, not errors: the curve is still written, but the user is told what to change.
+    let warnings = cal.warnings();
+    let manifest_path = a.bracket.join("capture.json");
+    for w in &warnings {
+        eprintln!("envlight: warning: {}: {w}", manifest_path.display());
+    }
+    if !warnings.is_empty() {
+        eprintln!(
+            "envlight: warning: {}: this bracket does not pin the response down; {} is written anyway, with each level's standard error in its `std_error` field",
+            manifest_path.display(),
+            a.out.display()
+        );
+    }
     let truth = a.truth.clone().or_else(|| {
         let p = a.bracket.join("../true_response.json");
         p.is_file().then_some(p)
