@@ -22,3 +22,4 @@ bash build-wasm.sh
 npx tsc -p .
 npx vite build --logLevel warn
 FLIP_PYTHON="$venv/bin/python" node tests/browser.mjs
+node tests/sh_three.mjs
