@@ -8,7 +8,7 @@ import { PLYLoader } from 'three/examples/jsm/loaders/PLYLoader.js';
 import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
 import { mergeGeometries } from 'three/examples/jsm/utils/BufferGeometryUtils.js';
 import { zipSync, unzipSync, gunzipSync } from 'fflate';
-import { wasm, gpu, convolve, runInWorker, cancelWorker, warmWorker, dropDevices, Cancelled, memoryNeeded, memoryBudget, type Backend, type Result, type MapsLike } from './envlight';
+import { wasm, type Wasm, gpu, convolve, runInWorker, cancelWorker, warmWorker, dropDevices, Cancelled, memoryNeeded, memoryBudget, type Backend, type Result, type MapsLike } from './envlight';
 import { paperMaterial, backgroundMaterial, mapTexture } from './material';
 import { ScanSession, type MergedLike, openCamera, openOrientation, exposureSweep, intrinsicsFromFov, guidance, cameraFromDevice, qrot, injected, type Camera, type Orientation, type Q } from './scan';
 import { store, type StoredFrame, type StoredHeader } from './store';
@@ -702,6 +702,69 @@ function liveSize(s: ScanSession): number {
   return v === 'full' ? s.header.mapSize : Math.min(Number(v) || 32, s.header.mapSize);
 }
 
+/** The merge `m` at n² with its holes filled: the map and its coverage mask resampled to n² (their
+ * ratio averages the covered part), then uncovered pixels filled by 8-neighbour dilation, pass by
+ * pass, as the merge's own fill does. With `small` (the filled map at a smaller size) given, the
+ * full-size map keeps its covered pixels and takes the small one's values in its holes (the
+ * background shown behind the model). */
+function filledAt(w: Wasm, m: MergedLike, n: number, small?: Pkg.Map): Pkg.Map {
+  const N = m.map.width;
+  const cov = m.coverage.rgb;
+  if (small) {
+    const rgb = m.map.rgb;
+    const up = small.resample('angular', N).rgb;
+    for (let k = 0; k < N * N; k++) if (!(cov[3 * k + 1] > 0)) for (let c = 0; c < 3; c++) rgb[3 * k + c] = up[3 * k + c];
+    return new w.Map('angular', N, N, rgb);
+  }
+  const mask = new Float32Array(N * N * 3);
+  for (let k = 0; k < N * N; k++) if (cov[3 * k + 1] > 0) mask[3 * k] = mask[3 * k + 1] = mask[3 * k + 2] = 1;
+  const a = n === N ? m.map.rgb : m.map.resample('angular', n).rgb;
+  const f = n === N ? mask : new w.Map('angular', N, N, mask).resample('angular', n).rgb;
+  const rgb = new Float32Array(n * n * 3);
+  const known = new Uint8Array(n * n);
+  const inside = (i: number, j: number) => {
+    const u = (2 * (i + 0.5)) / n - 1;
+    const v = (2 * (j + 0.5)) / n - 1;
+    return u * u + v * v <= 1;
+  };
+  for (let k = 0; k < n * n; k++) {
+    if (f[3 * k + 1] > 1e-3) {
+      for (let c = 0; c < 3; c++) rgb[3 * k + c] = a[3 * k + c] / f[3 * k + 1];
+      known[k] = 1;
+    }
+  }
+  for (let pass = 0; pass < 2 * n; pass++) {
+    const add: [number, number, number, number][] = [];
+    for (let j = 0; j < n; j++) {
+      for (let i = 0; i < n; i++) {
+        const k = j * n + i;
+        if (known[k] || !inside(i, j)) continue;
+        let r = 0, g = 0, b = 0, c = 0;
+        for (let dj = -1; dj <= 1; dj++) {
+          for (let di = -1; di <= 1; di++) {
+            const ii = i + di;
+            const jj = j + dj;
+            if ((di || dj) && ii >= 0 && jj >= 0 && ii < n && jj < n && known[jj * n + ii]) {
+              const q = 3 * (jj * n + ii);
+              r += rgb[q];
+              g += rgb[q + 1];
+              b += rgb[q + 2];
+              c++;
+            }
+          }
+        }
+        if (c) add.push([k, r / c, g / c, b / c]);
+      }
+    }
+    if (!add.length) break;
+    for (const [k, r, g, b] of add) {
+      rgb.set([r, g, b], 3 * k);
+      known[k] = 1;
+    }
+  }
+  return new w.Map('angular', n, n, rgb);
+}
+
 /** Starts the "live" worker and runs a tiny convolution there (its wasm compiled and the fast
  * method's code warm), so the first maps of a scan cost what the later ones do. */
 async function liveWarm() {
@@ -749,13 +812,18 @@ async function liveRefresh() {
   live.pending = false;
   try {
     const t0 = performance.now();
-    const { m, frames, started } = await s.previewCounted(true);
+    const n = liveSize(s);
+    // Smaller than the scan's map: the snapshot without holes filled (the merge's fill is a
+    // dilation over every pixel of the full map, the dearest part of a snapshot) and the holes
+    // filled at the live size instead; at the full size, the merge's own fill.
+    const small = n < s.header.mapSize;
+    const { m, frames, started } = await s.previewCounted(!small);
     const t1 = performance.now();
     if (gen !== live.gen) return;
     live.snap = { m, at: t1, gen };
-    const full = m.map;
-    const n = liveSize(s);
-    const input = n < full.width ? full.resample('angular', n) : full;
+    const w = await wasm();
+    const input = small ? filledAt(w, m, n) : m.map;
+    const full = small ? filledAt(w, m, s.header.mapSize, input) : m.map;
     const r = await convolve(input, n, parseShininess(), 'cpu', () => {}, 'auto', undefined, 'fast', 'live');
     const t2 = performance.now();
     // Stale (the scan stopped or started again), or a job a person started: dropped.
@@ -836,8 +904,8 @@ async function startScan() {
     mapSize: scanSize(),
   };
   session = await ScanSession.create(header, true);
-  await warm;
-  await session.preview(true).catch(() => {}); // compiles the merge's read-back (GPU) before the first frame
+  void warm;
+  void session.preview(true).catch(() => {}); // compiles the merge's read-back (GPU) before the first frame's
   scanCamera = cam;
   scanOrientation = o;
   if (job) cancelJob(job); // the scan lights the model from now on
@@ -1336,7 +1404,7 @@ $('scan-start').onclick = guard(async () => {
     const [cam, o] = await openCameraAndSensors();
     const sweep = kept.exposuresKnown ? await exposureSweep(cam.track).catch(() => null) : null;
     const [w, h] = kept.header.image_size;
-    await warm;
+    void warm;
     scanCamera = cam;
     scanOrientation = o;
     if (job) cancelJob(job); // the scan lights the model from now on

@@ -348,7 +348,7 @@ async function liveTests() {
     p.on('pageerror', (e) => logs.push(`live pageerror: ${e.message}`));
     p.on('dialog', (d) => d.accept());
     try {
-      await p.goto(`${base}/?test&sensors=inject&livesize=${livesize}`);
+      await p.goto(`${base}/?test&sensors=inject&livesize=${livesize}${process.env.LIVE_QS ?? ''}`);
       await p.evaluate(() => window.envlight.ready);
       await turn(p);
       await p.click('#scan-start');
