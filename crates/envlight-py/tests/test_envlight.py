@@ -21,6 +21,9 @@ VOLATILE = {"kernel_seconds", "wall_seconds", "lobe_pairs_per_second"}
 def strip(report):
     r = dict(report)
     r["report"] = {k: v for k, v in r["report"].items() if k not in VOLATILE}
+    if r["report"].get("fast"):
+        # The fast method's per-stage timings are as volatile as the wall time.
+        r["report"]["fast"] = {k: v for k, v in r["report"]["fast"].items() if k != "seconds"}
     r["input"] = {k: v for k, v in r["input"].items() if k not in ("path", "warnings")}
     r.pop("notes", None)
     r.pop("batch", None)

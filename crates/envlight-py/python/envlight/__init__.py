@@ -230,7 +230,7 @@ def convolve(
     size: int = 256,
     layout: str = "angular",
     in_layout: Optional[str] = None,
-    method: str = "exact",
+    method: Optional[str] = None,
     tolerance: Optional[float] = None,
     backend: str = "auto",
     *,
@@ -247,14 +247,18 @@ def convolve(
     ``map`` is a file path (read like the CLI: invalid values repaired and counted), an
     :class:`EnvMap`, or a float32 ``(H, W, 3)`` array whose layout is ``in_layout`` or its
     proportions (non-finite or negative values raise ``ValueError``). ``method`` is one of
-    :func:`methods` (``"exact"``: f32 SIMD; ``"reference"``: the f64 oracle; ``"fast"``: the same
-    sums to ``tolerance``, default 1e-4, in |fast − exact| / (|exact| + 0.01·mean|exact|), proven
-    per lobe and spot-checked on ``spot_check`` pixels, default 256, chosen with ``seed``). ``backend`` is ``"auto"`` (a hardware GPU if one is
+    :func:`methods` (``"fast"``, the default as in the CLI: the exact sums to ``tolerance``,
+    default 1e-4, in |fast − exact| / (|exact| + 0.01·mean|exact|), proven per lobe and
+    spot-checked on ``spot_check`` pixels, default 256, chosen with ``seed``; ``"exact"``: the
+    paper's f32 SIMD sum, the default with ``backend="gpu"``, which has only it; ``"reference"``:
+    the f64 oracle). ``backend`` is ``"auto"`` (a hardware GPU if one is
     found, else the CPU), ``"gpu"`` or ``"cpu"``. ``threads`` caps the CPU threads (default: all
     cores). ``progress(done, total)`` is called from worker threads as tiles finish; an exception
     it raises stops the work and is re-raised here.
     """
     shininess = [float(s) for s in shininess]
+    if method is None:
+        method = "exact" if backend == "gpu" else "fast"
     if isinstance(map, (str, os.PathLike)):
         src = read_map(map, in_layout)
         input_info = src.info

@@ -215,7 +215,7 @@ def convolve_dataset(
     layout: str = "angular",
     *,
     in_layout: Optional[str] = None,
-    method: str = "exact",
+    method: str = "fast",
     tolerance: Optional[float] = None,
     supersample: Union[int, str] = 1,
     half: bool = False,
@@ -348,7 +348,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     c.add_argument("--size", type=int, default=256)
     c.add_argument("--layout", default="angular", choices=["angular", "equirect", "cube"])
     c.add_argument("--in-layout", choices=["angular", "equirect", "cube"])
-    c.add_argument("--method", default="exact")
+    c.add_argument("--method", default="fast")
     c.add_argument("--tolerance", type=float)
     c.add_argument("--supersample", default="1")
     c.add_argument("--half", action="store_true")
