@@ -281,6 +281,9 @@ pub fn cmd_export(a: ExportArgs) -> Result<()> {
         if a.format.is_some() {
             bail!("--sh writes its own folder: run export once with --format and once with --sh");
         }
+        if a.size.is_some() || a.half {
+            bail!("--size and --half are for KTX2/EXR output, not --sh");
+        }
         if is_ktx || a.input.is_dir() {
             bail!(
                 "{}: SH probes are projected exactly from the radiance map; pass the EXR/.hdr the maps were convolved from",

@@ -423,6 +423,7 @@ fn cli_refuses_bad_requests() {
         vec!["export", i, "--sh", "three", "--sh-window=-2", "--out", o],
         vec!["export", i, "--out", o],
         vec!["export", i, "--sh", "three", "--format", "ktx2", "--out", o],
+        vec!["export", i, "--sh", "three", "--half", "--out", o],
         vec![
             "export",
             tmp.path().to_str().unwrap(),
