@@ -10,6 +10,15 @@
 //! normalising `f⁻¹(128) = 1` after each step (f⁻¹ is only defined up to scale), until the
 //! objective `Σ w (f⁻¹(z_ij) − t_i E_j)²` stops decreasing. Units: f⁻¹ in "exposure units"; with a
 //! photometric scale of 1 the merged radiance is f⁻¹(z)/t.
+//!
+//! After every update f⁻¹ is made non-decreasing by weighted isotonic regression
+//! ([`isotonic`], pool-adjacent-violators) with weights = observations × w(m): with the radiances
+//! fixed, that is the non-decreasing curve minimising the objective (a running maximum instead
+//! raises every level to the highest estimate below it, and one noisy dark level flattens the dark
+//! end). The result carries each level's standard error (the sandwich covariance of the
+//! least-squares fit with the radiances eliminated, so that levels tied to level 128 only through
+//! long chains of exposures get large errors) and [`Coverage::warnings`] for brackets that do not
+//! constrain the curve.
 
 use crate::{CaptureError, Result};
 use serde::{Deserialize, Serialize};
