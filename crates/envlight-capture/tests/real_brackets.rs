@@ -308,7 +308,17 @@ fn standard_errors_vs_pixel_subsets() {
                     .map(|im| {
                         (0..n)
                             .flat_map(|j| {
-                                let p = (j * k + s) * 7919 % b.pixels;
+                                // BOOT=1: a bootstrap resample of one fixed set of n pixels.
+                                let p = if std::env::var_os("BOOT").is_some() {
+                                    let h = ((j as u64 + 1) * 0x9E37_79B9_7F4A_7C15)
+                                        ^ ((s as u64 + 1) * 0xC2B2_AE3D_27D4_EB4F);
+                                    let h = h ^ (h >> 29);
+                                    let jj =
+                                        (h.wrapping_mul(0xBF58_476D_1CE4_E5B9) >> 11) as usize % n;
+                                    jj * k * 7919 % b.pixels
+                                } else {
+                                    (j * k + s) * 7919 % b.pixels
+                                };
                                 im[p * 3..p * 3 + 3].to_vec()
                             })
                             .collect()
