@@ -509,9 +509,8 @@ fn export_sh(a: &ExportArgs, kind: ShArg) -> Result<()> {
         }
         _ => {}
     }
-    let window = sh::Window::parse(&a.sh_window)
-        .map_err(anyhow::Error::msg)
-        .with_context(|| format!("--sh-window '{}'", a.sh_window))?;
+    let window =
+        sh::Window::parse(&a.sh_window).map_err(|e| anyhow::anyhow!("--sh-window: {e}"))?;
     let dir = outdir::OutDir::create(&a.out, a.force)?;
     let loaded = load(&a.input, None)?;
     let nodes = sh::map_nodes(&loaded.map);

@@ -47,9 +47,9 @@ pub enum ShError {
     /// An order outside 0..=4.
     #[error("SH order {0} is not supported (0 to {MAX_ORDER})")]
     Order(usize),
-    /// A window cutoff that is not a finite number > 0.
-    #[error("SH window cutoff {0} must be a finite number > 0")]
-    Cutoff(f64),
+    /// A window that is neither `none`, `auto` nor a finite cutoff > 0.
+    #[error("SH window '{0}': give none, auto or a cutoff band > 0")]
+    Window(String),
     /// The map has no pixel with a solid angle, or its radiance sums are not finite.
     #[error("the map gives no finite SH projection ({0})")]
     Degenerate(&'static str),
@@ -228,14 +228,10 @@ impl Window {
         match s {
             "none" | "no" => Ok(Window::None),
             "auto" => Ok(Window::Auto),
-            _ => {
-                let w: f64 = s.trim().parse().map_err(|_| ShError::Cutoff(f64::NAN))?;
-                if w.is_finite() && w > 0.0 {
-                    Ok(Window::Sinc4 { cutoff: w })
-                } else {
-                    Err(ShError::Cutoff(w))
-                }
-            }
+            _ => match s.trim().parse::<f64>() {
+                Ok(w) if w.is_finite() && w > 0.0 => Ok(Window::Sinc4 { cutoff: w }),
+                _ => Err(ShError::Window(s.to_string())),
+            },
         }
     }
 }
