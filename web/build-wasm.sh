@@ -12,7 +12,7 @@ if [ "$have" != "$want" ]; then
   echo "envlight: installing wasm-bindgen-cli $want (must match the wasm-bindgen crate)" >&2
   cargo install wasm-bindgen-cli --version "$want" >&2
 fi
-# With wasm SIMD (simd128): the kernels' 8-lane loops and the fast method's sums vectorise, 1.3–1.6×
+# With wasm SIMD (simd128): the kernels' 8-lane loops and the fast method's sums vectorise, 1.2–1.6×
 # faster in the CPU worker on this VM; every browser the app runs on has it (Chrome 91, Safari
 # 16.4, Firefox 89). In its own target folder, so these flags never rebuild ./test.sh's plain
 # wasm32 builds in target/ (and they never rebuild these).

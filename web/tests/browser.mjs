@@ -319,8 +319,8 @@ const delaySummary = (d) => {
 };
 /** The bound asserted on the live maps' refresh delay (the issue's 2 s) at the app's default live
  * size, 32² maps from a 32² copy of the scan so far: the largest that meets it on this shared
- * 2-core VM (measured with the machine at load 4–6: 32² max 1.7 s, 48² 1.98 s, 64² 3.1 s, the
- * scan's full 256² 7–9 s; a refresh is a snapshot of the merge, the convolution and applying the
+ * 2-core VM (measured with the machine at load 4–6: 32² max 1.3–1.5 s, 48² 2.0 s, 64² 2.7–3.0 s,
+ * the scan's full 256² 10.4 s; a refresh is a snapshot of the merge, the convolution and applying the
  * maps, and a frame merged just after a snapshot waits for that refresh and the next: ≈ 2×). */
 const LIVE_MAX_MS = 2000;
 /** The layout of the scan screen's model preview (CSS px): its box, whether it is what shows at its
