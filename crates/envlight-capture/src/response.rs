@@ -1021,6 +1021,45 @@ mod tests {
         }
     }
 
+    /// Degenerate brackets (uniform images, all black, all saturated, two levels) give a curve
+    /// with warnings or a typed error, never a panic.
+    #[test]
+    fn degenerate_brackets_never_panic() {
+        let n = 500;
+        let exposures = [0.25, 1.0, 4.0];
+        let cases: Vec<(&str, Box<dyn Fn(usize, usize) -> u8>)> = vec![
+            ("uniform 128", Box::new(|_, _| 128)),
+            ("black", Box::new(|_, _| 0)),
+            ("saturated", Box::new(|_, _| 255)),
+            (
+                "two levels",
+                Box::new(|i, j| if (i + j) % 2 == 0 { 40 } else { 200 }),
+            ),
+            (
+                "one pixel varies",
+                Box::new(|i, j| if j == 0 { [10, 128, 250][i] } else { 128 }),
+            ),
+        ];
+        for (name, f) in cases {
+            let imgs: Vec<Vec<u8>> = (0..exposures.len())
+                .map(|i| (0..n * 3).map(|k| f(i, k / 3)).collect())
+                .collect();
+            let br: Vec<BracketImage> = imgs
+                .iter()
+                .zip(&exposures)
+                .map(|(rgb, &t)| BracketImage { rgb, exposure: t })
+                .collect();
+            match calibrate(&br, n, n, 1e-7, 200) {
+                Ok(cal) => {
+                    let text = cal.response.to_json();
+                    Response::parse(&text, name).unwrap();
+                    assert!(!cal.warnings().is_empty(), "{name}: no warning");
+                }
+                Err(e) => assert!(!e.to_string().is_empty(), "{name}"),
+            }
+        }
+    }
+
     #[test]
     fn isotonic_pools_violators_to_weighted_means() {
         let x = isotonic(&[1.0, 3.0, 2.0, 4.0], &[1.0, 1.0, 3.0, 1.0]);
