@@ -1027,7 +1027,8 @@ mod tests {
     fn degenerate_brackets_never_panic() {
         let n = 500;
         let exposures = [0.25, 1.0, 4.0];
-        let cases: Vec<(&str, Box<dyn Fn(usize, usize) -> u8>)> = vec![
+        type Level = Box<dyn Fn(usize, usize) -> u8>;
+        let cases: Vec<(&str, Level)> = vec![
             ("uniform 128", Box::new(|_, _| 128)),
             ("black", Box::new(|_, _| 0)),
             ("saturated", Box::new(|_, _| 255)),
