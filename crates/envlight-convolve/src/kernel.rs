@@ -32,6 +32,13 @@ pub struct SoaNodes {
 /// Most lobes one kernel instance evaluates (more are done in further passes).
 pub const MAX_LOBES: usize = 8;
 
+/// Most lobes of one accurate pass (the extra live values of q would spill registers beyond).
+pub const MAX_ACCURATE_LOBES: usize = 4;
+
+/// Above this shininess the plain f32 cosine's rounding (≈ s·6e-8 relative after the power,
+/// 1.2e-5 here) is no longer below the kernel's 1e-5: such lobes get accurate passes.
+pub const ACCURATE_SHININESS: f32 = 200.0;
+
 /// Per-block input: directions of the block's lanes, active chunk ranges.
 pub struct BlockJob<'a> {
     /// Lane directions x (length = lanes).
@@ -44,6 +51,9 @@ pub struct BlockJob<'a> {
     pub shininess: &'a [f32],
     /// Node ranges to visit.
     pub ranges: &'a [(usize, usize)],
+    /// Narrow lobes: take log₂ c from q = ½|r − ω|² near the peak ([`log2_cos`]; at most
+    /// [`MAX_ACCURATE_LOBES`] lobes). Slower, so only passes of lobes above [`ACCURATE_SHININESS`].
+    pub accurate: bool,
     /// The nodes.
     pub nodes: &'a SoaNodes,
 }
@@ -69,16 +79,26 @@ fn fmadd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
     }
 }
 
-/// log₂ x for normal positive x: exponent bits + atanh series in y = (m−1)/(m+1), |y| ≤ 0.1716.
+/// log₂ c of a cosine c ∈ (0, 1], given also q = ½|r − ω|², which equals 1 − c for unit vectors
+/// but is accurate to f32's *relative* precision where c is near 1: there the cosine's absolute
+/// rounding (≈ 6e-8) becomes s·6e-8 relative after the power (3e-4 at s = 5000). For c > 1/√2,
+/// ln c = 2 atanh(y) with y = (c − 1)/(c + 1) = −q/(2 − q) (|y| ≤ 0.1716, the same series as
+/// the general path); below, the exponent bits + the same atanh series in y = (m−1)/(m+1) of the
+/// mantissa m ∈ [1/√2, √2]. Normalisation errors of the f32 vectors
+/// cancel in q to first order (½|r−ω|² = 1 − r·ω/(|r||ω|) + O(ε·q)).
 #[inline(always)]
-fn log2_fast<const FMA: bool>(x: f32) -> f32 {
-    let bits = x.to_bits() as i32;
+fn log2_cos<const FMA: bool>(c: f32, q: f32) -> f32 {
+    let bits = c.to_bits() as i32;
     let mut e = (bits >> 23) - 127;
     let mut m = f32::from_bits(((bits & 0x007f_ffff) | 0x3f80_0000) as u32);
     let big = m > SQRT2;
     m = if big { m * 0.5 } else { m };
     e += big as i32;
-    let y = (m - 1.0) / (m + 1.0);
+    let near = q < 0.292_893_2;
+    let num = if near { -q } else { m - 1.0 };
+    let den = if near { 2.0 - q } else { m + 1.0 };
+    let e = if near { 0 } else { e };
+    let y = num / den;
     let y2 = y * y;
     // 2/ln2 · (y + y³/3 + y⁵/5 + y⁷/7 + y⁹/9)
     let mut p = fmadd::<FMA>(y2, 0.320_598_5, 0.412_198_57);
@@ -106,7 +126,10 @@ fn exp2_fast<const FMA: bool>(t: f32) -> f32 {
 
 /// Evaluates one block. `L` lanes, `K` Phong lobes (`job.shininess.len() == K`).
 #[inline(always)]
-fn block<const L: usize, const K: usize, const FMA: bool>(job: &BlockJob, out: &mut BlockOut) {
+fn block<const L: usize, const K: usize, const FMA: bool, const ACC: bool>(
+    job: &BlockJob,
+    out: &mut BlockOut,
+) {
     let ox: [f32; L] = job.ox.try_into().expect("lane count");
     let oy: [f32; L] = job.oy.try_into().expect("lane count");
     let oz: [f32; L] = job.oz.try_into().expect("lane count");
@@ -169,7 +192,13 @@ fn block<const L: usize, const K: usize, const FMA: bool>(job: &BlockJob, out: &
                 for ch in 0..3 {
                     irr[ch][l] = fmadd::<FMA>(cc, lm[ch], irr[ch][l]);
                 }
-                let lg = log2_fast::<FMA>(cc);
+                let q = if ACC {
+                    let (dx, dy, dz) = (ox[l] - wx, oy[l] - wy, oz[l] - wz);
+                    0.5 * fmadd::<FMA>(dx, dx, fmadd::<FMA>(dy, dy, dz * dz))
+                } else {
+                    1.0 // the general path of log2_cos: log₂ of the f32 cosine
+                };
+                let lg = log2_cos::<FMA>(cc, q);
                 for k in 0..K {
                     let w = exp2_fast::<FMA>(s[k] * lg);
                     for ch in 0..3 {
@@ -199,17 +228,21 @@ fn block<const L: usize, const K: usize, const FMA: bool>(job: &BlockJob, out: &
 
 macro_rules! dispatch_k {
     ($lanes:literal, $fma:literal, $job:expr, $out:expr) => {
-        match $job.shininess.len() {
-            0 => block::<$lanes, 0, $fma>($job, $out),
-            1 => block::<$lanes, 1, $fma>($job, $out),
-            2 => block::<$lanes, 2, $fma>($job, $out),
-            3 => block::<$lanes, 3, $fma>($job, $out),
-            4 => block::<$lanes, 4, $fma>($job, $out),
-            5 => block::<$lanes, 5, $fma>($job, $out),
-            6 => block::<$lanes, 6, $fma>($job, $out),
-            7 => block::<$lanes, 7, $fma>($job, $out),
-            8 => block::<$lanes, 8, $fma>($job, $out),
-            n => panic!("{n} lobes in one pass (at most {MAX_LOBES})"),
+        match ($job.accurate, $job.shininess.len()) {
+            (false, 0) => block::<$lanes, 0, $fma, false>($job, $out),
+            (false, 1) => block::<$lanes, 1, $fma, false>($job, $out),
+            (false, 2) => block::<$lanes, 2, $fma, false>($job, $out),
+            (false, 3) => block::<$lanes, 3, $fma, false>($job, $out),
+            (false, 4) => block::<$lanes, 4, $fma, false>($job, $out),
+            (false, 5) => block::<$lanes, 5, $fma, false>($job, $out),
+            (false, 6) => block::<$lanes, 6, $fma, false>($job, $out),
+            (false, 7) => block::<$lanes, 7, $fma, false>($job, $out),
+            (false, 8) => block::<$lanes, 8, $fma, false>($job, $out),
+            (true, 1) => block::<$lanes, 1, $fma, true>($job, $out),
+            (true, 2) => block::<$lanes, 2, $fma, true>($job, $out),
+            (true, 3) => block::<$lanes, 3, $fma, true>($job, $out),
+            (true, 4) => block::<$lanes, 4, $fma, true>($job, $out),
+            (a, n) => panic!("{n} lobes in one pass (accurate: {a}; at most {MAX_LOBES}, {MAX_ACCURATE_LOBES})"),
         }
     };
 }
@@ -326,7 +359,7 @@ mod tests {
         let mut worst_log = 0.0f64;
         let mut x = 1e-30f32;
         while x <= 1.0 {
-            let got = log2_fast::<false>(x) as f64;
+            let got = log2_cos::<false>(x, 1.0) as f64;
             let want = (x as f64).log2();
             worst_log = worst_log.max((got - want).abs() / want.abs().max(1.0));
             x *= 1.0001;
@@ -344,11 +377,65 @@ mod tests {
     }
 
     #[test]
+    fn narrow_lobes_keep_f32_relative_accuracy_near_the_peak() {
+        // (r·ω)^s for f32 unit vectors a small angle θ apart, s up to 1e4, against f64 pow of the
+        // f64 cosine of the same f32 vectors: the plain f32 dot would be s·6e-8 off (6e-4 here).
+        let mut worst = 0.0f64;
+        let mut state = 12345u64;
+        let mut rnd = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..20000 {
+            let (z, ph) = (2.0 * rnd() - 1.0, 2.0 * std::f64::consts::PI * rnd());
+            let r = [
+                (1.0 - z * z).sqrt() * ph.cos(),
+                (1.0 - z * z).sqrt() * ph.sin(),
+                z,
+            ];
+            let th = 0.05 * rnd();
+            // A perpendicular unit vector to tilt r by θ.
+            let t0 = if r[2].abs() < 0.9 {
+                [0.0, 0.0, 1.0]
+            } else {
+                [1.0, 0.0, 0.0]
+            };
+            let mut p = [
+                r[1] * t0[2] - r[2] * t0[1],
+                r[2] * t0[0] - r[0] * t0[2],
+                r[0] * t0[1] - r[1] * t0[0],
+            ];
+            let n = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+            p = p.map(|v| v / n);
+            let w: [f64; 3] = [0, 1, 2].map(|i| r[i] * th.cos() + p[i] * th.sin());
+            let (r32, w32) = (r.map(|v| v as f32), w.map(|v| v as f32));
+            let c = r32[0] * w32[0] + r32[1] * w32[1] + r32[2] * w32[2];
+            let d = [0, 1, 2].map(|i| r32[i] - w32[i]);
+            let q = 0.5 * (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+            let (rf, wf) = (r32.map(|v| v as f64), w32.map(|v| v as f64));
+            let dot = rf[0] * wf[0] + rf[1] * wf[1] + rf[2] * wf[2];
+            let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            let c64 = dot / (norm(rf) * norm(wf));
+            for s in [1000.0f32, 5000.0, 10000.0] {
+                let want = c64.powf(s as f64);
+                if want < 1e-20 {
+                    continue;
+                }
+                let got = exp2_fast::<true>(s * log2_cos::<true>(c.max(1e-30), q)) as f64;
+                worst = worst.max((got / want - 1.0).abs());
+            }
+        }
+        assert!(worst < 2e-5, "relative error {worst}");
+    }
+
+    #[test]
     fn pow_matches_f64_within_1e5() {
         for &s in &[0.5f32, 1.0, 5.0, 20.0, 60.0, 160.0, 1000.0] {
             for k in 1..1000 {
                 let c = k as f32 / 1000.0;
-                let got = exp2_fast::<true>(s * log2_fast::<true>(c)) as f64;
+                let got = exp2_fast::<true>(s * log2_cos::<true>(c, 1.0 - c)) as f64;
                 let want = (c as f64).powf(s as f64);
                 if want > 1e-30 {
                     assert!(

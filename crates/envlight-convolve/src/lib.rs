@@ -25,7 +25,9 @@ pub mod kernel;
 pub mod nodes;
 
 use envlight_core::{EnvMap, Lobe, LobeMap, MapShape, ReflectionMaps};
-use kernel::{BlockJob, BlockOut, Isa, SoaNodes, MAX_LOBES};
+use kernel::{
+    BlockJob, BlockOut, Isa, SoaNodes, ACCURATE_SHININESS, MAX_ACCURATE_LOBES, MAX_LOBES,
+};
 use nodes::{InputNodes, OutputBlocks};
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -471,12 +473,25 @@ fn exact_sums(
     let lanes = out.lanes;
     let nblocks = out.blocks.len();
     let ntiles = nblocks.div_ceil(BLOCKS_PER_TILE);
-    let s32: Vec<f32> = shininess.iter().map(|&s| s as f32).collect();
-    let passes: Vec<&[f32]> = if s32.is_empty() {
-        vec![&s32[..]]
-    } else {
-        s32.chunks(MAX_LOBES).collect()
-    };
+    // Passes: (lobe indices, exponents, accurate). Lobes above ACCURATE_SHININESS get their own
+    // slower passes; the irradiance sum is taken from the first pass.
+    let mut passes: Vec<(Vec<usize>, Vec<f32>, bool)> = Vec::new();
+    for acc in [false, true] {
+        let idx: Vec<usize> = (0..shininess.len())
+            .filter(|&k| (shininess[k] as f32 > ACCURATE_SHININESS) == acc)
+            .collect();
+        let per = if acc { MAX_ACCURATE_LOBES } else { MAX_LOBES };
+        for c in idx.chunks(per) {
+            passes.push((
+                c.to_vec(),
+                c.iter().map(|&k| shininess[k] as f32).collect(),
+                acc,
+            ));
+        }
+    }
+    if passes.is_empty() {
+        passes.push((Vec::new(), Vec::new(), false));
+    }
     let nl = 1 + shininess.len();
     let done = AtomicUsize::new(0);
     let culled = AtomicUsize::new(0);
@@ -508,7 +523,7 @@ fn exact_sums(
                 oz[l] = d.z as f32;
             }
             let mut block_res = vec![[0.0f64; 3]; lanes * nl];
-            for (p, sh) in passes.iter().enumerate() {
+            for (p, (idx, sh, acc)) in passes.iter().enumerate() {
                 let mut bo = BlockOut {
                     irr: vec![0.0; 3 * lanes],
                     spec: vec![0.0; 3 * lanes * sh.len()],
@@ -520,14 +535,15 @@ fn exact_sums(
                     shininess: sh,
                     ranges: &ranges,
                     nodes: soa,
+                    accurate: *acc,
                 };
                 isa.run(&job, &mut bo);
                 for l in 0..lanes {
                     if p == 0 {
                         block_res[l * nl] = [0, 1, 2].map(|c| bo.irr[c * lanes + l]);
                     }
-                    for k in 0..sh.len() {
-                        block_res[l * nl + 1 + p * MAX_LOBES + k] =
+                    for (k, &lobe) in idx.iter().enumerate() {
+                        block_res[l * nl + 1 + lobe] =
                             [0, 1, 2].map(|c| bo.spec[(k * 3 + c) * lanes + l]);
                     }
                 }

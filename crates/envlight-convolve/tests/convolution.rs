@@ -249,6 +249,34 @@ fn f32_kernel_matches_f64_reference_on_real_fixture() {
 }
 
 #[test]
+fn narrow_lobes_match_f64_reference() {
+    // s ≥ 1000: the plain f32 cosine would be s·6e-8 off after the power (3.7e-4 at s = 10⁴ on this
+    // map); the accurate passes take log₂ c from ½|r − ω|². Metric as the fast method's (relative
+    // to |exact| + 1 % of the map's mean), mixed with ordinary lobes to check the pass layout.
+    let map = fixture("studio.exr");
+    let out = MapShape::cube(6);
+    let lobes = [1000.0, 20.0, 5000.0, 10000.0, 300.0, 2500.0, 60.0];
+    let fast = run(&map, out, &lobes, 1);
+    let slow = reference(&map, out, &lobes, 1);
+    for ((s, a), (_, b)) in all_maps(&fast).into_iter().zip(all_maps(&slow)) {
+        let mean = b
+            .data()
+            .iter()
+            .map(|v| (v[0] + v[1] + v[2]) as f64)
+            .sum::<f64>()
+            / (3 * b.data().len()) as f64;
+        let mut worst = 0.0f64;
+        for (x, y) in a.data().iter().zip(b.data()) {
+            for c in 0..3 {
+                let e = (x[c] as f64 - y[c] as f64).abs() / ((y[c] as f64).abs() + 0.01 * mean);
+                worst = worst.max(e);
+            }
+        }
+        assert!(worst < 2e-5, "s = {s}: {worst:.2e}");
+    }
+}
+
+#[test]
 fn every_isa_agrees() {
     let map = fixture("studio.exr");
     let out = MapShape::cube(8);

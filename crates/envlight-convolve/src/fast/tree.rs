@@ -428,6 +428,7 @@ pub fn sums(
                     shininess: &shin,
                     ranges: &ranges,
                     nodes: &tree.soa,
+                    accurate: false,
                 };
                 isa.run(&job, &mut bo);
             }
