@@ -356,6 +356,7 @@ async function liveTests() {
       await p.waitForTimeout(seconds * 1000);
       const st = await p.evaluate(() => window.envlight.state());
       const lay = await previewLayout(p);
+      await p.screenshot({ path: join(out, `live_${livesize}.png`) }); // the scan screen, for a look
       const d = delaySummary(st.live.delays);
       const what = `live maps (${livesize === 'full' ? `the scan's full map size: ${st.live.size}² maps from the 256² scan map` : `${st.live.size}² maps from the 256² scan map resampled to ${st.live.size}²`}), ${seconds} s of scanning, ${st.frames} frames merged: ${st.live.refreshes} refreshes (${st.live.seconds.toFixed(2)} s in the worker the last), ${st.live.dropped} dropped (the last by stage: waiting for the merge queue ${st.live.stages.queued.toFixed(0)} ms, snapshot ${st.live.stages.preview.toFixed(0)} ms, convolution ${st.live.stages.convolve.toFixed(0)} ms, applying ${st.live.stages.apply.toFixed(0)} ms); delay from a frame's merge to the maps holding it on the model: ${d.text}`;
       if (process.env.LIVE_DEBUG) console.log(st.live.delays.map((v) => Math.round(v)).join(' '));
