@@ -343,46 +343,21 @@ fn export_exr(a: &ExportArgs) -> Result<()> {
 
 fn export_ktx(a: &ExportArgs) -> Result<()> {
     let mj = a.input.join("maps.json");
-    let text = std::fs::read_to_string(&mj).with_context(|| format!("{}", mj.display()))?;
-    let json: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", mj.display()))?;
-    let frame = match json["output"]["frame"].as_str() {
+    let index = crate::outdir::read_index(&a.input)?;
+    let frame = match index.frame.as_deref() {
         Some("z-up") | None => Frame::Z_UP,
         Some(f) => bail!("{}: frame '{f}' is not envlight's z-up", mj.display()),
     };
-    let lobes = json["lobes"].as_array().with_context(|| {
-        format!(
-            "{}: no \"lobes\" list (not written by envlight convolve)",
-            mj.display()
-        )
-    })?;
-    let read = |file: &str| -> Result<EnvMap> {
-        if file.contains('/') || file.contains('\\') || file.starts_with('.') {
-            bail!("{}: file name '{file}' leaves the folder", mj.display());
-        }
-        Ok(load(&a.input.join(file), None)?.map)
-    };
-    let mut irr = None;
+    let read = |file: &str| -> Result<EnvMap> { Ok(load(&a.input.join(file), None)?.map) };
+    let irr = Some(read(index.irradiance_file())?);
     let mut spec: Vec<(f64, EnvMap)> = Vec::new();
-    for l in lobes {
-        let file = l["file"]
-            .as_str()
-            .with_context(|| format!("{}: lobe without a file", mj.display()))?;
-        match l["lobe"]["kind"].as_str() {
-            Some("irradiance") => irr = Some(read(file)?),
-            Some("phong") => {
-                let s = l["lobe"]["shininess"]
-                    .as_f64()
-                    .with_context(|| format!("{}: phong lobe without shininess", mj.display()))?;
-                spec.push((s, read(file)?));
-            }
-            other => bail!("{}: unknown lobe kind {other:?}", mj.display()),
-        }
+    for (s, file) in index.phong() {
+        spec.push((s, read(file)?));
     }
     spec.sort_by(|x, y| y.0.total_cmp(&x.0));
     let size = a
         .size
-        .or(json["output"]["size"].as_u64().map(|s| s as usize))
+        .or(index.json["output"]["size"].as_u64().map(|s| s as usize))
         .unwrap_or(256);
     if !(1..=8192).contains(&size) || (!spec.is_empty() && size >> (spec.len() - 1) == 0) {
         bail!("face size {size} cannot hold {} mip levels", spec.len());

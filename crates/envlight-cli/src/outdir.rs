@@ -201,3 +201,26 @@ impl Drop for OutDir {
         }
     }
 }
+
+/// Reads and checks `dir/maps.json` (envlight_core::maps_json), bounded before it is read.
+pub fn read_index(dir: &Path) -> Result<envlight_core::maps_json::MapsIndex> {
+    let mj = dir.join("maps.json");
+    let len = std::fs::metadata(&mj)
+        .with_context(|| {
+            format!(
+                "{}: cannot read (not an envlight map folder?)",
+                mj.display()
+            )
+        })?
+        .len();
+    if len > envlight_core::maps_json::MAX_BYTES as u64 {
+        bail!(
+            "{}: {len} bytes, more than the {} accepted for a maps.json",
+            mj.display(),
+            envlight_core::maps_json::MAX_BYTES
+        );
+    }
+    let text =
+        std::fs::read_to_string(&mj).with_context(|| format!("{}: cannot read", mj.display()))?;
+    envlight_core::maps_json::parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", mj.display()))
+}

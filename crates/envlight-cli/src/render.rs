@@ -183,28 +183,11 @@ pub fn maps_for(
 
 /// Reads a folder written by `envlight convolve` and returns the maps for `shininess`.
 fn read_maps_dir(dir: &Path, shininess: &[f64]) -> Result<ReflectionMaps> {
-    let mj = dir.join("maps.json");
-    let text =
-        std::fs::read_to_string(&mj).with_context(|| format!("{}: cannot read", mj.display()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not valid JSON", mj.display()))?;
-    let lobes = v["lobes"]
-        .as_array()
-        .with_context(|| format!("{}: no \"lobes\" list", mj.display()))?;
+    let index = crate::outdir::read_index(dir)?;
     let mut irradiance = None;
     let mut spec: Vec<LobeMap> = Vec::new();
-    for l in lobes {
-        let lobe: Lobe = serde_json::from_value(l["lobe"].clone())
-            .with_context(|| format!("{}: bad lobe entry {l}", mj.display()))?;
-        let file = l["file"]
-            .as_str()
-            .with_context(|| format!("{}: lobe without \"file\"", mj.display()))?;
-        if file.contains('/') || file.contains('\\') || file.contains("..") {
-            bail!(
-                "{}: lobe file '{file}' must be a plain name in the folder",
-                mj.display()
-            );
-        }
+    for l in &index.lobes {
+        let lobe = l.lobe;
         let want = match lobe {
             Lobe::Irradiance => true,
             Lobe::Phong { shininess: s } => shininess.contains(&s),
@@ -212,13 +195,13 @@ fn read_maps_dir(dir: &Path, shininess: &[f64]) -> Result<ReflectionMaps> {
         if !want {
             continue;
         }
-        let map = crate::load(&dir.join(file), None)?.map;
+        let map = crate::load(&dir.join(&l.file), None)?.map;
         match lobe {
             Lobe::Irradiance => irradiance = Some(map),
             p => spec.push(LobeMap { lobe: p, map }),
         }
     }
-    let irradiance = irradiance.with_context(|| format!("{}: no irradiance map", mj.display()))?;
+    let irradiance = irradiance.expect("maps_json::parse guarantees an irradiance entry");
     let all = ReflectionMaps {
         irradiance,
         specular: spec,

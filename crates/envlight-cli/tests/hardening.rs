@@ -111,3 +111,42 @@ fn render_into_a_missing_folder_fails_before_the_work() {
     assert!(!e.contains("scene.json"), "output checked first: {e}");
     assert!(!tmp.path().join("no").exists(), "no folder is created");
 }
+
+#[test]
+fn hostile_maps_json_is_refused_by_export_with_its_name() {
+    // A map folder from elsewhere whose maps.json points outside the folder, lists no irradiance,
+    // or is far too large: `export` refuses each with the file named, writes nothing.
+    let tmp = tempfile::tempdir().unwrap();
+    let cases: [(&str, String); 3] = [
+        (
+            "plain name",
+            r#"{"lobes":[{"lobe":{"kind":"irradiance"},"file":"../../etc/passwd"}]}"#.into(),
+        ),
+        (
+            "no irradiance",
+            r#"{"lobes":[{"lobe":{"kind":"phong","shininess":5},"file":"a.exr"}]}"#.into(),
+        ),
+        ("accepted for a maps.json", " ".repeat(17 << 20)),
+    ];
+    for (i, (want, text)) in cases.iter().enumerate() {
+        let dir = tmp.path().join(format!("maps{i}"));
+        std::fs::create_dir(&dir).unwrap();
+        std::fs::write(dir.join("maps.json"), text).unwrap();
+        let out = tmp.path().join(format!("out{i}.ktx2"));
+        let o = bin()
+            .args([
+                "export",
+                dir.to_str().unwrap(),
+                "--format",
+                "ktx2",
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{e}");
+        assert!(e.contains("maps.json") && e.contains(want), "{want}: {e}");
+        assert!(!out.exists());
+    }
+}

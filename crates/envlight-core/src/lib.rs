@@ -25,6 +25,7 @@ pub mod ktx2;
 pub mod layout;
 pub mod lights;
 pub mod lobe;
+pub mod maps_json;
 pub mod sh;
 pub mod tonemap;
 
