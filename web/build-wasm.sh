@@ -12,15 +12,10 @@ if [ "$have" != "$want" ]; then
   echo "envlight: installing wasm-bindgen-cli $want (must match the wasm-bindgen crate)" >&2
   cargo install wasm-bindgen-cli --version "$want" >&2
 fi
-# With wasm SIMD (simd128): the kernels' 8-lane loops and the fast method's sums vectorise, 1.2–1.6×
-# faster in the CPU worker on this VM; every browser the app runs on has it (Chrome 91, Safari
-# 16.4, Firefox 89). In its own target folder, so these flags never rebuild ./test.sh's plain
-# wasm32 builds in target/ (and they never rebuild these).
-export CARGO_TARGET_DIR="$root/target/web-simd"
-export CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_RUSTFLAGS="-C target-feature=+simd128"
+# wasm SIMD (simd128) comes from .cargo/config.toml, shared with ./test.sh's wasm32 builds.
 cargo build --profile web --target wasm32-unknown-unknown -p envlight-wasm --manifest-path "$root/Cargo.toml"
 wasm-bindgen --target web --out-dir "$here/src/pkg" \
-  "$CARGO_TARGET_DIR/wasm32-unknown-unknown/web/envlight_wasm.wasm"
+  "$root/target/wasm32-unknown-unknown/web/envlight_wasm.wasm"
 mkdir -p "$here/public/hdri"
 cp "$root"/fixtures/hdri/*.exr "$here/public/hdri/"
 mkdir -p "$here/public/models"
