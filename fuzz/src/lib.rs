@@ -50,7 +50,14 @@ pub fn limits() -> envlight_core::io::Limits {
 }
 
 /// Reads a map with [`limits`]; the result is used so nothing is optimised away.
+///
+/// envlight_core catches a panic inside the third-party image decoders (a zune-jpeg bug) and
+/// returns a decode error; libfuzzer-sys's panic hook would abort even on that caught panic, so it
+/// is replaced by one that only prints. A panic nobody catches still aborts: libfuzzer-sys checks
+/// the input's `catch_unwind` result and aborts itself.
 pub fn read_map(data: &[u8], name: &str) {
+    static HOOK: std::sync::Once = std::sync::Once::new();
+    HOOK.call_once(|| std::panic::set_hook(Box::new(|info| eprintln!("{info}"))));
     let opts = envlight_core::io::ReadOptions {
         limits: limits(),
         ..Default::default()

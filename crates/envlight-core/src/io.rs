@@ -515,7 +515,17 @@ fn decode_with_image(
     lim.max_alloc = Some(limits.max_pixels.saturating_mul(16));
     let mut reader = image::ImageReader::with_format(Cursor::new(bytes), fmt);
     reader.limits(lim);
-    let img = reader.decode().map_err(decode_err)?;
+    // A decoder bug must not take the process down with it: zune-jpeg 0.5.15 panics in its AVX2
+    // IDCT on some corrupt JPEGs (found by fuzz target map_jpeg). Where panics unwind (not wasm32),
+    // such a file becomes a decode error like any other.
+    let img = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| reader.decode()))
+        .map_err(|_| Error::Decode {
+            path: path.to_path_buf(),
+            message: format!(
+                "the {format:?} decoder failed on this file (a panic inside the decoder: corrupt data)"
+            ),
+        })?
+        .map_err(decode_err)?;
     let rgb = img.to_rgb32f();
     let srgb = format != FileFormat::Hdr;
     let data = rgb
