@@ -14,7 +14,10 @@ fn a_panicking_decoder_is_a_decode_error() {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // The decoder's AVX2 path is the one that panics: here it must be an error.
-        let msg = r.err().expect("the corrupt JPEG was read").to_string();
+        let msg = match r {
+            Err(e) => e.to_string(),
+            Ok(_) => panic!("the corrupt JPEG was read"),
+        };
         assert!(msg.contains("zune_idct_panic.jpg"), "{msg}");
     }
 }
