@@ -283,6 +283,42 @@ pub type LobeSums = Vec<Vec<[f64; 3]>>;
 /// Most nodes summed in f32 before a flush to f64 (as in the exact method).
 const MAX_RANGE: usize = 512;
 
+/// Walks the cells on `stack` against a cone of output directions: a cell wholly in front of every
+/// direction of the cone goes to `front`, one wholly behind is dropped, and one the horizon may cross
+/// is offered to `keep`, which takes it (true) or has its children walked (false; it must take leaves).
+#[inline(always)]
+fn walk(
+    tree: &Tree,
+    stack: &mut Vec<u32>,
+    cone: &Cone,
+    mut front: impl FnMut(usize),
+    mut keep: impl FnMut(u32, &Flat) -> bool,
+) {
+    // Cell tests in f32 (see `Flat`): sin(δ + ρ) plus this margin, far above f32 rounding of the
+    // node directions and of the test, so "all positive" here is all positive in the kernel too.
+    const MARGIN: f32 = 1e-5;
+    let (sr, cr) = (cone.half_angle.sin() as f32, cone.half_angle.cos() as f32);
+    let a = cone.axis.as_vec3();
+    let h = cone.half_angle as f32;
+    while let Some(ci) = stack.pop() {
+        let c = &tree.flat[ci as usize];
+        if c.half + h < std::f32::consts::FRAC_PI_2 - 1e-4 {
+            let dot = c.axis[0] * a.x + c.axis[1] * a.y + c.axis[2] * a.z;
+            let s = c.sin_d * cr + c.cos_d * sr + MARGIN;
+            if dot > s {
+                front(ci as usize);
+                continue;
+            }
+            if dot < -s {
+                continue;
+            }
+        }
+        if !keep(ci, c) {
+            stack.extend((c.child..c.child + c.nchild).rev());
+        }
+    }
+}
+
 /// Sums of the tree lobes at every output slot of `out`. `need_s0`/`need_s2` add those lobes.
 #[allow(clippy::too_many_arguments)]
 pub fn sums(
@@ -306,8 +342,6 @@ pub fn sums(
     let tiles = nblocks.div_ceil(8);
     let done = AtomicUsize::new(0);
     let direct = AtomicUsize::new(0);
-    // Cell tests in f32 (see `Flat`): sin(δ + ρ) plus this margin.
-    const MARGIN: f32 = 1e-5;
     let acc = |ci: usize, m0: &mut [f64; 3], m1: &mut [[f64; 3]; 3], m2: &mut [[f64; 6]; 3]| {
         for ch in 0..3 {
             for i in 0..3 {
@@ -343,62 +377,42 @@ pub fn sums(
         let (tm0, tm1, tm2, frontier) = {
             let (mut m0, mut m1, mut m2) = ([0.0f64; 3], [[0.0f64; 3]; 3], [[0.0f64; 6]; 3]);
             let mut frontier: Vec<u32> = Vec::new();
-            let (sr, cr) = (tc.half_angle.sin() as f32, tc.half_angle.cos() as f32);
-            let a = tc.axis.as_vec3();
             let th = tc.half_angle as f32;
             stack.clear();
             stack.extend((0..tree.n_roots as u32).rev());
-            while let Some(ci) = stack.pop() {
-                let c = &tree.flat[ci as usize];
-                if c.half + th < std::f32::consts::FRAC_PI_2 - 1e-4 {
-                    let dot = c.axis[0] * a.x + c.axis[1] * a.y + c.axis[2] * a.z;
-                    let s = c.sin_d * cr + c.cos_d * sr + MARGIN;
-                    if dot > s {
-                        acc(ci as usize, &mut m0, &mut m1, &mut m2);
-                        continue;
+            walk(
+                tree,
+                &mut stack,
+                &tc,
+                |ci| acc(ci, &mut m0, &mut m1, &mut m2),
+                |ci, c| {
+                    let keep = c.nchild == 0 || c.half < th;
+                    if keep {
+                        frontier.push(ci);
                     }
-                    if dot < -s {
-                        continue;
-                    }
-                }
-                if c.nchild == 0 || c.half < th {
-                    frontier.push(ci);
-                } else {
-                    stack.extend((c.child..c.child + c.nchild).rev());
-                }
-            }
+                    keep
+                },
+            );
             (m0, m1, m2, frontier)
         };
         for b in t * 8..b_end {
-            let bc = &out.blocks[b];
-            let (sr, cr) = (bc.half_angle.sin() as f32, bc.half_angle.cos() as f32);
-            let a = bc.axis.as_vec3();
-            let bh = bc.half_angle as f32;
             let (mut m0, mut m1, mut m2) = (tm0, tm1, tm2);
             leaves.clear();
             stack.clear();
             stack.extend(frontier.iter().rev().copied());
-            while let Some(ci) = stack.pop() {
-                let c = &tree.flat[ci as usize];
-                if c.half + bh < std::f32::consts::FRAC_PI_2 - 1e-4 {
-                    // sin(δ + ρ), plus a margin far above f32 rounding of the node directions and of
-                    // this test, so that "all positive" here is also all positive in the kernel.
-                    let dot = c.axis[0] * a.x + c.axis[1] * a.y + c.axis[2] * a.z;
-                    let s = c.sin_d * cr + c.cos_d * sr + MARGIN;
-                    if dot > s {
-                        acc(ci as usize, &mut m0, &mut m1, &mut m2);
-                        continue;
+            walk(
+                tree,
+                &mut stack,
+                &out.blocks[b],
+                |ci| acc(ci, &mut m0, &mut m1, &mut m2),
+                |_, c| {
+                    let leaf = c.nchild == 0;
+                    if leaf {
+                        leaves.push((c.start as usize, c.end as usize));
                     }
-                    if dot < -s {
-                        continue;
-                    }
-                }
-                if c.nchild == 0 {
-                    leaves.push((c.start as usize, c.end as usize));
-                } else {
-                    stack.extend((c.child..c.child + c.nchild).rev());
-                }
-            }
+                    leaf
+                },
+            );
             leaves.sort_unstable();
             ranges.clear();
             let mut visited = 0;
