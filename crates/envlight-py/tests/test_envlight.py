@@ -260,7 +260,7 @@ def test_gil_is_released_during_convolution():
     a = envlight.convert(envlight.read_map(HDRI / "venice.exr"), "equirect", 64)
 
     def job():
-        envlight.convolve(a, shininess=[1, 20, 60], size=128, backend="cpu", threads=1)
+        envlight.convolve(a, shininess=[1, 20, 60], size=128, method="exact", backend="cpu", threads=1)
 
     def timed(n):
         ts = [threading.Thread(target=job) for _ in range(n)]
@@ -287,7 +287,7 @@ def test_python_runs_while_a_convolution_runs():
     # thread convolves (with the GIL held it could not run at all until the call returned).
     a = envlight.convert(envlight.read_map(HDRI / "venice.exr"), "equirect", 64)
     done = threading.Event()
-    t = threading.Thread(target=lambda: (envlight.convolve(a, shininess=[20], size=128, backend="cpu", threads=1), done.set()))
+    t = threading.Thread(target=lambda: (envlight.convolve(a, shininess=[20], size=128, method="exact", backend="cpu", threads=1), done.set()))
     t0 = time.perf_counter()
     t.start()
     ticks, stamps = 0, []
@@ -297,7 +297,9 @@ def test_python_runs_while_a_convolution_runs():
             stamps.append(time.perf_counter() - t0)
     t.join()
     total = time.perf_counter() - t0
-    assert total > 0.05
+    # The exact method (named: the fast default finishes this in ~0.05 s) keeps the call long
+    # enough for the loop's stamps to mean something.
+    assert total > 0.05, f"the call took {total:.3f} s: too short to tell"
     # Loop iterations were seen throughout the call, not only after it.
     assert stamps and stamps[0] < 0.5 * total, (stamps[:3], total)
 
