@@ -108,20 +108,34 @@ fn log2_cos<const FMA: bool>(c: f32, q: f32) -> f32 {
     fmadd::<FMA>(p, y, e as f32)
 }
 
-/// 2^t for t ∈ [−125, 0]: k = t + 1.5·2²³ rounds t to n in k's low mantissa bits, f = t − n ∈ [−½, ½],
-/// a degree-4 minimax fit of 2^f (relative error 2.7e-6, within the 1e-5 the kernel promises; one FMA
-/// fewer per lobe-pair than degree 5, and the kernel is FMA-bound), and 2^n applied by adding n to the
-/// result's exponent field (k's bits shifted left by 23 are n·2²³ modulo 2³²).
+/// Below 2^EXP2_FLUSH a lobe weight is 0. Why: w·L·Ω with w near 2^-125 is a subnormal f32, and
+/// every FMA that produces one takes a microcode assist (~100 cycles on x86, and wasm on x86 hosts
+/// runs without flush-to-zero): the spot check's scattered pixels ran 8× slower for it. A weight
+/// under 2^-60 (8.7e-19 of the lobe's peak) is far below the kernel's 1e-5, and products with any
+/// L·Ω ≥ 2^-66 stay normal.
+pub const EXP2_FLUSH: f32 = -60.0;
+
+/// 2^t for t ∈ [EXP2_FLUSH, 0] (0 below): k = t + 1.5·2²³ rounds t to n in k's low mantissa bits,
+/// f = t − n ∈ [−½, ½], a degree-4 minimax fit of 2^f (relative error 2.7e-6, within the 1e-5 the
+/// kernel promises; one FMA fewer per lobe-pair than degree 5, and the kernel is FMA-bound), and
+/// 2^n applied by adding n to the result's exponent field (k's bits shifted left by 23 are n·2²³
+/// modulo 2³²).
 #[inline(always)]
 fn exp2_fast<const FMA: bool>(t: f32) -> f32 {
-    let t = t.max(-125.0);
+    let keep = t >= EXP2_FLUSH;
+    let t = t.max(EXP2_FLUSH);
     let k = t + MAGIC;
     let f = t - (k - MAGIC);
     let mut p = fmadd::<FMA>(f, 0.009_570_102, 0.055_917_86);
     p = fmadd::<FMA>(p, f, 0.240_247_44);
     p = fmadd::<FMA>(p, f, 0.693_121_8);
     p = fmadd::<FMA>(p, f, 0.999_999_3);
-    f32::from_bits(p.to_bits().wrapping_add(k.to_bits() << 23))
+    let w = f32::from_bits(p.to_bits().wrapping_add(k.to_bits() << 23));
+    if keep {
+        w
+    } else {
+        0.0
+    }
 }
 
 /// Evaluates one block. `L` lanes, `K` Phong lobes (`job.shininess.len() == K`).
@@ -366,7 +380,9 @@ mod tests {
         }
         assert!(worst_log < 3e-7, "log2 error {worst_log}");
         let mut worst_exp = 0.0f64;
-        let mut t = -125.0f32;
+        assert_eq!(exp2_fast::<true>(EXP2_FLUSH - 0.01), 0.0);
+        assert_eq!(exp2_fast::<true>(-1e30), 0.0);
+        let mut t = EXP2_FLUSH;
         while t <= 0.0 {
             let got = exp2_fast::<true>(t) as f64;
             let want = (t as f64).exp2();
@@ -437,10 +453,16 @@ mod tests {
                 let c = k as f32 / 1000.0;
                 let got = exp2_fast::<true>(s * log2_cos::<true>(c, 1.0 - c)) as f64;
                 let want = (c as f64).powf(s as f64);
-                if want > 1e-30 {
+                // Weights below 2^EXP2_FLUSH are flushed to 0 (a hair above: rounding of s·log₂ c).
+                if want > (EXP2_FLUSH as f64 + 0.01).exp2() {
                     assert!(
                         (got / want - 1.0).abs() < 1e-5 * (1.0 + s as f64 / 160.0),
                         "s={s} c={c} {got} {want}"
+                    );
+                } else {
+                    assert!(
+                        got <= (EXP2_FLUSH as f64 + 0.02).exp2(),
+                        "s={s} c={c} {got}"
                     );
                 }
             }
