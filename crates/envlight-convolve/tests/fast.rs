@@ -392,3 +392,39 @@ fn spot_check_is_seeded_and_reported() {
     assert_eq!(a.max_error, b.max_error);
     assert!(a.max_error_all <= 1e-4);
 }
+
+#[test]
+fn spot_check_over_every_pixel_equals_the_measured_error() {
+    // With K ≥ the output's pixel count the spot check covers every pixel, so its per-lobe maximum
+    // must equal the error measured against the f64 reference: to f32 output rounding (≤ 1.2e-7 in
+    // the metric, 1e-6 allowed) for the narrow lobes it sums in f64 (chunk culling and integer
+    // powers included: an integer and a non-integer s), to the f32 exact kernel's 1e-5 for the rest.
+    let map = fixture("studio").resample(MapShape::angular(64), None, Frame::Z_UP, Frame::Z_UP);
+    let out = MapShape::equirect(16);
+    let shin = [20.0, 300.0, 1000.5, 5000.0];
+    let mut o = ConvolveOptions::new(out, shin.to_vec());
+    o.method = Method::Fast;
+    o.quadrature_probes = 0;
+    o.spot_check = 100_000;
+    let f = convolve(&map, &o, &|_, _| {}, &AtomicBool::new(false)).expect("fast");
+    let sc = f
+        .report
+        .fast
+        .as_ref()
+        .expect("report")
+        .spot_check
+        .clone()
+        .expect("spot check");
+    assert_eq!(sc.pixels, out.pixel_count());
+    let r = reference(&map, out, &shin, 1);
+    for (k, (a, b)) in all_maps(&f.maps).into_iter().zip(all_maps(&r)).enumerate() {
+        let measured = metric(a, b);
+        let narrow = k > 0 && shin[k - 1] > envlight_convolve::fast::F64_SHININESS;
+        let allowed = if narrow { 1e-6 } else { 2e-5 };
+        assert!(
+            (sc.max_error[k] - measured).abs() <= allowed,
+            "lobe {k}: spot check {:.3e}, measured {measured:.3e}",
+            sc.max_error[k]
+        );
+    }
+}

@@ -605,20 +605,40 @@ fn spot_check(
     let dirs: Vec<_> = slots.iter().map(|&s| out.dirs[s]).collect();
     let blocks = OutputBlocks::from_dirs(slots.clone(), dirs, isa.lanes());
     let soa = crate::soa(nodes, false);
-    let (mut exact, _) =
-        crate::exact_sums(nodes, &soa, &blocks, shininess, isa, &|_, _| {}, cancel)?;
-    // Narrow lobes: the f64 sum over every node (the f32 kernel rounds the cosine too coarsely).
+    // Narrow lobes are summed in f64 below; the f32 pass takes only the others.
     let narrow: Vec<usize> = (0..lobes.len())
         .filter(|&k| lobes[k].exponent() > F64_SHININESS)
         .collect();
+    let wide: Vec<usize> = (1..lobes.len()).filter(|k| !narrow.contains(k)).collect();
+    let wide_sh: Vec<f64> = wide.iter().map(|&k| shininess[k - 1]).collect();
+    let (wide_sums, _) =
+        crate::exact_sums(nodes, &soa, &blocks, &wide_sh, isa, &|_, _| {}, cancel)?;
+    let mut exact = vec![vec![[0.0f64; 3]; lobes.len()]; slots.len()];
+    for (e, w) in exact.iter_mut().zip(&wide_sums) {
+        e[0] = w[0];
+        for (p, &k) in wide.iter().enumerate() {
+            e[k] = w[p + 1];
+        }
+    }
+    // Narrow lobes: the f64 sum over every node (the f32 kernel rounds the cosine too coarsely).
     if !narrow.is_empty() {
         // c^s < e^-60 (≈ 1e-26 of the lobe's peak) is left out: far below any tolerance, and it
-        // spares the logarithm for most of the hemisphere.
+        // spares the power for most of the hemisphere.
         let c_min: Vec<f64> = narrow
             .iter()
             .map(|&k| (-60.0 / lobes[k].exponent()).exp())
             .collect();
         let c_all = c_min.iter().cloned().fold(1.0, f64::min);
+        let theta_all = c_all.acos();
+        // c^s by repeated squaring where s is an integer (relative error ≈ 2·log₂s·ε, and no
+        // logarithm or exponential per pair), else exp(s·ln c).
+        let pow: Vec<(f64, Option<i32>)> = narrow
+            .iter()
+            .map(|&k| {
+                let e = lobes[k].exponent();
+                (e, (e.fract() == 0.0 && e < 1e9).then_some(e as i32))
+            })
+            .collect();
         // Groups of pixels share each pass over the nodes: one pass per pixel was memory-bound
         // (24 bytes per node read 256 times, 3 s at 1024²).
         const GROUP: usize = 16;
@@ -628,23 +648,38 @@ fn spot_check(
                 .map(|&s| out.dirs[s])
                 .collect();
             let mut acc = vec![vec![[0.0f64; 3]; narrow.len()]; rs.len()];
-            for j in 0..nodes.len() {
-                let d = nodes.dirs[j];
-                for (r, a) in rs.iter().zip(acc.iter_mut()) {
-                    let c = r.dot(d);
-                    if c <= c_all {
-                        continue;
-                    }
-                    let lc = c.ln();
-                    let l = nodes.radiance[j];
-                    let w = nodes.weights[j];
-                    for ((a, &k), &cm) in a.iter_mut().zip(&narrow).zip(&c_min) {
-                        if c <= cm {
+            for ch in &nodes.chunks {
+                // A chunk whose cone lies farther than θ_all from every pixel of the group holds
+                // only nodes with c < c_all (the test is conservative: cone margins included).
+                let reach = ch.half_angle + theta_all;
+                if reach < PI && rs.iter().all(|r| r.dot(ch.axis) < reach.cos() - 1e-12) {
+                    continue;
+                }
+                for j in ch.start..ch.end {
+                    let d = nodes.dirs[j];
+                    for (r, a) in rs.iter().zip(acc.iter_mut()) {
+                        let c = r.dot(d);
+                        if c <= c_all {
                             continue;
                         }
-                        let p = (lobes[k].exponent() * lc).exp() * w;
-                        for ch in 0..3 {
-                            a[ch] += p * l[ch] as f64;
+                        let l = nodes.radiance[j];
+                        let w = nodes.weights[j];
+                        let lc = if pow.iter().any(|p| p.1.is_none()) {
+                            c.ln()
+                        } else {
+                            0.0
+                        };
+                        for ((a, &(e, ip)), &cm) in a.iter_mut().zip(&pow).zip(&c_min) {
+                            if c <= cm {
+                                continue;
+                            }
+                            let p = match ip {
+                                Some(i) => c.powi(i),
+                                None => (e * lc).exp(),
+                            } * w;
+                            for ch in 0..3 {
+                                a[ch] += p * l[ch] as f64;
+                            }
                         }
                     }
                 }
