@@ -10,6 +10,7 @@ mod gpu;
 mod lights;
 mod outdir;
 mod render;
+mod scene_export;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -67,6 +68,8 @@ enum Cmd {
     BenchRender(render::BenchRenderArgs),
     /// Convert a map folder to engine files (KTX2 cube maps with mip chains) or a KTX2 back to EXR.
     Export(engine::ExportArgs),
+    /// A scene's virtual objects as glTF (.glb: PBR materials, baked AO) plus KTX2/SH environment.
+    ExportScene(scene_export::ExportSceneArgs),
     /// Find the map's dominant lights (sun, lamps): lights.json + the remainder map beside it.
     Lights(lights::LightsArgs),
 }
@@ -252,6 +255,7 @@ fn main() {
         Some(Cmd::BenchRender(a)) => render::cmd_bench_render(a),
         Some(Cmd::Export(a)) => engine::cmd_export(a),
         Some(Cmd::Lights(a)) => lights::cmd_lights(a),
+        Some(Cmd::ExportScene(a)) => scene_export::cmd_export_scene(a),
         None => demo::run(demo::DemoArgs::default()),
     };
     if let Err(e) = res {
