@@ -23,3 +23,4 @@ npx tsc -p .
 npx vite build --logLevel warn
 FLIP_PYTHON="$venv/bin/python" node tests/browser.mjs
 node tests/sh_three.mjs
+node tests/ktx2_three.mjs
