@@ -17,8 +17,11 @@
 // Cases: (a) specular only (kd = 0): three's cube lookup vs envlight's — frame, face order, texel
 // orientation, level choice; (b) the full material with the SH probe for the diffuse: the difference
 // is the SH truncation error of the diffuse term; (c) three's default cube handling (it mirrors x
-// for every CubeTexture that is not a render target, `flipEnvMap = -1`); (d) negative control: the
-// environment turned 90° about the up axis (material.envMapRotation) must fail.
+// for every CubeTexture that is not a render target: WebGLMaterials premultiplies envMapRotation by
+// diag(−1, 1, 1)); (d) negative control: the environment turned 90° about the up axis
+// (material.envMapRotation) must fail; (e) a box on a real table proxy: the glb's occlusion texture
+// on TEXCOORD_1 (three's aoMap, channel 1) against envlight's kd·AO·Ed, and (f) as negative control
+// the same without it.
 //
 // Run: node web/tests/ktx2_three.mjs (after `cargo build --release -p envlight-cli`).
 import { chromium } from 'playwright-core';
@@ -45,12 +48,16 @@ const lum = (r, g, b) => 0.2126 * r + 0.7152 * g + 0.0722 * b;
 const W = 128, H = 128;
 const R = 0.5;
 const cam = { position: [0.4, -3.0, 0.6], look_at: [0, 0, 0], vfov_deg: 24 };
-function sceneJson(kd, ks, s) {
+function sceneJson(c) {
+  const material = { kd: c.kd, ks: c.ks, shininess: c.s };
   return {
     environment: { map: join(root, 'fixtures/hdri/venice.exr'), size: 64 },
-    camera: { width: W, height: H, ...cam },
-    objects: [{ name: 'ball', shape: { kind: 'sphere', radius: R }, material: { kd, ks, shininess: s } }],
-    ao: { samples: 16 },
+    camera: { width: W, height: H, ...(c.camera ?? cam) },
+    objects: c.box
+      ? [{ name: 'box', shape: { kind: 'box', size: [0.5, 0.5, 0.5] }, transform: { translate: [0, 0, 0.25], rotate_deg: [0, 0, 30] }, material },
+        { name: 'table', shape: { kind: 'box', size: [2, 2, 0.04] }, real: true, transform: { translate: [0, 0, -0.02] } }]
+      : [{ name: 'ball', shape: { kind: 'sphere', radius: R }, material }],
+    ao: c.box ? { samples: 64, lightmap_size: 128, max_distance: 0.5 } : { samples: 16 },
     render: { aa: 2, seed: 1 },
   };
 }
@@ -77,6 +84,16 @@ function sphereMask() {
     if (hits(i, j) && hits(i + 1, j) && hits(i, j + 1) && hits(i + 1, j + 1)) mask[(H - 1 - j) * W + i] = 1;
   }
   return mask;
+}
+
+function alphaMask(px) {
+  const m = new Uint8Array(W * H);
+  for (let j = 2; j < H - 2; j++) for (let i = 2; i < W - 2; i++) {
+    let all = true;
+    for (let dj = -2; dj <= 2; dj++) for (let di = -2; di <= 2; di++) all &&= px[4 * ((j + dj) * W + i + di) + 3] === 1;
+    m[j * W + i] = all ? 1 : 0;
+  }
+  return m;
 }
 
 function compare(ref, img, mask) {
@@ -161,6 +178,9 @@ async function renderInThree(page, dir, opts) {
       specular: 0x000000, shininess: 0,
       vertexColors: !!mesh.geometry.attributes.color, // per-vertex AO (COLOR_0) multiplies kd
       envMap: cube, combine: THREE.AddOperation, reflectivity: ex.ks[1],
+      // The glTF occlusion texture (TEXCOORD_1 → channel 1): three's Phong applies it to the
+      // indirect diffuse only, envlight's kd·AO·Ed.
+      aoMap: opts.noAo ? null : std.aoMap, aoMapIntensity: 1,
     });
     if (opts.yaw) phong.envMapRotation.set(0, opts.yaw, 0);
     if (!opts.threeFlip) {
@@ -188,7 +208,8 @@ async function renderInThree(page, dir, opts) {
     const gl = renderer.getContext();
     return {
       px: Array.from(px), loaderInfo, vkFormat: c.vkFormat, faceCount: c.faceCount, levels: c.levels.length,
-      kd: ex.kd, ex, vertexColors: !!mesh.geometry.attributes.color,
+      kd: ex.kd, ex, aoMap: std.aoMap ? { channel: std.aoMap.channel, width: std.aoMap.image.width, colorSpace: std.aoMap.colorSpace, minFilter: std.aoMap.minFilter } : null,
+      hasUv1: !!mesh.geometry.attributes.uv1, vertexColors: !!mesh.geometry.attributes.color,
       std: { color: std.color.toArray(), roughness: std.roughness, metalness: std.metalness, specularColor: std.specularColor?.toArray() },
       gl: gl.getParameter(gl.VERSION), err: gl.getError(),
     };
@@ -206,10 +227,12 @@ try {
   for (const c of [
     { name: 'specular only', kd: [0, 0, 0], ks: [1, 1, 1], s: 20, runs: [{}] },
     { name: 'kd + ks, SH diffuse', kd: [0.5, 0.45, 0.4], ks: [0.3, 0.3, 0.3], s: 60, runs: [{}, { threeFlip: true }, { yaw: Math.PI / 2 }] },
+    { name: 'box on a real table, AO lightmap', box: true, kd: [0.6, 0.55, 0.5], ks: [0.1, 0.1, 0.1], s: 20,
+      camera: { position: [0.9, -2.0, 1.1], look_at: [0, 0, 0.2], vfov_deg: 30 }, runs: [{}, { noAo: true }] },
   ]) {
     const dir = join(tmp, c.name.replace(/[^a-z]+/g, '_'));
     execFileSync('mkdir', ['-p', dir]);
-    writeFileSync(join(dir, 'scene.json'), JSON.stringify(sceneJson(c.kd, c.ks, c.s)));
+    writeFileSync(join(dir, 'scene.json'), JSON.stringify(sceneJson(c)));
     execFileSync(envlight, ['render', join(dir, 'scene.json'), '--out', join(dir, 'ref.png'), '-q'], { stdio: 'pipe' });
     execFileSync(envlight, ['export-scene', join(dir, 'scene.json'), '--out', join(dir, 'scene.glb'), '--size', '64', '--ggx', 'gltf:2', '--irradiance-size', '8', '--half', '-q'], { stdio: 'pipe' });
     const exr = new EXRLoader().setDataType(THREE.FloatType).parse(readFileSync(join(dir, 'ref.exr')).buffer);
@@ -217,7 +240,8 @@ try {
     for (const run of c.runs) {
       const t0 = Date.now();
       const r = await renderInThree(page, `/out/${dir.slice(tmp.length + 1)}`, run);
-      const m = compare(exr.data, r.px, mask);
+      // The box: its pixels by three's alpha (cleared to 0), 2 px inside its outline.
+      const m = compare(exr.data, r.px, c.box ? alphaMask(r.px) : mask);
       if (process.env.KEEP) {
         const ppm = (d) => {
           const b = Buffer.alloc(W * H * 3);
@@ -227,27 +251,42 @@ try {
           }
           return Buffer.concat([Buffer.from(`P6 ${W} ${H} 255\n`), b]);
         };
-        const tag = `${run.threeFlip ? 'flip' : run.yaw ? 'yaw' : 'ok'}`;
+        const tag = `${run.threeFlip ? 'flip' : run.yaw ? 'yaw' : run.noAo ? 'noao' : 'ok'}`;
         writeFileSync(join(dir, `three_${tag}.ppm`), ppm(r.px));
         writeFileSync(join(dir, 'envlight.ppm'), ppm(exr.data));
       }
-      const label = `${c.name}${run.threeFlip ? ', three default (x mirrored)' : ''}${run.yaw ? ', env turned 90° (negative control)' : ''}`;
+      const label = `${c.name}${run.threeFlip ? ', three default (x mirrored)' : ''}${run.yaw ? ', env turned 90° (negative control)' : ''}${run.noAo ? ', without the occlusion texture (negative control)' : ''}`;
       results.push({ label, ...m, ms: Date.now() - t0 });
       console.log(`${label}: ${m.pixels} px, mean ${(100 * m.mean).toFixed(3)}%, p99 ${(100 * m.p99).toFixed(3)}%, max ${(100 * m.max).toFixed(3)}%, L1 ${(100 * m.l1).toFixed(3)}% (${Date.now() - t0} ms)`);
-      if (!run.threeFlip && !run.yaw) {
+      if (!run.threeFlip && !run.yaw && !run.noAo) {
         check(r.gl.startsWith('WebGL 2') && r.err === 0, `${c.name}: ${r.gl}, no GL error`);
         check(r.vkFormat === 97 && r.faceCount === 6, `${c.name}: ktx-parse reads a 6-face R16G16B16A16_SFLOAT KTX2 with ${r.levels} level(s)`);
         check(!r.loaderInfo.isCube, `${c.name}: three r${THREE.REVISION} KTX2Loader makes a ${r.loaderInfo.type} ${r.loaderInfo.width}×${r.loaderInfo.height}, not a cube, of an uncompressed cube KTX2 (known limitation; the test builds the cube as its createRawTexture does)`);
-        check(r.vertexColors, `${c.name}: GLTFLoader gives the per-vertex AO as the color attribute`);
+        if (c.box) {
+          check(r.hasUv1 && r.aoMap && r.aoMap.channel === 1 && r.aoMap.width === 128 && r.aoMap.minFilter === THREE.LinearFilter && !r.vertexColors,
+            `${c.name}: GLTFLoader gives the occlusion texture as aoMap on uv1 (channel ${r.aoMap?.channel}, ${r.aoMap?.width}², linear filter, ${r.aoMap?.colorSpace || 'no'} colour space)`);
+        } else {
+          check(r.vertexColors, `${c.name}: GLTFLoader gives the per-vertex AO as the color attribute`);
+        }
         const f0 = r.std.specularColor.map((v) => 0.04 * v);
         check(Math.abs(r.std.roughness - r.ex.roughness_half_width_matched) < 1e-6 && r.std.metalness === 0 && f0.every((v, k) => Math.abs(v - c.ks[k]) < 1e-6) && r.std.color.every((v, k) => Math.abs(v - c.kd[k]) < 1e-6),
           `${c.name}: GLTFLoader's material as mapped (base colour = kd, metalness 0, roughness ${r.std.roughness.toFixed(3)}, F0 = 0.04·specularColor = ks)`);
-        check(m.pixels === maskCount && m.pixels > 0.3 * W * H * Math.PI / 4 * 0.5, `${c.name}: ${m.pixels} sphere pixels compared`);
+        if (!c.box) check(m.pixels === maskCount && m.pixels > 0.3 * W * H * Math.PI / 4 * 0.5, `${c.name}: ${m.pixels} sphere pixels compared`);
+        else check(m.pixels > 0.1 * W * H, `${c.name}: ${m.pixels} box pixels compared`);
       }
-      c[run.threeFlip ? 'flip' : run.yaw ? 'yaw' : 'ok'] = m;
+      c[run.threeFlip ? 'flip' : run.yaw ? 'yaw' : run.noAo ? 'noao' : 'ok'] = m;
     }
     // Thresholds.
-    if (c.kd[0] === 0) {
+    if (c.box) {
+      // The box: diffuse from the SH probe (its truncation error, as below, bounds the mean at
+      // 3 %) times the AO both read bilinearly from the same lightmap texels (8-bit in the glb:
+      // ≤ 0.2 %); a few pixels along the box's edges mix two faces in envlight's 2×2 samples but
+      // not in three's one (max 58 % there), so the tail is bounded at p99. Measured: mean 1.5 %,
+      // p99 4.7 %. Without the occlusion texture (the negative control) the lower part of the box,
+      // where the table occludes it, is too bright: mean 19 %, p99 76 %.
+      check(c.ok.mean < 0.03 && c.ok.p99 < 0.1, `${c.name}: three.js (aoMap on uv1) = envlight (mean ${(100 * c.ok.mean).toFixed(2)}% < 3%, p99 ${(100 * c.ok.p99).toFixed(2)}% < 10%)`);
+      check(c.noao.mean > 0.05 && c.noao.mean > 5 * c.ok.mean && c.noao.p99 > 0.1, `${c.name}: negative control, occlusion texture left out: mean ${(100 * c.noao.mean).toFixed(2)}%, p99 ${(100 * c.noao.p99).toFixed(2)}% fails the test`);
+    } else if (c.kd[0] === 0) {
       // Specular only: both sample the same map (f32 in envlight, f16 in the KTX2: 2⁻¹¹ relative)
       // bilinearly; envlight renders 2×2 jittered samples per pixel, three one at the centre, and
       // the reflection vector turns fast across a pixel towards the rim; SwiftShader's filter
