@@ -18,6 +18,7 @@
 //!
 //! Angles in radians inside; the report uses degrees.
 
+use crate::bundle::{log_q, Pairs, Prior, Problem};
 use crate::camera::Camera;
 use crate::manifest::Manifest;
 use crate::{CaptureError, Result};
@@ -48,6 +49,22 @@ pub struct DriftOptions {
     pub min_inliers: usize,
     /// Prior on the gyro bias (drift rate), degrees per second.
     pub gyro_sigma_deg_s: f64,
+    /// White orientation noise of the IMU per frame, degrees.
+    pub imu_noise_deg: f64,
+    /// A vision edge whose rotation differs from the gyro's by more than this χ² (3 degrees of
+    /// freedom, covariance = the matches' own plus the gyro's drift over the gap) is rejected.
+    /// 16.27 is the 99.9 % quantile.
+    pub gate_chi2: f64,
+    /// Cauchy scale of the bundle adjustment, in units of the per-match noise σ.
+    pub cauchy: f64,
+    /// Cross-validation guard (see [`correct`]): a key frame whose corrected rotation predicts
+    /// held-out matches worse than the gyro's keeps the gyro's.
+    pub guard: bool,
+    /// Systematic error of a pair's rotation (shared by its matches), degrees: the start value,
+    /// re-estimated from the data when `estimate_pair_sigma`, never below `pair_sigma_min_deg`.
+    pub pair_sigma_deg: f64,
+    pub estimate_pair_sigma: bool,
+    pub pair_sigma_min_deg: f64,
     /// Key-frame pairs per key frame (closest optical axes first).
     pub max_pairs: usize,
     pub seed: u64,
@@ -69,6 +86,13 @@ impl Default for DriftOptions {
             inlier_px: 2.0,
             min_inliers: 25,
             gyro_sigma_deg_s: 0.3,
+            imu_noise_deg: 0.05,
+            gate_chi2: 16.27,
+            cauchy: 2.5,
+            guard: true,
+            pair_sigma_deg: 0.3,
+            estimate_pair_sigma: true,
+            pair_sigma_min_deg: 0.02,
             max_pairs: 6,
             seed: 7,
         }
@@ -80,13 +104,67 @@ pub struct DriftReport {
     pub keyframes: usize,
     pub features_mean: f64,
     pub pairs_tried: usize,
+    /// Vision edges used in the final bundle adjustment.
     pub edges: usize,
+    /// Rejected edges: contradicting the gyro (χ² gate) plus inconsistent with the solution.
     pub edges_rejected: usize,
+    pub edges_rejected_gyro: usize,
+    pub edges_rejected_consistency: usize,
     pub inliers_mean: f64,
+    /// Per-match angular noise σ used by the bundle adjustment (median of the edges' own), degrees.
+    pub match_sigma_deg: f64,
+    /// Systematic error σ_sys of a pair's rotation used (see [`DriftOptions::pair_sigma_deg`]).
+    pub pair_sigma_deg: f64,
     /// Largest correction applied to a frame, degrees.
     pub max_correction_deg: f64,
-    /// RMS residual of the vision edges after the solve, degrees.
+    /// RMS residual of the matches (inside 3σ) after the solve, degrees.
     pub residual_rms_deg: f64,
+    /// Held-out robust cost of the vision edges: under the corrected solution (each fold solved
+    /// without it) and under the gyro's orientations.
+    pub heldout_cost_corrected: f64,
+    pub heldout_cost_gyro: f64,
+    /// Key frames whose correction the guard refused (they keep the gyro's rotation).
+    pub guard_fallbacks: usize,
+    /// Every vision edge tried that matched.
+    pub edge_list: Vec<EdgeRecord>,
+    /// One entry per frame.
+    pub frames: Vec<FrameEstimate>,
+}
+
+/// A vision edge between two key frames (frame indices of the manifest).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct EdgeRecord {
+    pub a: usize,
+    pub b: usize,
+    pub inliers: usize,
+    /// The matches' own residual σ after the pair's Kabsch fit, degrees.
+    pub sigma_deg: f64,
+    /// Standard deviation of the pair's relative rotation about its best- and worst-constrained
+    /// axes, degrees (from the 3×3 information matrix Σ (I − x xᵀ)/σ²).
+    pub best_axis_deg: f64,
+    pub worst_axis_deg: f64,
+    /// Angle between the pair's rotation and the gyro's, degrees, and its χ² (3 dof).
+    pub gyro_diff_deg: f64,
+    pub gyro_chi2: f64,
+    /// "used", "gyro" (rejected by the gate) or "inconsistent" (rejected after the solve).
+    pub status: String,
+}
+
+/// The corrected orientation's provenance and confidence for one frame.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct FrameEstimate {
+    pub keyframe: bool,
+    /// "anchor" (the gauge), "vision" (a key frame of the bundle adjustment), "gyro" (a key frame
+    /// the guard sent back to the gyro, or no correction at all), "interpolated" (the correction
+    /// slerped between key frames by time).
+    pub source: String,
+    /// 1-σ uncertainty (largest axis) relative to the anchor, degrees: the bundle adjustment's
+    /// marginal covariance for key frames, grown by the gyro prior elsewhere.
+    pub sigma_deg: f64,
+    /// Matches of the used edges that touch this (key) frame.
+    pub inliers: usize,
+    /// Angle between the corrected and the gyro's orientation, degrees.
+    pub correction_deg: f64,
 }
 
 struct Features {
@@ -320,13 +398,16 @@ fn kabsch(a: &[DVec3], b: &[DVec3]) -> DMat3 {
     )
 }
 
-struct Edge {
+/// A vision edge: M (b = M a) from the pair's Kabsch fit, its inlier bearings, their residual σ and
+/// the 3×3 information matrix of M's right perturbation.
+struct VisionEdge {
     a: usize,
     b: usize,
     m: DQuat,
-    weight: f64,
-    vision: bool,
-    inliers: usize,
+    xa: Vec<DVec3>,
+    xb: Vec<DVec3>,
+    sigma: f64,
+    info: DMat3,
 }
 
 /// Match key frames `a` → `b` and estimate M_ab (b = M a) robustly: warp b into a's view by the
@@ -342,7 +423,7 @@ fn match_pair(
     opt: &DriftOptions,
     pattern: &Vec<TestPair>,
     rng: &mut Pcg64Mcg,
-) -> Option<(DMat3, usize)> {
+) -> Option<(DMat3, Vec<DVec3>, Vec<DVec3>)> {
     if fa.desc.len() < opt.min_inliers {
         return None;
     }
@@ -434,76 +515,60 @@ fn match_pair(
         m = kabsch(&sa, &sb);
         best_in = count(&m);
     }
-    let n = best_in.iter().filter(|&&x| x).count();
-    (n >= opt.min_inliers).then_some((m, n))
-}
-
-fn log_q(q: DQuat) -> DVec3 {
-    let q = if q.w < 0.0 { -q } else { q };
-    let (axis, ang) = q.to_axis_angle();
-    axis * ang
-}
-
-/// Gauss–Newton on the key-frame rotations; returns per-edge residual angles.
-fn solve(
-    rots: &mut [DQuat],
-    edges: &[Edge],
-    anchor: DQuat,
-    anchor_w: f64,
-    iters: usize,
-) -> Vec<f64> {
-    let k = rots.len();
-    for _ in 0..iters {
-        let mut h = nalgebra::DMatrix::<f64>::zeros(3 * k, 3 * k);
-        let mut g = nalgebra::DVector::<f64>::zeros(3 * k);
-        let mut add = |ia: usize, ja: &DMat3, ib: Option<(usize, DMat3)>, r: DVec3, w: f64| {
-            let blocks: Vec<(usize, DMat3)> = std::iter::once((ia, *ja)).chain(ib).collect();
-            for &(p, jp) in &blocks {
-                for &(q, jq) in &blocks {
-                    let m = jp.transpose() * jq * w;
-                    for r_ in 0..3 {
-                        for c_ in 0..3 {
-                            h[(3 * p + r_, 3 * q + c_)] += m.col(c_)[r_];
-                        }
-                    }
-                }
-                let v = jp.transpose() * r * w;
-                for r_ in 0..3 {
-                    g[3 * p + r_] += v[r_];
-                }
-            }
-        };
-        for e in edges {
-            let q = rots[e.b].inverse() * rots[e.a];
-            let r0 = log_q(e.m.inverse() * q);
-            let qt = DMat3::from_quat(q).transpose();
-            add(e.a, &DMat3::IDENTITY, Some((e.b, -qt)), r0, e.weight);
-        }
-        add(
-            0,
-            &DMat3::IDENTITY,
-            None,
-            log_q(anchor.inverse() * rots[0]),
-            anchor_w,
-        );
-        let Some(ch) = h.cholesky() else {
-            break;
-        };
-        let dx = ch.solve(&(-g));
-        let mut step = 0.0f64;
-        for (i, r) in rots.iter_mut().enumerate() {
-            let d = DVec3::new(dx[3 * i], dx[3 * i + 1], dx[3 * i + 2]);
-            step = step.max(d.length());
-            *r = (*r * crate::exp_so3(d)).normalize();
-        }
-        if step < 1e-10 {
-            break;
-        }
-    }
-    edges
+    let (sa, sb): (Vec<DVec3>, Vec<DVec3>) = pa
         .iter()
-        .map(|e| log_q(e.m.inverse() * rots[e.b].inverse() * rots[e.a]).length())
-        .collect()
+        .zip(&pb)
+        .zip(&best_in)
+        .filter(|(_, &k)| k)
+        .map(|((a, b), _)| (*a, *b))
+        .unzip();
+    (sa.len() >= opt.min_inliers).then_some((m, sa, sb))
+}
+fn outer(a: DVec3, b: DVec3) -> DMat3 {
+    DMat3::from_cols(a * b.x, a * b.y, a * b.z)
+}
+
+/// Eigenvalues of a symmetric 3×3 matrix, ascending.
+fn sym_eigenvalues(m: DMat3) -> [f64; 3] {
+    let a = nalgebra::Matrix3::from_fn(|r, c| m.col(c)[r]);
+    let mut e: Vec<f64> = a.symmetric_eigen().eigenvalues.iter().copied().collect();
+    e.sort_by(|x, y| x.total_cmp(y));
+    [e[0], e[1], e[2]]
+}
+
+/// The pair's residual σ at its Kabsch fit (floored at `floor`) and the information matrix of the
+/// right perturbation ε of M (b ≈ M exp(ε) a): Σ (I − a aᵀ)/σ². A small overlap puts all bearings
+/// near one axis u, and the information about rotations about u is only Σ sin²(a, u)/σ².
+fn edge_info(m: DMat3, xa: &[DVec3], xb: &[DVec3], floor: f64) -> (f64, DMat3) {
+    let ss: f64 = xa
+        .iter()
+        .zip(xb)
+        .map(|(a, b)| (m * *a - *b).length_squared())
+        .sum();
+    let dof = (2 * xa.len()).saturating_sub(3).max(1);
+    let sigma = (ss / dof as f64).sqrt().max(floor);
+    let mut info = DMat3::ZERO;
+    for a in xa {
+        info += DMat3::IDENTITY - outer(*a, *a);
+    }
+    (sigma, info * (1.0 / (sigma * sigma)))
+}
+
+/// Standard deviation of the gyro's relative rotation over `dt` seconds, radians: the bias prior's
+/// drift plus the white noise of both ends.
+fn gyro_sigma(opt: &DriftOptions, dt: f64) -> f64 {
+    let d = opt.gyro_sigma_deg_s.to_radians() * dt.abs();
+    let w = opt.imu_noise_deg.to_radians();
+    (d * d + 2.0 * w * w).sqrt().max(1e-6)
+}
+
+/// Angle between the pair's rotation and the gyro's `gyro_m` (radians) and its χ²: the difference
+/// δ = log(M_gyro⁻¹ M_vision) against the covariance Λ⁻¹ + σ_g² I (the matches' own uncertainty,
+/// anisotropic, plus the drift the gyro may have accumulated between the frames).
+fn gyro_gate(e: &VisionEdge, gyro_m: DQuat, sg: f64) -> (f64, f64) {
+    let d = log_q(gyro_m.inverse() * e.m);
+    let cov = (e.info + DMat3::IDENTITY * 1e-12).inverse() + DMat3::IDENTITY * (sg * sg);
+    (d.length(), d.dot(cov.inverse() * d))
 }
 
 /// Correct the orientations of every frame. `load(i)` decodes frame i (8-bit RGB); it is called
@@ -570,6 +635,12 @@ pub fn correct(
         ..Default::default()
     };
     if keys.len() < 2 {
+        report.frames = (0..n)
+            .map(|_| FrameEstimate {
+                source: "gyro".into(),
+                ..Default::default()
+            })
+            .collect();
         return Ok((imu, report));
     }
     let px_per_rad = 1.0 / cam.pixel_angle();
@@ -579,7 +650,7 @@ pub fn correct(
         .flat_map(|y| (0..fw).map(move |x| (x, y)))
         .map(|(x, y)| cam.unproject((x as f64 + 0.5) * fs, (y as f64 + 0.5) * fs))
         .collect();
-    let run = |&(a, b): &(usize, usize), pred: &[DQuat], radius_px: f64| -> Option<Edge> {
+    let run = |&(a, b): &(usize, usize), pred: &[DQuat], radius_px: f64| -> Option<VisionEdge> {
         let predicted = DMat3::from_quat(pred[b].inverse() * pred[a]);
         let radius = (radius_px / keys[b].1.scale).min(90.0) as f32;
         let mut rng = Pcg64Mcg::seed_from_u64(opt.seed ^ ((a as u64) << 32 | b as u64));
@@ -594,60 +665,132 @@ pub fn correct(
             &pairs_pattern,
             &mut rng,
         );
-        let (m, inl) = r?;
-        let sigma = 0.5 * cam.pixel_angle() * keys[b].1.scale;
-        Some(Edge {
+        let (m, xa, xb) = r?;
+        // Floor: FAST corners sit on the feature image's pixel grid (±½ px, σ ≈ 0.3 px).
+        let floor = 0.3 * cam.pixel_angle() * keys[b].1.scale;
+        let (sigma, info) = edge_info(m, &xa, &xb, floor);
+        Some(VisionEdge {
             a,
             b,
             m: DQuat::from_mat3(&m).normalize(),
-            weight: inl as f64 / (sigma * sigma),
-            vision: true,
-            inliers: inl,
+            xa,
+            xb,
+            sigma,
+            info,
         })
     };
-    let run_all = |tasks: &[(usize, usize)], pred: &[DQuat], radius_px: f64| -> Vec<Edge> {
+    let run_all = |tasks: &[(usize, usize)], pred: &[DQuat], radius_px: f64| -> Vec<VisionEdge> {
         #[cfg(feature = "parallel")]
-        let found: Vec<Option<Edge>> = {
+        let found: Vec<Option<VisionEdge>> = {
             use rayon::prelude::*;
             tasks.par_iter().map(|t| run(t, pred, radius_px)).collect()
         };
         #[cfg(not(feature = "parallel"))]
-        let found: Vec<Option<Edge>> = tasks.iter().map(|t| run(t, pred, radius_px)).collect();
+        let found: Vec<Option<VisionEdge>> =
+            tasks.iter().map(|t| run(t, pred, radius_px)).collect();
         found.into_iter().flatten().collect()
     };
+    let nk = keys.len();
     let imu_keys: Vec<DQuat> = keys.iter().map(|(i, _)| imu[*i]).collect();
-    // Gyro edges between consecutive key frames.
-    let mut edges: Vec<Edge> = Vec::new();
-    for b in 1..keys.len() {
-        let (ia, ib) = (keys[b - 1].0, keys[b].0);
-        let s = (opt.gyro_sigma_deg_s.to_radians() * (ts[ib] - ts[ia]).abs()).max(1e-5);
-        edges.push(Edge {
+    let kts: Vec<f64> = keys.iter().map(|(i, _)| ts[*i]).collect();
+    // Gyro priors between consecutive key frames.
+    let priors: Vec<Prior> = (1..nk)
+        .map(|b| Prior {
             a: b - 1,
             b,
-            m: imu[ib].inverse() * imu[ia],
-            weight: 1.0 / (s * s),
-            vision: false,
-            inliers: 0,
-        });
+            m: imu_keys[b].inverse() * imu_keys[b - 1],
+            sigma: gyro_sigma(opt, kts[b] - kts[b - 1]),
+        })
+        .collect();
+    // Gate: a pair whose rotation contradicts the gyro beyond both noise models is a false match
+    // (repeated structure, a twist the small overlap cannot see, parallax).
+    let mut records: Vec<EdgeRecord> = Vec::new();
+    let mut gate = |found: Vec<VisionEdge>, edges: &mut Vec<(VisionEdge, usize)>| {
+        for e in found {
+            let gm = imu_keys[e.b].inverse() * imu_keys[e.a];
+            let (diff, chi2) = gyro_gate(&e, gm, gyro_sigma(opt, kts[e.b] - kts[e.a]));
+            let ev = sym_eigenvalues(e.info);
+            let ok = chi2 <= opt.gate_chi2;
+            records.push(EdgeRecord {
+                a: keys[e.a].0,
+                b: keys[e.b].0,
+                inliers: e.xa.len(),
+                sigma_deg: e.sigma.to_degrees(),
+                best_axis_deg: (1.0 / ev[2].max(1e-300)).sqrt().to_degrees(),
+                worst_axis_deg: (1.0 / ev[0].max(1e-300)).sqrt().to_degrees(),
+                gyro_diff_deg: diff.to_degrees(),
+                gyro_chi2: chi2,
+                status: if ok { "used" } else { "gyro" }.into(),
+            });
+            if ok {
+                edges.push((e, records.len() - 1));
+            }
+        }
+    };
+    let anchor_q = imu_keys[0];
+    let floor = 0.3 * cam.pixel_angle() * keys[0].1.scale;
+    let match_sigma = |edges: &[(VisionEdge, usize)]| -> f64 {
+        let mut s: Vec<f64> = edges.iter().map(|(e, _)| e.sigma).collect();
+        crate::median(&mut s).unwrap_or(floor).max(floor)
+    };
+    // Matches of one pair are not independent: they share the parallax of the part of the scene
+    // they see and the lens-model error of that part of both frames. Their joint information is
+    // capped by a systematic error σ_sys of the pair's rotation: weight κ = 1 / (1 + σ_sys² λ_max),
+    // λ_max the largest eigenvalue of the pair's information at the common σ.
+    let to_pairs = |edges: &[(VisionEdge, usize)], sigma: f64, sys: f64| -> Vec<Pairs> {
+        edges
+            .iter()
+            .map(|(e, _)| {
+                let lmax = sym_eigenvalues(e.info)[2] * (e.sigma * e.sigma) / (sigma * sigma);
+                Pairs {
+                    a: e.a,
+                    b: e.b,
+                    xa: e.xa.clone(),
+                    xb: e.xb.clone(),
+                    weight: 1.0 / (1.0 + sys * sys * lmax),
+                }
+            })
+            .collect()
+    };
+    fn problem<'a>(
+        pairs: &'a [Pairs],
+        priors: &'a [Prior],
+        anchor_q: DQuat,
+        sigma: f64,
+        cauchy: f64,
+    ) -> Problem<'a> {
+        Problem {
+            n: priors.len() + 1,
+            vision: pairs,
+            priors,
+            anchor: 0,
+            anchor_q,
+            sigma,
+            cauchy,
+        }
     }
     // Stage 1: neighbouring key frames, predicted by the gyro (drift over a second is tiny).
-    let seq: Vec<(usize, usize)> = (1..keys.len())
+    let seq: Vec<(usize, usize)> = (1..nk)
         .flat_map(|b| [(b.saturating_sub(2), b), (b - 1, b)])
         .filter(|(a, b)| a != b)
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
         .collect();
     let seq_radius =
         12.0 + 2.0 * opt.gyro_sigma_deg_s.to_radians() * 2.0 * opt.max_key_gap_s * px_per_rad;
-    edges.extend(run_all(&seq, &imu_keys, seq_radius));
-    let anchor = imu_keys[0];
-    let anchor_w = 1e12;
-    let mut rots = imu_keys.clone();
-    solve(&mut rots, &edges, anchor, anchor_w, 8);
+    let mut edges: Vec<(VisionEdge, usize)> = Vec::new();
+    gate(run_all(&seq, &imu_keys, seq_radius), &mut edges);
+    let sys0 = opt.pair_sigma_deg.to_radians();
+    let pairs = to_pairs(&edges, match_sigma(&edges), sys0);
+    let rots = problem(&pairs, &priors, anchor_q, match_sigma(&edges), opt.cauchy)
+        .solve(&imu_keys, None, 12, false)
+        .rots;
     // Stage 2: loop closures and neighbouring sweeps (overlapping views, closest axes first),
     // predicted by the stage-1 track, whose error grows only with the matching noise.
     let axis = |k: usize| rots[k] * DVec3::Z;
     let fov = cam.half_angle();
     let mut loops = Vec::new();
-    for b in 1..keys.len() {
+    for b in 1..nk {
         let mut near: Vec<(f64, usize)> = (0..b.saturating_sub(2))
             .map(|a| (axis(a).angle_between(axis(b)), a))
             .filter(|&(ang, _)| ang < 0.9 * fov)
@@ -656,53 +799,194 @@ pub fn correct(
         loops.extend(near.iter().take(opt.max_pairs).map(|&(_, a)| (a, b)));
     }
     report.pairs_tried = seq.len() + loops.len();
-    edges.extend(run_all(&loops, &rots, 16.0 * keys[0].1.scale));
-    let res = solve(&mut rots, &edges, anchor, anchor_w, 8);
-    // Reject vision edges that disagree with the solution (false matches), then re-solve.
-    let limit =
-        (6.0 * opt.inlier_px * cam.pixel_angle() * keys[0].1.scale).max(0.2f64.to_radians());
-    let before = edges.len();
-    let keep: Vec<bool> = edges
-        .iter()
-        .zip(&res)
-        .map(|(e, &r)| !e.vision || r < limit)
-        .collect();
-    let mut it = keep.iter();
-    edges.retain(|_| *it.next().expect("same length"));
-    report.edges_rejected = before - edges.len();
-    let res = solve(&mut rots, &edges, anchor, anchor_w, 8);
-    let vis: Vec<(&Edge, f64)> = edges.iter().zip(res).filter(|(e, _)| e.vision).collect();
-    report.edges = vis.len();
+    gate(run_all(&loops, &rots, 16.0 * keys[0].1.scale), &mut edges);
+    report.edges_rejected_gyro = records.len() - edges.len();
+    // Joint refinement over every match; then drop edges whose matches the solution does not
+    // explain (median residual beyond 3σ), re-solving after each round.
+    let sigma = match_sigma(&edges);
+    let mut sys = sys0;
+    let mut pairs = to_pairs(&edges, sigma, sys);
+    let mut rots = problem(&pairs, &priors, anchor_q, sigma, opt.cauchy)
+        .solve(&rots, None, 20, false)
+        .rots;
+    if opt.estimate_pair_sigma {
+        // σ_sys from the pairs' disagreement with the joint solution (median |δ| of a 3-D
+        // Gaussian is 1.54 σ), less their own noise; then solve again.
+        let mut d: Vec<f64> = edges
+            .iter()
+            .map(|(e, _)| {
+                let own = (e.info + DMat3::IDENTITY * 1e-12).inverse();
+                let dd = log_q(e.m.inverse() * rots[e.b].inverse() * rots[e.a]).length_squared();
+                (dd - (own.x_axis.x + own.y_axis.y + own.z_axis.z)).max(0.0)
+            })
+            .collect();
+        if let Some(m) = crate::median(&mut d) {
+            sys = (m.sqrt() / 1.54).max(opt.pair_sigma_min_deg.to_radians());
+            pairs = to_pairs(&edges, sigma, sys);
+            rots = problem(&pairs, &priors, anchor_q, sigma, opt.cauchy)
+                .solve(&rots, None, 20, false)
+                .rots;
+        }
+    }
+    for _ in 0..3 {
+        let m_rel = |p: &Pairs| DMat3::from_quat(rots[p.b].inverse() * rots[p.a]);
+        let bad: Vec<bool> = pairs
+            .iter()
+            .map(|p| {
+                let m = m_rel(p);
+                let mut r: Vec<f64> =
+                    p.xa.iter()
+                        .zip(&p.xb)
+                        .map(|(a, b)| (m * *a).angle_between(*b))
+                        .collect();
+                crate::median(&mut r).unwrap_or(0.0) > 3.0 * sigma
+            })
+            .collect();
+        if !bad.contains(&true) {
+            break;
+        }
+        let mut it = bad.iter();
+        edges.retain(|(_, rec)| {
+            let b = *it.next().expect("same length");
+            if b {
+                records[*rec].status = "inconsistent".into();
+            }
+            !b
+        });
+        report.edges_rejected_consistency += bad.iter().filter(|&&b| b).count();
+        pairs = to_pairs(&edges, sigma, sys);
+        rots = problem(&pairs, &priors, anchor_q, sigma, opt.cauchy)
+            .solve(&rots, None, 20, false)
+            .rots;
+    }
+    let prob = problem(&pairs, &priors, anchor_q, sigma, opt.cauchy);
+    let sol = prob.solve(&rots, None, 20, true);
+    let rots = sol.rots;
+    // Guard: cross-validation over the edges. Each of F folds (edge index mod F) is solved without
+    // its edges, and their matches are scored (robust cost) under that solution and under the
+    // gyro's orientations. A key frame keeps its correction only when the corrected solution
+    // predicts the held-out matches that touch it at least as well as the gyro does; all fall back
+    // when the total held-out cost is not lower.
+    let ne = pairs.len();
+    let folds = ne.min(10);
+    let fold_cost = |f: usize| -> Vec<(usize, f64, f64)> {
+        let skip: Vec<bool> = (0..ne).map(|e| e % folds == f).collect();
+        let s = prob.solve(&rots, Some(&skip), 12, false);
+        (0..ne)
+            .filter(|e| skip[*e])
+            .map(|e| {
+                (
+                    e,
+                    prob.pairs_cost(&pairs[e], &s.rots),
+                    prob.pairs_cost(&pairs[e], &imu_keys),
+                )
+            })
+            .collect()
+    };
+    #[cfg(feature = "parallel")]
+    let scored: Vec<Vec<(usize, f64, f64)>> = {
+        use rayon::prelude::*;
+        (0..folds).into_par_iter().map(fold_cost).collect()
+    };
+    #[cfg(not(feature = "parallel"))]
+    let scored: Vec<Vec<(usize, f64, f64)>> = (0..folds).map(fold_cost).collect();
+    let mut c_corr = vec![0.0; nk];
+    let mut c_gyro = vec![0.0; nk];
+    let mut inliers = vec![0usize; nk];
+    for &(e, cc, cg) in scored.iter().flatten() {
+        let p = &pairs[e];
+        for k in [p.a, p.b] {
+            c_corr[k] += cc;
+            c_gyro[k] += cg;
+        }
+        report.heldout_cost_corrected += cc;
+        report.heldout_cost_gyro += cg;
+    }
+    for p in &pairs {
+        inliers[p.a] += p.xa.len();
+        inliers[p.b] += p.xa.len();
+    }
+    let global_ok = !opt.guard || report.heldout_cost_corrected <= report.heldout_cost_gyro;
+    // Key frames that set the correction track: (time, correction, σ, source).
+    let mut track: Vec<(f64, DQuat, f64, &str, usize)> = Vec::new();
+    let mut key_of = vec![usize::MAX; n];
+    for k in 0..nk {
+        let i = keys[k].0;
+        key_of[i] = k;
+        let sig = sym_eigenvalues(sol.cov.get(k).copied().unwrap_or(DMat3::ZERO))[2]
+            .max(0.0)
+            .sqrt();
+        if k == 0 {
+            track.push((ts[i], rots[0] * imu[i].inverse(), 0.0, "anchor", i));
+        } else if inliers[k] == 0 {
+            // No match constrains it: its correction follows the neighbours'.
+        } else if global_ok && (!opt.guard || c_corr[k] <= c_gyro[k]) {
+            track.push((ts[i], rots[k] * imu[i].inverse(), sig, "vision", i));
+        } else {
+            report.guard_fallbacks += 1;
+            track.push((
+                ts[i],
+                DQuat::IDENTITY,
+                gyro_sigma(opt, ts[i] - kts[0]),
+                "gyro",
+                i,
+            ));
+        }
+    }
+    report.edges = edges.len();
+    report.edges_rejected = report.edges_rejected_gyro + report.edges_rejected_consistency;
+    report.match_sigma_deg = sigma.to_degrees();
+    report.pair_sigma_deg = sys.to_degrees();
     report.inliers_mean =
-        vis.iter().map(|(e, _)| e.inliers as f64).sum::<f64>() / vis.len().max(1) as f64;
-    report.residual_rms_deg = (vis.iter().map(|(_, r)| r * r).sum::<f64>()
-        / vis.len().max(1) as f64)
-        .sqrt()
-        .to_degrees();
+        pairs.iter().map(|p| p.xa.len() as f64).sum::<f64>() / pairs.len().max(1) as f64;
+    let (mut ss, mut cnt) = (0.0, 0usize);
+    for p in &pairs {
+        let m = DMat3::from_quat(rots[p.b].inverse() * rots[p.a]);
+        for (a, b) in p.xa.iter().zip(&p.xb) {
+            let r = (m * *a).angle_between(*b);
+            if r < 3.0 * sigma {
+                ss += r * r;
+                cnt += 1;
+            }
+        }
+    }
+    report.residual_rms_deg = (ss / cnt.max(1) as f64).sqrt().to_degrees();
+    report.edge_list = records;
     // Interpolate the world-side correction to every frame.
-    let corr: Vec<(f64, DQuat)> = keys
-        .iter()
-        .zip(&rots)
-        .map(|((i, _), r)| (ts[*i], *r * imu[*i].inverse()))
-        .collect();
     let mut out = Vec::with_capacity(n);
     let mut seg = 0;
     for i in 0..n {
-        while seg + 1 < corr.len() - 1 && ts[i] > corr[seg + 1].0 {
+        while seg + 1 < track.len() - 1 && ts[i] > track[seg + 1].0 {
             seg += 1;
         }
-        let (t0, c0) = corr[seg];
-        let (t1, c1) = corr[(seg + 1).min(corr.len() - 1)];
+        let (t0, c0, s0, _, _) = track[seg];
+        let (t1, c1, s1, _, _) = track[(seg + 1).min(track.len() - 1)];
         let tau = if t1 > t0 {
             ((ts[i] - t0) / (t1 - t0)).clamp(0.0, 1.0)
         } else {
             0.0
         };
         let c = c0.slerp(c1, tau);
-        report.max_correction_deg = report
-            .max_correction_deg
-            .max(c.angle_between(DQuat::IDENTITY).to_degrees());
-        out.push((c * imu[i]).normalize());
+        let q = (c * imu[i]).normalize();
+        let k = key_of[i];
+        let (source, sigma_deg) = match track.iter().find(|t| t.4 == i) {
+            Some(&(_, _, s, src, _)) => (src, s),
+            None => {
+                let dt = (ts[i] - t0).abs().min((t1 - ts[i]).abs());
+                let s = s0.max(s1);
+                ("interpolated", (s * s + gyro_sigma(opt, dt).powi(2)).sqrt())
+            }
+        };
+        let correction_deg = q.angle_between(imu[i]).to_degrees();
+        report.max_correction_deg = report.max_correction_deg.max(correction_deg);
+        report.frames.push(FrameEstimate {
+            keyframe: k != usize::MAX,
+            source: source.into(),
+            sigma_deg: sigma_deg.to_degrees(),
+            inliers: if k != usize::MAX { inliers[k] } else { 0 },
+            correction_deg,
+        });
+        out.push(q);
     }
     Ok((out, report))
 }

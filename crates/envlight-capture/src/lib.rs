@@ -18,6 +18,8 @@
 //! angles in radians unless a name says `_deg`. The camera frame is OpenCV's: +x right, +y down,
 //! +z along the optical axis; orientations map camera → world, world +z up (DESIGN.md).
 
+#[cfg(feature = "drift")]
+mod bundle;
 pub mod camera;
 #[cfg(feature = "drift")]
 pub mod drift;

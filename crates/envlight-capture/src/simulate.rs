@@ -54,6 +54,24 @@ pub struct SimConfig {
     pub seed: u64,
 }
 
+impl SimConfig {
+    /// A scan with small overlaps (for drift-correction tests): 320×240 at 55° hfov (41° vertical),
+    /// three rows 36° apart (thin overlap strips between rows) and consecutive frames about 20°
+    /// apart in yaw, 54 frames over 45 s, 6° of drift.
+    pub fn small_overlap() -> SimConfig {
+        SimConfig {
+            width: 320,
+            height: 240,
+            hfov_deg: 55.0,
+            duration_s: 45.0,
+            fps: 1.2,
+            rows_deg: vec![-18.0, 18.0, 54.0],
+            drift_deg: 6.0,
+            ..SimConfig::default()
+        }
+    }
+}
+
 impl Default for SimConfig {
     fn default() -> SimConfig {
         SimConfig {

@@ -1,0 +1,99 @@
+//! Drift correction on simulated scans (the simulator's true orientations are the oracle): the
+//! corrected orientations are never worse than the gyro's (median angle to the truth), on a scan
+//! with generous overlaps and on one whose rows overlap only in thin strips and whose consecutive
+//! frames are 20° apart (`SimConfig::small_overlap`). Frames 320×240 so each scan renders and
+//! corrects in a few seconds.
+
+use envlight_capture::drift::{correct, DriftOptions};
+use envlight_capture::eval::orientation_errors;
+use envlight_capture::simulate::{simulate, Scan, SimConfig};
+use envlight_core::io::{read_map, ReadOptions};
+use envlight_core::EnvMap;
+use std::path::Path;
+
+fn fixture(name: &str) -> EnvMap {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../fixtures/hdri")
+        .join(name);
+    read_map(&p, &ReadOptions::default()).unwrap().map
+}
+
+/// (gyro median, corrected median, corrected max, guard fallbacks), degrees.
+fn measure(scan: &Scan) -> (f64, f64, f64, usize) {
+    let cam = scan.camera();
+    let (q, rep) = correct(
+        &scan.manifest,
+        &cam,
+        &scan.truth.response.inverse(),
+        &|i| Ok(scan.frames[i].clone()),
+        &DriftOptions::default(),
+        &|| false,
+    )
+    .unwrap();
+    let truth: Vec<_> = scan
+        .truth
+        .orientations
+        .iter()
+        .map(|q| q.to_dquat())
+        .collect();
+    let gyro: Vec<_> = (0..scan.manifest.frames.len())
+        .map(|i| scan.manifest.rotation(i))
+        .collect();
+    let before = orientation_errors(&gyro, &truth);
+    let after = orientation_errors(&q, &truth);
+    eprintln!(
+        "  key frames {}, edges {} of {} tried (rejected {} gyro, {} inconsistent), σ {:.3}°, σ_sys {:.3}°, held-out {:.1} vs {:.1}, {} fallbacks",
+        rep.keyframes, rep.edges, rep.pairs_tried, rep.edges_rejected_gyro,
+        rep.edges_rejected_consistency, rep.match_sigma_deg, rep.pair_sigma_deg,
+        rep.heldout_cost_corrected, rep.heldout_cost_gyro, rep.guard_fallbacks
+    );
+    (
+        before.median_deg,
+        after.median_deg,
+        after.max_deg,
+        rep.guard_fallbacks,
+    )
+}
+
+fn check(name: &str, cfg: SimConfig, must_halve: bool) {
+    let scan = simulate(&fixture("hall.exr"), &cfg, &|_, _| {});
+    let (b, a, amax, _) = measure(&scan);
+    eprintln!(
+        "{name}: {} frames, gyro {b:.3}° median → corrected {a:.3}° median (max {amax:.3}°)",
+        scan.frames.len()
+    );
+    // Never worse than the gyro (1 mdeg of slack for rounding only).
+    assert!(a <= b + 1e-3, "{name}: corrected {a}° vs gyro {b}°");
+    if must_halve {
+        assert!(
+            a <= 0.5 * b,
+            "{name}: corrected {a}° vs gyro {b}°: no real correction"
+        );
+    }
+}
+
+#[test]
+fn generous_overlaps_corrected_and_never_worse() {
+    let cfg = SimConfig {
+        width: 320,
+        height: 240,
+        fps: 3.0,
+        duration_s: 40.0,
+        rows_deg: vec![-15.0, -45.0, 15.0, 45.0, 75.0],
+        drift_deg: 6.0,
+        seed: 3,
+        ..SimConfig::default()
+    };
+    check("generous overlaps", cfg, true);
+}
+
+#[test]
+fn small_overlaps_never_worse() {
+    for seed in [1, 2] {
+        let cfg = SimConfig {
+            seed,
+            ..SimConfig::small_overlap()
+        };
+        check(&format!("small overlaps, seed {seed}"), cfg, false);
+    }
+}
