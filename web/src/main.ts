@@ -16,14 +16,27 @@ import { bake, Passthrough, track, floorHit, xrSupported, startXr } from './ar';
 import type * as Pkg from './pkg/envlight_wasm.js';
 
 const $ = <T extends HTMLElement>(id: string) => document.getElementById(id) as T;
+/** Frames the 3-D view still has to draw. The viewer draws on demand — after an input, a resize,
+ * a status change (maps, models, AO and errors all arrive with one), or the orbit controls moving —
+ * and at least once a second; the AR view draws every frame (the camera image moves). An idle
+ * page on a phone then costs nothing: drawing the still teapot at 60 Hz took a whole core here
+ * (SwiftShader), the core the CPU worker's maps needed. */
+let redraw = 2;
+/** Asks for the next two frames (the second after any texture upload the first one started). */
+function invalidate() {
+  redraw = 2;
+}
+for (const ev of ['input', 'change', 'click', 'pointerdown', 'pointerup', 'keydown', 'wheel', 'resize', 'orientationchange', 'visibilitychange']) addEventListener(ev, invalidate, { capture: true, passive: true });
 /** The status line (always on screen; two lines shown, the rest in Settings → Details). */
 function status(s: string, detail = s) {
+  invalidate();
   $('status').textContent = s;
   $('status').title = detail;
   if (detail) $('details').textContent = detail;
 }
 /** An error toast (dismissible); a busy status ("…") under it is cleared, it no longer holds. */
 function fail(s: string) {
+  invalidate();
   $('error').textContent = s;
   $('toast').hidden = !s;
   if (s && /…$/.test($('status').textContent ?? '')) status(current ? `Lit by ${current.source.file}` : 'Ready');
@@ -180,6 +193,7 @@ const previewSize = () => Math.round(Math.min(128, 0.3 * innerWidth, 0.3 * inner
  * and the dock leave free: the projection is shifted (setViewOffset) to that band's centre and the camera
  * backs off until the model's bounding sphere fits it. */
 function frameModel() {
+  invalidate();
   camera.clearViewOffset();
   if (mode !== 'viewer') {
     camera.updateProjectionMatrix();
@@ -267,6 +281,7 @@ function viewOf(m: Pkg.Map, id: number) {
 }
 function showView(id = pendingView?.id) {
   if (!pendingView || pendingView.id !== id) return;
+  invalidate();
   background.uniforms.env.value = pendingView.tex;
   for (const mat of [material, background]) {
     mat.uniforms.scale.value = pendingView.scale;
@@ -294,6 +309,7 @@ async function loadBundled(name: string) {
 
 function useLobe() {
   if (!current) return;
+  invalidate();
   const i = Math.min(Number($<HTMLSelectElement>('lobe').value || 1), current.maps.length - 1);
   const tex = (m: Pkg.Map) => mapTexture(m.rgb, m.width, m.height, floatLinear);
   material.uniforms.irradiance.value = tex(current.maps[0]);
@@ -306,6 +322,7 @@ let litOnce = () => {};
 const firstMaps = new Promise<void>((r) => (litOnce = r));
 function setMaps(maps: Pkg.Map[], exponents: number[], files: [string, Uint8Array][], source: typeof envSource, quick = false) {
   current = { maps, exponents, size: maps[0]?.width ?? 0, source, quick };
+  invalidate();
   timing.firstLit ||= performance.now();
   litOnce();
   if (!quick) timing.fullMaps ||= performance.now();
@@ -1157,6 +1174,8 @@ let mode: 'viewer' | 'ar' | 'xr' = 'viewer';
 let passthrough: Passthrough | null = null;
 let arCamera: (Camera & { fov: number }) | null = null;
 let arOrientation: Orientation | null = null;
+/** Camera frames the AR view has received (the tests wait for the first ones, not for a fixed time). */
+let cameraFrames = 0;
 const EYE = 1.4; // metres above the floor: a phone held at chest height
 
 async function enterAr() {
@@ -1179,6 +1198,14 @@ async function enterAr() {
   arCamera = Object.assign(cam, { fov: fov() });
   arOrientation = o;
   passthrough = new Passthrough(cam.video);
+  cameraFrames = 0;
+  const counted = cam.video;
+  const tick = () => {
+    if (arCamera?.video !== counted) return;
+    cameraFrames++;
+    counted.requestVideoFrameCallback(tick);
+  };
+  counted.requestVideoFrameCallback(tick);
   scene.add(passthrough.mesh);
   bgBox.visible = false;
   controls.enabled = false;
@@ -1234,12 +1261,17 @@ canvas.addEventListener('pointerdown', (e) => {
   placeAt(((e.clientX - r.left) / r.width) * 2 - 1, -(((e.clientY - r.top) / r.height) * 2 - 1));
 });
 
+let drawnAt = 0;
 const loop = (t: number, frame?: XRFrame) => {
   if (contextLost) return;
   if (mode === 'ar' && arOrientation) track(camera, arOrientation, EYE);
-  else if (mode === 'viewer') controls.update();
+  else if (mode === 'viewer' && controls.update()) invalidate();
   const xrHook = (renderer as unknown as { __envlightXrFrame?: (t: number, f: unknown) => void }).__envlightXrFrame;
   if (mode === 'xr' && xrHook) xrHook(t, frame);
+  const now = performance.now();
+  if (mode === 'viewer' && redraw === 0 && now - drawnAt < 1000) return;
+  redraw = Math.max(0, redraw - 1);
+  drawnAt = now;
   renderer.render(scene, camera);
 };
 renderer.setAnimationLoop(loop);
@@ -1300,7 +1332,8 @@ function setSlider(k: 'kd' | 'ks', v: number) {
 }
 $('photo').onclick = guard(async () => {
   // The composited view (camera image + model + contact shadow): share where the browser can, else download.
-  await new Promise((r) => requestAnimationFrame(r));
+  invalidate();
+  await new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)));
   const blob = await new Promise<Blob | null>((r) => canvas.toBlob(r, 'image/png'));
   if (!blob) throw new Error('the view could not be captured');
   const file = new File([blob], 'envlight-photo.png', { type: 'image/png' });
@@ -1701,6 +1734,7 @@ async function compareZipWithCli(o: { zip: string; cli: string }) {
 
 /** The canvas as PNG bytes (base64) after two rendered frames. */
 async function snapshot(): Promise<string> {
+  invalidate();
   await new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)));
   return canvas.toDataURL('image/png').split(',')[1];
 }
@@ -1784,6 +1818,7 @@ const ready = (async () => {
     frames: session?.frames.length ?? 0,
     scanning,
     mode,
+    cameraFrames,
     kept: $('kept').hidden ? '' : $('kept-text').textContent,
     placed: group.visible ? group.position.toArray() : null,
     model: modelName,

@@ -43,6 +43,20 @@ function check(ok, what) {
   console.log(`${ok ? 'ok  ' : 'FAIL'} ${what}`);
   if (!ok) failures++;
 }
+// Wall time per phase, printed as each ends and as a table at the exit (where the suite's time goes).
+const phases = [];
+let phaseStart = performance.now();
+function phase(name) {
+  const now = performance.now();
+  phases.push([name, (now - phaseStart) / 1e3]);
+  console.log(`time ${name}: ${((now - phaseStart) / 1e3).toFixed(1)} s`);
+  phaseStart = now;
+}
+process.on('exit', () => {
+  if (!phases.length) return;
+  const total = phases.reduce((a, [, t]) => a + t, 0);
+  console.log(`== browser tests, time per phase\n${phases.map(([n, t]) => `${t.toFixed(1).padStart(7)} s  ${n}`).join('\n')}\n${total.toFixed(1).padStart(7)} s  total`);
+});
 
 await rm(out, { recursive: true, force: true });
 await mkdir(out, { recursive: true });
@@ -62,6 +76,7 @@ if (!['ui', 'live', 'ao'].includes(process.env.ONLY ?? '')) {
   execFileSync(envlight, ['capture', scanDir, '--out', join(out, 'cli_env_drift.exr'), '--coverage', join(out, 'cli_cov_drift.exr'), '--size', '128', '-q'], { stdio: 'pipe' });
 }
 
+phase('fixtures by the CLI (convert, convolve, simulate-scan, calibrate, capture)');
 const room = join(out, 'room.y4m');
 await writeRoomY4m(room);
 const python = process.env.FLIP_PYTHON ?? join(root, 'target/flip-venv/bin/python');
@@ -112,6 +127,7 @@ const browser = await chromium.launch({
   executablePath: chromiumPath,
   args: ['--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--enable-unsafe-webgpu', '--ignore-gpu-blocklist', '--use-fake-device-for-media-stream', `--use-file-for-fake-video-capture=${room}`],
 });
+phase('servers + browser launch');
 const logs = [];
 const settled = (p) => p.waitForFunction(() => window.envlight?.state().result || window.envlight?.state().error, null, { timeout: 180000 });
 /** Turns the injected orientation around the world's z axis (0.6 rad/s) with the camera's
@@ -136,6 +152,12 @@ const lookDown = (p, deg = 30) =>
     window.envlight.setOrientation([Math.cos(a / 2), Math.sin(a / 2), 0, 0]);
   }, deg);
 const until = (p, f, arg, ms = 180000) => p.waitForFunction(f, arg, { timeout: ms });
+/** The AR view has drawn the fake camera's image (its first frames received, two frames drawn
+ * since; the camera repeats one still image): what a fixed 1.5 s wait stood for. */
+const cameraShown = async (p) => {
+  await until(p, () => window.envlight.state().cameraFrames >= 3, null, 30000);
+  await p.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
+};
 /** Opens Settings, runs `f`, closes Settings if it is still open: how a person reaches the expert controls. */
 async function inSettings(p, f) {
   await p.click('#settings-open');
@@ -171,7 +193,7 @@ async function uiTests() {
       console.log(`note reference rewritten: ${reference}`);
     }
     if (!existsSync(reference)) return { error: `no reference image at ${reference} (UPDATE_REFERENCE=1 writes one)` };
-    const diff = shot.replace(/\.png$/, '_flip.png');
+    const diff = negative ? '-' : shot.replace(/\.png$/, '_flip.png'); // a negative control's difference image is not needed
     const f = JSON.parse(execFileSync(python, [join(web, 'tests/flip.py'), reference, shot, diff, box.map(Math.round).join(','), String(FLIP_MAX)], { encoding: 'utf8' }));
     return { ...f, diff };
   };
@@ -245,7 +267,7 @@ async function uiTests() {
       await lookDown(p, 50);
       await p.click('#ar');
       await until(p, () => window.envlight.state().mode === 'ar' || window.envlight.state().error, null, 30000);
-      await p.waitForTimeout(1500); // the fake camera's first frames
+      await cameraShown(p);
       const ar = await layout(p);
       await p.click('#material-open');
       const arMat = await layout(p);
@@ -267,6 +289,7 @@ async function uiTests() {
       check(false, `${name}: ${e.message.split('\n')[0]}`);
     }
     await ctx.close();
+    phase(`ui: ${name}`);
   }
   console.log(`note first lit model (16² maps on the CPU worker, from navigation): ${firstLit.join('; ')}`);
 
@@ -286,11 +309,12 @@ async function uiTests() {
       await race.setInputFiles('#file', { name: 'room.exr', mimeType: 'image/x-exr', buffer: hallBytes });
     });
     await fullMaps(race);
-    await race.waitForTimeout(5000); // the cancelled 128² job must not land afterwards
-    const r1 = await race.evaluate(() => ({ s: window.envlight.state(), menu: document.getElementById('hdri').selectedOptions[0]?.text }));
+    const landed = performance.now();
     const [dl] = await Promise.all([race.waitForEvent('download'), race.click('#ar-export')]);
     const exported = await readFile(await dl.path());
     const cmp = await race.evaluate((o) => window.envlight.compareZipWithCli(o), { zip: exported.toString('base64'), cli: `${fx}/test-output/cli_hall32` });
+    await race.waitForTimeout(Math.max(0, 5000 - (performance.now() - landed))); // the cancelled 128² job must not land afterwards
+    const r1 = await race.evaluate(() => ({ s: window.envlight.state(), menu: document.getElementById('hdri').selectedOptions[0]?.text }));
     check(r0.maps?.quick && /venice/.test(r0.job) && r1.s.maps?.file === 'room.exr' && r1.s.maps?.sha256 === hallSha && r1.s.maps?.size === 32 && !r1.s.job && /cancelled: Lighting the model with venice\.exr \(128² maps\)/.test(r1.s.status) && r1.menu === 'room.exr' &&
       cmp.environment?.file === 'room.exr' && cmp.environment?.sha256 === hallSha && cmp.maxRel <= 1e-3,
       `a 128² compute of venice.exr running ("${r0.job}"), then room.exr imported: the model shows room.exr's 32² maps (sha256 ${r1.s.maps?.sha256?.slice(0, 12)}…, the file's ${hallSha.slice(0, 12)}…) 5 s later too; the exported maps.json names ${cmp.environment?.file} (${cmp.environment?.sha256?.slice(0, 12)}…) and its ${cmp.maps} maps (method ${JSON.stringify(cmp.method)}) match envlight convolve (exact) of the file to ${cmp.maxRel?.toExponential(2)} (|Δ| / (|exact| + 1 % of the mean)); the status says "${r1.s.status.split('\n').find((l) => /cancelled/.test(l))}"`);
@@ -309,6 +333,7 @@ async function uiTests() {
     check(false, `one job at a time: ${e.message.split('\n')[0]}`);
   }
   await race.close();
+  phase('ui: one job at a time (race, cancel)');
 }
 
 /** ms delays → "n frames, median …, max …". */
@@ -342,7 +367,9 @@ const previewLayout = (p) =>
  * within LIVE_MAX_MS of its merge), then 64² and the scan's full map size (256² from 256²), which
  * do not meet 2 s on this VM: measured and printed. */
 async function liveTests() {
-  for (const [livesize, seconds, assert] of (process.env.LIVE_SIZE ? [[process.env.LIVE_SIZE, 14, process.env.LIVE_SIZE === '32']] : [['32', 14, true], ['64', 14, false], ['full', 24, false]])) {
+  // The printed-only sizes (~50 s) run with ENVLIGHT_WEB_FULL=1 (or LIVE_SIZE=64 / full).
+  const sizes = process.env.LIVE_SIZE ? [[process.env.LIVE_SIZE, 14, process.env.LIVE_SIZE === '32']] : [['32', 14, true], ...(process.env.ENVLIGHT_WEB_FULL ? [['64', 14, false], ['full', 24, false]] : [])];
+  for (const [livesize, seconds, assert] of sizes) {
     const ctx = await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 2, isMobile: true, hasTouch: true, permissions: ['camera'] });
     const p = await ctx.newPage();
     p.on('pageerror', (e) => logs.push(`live pageerror: ${e.message}`));
@@ -372,6 +399,7 @@ async function liveTests() {
       check(false, `live maps (${livesize}): ${e.message.split('\n')[0]}`);
     }
     await ctx.close();
+    phase(`live maps ${livesize}`);
   }
 }
 
@@ -403,6 +431,7 @@ async function aoTests() {
     check(false, `AO bake job: ${e.message.split('\n')[0]}`);
   }
   await p.close();
+  phase('AO bake job');
 }
 
 const only = { ui: uiTests, live: liveTests, ao: aoTests }[process.env.ONLY ?? ''];
@@ -469,6 +498,7 @@ try {
   }
   await page.screenshot({ path: join(out, 'replay_test_mode.png') });
   await page.close(); // pages left open keep computing and slow the ones after them
+  phase('replay: maps vs CLI, scan replays, calibration');
 
   // The flow a person uses on the desktop: open → maps computed (auto back end) → the model is lit
   // by them → change the material → export the maps.
@@ -606,6 +636,7 @@ try {
   await app.context().setOffline(false);
   check(sw && off.result && !off.error, `service worker installed (${sw}); offline reload computes maps: ${off.status}${off.error ? ' — error: ' + off.error : ''}`);
   await app.close();
+  phase('app flow: maps, export/import, models, offline');
 
   // ---- The scan flow with Chromium's fake camera (a still room) and injected orientations.
   const camCtx = await browser.newContext({ viewport: { width: 960, height: 540 }, permissions: ['camera'] });
@@ -700,6 +731,7 @@ try {
   const cap2 = await readFile(await dl2.path());
   check(!imported.error && Buffer.compare(cap1, cap2) === 0, `import capture → export capture round trip is byte-equal (${cap2.length} bytes)${imported.error ? ' — error: ' + imported.error : ''}`);
   await flow.close();
+  phase('scan flow: scan, reload, resume, process, AR, photo, capture export/import');
 
   // ---- The AR fallback view against a stored reference (FLIP).
   const arPage = await camCtx.newPage();
@@ -711,7 +743,7 @@ try {
   await lookDown(arPage, 50); // the model ~1 m ahead fills a good part of the frame
   await arPage.click('#ar');
   await until(arPage, () => window.envlight.state().mode === 'ar' || window.envlight.state().error, null, 30000);
-  await arPage.waitForTimeout(1500); // the fake camera's first frames
+  await cameraShown(arPage);
   const shot = join(out, 'ar_fallback.png');
   await writeFile(shot, Buffer.from(await arPage.evaluate(() => window.envlight.snapshot()), 'base64'));
   const reference = join(web, 'tests/reference/ar_fallback.png');
@@ -726,7 +758,7 @@ try {
     // Mean FLIP over the model's box (the model covers a few % of the frame: a whole-frame mean
     // would hide a missing model) and over the whole frame; both ≤ 0.05.
     const rect = await arPage.evaluate(() => window.envlight.modelRect());
-    const f = JSON.parse(execFileSync(python, [join(web, 'tests/flip.py'), reference, shot, diff, rect.join(',')], { encoding: 'utf8' }));
+    const f = JSON.parse(execFileSync(python, [join(web, 'tests/flip.py'), reference, shot, diff, rect.join(','), '0.05'], { encoding: 'utf8' }));
     const good = !f.error && f.mean <= 0.05 && f.box_mean <= 0.05 && (rect[2] - rect[0]) * (rect[3] - rect[1]) > 2000;
     check(good, `AR fallback view vs the stored reference: mean FLIP ${f.box_mean?.toFixed(4)} over the model's ${rect[2] - rect[0]}×${rect[3] - rect[1]} box, ${f.mean?.toFixed(4)} over the frame (both ≤ 0.05), max ${f.max?.toFixed(3)}${f.error ? ' — ' + f.error : ''}${good ? '' : ` — difference image: ${diff}`}`);
     if (good) await rm(diff, { force: true });
@@ -734,10 +766,11 @@ try {
     await slide(arPage, 'kd', 0);
     const wrong = join(out, 'ar_fallback_kd0.png');
     await writeFile(wrong, Buffer.from(await arPage.evaluate(() => window.envlight.snapshot()), 'base64'));
-    const g = JSON.parse(execFileSync(python, [join(web, 'tests/flip.py'), reference, wrong, join(out, 'ar_fallback_kd0_flip.png'), rect.join(',')], { encoding: 'utf8' }));
+    const g = JSON.parse(execFileSync(python, [join(web, 'tests/flip.py'), reference, wrong, '-', rect.join(',')], { encoding: 'utf8' }));
     check(g.box_mean > 0.05, `negative control: kd = 0 gives mean FLIP ${g.box_mean?.toFixed(4)} over the model's box (> 0.05: the check can fail)`);
   }
   await arPage.close();
+  phase('AR fallback view vs reference (FLIP)');
 
   await uiTests();
   await liveTests();
@@ -746,7 +779,7 @@ try {
   // ---- Failures a person meets.
   // Camera permission denied (no grant in this context): a message, and the page goes on.
   const denied = await browser.newPage({ viewport: { width: 640, height: 360 } });
-  await denied.goto(`${base}/?sensors=inject&size=16`);
+  await denied.goto(`${base}/?sensors=inject&size=16&backend=cpu`);
   await fullMaps(denied);
   await denied.click('#scan-start');
   await until(denied, () => window.envlight.state().error, null, 30000);
@@ -759,6 +792,7 @@ try {
   const da = await denied.evaluate(() => window.envlight.state());
   check(/Camera permission was denied/.test(da.error) && /Place in AR again/.test(da.error) && !/camera…/.test(da.line) && da.mode === 'viewer', `camera denied from the AR view: "${da.error.slice(0, 120)}…" (status line: "${da.line}")`);
   await denied.close();
+  phase('failures: camera denied');
   // No orientation sensor (headless Chromium has none): a message, the camera is released.
   const nosensor = await camCtx.newPage();
   await nosensor.goto(`${base}/?test`);
@@ -768,6 +802,7 @@ try {
   const ne = await nosensor.evaluate(() => window.envlight.state());
   check(/No orientation sensor/.test(ne.error) && !ne.scanning, `no orientation sensor: "${ne.error.slice(0, 160)}…"`);
   await nosensor.close();
+  phase('failures: no orientation sensor');
   // No float render targets and no WebGPU (an iOS-like browser): auto says why and computes on the CPU worker.
   const nofloat = await browser.newPage({ viewport: { width: 640, height: 360 } });
   await nofloat.addInitScript(() => {
@@ -782,9 +817,10 @@ try {
   const nf = await nofloat.evaluate(() => window.envlight.state());
   check(nf.result && /on cpu/.test(nf.status) && /no float render targets/.test(nf.status), `no float render targets: ${nf.status.replace(/\n/g, ' — ')}${nf.error ? ' — error: ' + nf.error : ''}`);
   await nofloat.close();
+  phase('failures: no float render targets');
   // A lost GPU context: a message, then the view comes back with the same maps.
   const lost = await browser.newPage({ viewport: { width: 960, height: 540 } });
-  await lost.goto(`${base}/?size=16`);
+  await lost.goto(`${base}/?size=16&backend=cpu`); // the view's context is lost, whatever computed the maps
   await fullMaps(lost);
   await lost.evaluate(() => window.envlight.loseContext(1500));
   await until(lost, () => /GPU context was lost/.test(window.envlight.state().error), null, 10000);
@@ -797,9 +833,10 @@ try {
   });
   check(/GPU context was lost/.test(le) && litAgain > 10000, `lost GPU context: "${le.slice(0, 110)}…", then "${(await lost.evaluate(() => window.envlight.state())).status}"`);
   await lost.close();
+  phase('failures: lost GPU context');
   // Low memory: 9 maps of 2048² are refused before allocating; a smaller size works after.
   const lowmem = await browser.newPage({ viewport: { width: 640, height: 360 } });
-  await lowmem.goto(`${base}/?size=2048&shininess=1,2,4,8,16,32,64,128`);
+  await lowmem.goto(`${base}/?size=2048&shininess=1,2,4,8,16,32,64,128&backend=cpu`); // refused before any back end runs
   await settled(lowmem);
   const lm = await lowmem.evaluate(() => window.envlight.state());
   await dismiss(lowmem);
@@ -826,6 +863,7 @@ try {
     check(want.test(e), `${name}: the page says "${e.split('\n')[0]}"`);
   }
   await lowmem.close();
+  phase('failures: low memory, corrupt capture zips');
   await camCtx.close();
 } finally {
   await writeFile(join(out, 'console.log'), logs.join('\n'));
@@ -862,5 +900,6 @@ try {
   await plain.close();
   server.close();
 }
+phase('a browser without WebGPU (launch + 3 checks)');
 console.log(failures ? `${failures} browser test(s) failed (console in web/test-output/console.log)` : 'browser tests passed');
 process.exit(failures ? 1 : 0);
