@@ -146,8 +146,9 @@ async function renderInThree(page, dir, opts) {
     canvas.width = W; canvas.height = H;
     const renderer = new THREE.WebGLRenderer({ canvas, antialias: false });
     renderer.toneMapping = THREE.NoToneMapping;
-    const env = await (await fetch(`${dir}/scene.env/maps.json`)).json();
-    const ktxBuf = await fetchBuf(`${dir}/scene.env/specular_phong.ktx2`);
+    const stem = opts.cubeFrameThree ? 'scene_three' : 'scene';
+    const env = await (await fetch(`${dir}/${stem}.env/maps.json`)).json();
+    const ktxBuf = await fetchBuf(`${dir}/${stem}.env/specular_phong.ktx2`);
     // What three's own KTX2Loader makes of it.
     const loader = new KTX2Loader().detectSupport(renderer);
     const viaLoader = await loader._createTexture(ktxBuf.slice(0));
@@ -183,7 +184,7 @@ async function renderInThree(page, dir, opts) {
       aoMap: opts.noAo ? null : std.aoMap, aoMapIntensity: 1,
     });
     if (opts.yaw) phong.envMapRotation.set(0, opts.yaw, 0);
-    if (!opts.threeFlip) {
+    if (!opts.threeFlip && !opts.cubeFrameThree) {
       // Sample the cube as the Vulkan/GL table says (the KTX2's stated convention): three r187
       // premultiplies envMapRotation by diag(−1, 1, 1) for every CubeTexture that is not a render
       // target (WebGLMaterials.refreshUniformsCommon); this undoes that mirror.
@@ -226,7 +227,7 @@ try {
   await page.goto(`${base}/`);
   for (const c of [
     { name: 'specular only', kd: [0, 0, 0], ks: [1, 1, 1], s: 20, runs: [{}] },
-    { name: 'kd + ks, SH diffuse', kd: [0.5, 0.45, 0.4], ks: [0.3, 0.3, 0.3], s: 60, runs: [{}, { threeFlip: true }, { yaw: Math.PI / 2 }] },
+    { name: 'kd + ks, SH diffuse', kd: [0.5, 0.45, 0.4], ks: [0.3, 0.3, 0.3], s: 60, runs: [{}, { threeFlip: true }, { cubeFrameThree: true }, { yaw: Math.PI / 2 }] },
     { name: 'box on a real table, AO lightmap', box: true, kd: [0.6, 0.55, 0.5], ks: [0.1, 0.1, 0.1], s: 20,
       camera: { position: [0.9, -2.0, 1.1], look_at: [0, 0, 0.2], vfov_deg: 30 }, runs: [{}, { noAo: true }] },
   ]) {
@@ -235,6 +236,9 @@ try {
     writeFileSync(join(dir, 'scene.json'), JSON.stringify(sceneJson(c)));
     execFileSync(envlight, ['render', join(dir, 'scene.json'), '--out', join(dir, 'ref.png'), '-q'], { stdio: 'pipe' });
     execFileSync(envlight, ['export-scene', join(dir, 'scene.json'), '--out', join(dir, 'scene.glb'), '--size', '64', '--ggx', 'gltf:2', '--irradiance-size', '8', '--half', '-q'], { stdio: 'pipe' });
+    if (c.runs.some((r) => r.cubeFrameThree)) {
+      execFileSync(envlight, ['export-scene', join(dir, 'scene.json'), '--out', join(dir, 'scene_three.glb'), '--size', '64', '--ggx', 'gltf:2', '--irradiance-size', '8', '--half', '--cube-frame', 'three', '-q'], { stdio: 'pipe' });
+    }
     const exr = new EXRLoader().setDataType(THREE.FloatType).parse(readFileSync(join(dir, 'ref.exr')).buffer);
     check(exr.width === W && exr.height === H && exr.format === THREE.RGBAFormat, `${c.name}: envlight's render read (${exr.width}×${exr.height})`);
     for (const run of c.runs) {
@@ -251,14 +255,14 @@ try {
           }
           return Buffer.concat([Buffer.from(`P6 ${W} ${H} 255\n`), b]);
         };
-        const tag = `${run.threeFlip ? 'flip' : run.yaw ? 'yaw' : run.noAo ? 'noao' : 'ok'}`;
+        const tag = `${run.threeFlip ? 'flip' : run.cubeFrameThree ? 'three' : run.yaw ? 'yaw' : run.noAo ? 'noao' : 'ok'}`;
         writeFileSync(join(dir, `three_${tag}.ppm`), ppm(r.px));
         writeFileSync(join(dir, 'envlight.ppm'), ppm(exr.data));
       }
-      const label = `${c.name}${run.threeFlip ? ', three default (x mirrored)' : ''}${run.yaw ? ', env turned 90° (negative control)' : ''}${run.noAo ? ', without the occlusion texture (negative control)' : ''}`;
+      const label = `${c.name}${run.threeFlip ? ', three default (x mirrored)' : ''}${run.cubeFrameThree ? ', --cube-frame three, three default' : ''}${run.yaw ? ', env turned 90° (negative control)' : ''}${run.noAo ? ', without the occlusion texture (negative control)' : ''}`;
       results.push({ label, ...m, ms: Date.now() - t0 });
       console.log(`${label}: ${m.pixels} px, mean ${(100 * m.mean).toFixed(3)}%, p99 ${(100 * m.p99).toFixed(3)}%, max ${(100 * m.max).toFixed(3)}%, L1 ${(100 * m.l1).toFixed(3)}% (${Date.now() - t0} ms)`);
-      if (!run.threeFlip && !run.yaw && !run.noAo) {
+      if (!run.threeFlip && !run.yaw && !run.noAo && !run.cubeFrameThree) {
         check(r.gl.startsWith('WebGL 2') && r.err === 0, `${c.name}: ${r.gl}, no GL error`);
         check(r.vkFormat === 97 && r.faceCount === 6, `${c.name}: ktx-parse reads a 6-face R16G16B16A16_SFLOAT KTX2 with ${r.levels} level(s)`);
         check(!r.loaderInfo.isCube, `${c.name}: three r${THREE.REVISION} KTX2Loader makes a ${r.loaderInfo.type} ${r.loaderInfo.width}×${r.loaderInfo.height}, not a cube, of an uncompressed cube KTX2 (known limitation; the test builds the cube as its createRawTexture does)`);
@@ -274,7 +278,7 @@ try {
         if (!c.box) check(m.pixels === maskCount && m.pixels > 0.3 * W * H * Math.PI / 4 * 0.5, `${c.name}: ${m.pixels} sphere pixels compared`);
         else check(m.pixels > 0.1 * W * H, `${c.name}: ${m.pixels} box pixels compared`);
       }
-      c[run.threeFlip ? 'flip' : run.yaw ? 'yaw' : run.noAo ? 'noao' : 'ok'] = m;
+      c[run.threeFlip ? 'flip' : run.cubeFrameThree ? 'three' : run.yaw ? 'yaw' : run.noAo ? 'noao' : 'ok'] = m;
     }
     // Thresholds.
     if (c.box) {
@@ -303,7 +307,10 @@ try {
       // follows the Vulkan table in a right-handed y-up frame (as the SH probe, the glTF and
       // Khronos' viewer do), so plain three.js shows its reflections mirrored; this documents it
       // (and fails if three changes its convention, so the README's advice must change too).
-      check(c.flip.mean > 0.05 && c.flip.mean > 5 * c.ok.mean, `${c.name}: three.js's default CubeTexture handling mirrors x: mean ${(100 * c.flip.mean).toFixed(2)}% (three.js users: undo the mirror, see README)`);
+      check(c.flip.mean > 0.05 && c.flip.mean > 5 * c.ok.mean, `${c.name}: three.js's default CubeTexture handling mirrors x: mean ${(100 * c.flip.mean).toFixed(2)}% (three.js users: --cube-frame three, or undo the mirror)`);
+      // `export-scene --cube-frame three` writes the cubes mirrored: plain three.js, no patch,
+      // must then agree as closely as the patched Vulkan-frame run (same texels, permuted).
+      check(Math.abs(c.three.mean - c.ok.mean) < 1e-3 && c.three.max < 0.2, `${c.name}: --cube-frame three in plain three.js = envlight (mean ${(100 * c.three.mean).toFixed(2)}%, max ${(100 * c.three.max).toFixed(2)}%)`);
     }
   }
 } finally {

@@ -7,7 +7,9 @@
 //!
 //! Frame: glTF is y-up; positions, normals and the camera are written as glTF (x, y, z) =
 //! envlight (x, z, −y), the frame of the KTX2 cubes and the SH probe, so the files fit together
-//! without a node rotation.
+//! without a node rotation. three.js samples every CubeTexture mirrored in x (it premultiplies
+//! envMapRotation by diag(−1, 1, 1)); `--cube-frame three` writes the cubes mirrored to match, with
+//! `envlight:frame` saying so (web/tests/ktx2_three.mjs shows both).
 //!
 //! Material mapping (envlight's Lo = kd·AO·Ed(n) + ks·Es_s(ωr) → glTF):
 //! * `baseColorFactor` = kd, `metallicFactor` = 0 (a dielectric: the base colour is the diffuse
@@ -76,9 +78,70 @@ pub struct ExportSceneArgs {
     /// AO lightmap size (overrides the scene).
     #[arg(long)]
     lightmap_size: Option<usize>,
+    /// Texel convention of the KTX2 cubes: vulkan (the frame: the Vulkan/GL cube table in
+    /// the y-up engine frame, as glTF-Sample-Viewer samples it) or three (mirrored in x, which is
+    /// how three.js samples every CubeTexture that is not a render target).
+    #[arg(long, value_enum, default_value = "vulkan")]
+    cube_frame: CubeFrame,
     /// No progress bars.
     #[arg(long, short)]
     quiet: bool,
+}
+
+/// `--cube-frame`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CubeFrame {
+    /// Texel direction c holds envlight's radiance from (c_x, −c_z, c_y).
+    Vulkan,
+    /// Texel direction c holds envlight's radiance from (−c_x, −c_z, c_y): three.js samples cube
+    /// textures at (−x, y, z), so it shows engine (x, y, z) = envlight (x, z, −y) like the rest.
+    Three,
+}
+
+/// What `envlight:frame` says of `--cube-frame three` files.
+pub const FRAME_THREE: &str =
+    "three.js: texel direction c of the Vulkan cube table holds envlight's radiance from direction (-c_x, -c_z, c_y); three.js samples CubeTextures at (-x, y, z), so in its y-up world direction (x, y, z) shows envlight's (x, -z, y)";
+
+/// A KTX2 cube re-indexed mirrored in x (texel c gets texel (−c_x, c_y, c_z)): exact, the mirror
+/// maps the cube's texel grid onto itself (±x faces swap, the other faces flip left-right).
+pub fn mirror_ktx2_x(bytes: &[u8], frame: &str) -> Result<Vec<u8>, String> {
+    let cube = envlight_core::ktx2::decode_cube(bytes)?;
+    let levels: Vec<envlight_core::EnvMap> = cube
+        .levels
+        .iter()
+        .map(|m| {
+            let s = m.shape();
+            let mut out = m.clone();
+            for j in 0..s.height {
+                for i in 0..s.width {
+                    let d = s.pixel_dir(i, j);
+                    let (si, sj) = s.nearest_pixel(glam::DVec3::new(-d.x, d.y, d.z));
+                    out.data_mut()[j * s.width + i] = m.data()[sj * s.width + si];
+                }
+            }
+            out
+        })
+        .collect();
+    let kv: Vec<(&str, String)> = cube
+        .key_values
+        .iter()
+        .filter(|(k, _)| k != "KTXwriter")
+        .map(|(k, v)| {
+            let text = String::from_utf8_lossy(v)
+                .trim_end_matches('\0')
+                .to_string();
+            (
+                k.as_str(),
+                if k == "envlight:frame" {
+                    frame.to_string()
+                } else {
+                    text
+                },
+            )
+        })
+        .collect();
+    let refs: Vec<&envlight_core::EnvMap> = levels.iter().collect();
+    envlight_core::ktx2::encode_cube(&refs, cube.format, &kv)
 }
 
 /// What `export-scene` refuses, each naming the file.
@@ -693,6 +756,22 @@ pub fn cmd_export_scene(a: ExportSceneArgs) -> Result<()> {
         (None, None) => unreachable!("validated by SceneFile"),
     }
     std::fs::remove_dir_all(&scratch).ok();
+    let ktx_frame = match a.cube_frame {
+        CubeFrame::Vulkan => crate::engine::FRAME_Y_UP,
+        CubeFrame::Three => {
+            for f in files.values().filter_map(|v| v.as_str()) {
+                if f.ends_with(".ktx2") {
+                    let p = dir.path().join(f);
+                    let b = std::fs::read(&p).with_context(|| format!("{}", p.display()))?;
+                    let m = mirror_ktx2_x(&b, FRAME_THREE)
+                        .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+                    std::fs::remove_file(&p).with_context(|| format!("{}", p.display()))?;
+                    dir.write(f, &m)?;
+                }
+            }
+            FRAME_THREE
+        }
+    };
     // Which Phong level each material's lobe is (sharpest first, as the KTX2 stores them).
     let env_name = env_target
         .file_name()
@@ -718,10 +797,11 @@ pub fn cmd_export_scene(a: ExportSceneArgs) -> Result<()> {
             })
         })
         .collect();
-    let frame = crate::engine::FRAME_Y_UP;
+    let frame = ktx_frame;
     let root_extras = serde_json::json!({"envlight": {
         "scene": a.scene.display().to_string(),
-        "frame": "glTF (x, y, z) = envlight (x, z, -y); the environment files' frame too",
+        "frame": "glTF (x, y, z) = envlight (x, z, -y), as the SH probe",
+        "ktx2_frame": ktx_frame,
         "environment": rel,
         "phong_levels": virt_shin,
         "materials": materials,

@@ -491,6 +491,58 @@ fn bundled_scene_exports_and_refuses_overwrite() {
         assert!(t.path().join("teapot.env").join(f).is_file(), "{f}");
     }
 
+    // --cube-frame three: every cube mirrored in x, stated in envlight:frame. On the GL/Vulkan
+    // table (face +X: s = −z, t = −y; −X: s = +z; ±Y, ±Z: s = ±x) the mirror swaps the ±X faces
+    // and flips every face left-right; checked on the decoded strips (face f = rows f·N…(f+1)·N).
+    let o3 = s(&t.path().join("three.glb"));
+    let mut argv3 = vec![
+        "export-scene",
+        &scene,
+        "--out",
+        &o3,
+        "--cube-frame",
+        "three",
+    ];
+    argv3.extend(SMALL);
+    ok(&argv3);
+    for f in [
+        "specular_ggx.ktx2",
+        "specular_phong.ktx2",
+        "irradiance.ktx2",
+    ] {
+        let read = |d: &str| {
+            envlight_core::ktx2::decode_cube(&std::fs::read(t.path().join(d).join(f)).unwrap())
+                .unwrap()
+        };
+        let (v, m) = (read("teapot.env"), read("three.env"));
+        assert!(
+            m.value("envlight:frame").unwrap().starts_with("three.js"),
+            "{f}"
+        );
+        assert_eq!(v.value("envlight:levels"), m.value("envlight:levels"));
+        assert_eq!(v.levels.len(), m.levels.len());
+        for (a, b) in v.levels.iter().zip(&m.levels) {
+            let n = a.shape().width;
+            let at = |e: &envlight_core::EnvMap, face: usize, i: usize, j: usize| {
+                e.data()[(face * n + j) * n + i]
+            };
+            for face in 0..6 {
+                let src = [1, 0, 2, 3, 4, 5][face];
+                for j in 0..n {
+                    for i in 0..n {
+                        assert_eq!(
+                            at(b, face, i, j),
+                            at(a, src, n - 1 - i, j),
+                            "{f}: face {face} texel {i},{j}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+    let _ = std::fs::remove_file(t.path().join("three.glb"));
+    let _ = std::fs::remove_dir_all(t.path().join("three.env"));
+
     // Refusals: existing output without --force (file untouched), not a .glb; --force replaces.
     let before = std::fs::read(&out).unwrap();
     let e = envlight(&argv);
