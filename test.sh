@@ -24,7 +24,17 @@ echo "== fuzzing: every parser 5 s under libFuzzer (scripts/fuzz.sh; a crash, pa
 bash scripts/fuzz.sh "${ENVLIGHT_FUZZ_SECONDS:-5}"
 lap "fuzzing (build + run)"
 echo "== the GPU tests again on wgpu's GL back end (Mesa llvmpipe through EGL; skipped loudly if absent)"
-WGPU_BACKEND=gl ENVLIGHT_REQUIRE_GPU=0 cargo test --release -p envlight-gpu
+# The test binaries the workspace build just made, run again: \`cargo test -p envlight-gpu\` resolves
+# features for that package alone and rebuilt envlight-gpu and its dependants (most of this step's
+# 163 s in CI).
+gpu_tests=$(cargo test --release --workspace --no-run --message-format=json 2>/dev/null | python3 -c '
+import json, sys
+for line in sys.stdin:
+    m = json.loads(line)
+    if m.get("reason") == "compiler-artifact" and m.get("executable") and "/envlight-gpu#" in m["package_id"]:
+        print(m["executable"])')
+[ -n "$gpu_tests" ] || { echo "no envlight-gpu test binaries found" >&2; exit 1; }
+for t in $gpu_tests; do (cd crates/envlight-gpu && WGPU_BACKEND=gl ENVLIGHT_REQUIRE_GPU=0 "$t"); done
 lap "GPU tests on GL"
 echo "== wasm32-unknown-unknown build of envlight-core, envlight-convolve, envlight-capture and envlight-render (no I/O, no threads)"
 if rustup target list --installed 2>/dev/null | grep -q '^wasm32-unknown-unknown$'; then
