@@ -26,7 +26,8 @@
 //!   1 − F; envlight has no Fresnel term. Viewers without the extension show F0 = 0.04;
 //! * AO: objects with a lightmap UV set (boxes, planes, glTF meshes with `TEXCOORD_1`) get their
 //!   baked lightmap as `occlusionTexture` (8-bit PNG, R = G = B = A, linear, clamp-to-edge,
-//!   bilinear, no mips: the lightmap's charts would bleed) on `TEXCOORD_1`; glTF applies occlusion
+//!   bilinear, no mips: the lightmap's charts would bleed) on `TEXCOORD_1` (`TEXCOORD_0` holds the
+//!   same UVs: glTF wants the sets numbered from 0; nothing samples it); glTF applies occlusion
 //!   to the indirect light, which is envlight's kd·AO·Ed only where a viewer keeps it off the
 //!   specular (three.js does for non-physical materials; glTF's spec leaves it open). Objects without
 //!   (teapot, sphere, cup, meshes without a second UV set) get their per-vertex AO as `COLOR_0`
@@ -412,6 +413,9 @@ fn build_glb(
                     Some(serde_json::json!(uhi.to_array())),
                 );
                 attributes.insert(Valid(gj::mesh::Semantic::TexCoords(1)), ua);
+                // glTF wants TEXCOORD_n continuous from 0 (Khronos' validator:
+                // MESH_PRIMITIVE_INDEXED_SEMANTIC_CONTINUITY): the same UVs as set 0.
+                attributes.insert(Valid(gj::mesh::Semantic::TexCoords(0)), ua);
                 // Lightmap row 0 is v = 0, which is glTF's first image row: no flip.
                 let grey: Vec<u8> = lm
                     .iter()

@@ -128,6 +128,19 @@ fn check_structure(j: &serde_json::Value, bin: &[u8]) -> Result<(), String> {
                     return Err("attribute counts differ".into());
                 }
             }
+            // Khronos' validator: TEXCOORD_n / COLOR_n numbered from 0 without gaps.
+            for sem in ["TEXCOORD_", "COLOR_"] {
+                let mut have: Vec<u32> = p["attributes"]
+                    .as_object()
+                    .unwrap()
+                    .keys()
+                    .filter_map(|k| k.strip_prefix(sem).map(|n| n.parse().unwrap()))
+                    .collect();
+                have.sort();
+                if have.iter().enumerate().any(|(k, &n)| n != k as u32) {
+                    return Err(format!("{sem}n not continuous from 0: {have:?}"));
+                }
+            }
             let ia = &acc[p["indices"].as_u64().ok_or("no indices")? as usize];
             let v = &views[ia["bufferView"].as_u64().unwrap() as usize];
             let off = v["byteOffset"].as_u64().unwrap_or(0) as usize;
@@ -211,6 +224,17 @@ fn glb_of_a_scene_with_lightmap_and_vertex_ao() {
     assert!(
         check_structure(&bad, &bin).is_err(),
         "one vertex too many must be caught"
+    );
+    let mut bad = json.clone();
+    for m in bad["meshes"].as_array_mut().unwrap() {
+        m["primitives"][0]["attributes"]
+            .as_object_mut()
+            .unwrap()
+            .remove("TEXCOORD_0");
+    }
+    assert!(
+        check_structure(&bad, &bin).is_err(),
+        "TEXCOORD_1 without TEXCOORD_0 must be caught"
     );
     let mut bad = json.clone();
     bad["bufferViews"][0]["byteLength"] = (bin.len() as u64 + 4).into();
@@ -309,7 +333,15 @@ fn glb_of_a_scene_with_lightmap_and_vertex_ao() {
                     .map(|u| u.to_array())
                     .collect();
                 assert_eq!(uv1, want);
-                assert!(r.read_tex_coords(0).is_none());
+                let uv0: Vec<[f32; 2]> = r
+                    .read_tex_coords(0)
+                    .expect("TEXCOORD_0")
+                    .into_f32()
+                    .collect();
+                assert_eq!(
+                    uv0, uv1,
+                    "TEXCOORD_0 repeats the lightmap UVs (glTF's continuity rule)"
+                );
                 let img = &images[occ.texture().source().index()];
                 let (w, h, lm, _) =
                     envlight_core::io::read_image(&entry("box.ao.exr"), &Default::default())
