@@ -600,3 +600,90 @@ fn bundled_scene_exports_and_refuses_overwrite() {
         .collect();
     assert_eq!(left.len(), 2, "{left:?}");
 }
+
+/// Relative L1 difference of the luminance of two maps of the same shape.
+fn rel_l1(a: &envlight_core::EnvMap, b: &envlight_core::EnvMap) -> f64 {
+    let l = |p: &[f32; 3]| 0.2126 * p[0] as f64 + 0.7152 * p[1] as f64 + 0.0722 * p[2] as f64;
+    let (mut num, mut den) = (0.0, 0.0);
+    for (x, y) in a.data().iter().zip(b.data()) {
+        num += (l(x) - l(y)).abs();
+        den += l(x);
+    }
+    num / den
+}
+
+#[test]
+fn matched_roughness_reproduces_the_phong_maps_better_than_the_blinn_formula() {
+    // What a PBR viewer shows for the exported roughness is (to the split-sum's N = V = R) the
+    // exact GGX prefiltered map at that roughness; what envlight renders is the exact Phong map
+    // of s. Both computed exactly here on real HDRIs (8² cube faces): the half-width-matched
+    // roughness must be the closer of the two mappings, on every map and shininess.
+    use envlight_convolve::ggx::{prefilter, GgxOptions};
+    use envlight_convolve::{convolve, ConvolveOptions};
+    use envlight_core::{Frame, MapShape};
+    let cancel = std::sync::atomic::AtomicBool::new(false);
+    let shape = MapShape::cube(8);
+    println!("| HDRI | s | matched r | rel. L1 vs Phong | Blinn-formula r | rel. L1 vs Phong |");
+    println!("|---|---|---|---|---|---|");
+    for name in ["venice", "sky", "studio"] {
+        let map = envlight_core::io::read_map(
+            &root().join(format!("fixtures/hdri/{name}.exr")),
+            &Default::default(),
+        )
+        .unwrap()
+        .map;
+        for s in [20.0, 60.0, 200.0] {
+            let phong = convolve(
+                &map,
+                &ConvolveOptions::new(shape, vec![s]),
+                &|_, _| {},
+                &cancel,
+            )
+            .unwrap();
+            let phong = &phong.maps.specular[0].map;
+            let (rm, rb) = (matched_roughness_here(s), (2.0 / (s + 2.0)).sqrt().sqrt());
+            let g = prefilter(
+                &map,
+                &GgxOptions {
+                    roughness: vec![rm, rb],
+                    shapes: vec![shape; 2],
+                    frame: Frame::Z_UP,
+                    supersample: 1,
+                    quadrature_probes: 0,
+                },
+                &|_, _| {},
+                &cancel,
+            )
+            .unwrap();
+            let (em, eb) = (
+                rel_l1(phong, &g.levels[0].map),
+                rel_l1(phong, &g.levels[1].map),
+            );
+            println!(
+                "| {name} | {s} | {rm:.3} | {:.2}% | {rb:.3} | {:.2}% |",
+                100.0 * em,
+                100.0 * eb
+            );
+            assert!(
+                em < eb,
+                "{name}, s = {s}: matched {em} vs Blinn formula {eb}"
+            );
+        }
+    }
+}
+
+/// The half-width-matched roughness for shininess `s` by bisection on the GGX lobe written here
+/// (ggx_lobe_ratio), independent of the CLI's code (the first test checks the glb holds it).
+fn matched_roughness_here(s: f64) -> f64 {
+    let hw = 0.5f64.powf(1.0 / s).acos();
+    let (mut lo, mut hi) = (1e-6, 1.0);
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if ggx_lobe_ratio(mid, hw) < 0.5 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
