@@ -303,10 +303,11 @@ try {
       // part's sampling error above. Measured: mean 0.54 %, max 5.0 %.
       check(c.ok.mean < 0.03 && c.ok.max < 0.2, `${c.name}: three.js = envlight within the SH truncation (mean ${(100 * c.ok.mean).toFixed(2)}% < 3%, max ${(100 * c.ok.max).toFixed(2)}% < 20%)`);
       check(c.yaw.mean > 0.05 && c.yaw.mean > 5 * c.ok.mean, `${c.name}: negative control, environment turned 90° about up: mean ${(100 * c.yaw.mean).toFixed(2)}% fails the test`);
-      // three.js's own convention: every CubeTexture is sampled mirrored in x. envlight's KTX2
-      // follows the Vulkan table in a right-handed y-up frame (as the SH probe, the glTF and
-      // Khronos' viewer do), so plain three.js shows its reflections mirrored; this documents it
-      // (and fails if three changes its convention, so the README's advice must change too).
+      // three.js's own convention: every CubeTexture is sampled mirrored in x (the GL table is
+      // left-handed, three's world right-handed: three.js PR #12681, #20490). envlight's KTX2 reads
+      // the table literally in the right-handed y-up frame of the SH probe and the glb, so plain
+      // three.js shows its reflections mirrored; this documents it (and fails if three changes
+      // its convention, so the README's advice must change too).
       check(c.flip.mean > 0.05 && c.flip.mean > 5 * c.ok.mean, `${c.name}: three.js's default CubeTexture handling mirrors x: mean ${(100 * c.flip.mean).toFixed(2)}% (three.js users: --cube-frame three, or undo the mirror)`);
       // `export-scene --cube-frame three` writes the cubes mirrored: plain three.js, no patch,
       // must then agree as closely as the patched Vulkan-frame run (same texels, permuted).

@@ -79,9 +79,9 @@ pub struct ExportSceneArgs {
     /// AO lightmap size (overrides the scene).
     #[arg(long)]
     lightmap_size: Option<usize>,
-    /// Texel convention of the KTX2 cubes: vulkan (the frame: the Vulkan/GL cube table in
-    /// the y-up engine frame, as glTF-Sample-Viewer samples it) or three (mirrored in x, which is
-    /// how three.js samples every CubeTexture that is not a render target).
+    /// Texel convention of the KTX2 cubes: vulkan (the frame: the Vulkan/GL cube table read
+    /// literally in the right-handed y-up engine frame) or three (mirrored in x: three.js samples
+    /// every CubeTexture that is not a render target at (−x, y, z), the table being left-handed).
     #[arg(long, value_enum, default_value = "vulkan")]
     cube_frame: CubeFrame,
     /// No progress bars.
