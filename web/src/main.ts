@@ -468,6 +468,17 @@ function cancelJob(j = shownJob()) {
   );
 }
 
+/** The CPU worker's cheaper method for the page's own small sets (the quick and the live maps):
+ * the exact sums cost input × output pixels × maps — about 2e9 a second on one core here
+ * natively, half that in wasm — while the fast method has fixed costs that dominate small maps
+ * (one core, 3 lobes + irradiance, from a map of the same size: 64² exact 0.02 s, fast 0.19 s;
+ * 128² exact 0.31 s, fast 2.6 s; 256² exact ≈ 5 s, fast 1.2 s). Below 1e9 products the exact
+ * method is both exact and cheaper. */
+function cheaperMethod(input: Pkg.Map, n: number, maps: number): 'exact' | 'fast' {
+  const valid = (w: number, h: number, layout: string) => (layout === 'angular' ? (Math.PI / 4) * w * h : w * h);
+  return valid(input.width, input.height, input.layout) * valid(n, n, 'angular') * maps <= 1e9 ? 'exact' : 'fast';
+}
+
 /** Maps ladder: a quick 32² set from a 128² copy of the room on the CPU worker (lit in about a
  * second), then the chosen size from the full map on the chosen back end; each step replaces the
  * last if the room is unchanged. */
@@ -499,9 +510,9 @@ async function compute(size = Number($<HTMLSelectElement>('size').value), quiet 
     for (const [map, n, quick] of steps) {
       const label = quick ? `Quick maps from ${source.file}` : `${n}² maps from ${source.file}`;
       jobProgress(j, 0, 1, label);
-      // The quick set always on the CPU worker (fast method): a GPU's start-up (device, shaders)
-      // costs more than these few thousand pixels.
-      const r = await convolve(map, n, shininess, quick ? 'cpu' : backend, (d, t) => jobProgress(j, d, t, label), 'auto', j.abort.signal, quick ? 'fast' : method());
+      // The quick set always on the CPU worker (the cheaper method): a GPU's start-up (device,
+      // shaders) costs more than these few thousand pixels.
+      const r = await convolve(map, n, shininess, quick ? 'cpu' : backend, (d, t) => jobProgress(j, d, t, label), 'auto', j.abort.signal, quick ? cheaperMethod(map, n, shininess.length + 1) : method());
       if (j.abort.signal.aborted || envSource.id !== source.id) return; // a newer job or room: drop it
       result = r;
       const { maps, exps, files, aliased } = await mapsFrom(r.maps, source);
@@ -688,7 +699,7 @@ async function updateLive() {
 
 // ---------------------------------------------------------------------------------------------
 // Maps that follow the scan: while scanning, the model (the small preview on the scan screen) is
-// lit by maps of the scan so far, computed with the fast method in their own CPU worker ("live",
+// lit by maps of the scan so far, computed with the cheaper method (exact up to 128², fast above) in their own CPU worker ("live",
 // so neither a person's maps job nor the scan's merge waits for it). Coalesced: a frame merged
 // while a refresh runs marks one pending refresh (never more), started when the running one is
 // done, so new frames supersede a refresh, they do not cancel it. Every refresh carries the
@@ -841,7 +852,8 @@ async function liveRefresh() {
     const w = await wasm();
     const input = small ? filledAt(w, m, n) : m.map;
     const full = small ? filledAt(w, m, s.header.mapSize, input) : m.map;
-    const r = await convolve(input, n, parseShininess(), 'cpu', () => {}, 'auto', undefined, 'fast', 'live');
+    const shininess = parseShininess();
+    const r = await convolve(input, n, shininess, 'cpu', () => {}, 'auto', undefined, cheaperMethod(input, n, shininess.length + 1), 'live');
     const t2 = performance.now();
     // Stale (the scan stopped or started again), or a job a person started: dropped.
     if (gen !== live.gen || !scanning || job) {

@@ -21,6 +21,9 @@
 //
 //   node tests/browser.mjs            (after `npm run build` and a release build of the CLI)
 //   UPDATE_REFERENCE=1 node tests/browser.mjs    rewrites the images in tests/reference/
+//   ONLY=ui|live|ao node tests/browser.mjs       just that part
+//   ENVLIGHT_WEB_FULL=1 node tests/browser.mjs   also the printed-only live map sizes (64², the scan's full size; ~50 s)
+// Each phase's wall time is printed as it ends and as a table at the exit.
 import { chromium } from 'playwright-core';
 import { createServer } from 'node:http';
 import { readFile, mkdir, rm, writeFile, copyFile } from 'node:fs/promises';
@@ -278,6 +281,26 @@ async function uiTests() {
       const arInside = ar.model[0] >= 0 && ar.model[2] <= ar.W && ar.model[1] >= ar.free[0] && ar.model[3] <= ar.free[1];
       check(canvasOk(ar) && arInside && statusOk(ar) && ar.covering.length === 0 && arMat.covering.length === 0 && !fa.error && fa.mean <= FLIP_MAX && fa.box_mean <= FLIP_MAX,
         `${name} AR view: canvas ${fmt(ar.canvas)}, model box ${fmt(ar.model)} inside y ${fmt(ar.free)}; controls over the central half: ${ar.covering.length ? ar.covering.join(' ') : 'none'} (material open: ${arMat.covering.length ? arMat.covering.join(' ') : 'none'}); FLIP ${fa.mean?.toFixed(4)} (screen), ${fa.box_mean?.toFixed(4)} (model)${fa.error ? ' — ' + fa.error : ''}`);
+      if (mobile && viewport.width > viewport.height) {
+        // The scan screen on a landscape phone: the coverage circle and its text stay out of the
+        // camera's central half (where the person aims), the status line on screen.
+        await p.click('#ar-exit');
+        await p.click('#scan-start');
+        await until(p, () => /Model lit/.test(document.getElementById('coverage').textContent) || window.envlight.state().error, null, 60000);
+        const sc = await p.evaluate(() => {
+          const W = innerWidth;
+          const H = innerHeight;
+          const hit = (e) => {
+            const b = e.getBoundingClientRect();
+            return b.right > W / 4 && b.left < (3 * W) / 4 && b.bottom > H / 4 && b.top < (3 * H) / 4;
+          };
+          const s = document.getElementById('statusline').getBoundingClientRect();
+          const cov = document.getElementById('coverage').getBoundingClientRect();
+          return { covering: [...document.querySelectorAll('#scanui > *, #statusline, #dock > *')].filter((e) => e.getClientRects().length && hit(e)).map((e) => e.id), status: [s.left, s.top, s.right, s.bottom], coverage: [cov.left, cov.top, cov.right, cov.bottom], error: window.envlight.state().error };
+        });
+        check(!sc.error && sc.covering.length === 0 && sc.status[0] >= 0 && sc.status[1] >= 0 && sc.status[2] <= viewport.width && sc.status[3] <= viewport.height,
+          `${name} scan screen: over the camera's central half: ${sc.covering.length ? sc.covering.join(' ') : 'nothing'} (coverage text ${fmt(sc.coverage)}); status line ${fmt(sc.status)}${sc.error ? ' — error: ' + sc.error : ''}`);
+      }
       if (name === viewports[0][0]) {
         await slide(p, 'kd', 0);
         const kdShot = join(out, `ui_${name}_ar_kd0.png`);
@@ -364,8 +387,8 @@ const previewLayout = (p) =>
 
 /** Maps that follow the scan (ONLY=live; LIVE_SIZE=64 just that size): a scan with the fake camera
  * on a 390×844 phone, at the default live size, 32² (asserted: every frame's maps on the model
- * within LIVE_MAX_MS of its merge), then 64² and the scan's full map size (256² from 256²), which
- * do not meet 2 s on this VM: measured and printed. */
+ * within LIVE_MAX_MS of its merge), then with ENVLIGHT_WEB_FULL=1 64² and the scan's full map size
+ * (256² from 256²), which do not meet 2 s on this VM: measured and printed. */
 async function liveTests() {
   // The printed-only sizes (~50 s) run with ENVLIGHT_WEB_FULL=1 (or LIVE_SIZE=64 / full).
   const sizes = process.env.LIVE_SIZE ? [[process.env.LIVE_SIZE, 14, process.env.LIVE_SIZE === '32']] : [['32', 14, true], ...(process.env.ENVLIGHT_WEB_FULL ? [['64', 14, false], ['full', 24, false]] : [])];
