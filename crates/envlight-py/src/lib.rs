@@ -12,6 +12,7 @@ mod capture;
 
 mod conv;
 mod errors;
+mod render;
 
 use arrays::{array_from_map, dirs_from_array, map_from_array, parse_layout};
 use envlight_core::io::{ExrPrecision, ReadOptions};
@@ -257,6 +258,13 @@ fn _envlight(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(conv::convolve, m)?)?;
     m.add_function(wrap_pyfunction!(conv::methods, m)?)?;
     capture::register(m)?;
+    m.add_function(wrap_pyfunction!(render::render, m)?)?;
+    m.add_function(wrap_pyfunction!(render::bake_ao, m)?)?;
+    m.add_function(wrap_pyfunction!(render::scene_info, m)?)?;
+    m.add_function(wrap_pyfunction!(render::tonemap, m)?)?;
+    m.add_function(wrap_pyfunction!(render::write_png, m)?)?;
+    m.add_function(wrap_pyfunction!(render::read_image, m)?)?;
+    m.add_function(wrap_pyfunction!(render::write_exr, m)?)?;
 
     Ok(())
 }

@@ -11,7 +11,8 @@ The two lines a researcher types first::
     maps = envlight.convolve("studio.exr", shininess=[1, 20, 160], size=128)
 
 then ``maps.irradiance``, ``maps.specular[20]`` (arrays), ``maps.report`` (maps.json's fields),
-``maps.save("out/")`` (the CLI's folder), ``envlight.shade(maps, normals, views, kd, ks, ao)``.
+``maps.save("out/")`` (the CLI's folder), ``envlight.shade(maps, normals, views, kd, ks, ao)``,
+and a scene rendered as ``envlight render`` renders it: ``envlight.render("scene.json")``.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import os
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Dict, Iterable, Mapping, Optional, Sequence, Union
+from typing import Any, Callable, Dict, Iterable, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -47,6 +48,14 @@ __all__ = [
     "simulate_scan",
     "calibrate",
     "capture",
+    "render",
+    "Rendering",
+    "bake_ao",
+    "AoObject",
+    "scene_info",
+    "tonemap",
+    "read_image",
+    "write_image",
 ]
 
 PathLike = Union[str, "os.PathLike[str]"]
@@ -420,6 +429,232 @@ def capture(
     m, cov, stats = _envlight.capture(os.fspath(folder), layout, size, drift, fill, ignore_exposures)
     name = _layout_name(layout)
     return EnvMap(m, name), EnvMap(cov, name), json.loads(stats)
+
+
+SceneLike = Union[PathLike, Mapping[str, Any]]
+
+
+def _scene_args(
+    scene: SceneLike, base: Optional[PathLike], environment: Optional[PathLike] = None,
+    in_layout: Optional[str] = None,
+):
+    """(path for messages, JSON text or None, base folder or None) for the extension module.
+
+    A path is read by the Rust side itself (size limit, messages naming it) unless an
+    ``environment`` replaces its map; a dict is serialised with relative paths resolved against
+    ``base`` (default: the current folder).
+    """
+    if isinstance(scene, (str, os.PathLike)):
+        path = os.fspath(scene)
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"{path}: no such scene file")
+        if environment is None:
+            return path, None, None
+        try:
+            with open(path, "rb") as f:
+                text = f.read((16 << 20) + 1)
+        except FileNotFoundError:
+            raise FileNotFoundError(f"{path}: no such scene file") from None
+        if len(text) > 16 << 20:
+            raise EnvlightError(f"{path}: scene file of more than 16 MiB is too large")
+        try:
+            d = json.loads(text)
+        except ValueError as e:
+            raise EnvlightError(f"{path}: invalid scene: {e}") from None
+        if not isinstance(d, dict):
+            raise EnvlightError(f"{path}: invalid scene: not a JSON object")
+        b = os.fspath(base) if base is not None else (os.path.dirname(path) or ".")
+        return path, json.dumps(_with_environment(d, environment, in_layout)), b
+    if isinstance(scene, Mapping):
+        d = dict(scene)
+        if environment is not None:
+            d = _with_environment(d, environment, in_layout)
+        try:
+            text = json.dumps(d)
+        except (TypeError, ValueError) as e:
+            raise TypeError(f"scene: not JSON-serialisable ({e})") from None
+        b = os.fspath(base) if base is not None else os.getcwd()
+        return os.path.join(b, "<scene dict>"), text, b
+    raise TypeError(f"scene: expected a scene file path or a dict, got {type(scene).__name__}")
+
+
+def _with_environment(d: Dict[str, Any], environment: PathLike, in_layout: Optional[str]) -> Dict[str, Any]:
+    if not isinstance(environment, (str, os.PathLike)):
+        raise TypeError(
+            "environment: expected the path of an HDR map (it replaces the scene's environment.map); "
+            "pass convolved maps as maps="
+        )
+    env = dict(d.get("environment") or {})
+    env.pop("maps", None)
+    env.pop("layout", None)
+    env["map"] = os.path.abspath(os.fspath(environment))
+    if in_layout is not None:
+        env["layout"] = in_layout
+    d = dict(d)
+    d["environment"] = env
+    return d
+
+
+def _maps_arg(maps: Union["Maps", PathLike, None]):
+    if maps is None:
+        return None
+    if isinstance(maps, (str, os.PathLike)):
+        maps = load_maps(maps)
+    if not isinstance(maps, Maps):
+        raise TypeError(f"maps: expected a Maps object or a convolve folder, got {type(maps).__name__}")
+    return (maps.irradiance, [(float(s), a) for s, a in maps.specular.items()], maps.layout)
+
+
+def scene_info(scene: SceneLike, *, base: Optional[PathLike] = None) -> Dict[str, Any]:
+    """What a scene needs from its maps: the distinct ``shininess`` values of its materials (in
+    the order the renderer uses them), the ``environment_size`` its maps are convolved at (cube
+    faces, default 64), the camera's ``width``/``height``, object names and tone mapping."""
+    path, text, b = _scene_args(scene, base)
+    return json.loads(_envlight.scene_info(path, text, b))
+
+
+@dataclass
+class Rendering:
+    """A rendered image: ``image`` linear RGB float32 ``(H, W, 3)`` (the CLI's EXR), ``coverage``
+    float32 ``(H, W)`` (fraction of each pixel covered by virtual objects, an alpha), and
+    ``info`` (method, size, spp, timings, tone mapping, warnings the CLI would print)."""
+
+    image: np.ndarray
+    coverage: np.ndarray
+    info: Dict[str, Any]
+
+    def tonemapped(self) -> np.ndarray:
+        """uint8 ``(H, W, 3)`` sRGB with the scene's tone mapping: the CLI's PNG."""
+        t = self.info.get("tonemap", {})
+        return tonemap(self.image, key=t.get("key", 0.18), white=t.get("white"))
+
+    def save(self, png: PathLike, *, force: bool = False) -> Path:
+        """Writes ``png`` and the linear ``.exr`` beside it, as ``envlight render --out`` does."""
+        png = Path(png)
+        if png.suffix.lower() != ".png":
+            raise ValueError(f"{png}: must name a .png (the linear .exr is written beside it)")
+        exr = png.with_suffix(".exr")
+        for p in (png, exr):
+            if p.exists() and not force:
+                raise FileExistsError(f"{p}: already exists (pass force=True to replace it)")
+        _envlight.write_png(os.fspath(png), self.tonemapped(), force)
+        _envlight.write_exr(os.fspath(exr), self.image, False, force)
+        return png
+
+
+def render(
+    scene: SceneLike,
+    method: str = "ours",
+    *,
+    width: Optional[int] = None,
+    height: Optional[int] = None,
+    aa: Optional[int] = None,
+    ao_samples: Optional[int] = None,
+    lights: bool = False,
+    light_samples: int = 64,
+    noise: float = 0.01,
+    max_spp: int = 4096,
+    environment: Optional[PathLike] = None,
+    in_layout: Optional[str] = None,
+    maps: Union["Maps", PathLike, None] = None,
+    base: Optional[PathLike] = None,
+    threads: Optional[int] = None,
+    tonemapped: bool = False,
+    full: bool = False,
+):
+    """Renders a scene as ``envlight render SCENE --method METHOD`` does (paper §3.3–3.5, Fig. 4)
+    and returns its linear image, float32 ``(H, W, 3)``: the pixels of the CLI's EXR, bit for bit.
+
+    ``scene`` is a scene file (JSON, paths relative to it) or the same content as a dict (paths
+    relative to ``base``, default the current folder). ``method``: ``"ours"`` (the two lookups
+    into exactly convolved maps, Lo = kd·AO·Ed(n) + ks·Es_s(ωr); ``lights=True`` adds the map's
+    extracted dominant lights as shadowed direct light), ``"mip"`` (MIP-mapped reflection maps, the
+    common approach) or ``"path"`` (the path-traced reference, to ``noise`` relative standard
+    error or ``max_spp``). ``width``/``height`` override the camera's (the other side follows the
+    aspect), ``aa`` the k×k samples per pixel, ``ao_samples`` the AO directions per point.
+
+    ``environment`` (a map file) replaces the scene's light, read as the CLI reads
+    ``environment.map`` (``in_layout`` if its shape does not tell); ``maps`` (a :class:`Maps`, e.g.
+    from :func:`convolve` with ``layout="cube", method="exact"``, or a convolve folder) are used
+    instead of convolving. ``threads`` caps the CPU threads (the result does not depend on it).
+
+    Returns the image; with ``tonemapped=True`` ``(image, srgb8)`` where ``srgb8`` is the CLI's
+    PNG as uint8 ``(H, W, 3)``; with ``full=True`` a :class:`Rendering` (image, coverage, info).
+    Scene errors raise ``EnvlightError`` with envlight's message (naming the file), a missing file
+    ``FileNotFoundError``, bad arguments ``ValueError``/``TypeError``.
+    """
+    if method not in ("ours", "mip", "path"):
+        raise ValueError(f"method '{method}' is not one of 'ours', 'mip', 'path'")
+    path, text, b = _scene_args(scene, base, environment, in_layout)
+    img, cov, info = _envlight.render(
+        path, text, b, method, width, height, aa, ao_samples, bool(lights), light_samples,
+        float(noise), max_spp, _maps_arg(maps), threads,
+    )
+    r = Rendering(img, cov, json.loads(info))
+    if full:
+        return r
+    if tonemapped:
+        return img, r.tonemapped()
+    return img
+
+
+@dataclass
+class AoObject:
+    """One object's baked ambient occlusion (paper §3.4): ``kind`` ``"lightmap"`` (``ao`` float32
+    ``(S, S)``, row 0 at v = 0, addressed by the mesh's lightmap UVs) or ``"vertex"`` (``ao``
+    float32 ``(V,)`` in vertex order). Real proxies with lightmaps also get ``ao_real`` (only
+    real geometry occluding) and ``shadow`` = A / A_real, the contact-shadow ratio."""
+
+    name: str
+    real: bool
+    kind: str
+    ao: np.ndarray
+    ao_real: Optional[np.ndarray] = None
+    shadow: Optional[np.ndarray] = None
+
+
+def bake_ao(
+    scene: SceneLike,
+    *,
+    samples: Optional[int] = None,
+    seed: Optional[int] = None,
+    lightmap_size: Optional[int] = None,
+    max_distance: Optional[float] = None,
+    base: Optional[PathLike] = None,
+    threads: Optional[int] = None,
+) -> Tuple[Dict[str, AoObject], Dict[str, Any]]:
+    """Bakes every object's AO as ``envlight bake-ao`` does (the same values its NAME.ao.exr /
+    NAME.ao.json / NAME.shadow.exr hold). The keyword arguments override the scene's ``ao``
+    settings. Returns ``({name: AoObject}, info)``, info holding ao.json's fields (directions per
+    point, max distance, seed, per-object standard errors, seconds)."""
+    path, text, b = _scene_args(scene, base)
+    objs, info = _envlight.bake_ao(path, text, b, samples, seed, lightmap_size, max_distance, threads)
+    out = {name: AoObject(name, real, kind, ao, ao_real, shadow) for name, real, kind, ao, ao_real, shadow in objs}
+    return out, json.loads(info)
+
+
+def tonemap(image: np.ndarray, key: float = 0.18, white: Optional[float] = None) -> np.ndarray:
+    """Reinhard (2002) with the image's log-average luminance as the key's reference (``white``:
+    L_white, default the image's maximum), then sRGB, as uint8 ``(H, W, 3)``: the CLI's PNG."""
+    return _envlight.tonemap(image, key, white)
+
+
+def read_image(path: PathLike) -> np.ndarray:
+    """Any image envlight reads (EXR, .hdr, PNG, JPEG) as linear float32 ``(H, W, 3)`` without a
+    map layout: renders, lightmaps (grey RGB), photos."""
+    return _envlight.read_image(os.fspath(path))
+
+
+def write_image(path: PathLike, image: np.ndarray, *, half: bool = False, force: bool = False) -> None:
+    """Writes an image atomically: float32 ``(H, W, 3)`` as ``.exr`` (the CLI's render EXR),
+    uint8 ``(H, W, 3)`` as ``.png``."""
+    p = os.fspath(path)
+    if p.lower().endswith(".png"):
+        _envlight.write_png(p, image, force)
+    elif p.lower().endswith(".exr"):
+        _envlight.write_exr(p, image, half, force)
+    else:
+        raise ValueError(f"{p}: write_image writes .exr (float32) or .png (uint8)")
 
 
 # --- helpers -----------------------------------------------------------------------------------

@@ -97,3 +97,53 @@ def capture(
     ignore_exposures: bool = False,
 ) -> Tuple[F32Map, F32Map, str]:
     """(map, coverage, stats JSON) of a capture folder."""
+
+MapsArg = Tuple[F32Map, List[Tuple[float, F32Map]], Optional[str]]
+
+def render(
+    scene: str,
+    scene_text: Optional[str] = None,
+    base: Optional[str] = None,
+    method: str = "ours",
+    width: Optional[int] = None,
+    height: Optional[int] = None,
+    aa: Optional[int] = None,
+    ao_samples: Optional[int] = None,
+    lights: bool = False,
+    light_samples: int = 64,
+    noise: float = 0.01,
+    max_spp: int = 4096,
+    maps: Optional[MapsArg] = None,
+    threads: Optional[int] = None,
+) -> Tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], str]:
+    """(linear RGB (H, W, 3), coverage (H, W), info JSON) as `envlight render` renders the scene."""
+
+def bake_ao(
+    scene: str,
+    scene_text: Optional[str] = None,
+    base: Optional[str] = None,
+    samples: Optional[int] = None,
+    seed: Optional[int] = None,
+    lightmap_size: Optional[int] = None,
+    max_distance: Optional[float] = None,
+    threads: Optional[int] = None,
+) -> Tuple[
+    List[Tuple[str, bool, str, npt.NDArray[np.float32], Optional[npt.NDArray[np.float32]], Optional[npt.NDArray[np.float32]]]],
+    str,
+]:
+    """([(name, real, kind, ao, ao_real, shadow)...], ao.json fields as JSON) as `envlight bake-ao`."""
+
+def scene_info(scene: str, scene_text: Optional[str] = None, base: Optional[str] = None) -> str:
+    """JSON: shininess (the maps' order), environment_size, width, height, objects, base, tonemap."""
+
+def tonemap(image: npt.NDArray[np.float32], key: float = 0.18, white: Optional[float] = None) -> npt.NDArray[np.uint8]:
+    """Reinhard + sRGB8 (H, W, 3): the PNG `envlight render` writes."""
+
+def write_png(path: str, image: npt.NDArray[np.uint8], force: bool = False) -> None:
+    """Atomic PNG of a uint8 (H, W, 3) image."""
+
+def write_exr(path: str, image: npt.NDArray[np.float32], half: bool = False, force: bool = False) -> None:
+    """Atomic EXR of a float32 (H, W, 3) image (no layout attribute): the CLI's render EXR."""
+
+def read_image(path: str) -> npt.NDArray[np.float32]:
+    """Any image envlight reads, as linear float32 (H, W, 3)."""
