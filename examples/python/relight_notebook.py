@@ -42,3 +42,22 @@ print("white furnace ok")
 # %% Save: the same folder `envlight convolve` writes (irradiance.exr, specular_s*.exr, maps.json)
 print("saved", maps.save(out / "studio_maps", force=True))
 envlight.write_map(out / "sphere.exr", image, "angular", force=True)
+
+# %% Render an AR scene as `envlight render` does (a dict: paths relative to base=), then relight it
+scene = {
+    "environment": {"map": "fixtures/hdri/studio.exr", "size": 16},
+    "camera": {"width": 64, "height": 48, "position": [0, -3, 1.2], "look_at": [0, 0, 0.3]},
+    "objects": [
+        {"name": "ball", "shape": {"kind": "sphere", "radius": 0.4}, "transform": {"translate": [0, 0, 0.4]},
+         "material": {"kd": [0.5, 0.3, 0.2], "ks": [0.3, 0.3, 0.3], "shininess": 20}},
+        {"name": "table", "shape": {"kind": "box", "size": [2, 1.2, 0.05]}, "real": True,
+         "transform": {"translate": [0, 0, -0.025]}},
+    ],
+    "ao": {"samples": 16, "lightmap_size": 32},
+}
+img, srgb = envlight.render(scene, base=root, tonemapped=True)
+sky = envlight.render(scene, base=root, environment=root / "fixtures" / "hdri" / "sky.exr")
+print(f"render {img.shape} {img.dtype}, mean {img.mean():.4f}; relit by sky: mean {sky.mean():.4f}")
+ao, ao_info = envlight.bake_ao(scene, base=root)
+print("AO:", {k: (o.kind, float(o.ao.mean())) for k, o in ao.items()}, "table shadow min", float(ao["table"].shadow.min()))
+envlight.write_image(out / "scene.png", srgb, force=True)

@@ -144,3 +144,96 @@ def test_killed_worker_is_retried_and_nothing_is_torn(cluster, tmp_path):
         got = envlight.load_maps(out / p.stem)
         want = envlight.convolve(p, backend="cpu", **params)
         np.testing.assert_array_equal(got.specular[20.0], want.specular[20.0])
+
+
+# --- render_dataset: a relighting dataset ---------------------------------------------------------
+
+RSCENE = {
+    "environment": {"map": "unused.exr", "size": 8},
+    "camera": {"width": 32, "height": 24, "vfov_deg": 40, "position": [0, -3, 1.2], "look_at": [0, 0, 0.3]},
+    "objects": [
+        {"name": "ball", "shape": {"kind": "sphere", "radius": 0.4}, "transform": {"translate": [0, 0, 0.4]},
+         "material": {"kd": [0.5, 0.3, 0.2], "ks": [0.3, 0.3, 0.3], "shininess": 20}},
+        {"name": "table", "shape": {"kind": "box", "size": [2, 1.2, 0.05]}, "real": True,
+         "transform": {"translate": [0, 0, -0.025]}},
+    ],
+    "ao": {"samples": 4, "lightmap_size": 16},
+    "render": {"aa": 1},
+}
+
+
+@pytest.fixture(scope="module")
+def relight_maps(tmp_path_factory):
+    """4 small maps (32×16 equirect) and one corrupt file."""
+    d = tmp_path_factory.mktemp("relight")
+    for src in ("sky", "studio", "hall", "venice"):
+        m = envlight.convert(envlight.read_map(HDRI / f"{src}.exr"), "equirect", 16)
+        envlight.write_map(d / f"{src}.exr", m)
+    (d / "corrupt.exr").write_bytes(b"v/1\x01" + os.urandom(64))
+    return d
+
+
+def test_render_dataset_resume_reuse_and_command(cluster, relight_maps, tmp_path, cli):
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps(RSCENE))
+    out = tmp_path / "out"
+    good = [p for p in sorted(relight_maps.glob("*.exr")) if p.stem != "corrupt"]
+    r = batch.render_dataset(relight_maps, scene, out, progress=False)
+    assert sorted(Path(p).name for p in r.done) == sorted(p.stem for p in good) and not r.skipped
+    assert [Path(f.path).name for f in r.failed] == ["corrupt.exr"]
+    assert "corrupt.exr" in r.failed[0].error and "EnvlightError" in r.failed[0].error
+    for p in good:
+        want = envlight.render(scene, environment=p)
+        np.testing.assert_array_equal(envlight.read_image(out / p.stem / "render.exr"), want)
+        info = json.loads((out / p.stem / "render.json").read_text())
+        assert info["batch"]["input_sha256"] == batch.sha256_of(p) and info["width"] == 32
+        maps = envlight.load_maps(out / p.stem / "maps")
+        assert maps.layout == "cube" and maps.shininess == [20.0, 60.0] and maps.irradiance.shape == (48, 8, 3)
+        cov = envlight.read_image(out / p.stem / "coverage.exr")
+        assert 0 < cov.mean() < 1
+    # The same pixels and PNG bytes as the CLI rendering the scene with that map.
+    s1 = dict(RSCENE, environment={"map": str(good[0]), "size": 8})
+    (tmp_path / "s1.json").write_text(json.dumps(s1))
+    subprocess.run([cli, "render", str(tmp_path / "s1.json"), "--out", str(tmp_path / "cli.png"), "-q"], check=True)
+    assert (tmp_path / "cli.exr").read_bytes() == (out / good[0].stem / "render.exr").read_bytes()
+    assert (tmp_path / "cli.png").read_bytes() == (out / good[0].stem / "render.png").read_bytes()
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["kind"] == "envlight render dataset" and (m["done"], m["skipped"], m["failed"]) == (4, 0, 1)
+    assert all(e["seconds"] > 0 for e in m["entries"] if e["status"] == "done")
+    assert not list(out.glob(".*"))
+
+    # Second run: everything done is skipped, nothing rewritten.
+    before = {p: (p / "render.json").stat().st_mtime_ns for p in out.iterdir() if p.is_dir()}
+    r2 = batch.render_dataset(relight_maps, scene, out, progress=False)
+    assert not r2.done and len(r2.skipped) == 4 and len(r2.failed) == 1
+    assert before == {p: (p / "render.json").stat().st_mtime_ns for p in out.iterdir() if p.is_dir()}
+
+    # Reusing convolve_dataset's maps (exact, cube, the scene's shininess — the table's default
+    # material is s = 60 — and size): the same images.
+    cm = tmp_path / "convolved"
+    batch.convolve_dataset(good, cm, shininess=[20, 60], size=8, layout="cube", method="exact", progress=False)
+    r3 = batch.render_dataset(good, scene, tmp_path / "out3", maps_dir=cm, progress=False)
+    assert len(r3.done) == 4 and not r3.failed
+    for p in good:
+        info = json.loads((tmp_path / "out3" / p.stem / "render.json").read_text())
+        assert info["batch"]["maps_from"] == str(cm / p.stem) and not (tmp_path / "out3" / p.stem / "maps").exists()
+        np.testing.assert_array_equal(envlight.read_image(tmp_path / "out3" / p.stem / "render.exr"),
+                                      envlight.read_image(out / p.stem / "render.exr"))
+
+    # The console entry point on the running cluster: the MIP baseline, exit 1 for the corrupt map.
+    exe = Path(sys.executable).with_name("envlight-batch")
+    cmd = [str(exe), "render", str(relight_maps), "--scene", str(scene), "--out", str(tmp_path / "out4"),
+           "--method", "mip", "--address", cluster, "-q"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 1, p.stderr
+    assert "4 done, 0 skipped, 1 failed" in p.stdout, p.stdout
+    np.testing.assert_array_equal(envlight.read_image(tmp_path / "out4" / "sky" / "render.exr"),
+                                  envlight.render(scene, "mip", environment=relight_maps / "sky.exr"))
+
+
+def test_render_dataset_bad_scene(relight_maps, tmp_path):
+    bad = dict(RSCENE, camera={"width": 0, "height": 24, "position": [0, -3, 1], "look_at": [0, 0, 0]})
+    with pytest.raises(envlight.EnvlightError, match="not a usable image size"):
+        batch.render_dataset(relight_maps, bad, tmp_path / "o", progress=False)
+    with pytest.raises(FileNotFoundError, match="nope.json"):
+        batch.render_dataset(relight_maps, tmp_path / "nope.json", tmp_path / "o", progress=False)
