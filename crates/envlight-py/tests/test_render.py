@@ -162,14 +162,16 @@ def test_render_bad_inputs(scene, tmp_path):
 
 
 def test_render_releases_the_gil(scene):
-    """The main thread's loop runs while a render (path tracer, a fixed 96 spp: the work is
-    deterministic in size) works in another thread. Load-independent: with the GIL held the loop
-    could take no step between the call's start and end, however long it lasts."""
+    """The main thread's loop runs while a render works in another thread. The work is fixed in
+    size and single-threaded (path tracer, 256 spp at 64×48, threads=1: ~0.5 s here, and no
+    machine's core count shortens it), and the check is load-independent: with the GIL held the
+    loop could take no step in the middle half of the call (only in the switch interval, 5 ms,
+    around its start or end), however long it lasts."""
     times = {}
 
     def work():
         times["start"] = time.perf_counter()
-        envlight.render(scene, "path", width=64, noise=1e-6, max_spp=96)
+        envlight.render(scene, "path", width=64, noise=1e-6, max_spp=256, threads=1)
         times["end"] = time.perf_counter()
 
     t = threading.Thread(target=work)
@@ -179,5 +181,8 @@ def test_render_releases_the_gil(scene):
         stamps.append(time.perf_counter())
         time.sleep(0.001)
     t.join()
-    inside = [s for s in stamps if times["start"] < s < times["end"]]
-    assert len(inside) >= 3, (len(inside), times["end"] - times["start"])
+    total = times["end"] - times["start"]
+    assert total > 0.05, f"the call took {total:.3f} s: too short to tell"
+    lo, hi = times["start"] + 0.25 * total, times["start"] + 0.75 * total
+    inside = [s for s in stamps if lo < s < hi]
+    assert len(inside) >= 3, (len(inside), total)
