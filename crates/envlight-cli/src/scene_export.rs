@@ -760,6 +760,25 @@ pub fn cmd_export_scene(a: ExportSceneArgs) -> Result<()> {
         (None, None) => unreachable!("validated by SceneFile"),
     }
     std::fs::remove_dir_all(&scratch).ok();
+    // The Phong levels as the KTX2 holds them (its envlight:levels entry): with a maps folder
+    // these are the folder's lobes, not only the materials'.
+    let phong_levels: Vec<f64> = {
+        let p = dir.path().join("specular_phong.ktx2");
+        let b = std::fs::read(&p).with_context(|| format!("{}", p.display()))?;
+        let cube = envlight_core::ktx2::decode_cube(&b)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+        let lv: serde_json::Value =
+            serde_json::from_str(cube.value("envlight:levels").unwrap_or("[]"))?;
+        lv.as_array()
+            .map(|a| a.iter().filter_map(|l| l["shininess"].as_f64()).collect())
+            .unwrap_or_default()
+    };
+    if let Some(s) = virt_shin.iter().find(|s| !phong_levels.contains(s)) {
+        anyhow::bail!(
+            "{}: a material has shininess {s}, the environment's Phong levels are {phong_levels:?}",
+            scene.path.display()
+        );
+    }
     let ktx_frame = match a.cube_frame {
         CubeFrame::Vulkan => crate::engine::FRAME_Y_UP,
         CubeFrame::Three => {
@@ -797,7 +816,7 @@ pub fn cmd_export_scene(a: ExportSceneArgs) -> Result<()> {
         .map(|i| {
             serde_json::json!({
                 "object": i.name, "shininess": i.material.shininess,
-                "phong_level": virt_shin.iter().position(|&s| s == i.material.shininess),
+                "phong_level": phong_levels.iter().position(|&s| s == i.material.shininess),
             })
         })
         .collect();
@@ -807,7 +826,7 @@ pub fn cmd_export_scene(a: ExportSceneArgs) -> Result<()> {
         "frame": "glTF (x, y, z) = envlight (x, z, -y), as the SH probe",
         "ktx2_frame": ktx_frame,
         "environment": rel,
-        "phong_levels": virt_shin,
+        "phong_levels": phong_levels,
         "materials": materials,
         "ao": {"samples": ao.samples, "max_distance": ao.max_distance, "lightmap_size": s.lightmap_size, "seed": s.seed},
     }});
@@ -820,7 +839,7 @@ pub fn cmd_export_scene(a: ExportSceneArgs) -> Result<()> {
         "scene": a.scene.display().to_string(),
         "ktx2_frame": frame,
         "files": files,
-        "phong_levels": virt_shin,
+        "phong_levels": phong_levels,
         "materials": materials,
         "sources": sources,
     });

@@ -687,3 +687,61 @@ fn matched_roughness_here(s: f64) -> f64 {
     }
     0.5 * (lo + hi)
 }
+
+#[test]
+fn maps_folder_scene_gets_the_folders_phong_levels() {
+    // environment.maps: the KTX2 holds the folder's lobes (sharpest first), so a material's level
+    // is found in the file, not in the scene's own shininess list; no GGX chain or SH without the
+    // radiance map; a shininess the folder lacks is refused naming the scene.
+    let t = tempfile::tempdir().unwrap();
+    let venice = s(&root().join("fixtures/hdri/venice.exr"));
+    let maps = t.path().join("maps");
+    ok(&[
+        "convolve",
+        &venice,
+        "--shininess",
+        "200,20",
+        "--size",
+        "8",
+        "--layout",
+        "cube",
+        "--out",
+        &s(&maps),
+        "-q",
+    ]);
+    let write = |name: &str, shininess: f64| {
+        let scene = serde_json::json!({
+            "environment": { "maps": "maps" },
+            "camera": { "width": 32, "height": 32, "position": [0, -2, 0.5], "look_at": [0, 0, 0.1] },
+            "objects": [{ "name": "box", "shape": { "kind": "box", "size": [0.2, 0.2, 0.2] },
+                          "material": { "kd": [0.5, 0.5, 0.5], "ks": [0.2, 0.2, 0.2], "shininess": shininess } }],
+            "ao": { "samples": 4, "lightmap_size": 16 }
+        });
+        let p = t.path().join(name);
+        std::fs::write(&p, scene.to_string()).unwrap();
+        s(&p)
+    };
+    let scene = write("ok.json", 20.0);
+    let out = s(&t.path().join("ok.glb"));
+    ok(&["export-scene", &scene, "--out", &out, "--size", "8"]);
+    let env = t.path().join("ok.env");
+    let ej: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(env.join("maps.json")).unwrap()).unwrap();
+    assert_eq!(ej["phong_levels"], serde_json::json!([200.0, 20.0]));
+    assert_eq!(ej["materials"][0]["phong_level"], 1);
+    assert!(env.join("specular_phong.ktx2").is_file() && env.join("irradiance.ktx2").is_file());
+    assert!(!env.join("specular_ggx.ktx2").exists() && !env.join("lightprobe.json").exists());
+    let bad = write("bad.json", 60.0);
+    let e = envlight(&[
+        "export-scene",
+        &bad,
+        "--out",
+        &s(&t.path().join("bad.glb")),
+        "--size",
+        "8",
+    ]);
+    assert!(!e.status.success());
+    let msg = String::from_utf8_lossy(&e.stderr);
+    assert!(msg.contains("bad.json") && msg.contains("60"), "{msg}");
+    assert!(!t.path().join("bad.glb").exists() && !t.path().join("bad.env").exists());
+}
