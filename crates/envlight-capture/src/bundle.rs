@@ -40,6 +40,7 @@ pub(crate) struct Prior {
     pub sigma: f64,
 }
 
+#[derive(Clone, Copy)]
 pub(crate) struct Problem<'a> {
     pub n: usize,
     pub vision: &'a [Pairs],
@@ -104,6 +105,21 @@ impl Problem<'_> {
         }
         let r = log_q(self.anchor_q.inverse() * rots[self.anchor]);
         f + r.length_squared() / (ANCHOR_SIGMA * ANCHOR_SIGMA)
+    }
+
+    /// [`Problem::solve`] with graduated robustness: the Cauchy scale starts 16× wider and halves
+    /// down to `cauchy`, so that residuals of several degrees at the start (drift) still pull,
+    /// while the final solution is as robust as asked.
+    pub fn solve_graduated(&self, init: &[DQuat], iters: usize, want_cov: bool) -> Solution {
+        let mut rots = init.to_vec();
+        for f in [16.0, 8.0, 4.0, 2.0] {
+            let p = Problem {
+                cauchy: self.cauchy * f,
+                ..*self
+            };
+            rots = p.solve(&rots, None, 6, false).rots;
+        }
+        self.solve(&rots, None, iters, want_cov)
     }
 
     /// Minimise from `init`, leaving out the vision edges `k` with `skip[k]` (held-out checks).

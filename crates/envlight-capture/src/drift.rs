@@ -60,6 +60,10 @@ pub struct DriftOptions {
     /// Cross-validation guard (see [`correct`]): a key frame whose corrected rotation predicts
     /// held-out matches worse than the gyro's keeps the gyro's.
     pub guard: bool,
+    /// A key frame falls back only when its held-out cost under the correction exceeds the gyro's
+    /// by more than this per held-out edge touching it (≈ the χ²₃ mean: a per-frame difference
+    /// below it is noise of the test, not evidence).
+    pub guard_margin: f64,
     /// Systematic error of a pair's rotation (shared by its matches), degrees: the start value,
     /// re-estimated from the data when `estimate_pair_sigma`, never below `pair_sigma_min_deg`.
     pub pair_sigma_deg: f64,
@@ -84,16 +88,17 @@ impl Default for DriftOptions {
             ratio: 0.8,
             ransac_iters: 300,
             inlier_px: 2.0,
-            min_inliers: 25,
+            min_inliers: 15,
             gyro_sigma_deg_s: 0.3,
             imu_noise_deg: 0.05,
             gate_chi2: 16.27,
             cauchy: 2.5,
             guard: true,
+            guard_margin: 3.0,
             pair_sigma_deg: 0.3,
             estimate_pair_sigma: true,
             pair_sigma_min_deg: 0.02,
-            max_pairs: 6,
+            max_pairs: 10,
             seed: 7,
         }
     }
@@ -783,7 +788,7 @@ pub fn correct(
     let sys0 = opt.pair_sigma_deg.to_radians();
     let pairs = to_pairs(&edges, match_sigma(&edges), sys0);
     let rots = problem(&pairs, &priors, anchor_q, match_sigma(&edges), opt.cauchy)
-        .solve(&imu_keys, None, 12, false)
+        .solve_graduated(&imu_keys, 12, false)
         .rots;
     // Stage 2: loop closures and neighbouring sweeps (overlapping views, closest axes first),
     // predicted by the stage-1 track, whose error grows only with the matching noise.
@@ -802,12 +807,12 @@ pub fn correct(
     gate(run_all(&loops, &rots, 16.0 * keys[0].1.scale), &mut edges);
     report.edges_rejected_gyro = records.len() - edges.len();
     // Joint refinement over every match; then drop edges whose matches the solution does not
-    // explain (median residual beyond 3σ), re-solving after each round.
+    // explain (median residual beyond 3·√(σ² + σ_sys²)), re-solving after each round.
     let sigma = match_sigma(&edges);
     let mut sys = sys0;
     let mut pairs = to_pairs(&edges, sigma, sys);
     let mut rots = problem(&pairs, &priors, anchor_q, sigma, opt.cauchy)
-        .solve(&rots, None, 20, false)
+        .solve_graduated(&rots, 20, false)
         .rots;
     if opt.estimate_pair_sigma {
         // σ_sys from the pairs' disagreement with the joint solution (median |δ| of a 3-D
@@ -821,10 +826,12 @@ pub fn correct(
             })
             .collect();
         if let Some(m) = crate::median(&mut d) {
-            sys = (m.sqrt() / 1.54).max(opt.pair_sigma_min_deg.to_radians());
+            // ×2: in-sample residuals of the joint fit are shrunk by √(1 − leverage), and a pair
+            // is one of only a few constraints on its frames (leverage ≈ ¾).
+            sys = (2.0 * m.sqrt() / 1.54).max(opt.pair_sigma_min_deg.to_radians());
             pairs = to_pairs(&edges, sigma, sys);
             rots = problem(&pairs, &priors, anchor_q, sigma, opt.cauchy)
-                .solve(&rots, None, 20, false)
+                .solve_graduated(&rots, 20, false)
                 .rots;
         }
     }
@@ -839,7 +846,7 @@ pub fn correct(
                         .zip(&p.xb)
                         .map(|(a, b)| (m * *a).angle_between(*b))
                         .collect();
-                crate::median(&mut r).unwrap_or(0.0) > 3.0 * sigma
+                crate::median(&mut r).unwrap_or(0.0) > 3.0 * sigma.hypot(sys)
             })
             .collect();
         if !bad.contains(&true) {
@@ -856,17 +863,17 @@ pub fn correct(
         report.edges_rejected_consistency += bad.iter().filter(|&&b| b).count();
         pairs = to_pairs(&edges, sigma, sys);
         rots = problem(&pairs, &priors, anchor_q, sigma, opt.cauchy)
-            .solve(&rots, None, 20, false)
+            .solve_graduated(&rots, 20, false)
             .rots;
     }
     let prob = problem(&pairs, &priors, anchor_q, sigma, opt.cauchy);
-    let sol = prob.solve(&rots, None, 20, true);
+    let sol = prob.solve_graduated(&rots, 20, true);
     let rots = sol.rots;
     // Guard: cross-validation over the edges. Each of F folds (edge index mod F) is solved without
     // its edges, and their matches are scored (robust cost) under that solution and under the
-    // gyro's orientations. A key frame keeps its correction only when the corrected solution
-    // predicts the held-out matches that touch it at least as well as the gyro does; all fall back
-    // when the total held-out cost is not lower.
+    // gyro's orientations. All key frames fall back to the gyro when the total held-out cost of
+    // the correction is not lower; otherwise a key frame falls back when the held-out matches that
+    // touch it are predicted worse than by the gyro by more than `guard_margin` per edge.
     let ne = pairs.len();
     let folds = ne.min(10);
     let fold_cost = |f: usize| -> Vec<(usize, f64, f64)> {
@@ -893,11 +900,13 @@ pub fn correct(
     let mut c_corr = vec![0.0; nk];
     let mut c_gyro = vec![0.0; nk];
     let mut inliers = vec![0usize; nk];
+    let mut heldout = vec![0usize; nk];
     for &(e, cc, cg) in scored.iter().flatten() {
         let p = &pairs[e];
         for k in [p.a, p.b] {
             c_corr[k] += cc;
             c_gyro[k] += cg;
+            heldout[k] += 1;
         }
         report.heldout_cost_corrected += cc;
         report.heldout_cost_gyro += cg;
@@ -920,7 +929,9 @@ pub fn correct(
             track.push((ts[i], rots[0] * imu[i].inverse(), 0.0, "anchor", i));
         } else if inliers[k] == 0 {
             // No match constrains it: its correction follows the neighbours'.
-        } else if global_ok && (!opt.guard || c_corr[k] <= c_gyro[k]) {
+        } else if global_ok
+            && (!opt.guard || c_corr[k] <= c_gyro[k] + opt.guard_margin * heldout[k] as f64)
+        {
             track.push((ts[i], rots[k] * imu[i].inverse(), sig, "vision", i));
         } else {
             report.guard_fallbacks += 1;

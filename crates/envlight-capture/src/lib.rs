@@ -29,6 +29,7 @@ pub mod exposure;
 pub mod folder;
 pub mod manifest;
 pub mod merge;
+pub mod orientations;
 pub mod pipeline;
 pub mod response;
 pub mod simulate;

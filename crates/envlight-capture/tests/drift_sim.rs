@@ -97,3 +97,64 @@ fn small_overlaps_never_worse() {
         check(&format!("small overlaps, seed {seed}"), cfg, false);
     }
 }
+
+/// `orientations::to_json` (what `envlight capture` writes beside the map) holds, per frame in
+/// manifest order, exactly the rotations the merge used, the IMU's, and a valid source with a
+/// finite confidence; the correction angle is the angle between the two quaternions.
+#[test]
+fn orientations_json_matches_the_capture() {
+    use envlight_capture::pipeline::{capture, CaptureOptions};
+    let cfg = SimConfig {
+        duration_s: 20.0,
+        seed: 5,
+        ..SimConfig::small_overlap()
+    };
+    let scan = simulate(&fixture("hall.exr"), &cfg, &|_, _| {});
+    let out = capture(
+        &scan.manifest,
+        &scan.truth.response.inverse(),
+        &|i| Ok(scan.frames[i].clone()),
+        &CaptureOptions::new(envlight_core::MapShape::angular(32)),
+        &|| false,
+        &|_, _, _| {},
+    )
+    .unwrap();
+    let text = envlight_capture::orientations::to_json(&scan.manifest, &out);
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["format"], "envlight-orientations");
+    assert_eq!(v["drift_corrected"], true);
+    let frames = v["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), scan.manifest.frames.len());
+    let q = |x: &serde_json::Value| {
+        glam::DQuat::from_xyzw(
+            x["x"].as_f64().unwrap(),
+            x["y"].as_f64().unwrap(),
+            x["z"].as_f64().unwrap(),
+            x["w"].as_f64().unwrap(),
+        )
+    };
+    let mut keys = 0;
+    for (i, f) in frames.iter().enumerate() {
+        assert_eq!(f["file"], scan.manifest.frames[i].file.as_str());
+        let (o, imu) = (q(&f["orientation"]), q(&f["imu_orientation"]));
+        assert!(o.angle_between(out.rotations[i]) < 1e-6, "frame {i}");
+        assert!(
+            imu.angle_between(scan.manifest.rotation(i)) < 1e-6,
+            "frame {i}"
+        );
+        let c = f["correction_deg"].as_f64().unwrap();
+        assert!(
+            (c - o.angle_between(imu).to_degrees()).abs() < 1e-4,
+            "frame {i}"
+        );
+        let src = f["source"].as_str().unwrap();
+        assert!(
+            ["anchor", "vision", "gyro", "interpolated"].contains(&src),
+            "frame {i}: {src}"
+        );
+        let s = f["sigma_deg"].as_f64().unwrap();
+        assert!(s.is_finite() && s >= 0.0, "frame {i}: σ {s}");
+        keys += f["keyframe"].as_bool().unwrap() as usize;
+    }
+    assert_eq!(v["drift"]["keyframes"].as_u64().unwrap() as usize, keys);
+}
