@@ -237,3 +237,35 @@ def test_render_dataset_bad_scene(relight_maps, tmp_path):
         batch.render_dataset(relight_maps, bad, tmp_path / "o", progress=False)
     with pytest.raises(FileNotFoundError, match="nope.json"):
         batch.render_dataset(relight_maps, tmp_path / "nope.json", tmp_path / "o", progress=False)
+
+
+def test_render_dataset_killed_worker_is_retried(cluster, relight_maps, tmp_path):
+    # Path-traced (fixed 384 spp, one thread per task: ~1 s each) so a task is caught mid-render.
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps(RSCENE))
+    good = [p for p in sorted(relight_maps.glob("*.exr")) if p.stem != "corrupt"][:3]
+    out = tmp_path / "out"
+    params = dict(method="path", width=48, noise=1e-6, max_spp=384)
+    res = {}
+    t = threading.Thread(target=lambda: res.update(r=batch.render_dataset(good, scene, out, progress=False, **params)))
+    t.start()
+    killed = None
+    deadline = time.time() + 120
+    while killed is None and time.time() < deadline and t.is_alive():
+        pids = running_task_pids("render_one")
+        if pids:
+            time.sleep(0.2)
+            try:
+                os.kill(pids[0], signal.SIGKILL)
+                killed = pids[0]
+            except ProcessLookupError:
+                pass
+        time.sleep(0.05)
+    t.join(timeout=300)
+    assert killed is not None, "no running task was seen to kill"
+    r = res["r"]
+    assert len(r.done) == 3 and not r.failed, r.failed
+    assert not list(out.glob(".*"))
+    for p in good:
+        want = envlight.render(scene, "path", environment=p, width=48, noise=1e-6, max_spp=384)
+        np.testing.assert_array_equal(envlight.read_image(out / p.stem / "render.exr"), want)
