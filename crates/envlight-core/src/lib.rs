@@ -9,6 +9,7 @@
 //! * [`lobe`] — the irradiance and modified-Phong lobes (paper Eq. 2–3);
 //! * [`tonemap`] — Reinhard 2002 and sRGB;
 //! * [`sh`] — exact SH projection (l ≤ 4), irradiance SH, deringing, three.js/Filament conventions;
+//! * [`dwa`] — a DWAA/DWAB (lossy OpenEXR) decoder, bit-identical to OpenEXR's;
 //! * [`ktx2`] (feature `io`) — KTX 2.0 cube maps with mip chains for engines;
 //! * [`io`] (feature `io`) — EXR, Radiance `.hdr`, PNG/JPEG with allocation limits and atomic writes.
 //!
@@ -16,6 +17,7 @@
 #![warn(missing_docs)]
 
 pub mod clock;
+pub mod dwa;
 pub mod envmap;
 pub mod error;
 #[cfg(feature = "io")]
