@@ -321,7 +321,9 @@ pub fn cmd_calibrate(a: CalibrateArgs) -> Result<()> {
 pub struct CaptureArgs {
     /// Capture folder (capture.json + frames).
     pub input: PathBuf,
-    /// Output HDR map (.exr or .hdr).
+    /// Output HDR map (.exr or .hdr). The orientations used (per frame: corrected and IMU
+    /// quaternions, the drift correction's source and confidence) go beside it as
+    /// `STEM.orientations.json`.
     #[arg(long)]
     pub out: PathBuf,
     /// Coverage/confidence map (default: OUT with `.coverage.exr`). R: Σ weights, G: observations,
@@ -363,7 +365,16 @@ pub fn cmd_capture(a: CaptureArgs) -> Result<()> {
             .unwrap_or_default();
         a.out.with_file_name(format!("{stem}.coverage.exr"))
     });
-    for p in [&a.out, &cov_path] {
+    // The orientations used, per frame, with the drift correction's confidence.
+    let orient_path = {
+        let stem = a
+            .out
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        a.out.with_file_name(format!("{stem}.orientations.json"))
+    };
+    for p in [&a.out, &cov_path, &orient_path] {
         if p.exists() && !a.force {
             bail!(
                 "{}: already exists (pass --force to replace it)",
@@ -408,10 +419,13 @@ pub fn cmd_capture(a: CaptureArgs) -> Result<()> {
     }
     write_map(&a.out, &out.map, ExrPrecision::F32, a.force)?;
     write_map(&cov_path, &out.coverage, ExrPrecision::F32, a.force)?;
+    let orient = envlight_capture::orientations::to_json(&folder.manifest, &out);
+    envlight_core::io::write_atomic(&orient_path, orient.as_bytes(), a.force)?;
     println!(
-        "{}: map written; {}: coverage",
+        "{}: map written; {}: coverage; {}: orientations",
         a.out.display(),
-        cov_path.display()
+        cov_path.display(),
+        orient_path.display()
     );
     Ok(())
 }
