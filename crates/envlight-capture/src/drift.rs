@@ -9,12 +9,28 @@
 //!    Hamming distance with Lowe's ratio test.
 //! 4. **RANSAC over bearing vectors**: a pure rotation maps bearings b = M a; two pairs determine M
 //!    (triad); inliers within `inlier_px` pixels of angle; refined by Kabsch (SVD) on the inliers.
-//! 5. **Pose graph**: key-frame rotations R_k minimise Σ ‖log(M_ab⁻¹ R_b⁻¹ R_a)‖²_W over the vision
-//!    edges and the gyro's relative rotations between consecutive key frames (weighted by the bias
-//!    prior), anchored at the first key frame; Gauss–Newton on SO(3) with right perturbations, one
-//!    round of outlier-edge rejection.
-//! 6. Every frame gets the world-side correction `C = R_est R_imu⁻¹` interpolated (slerp, by
-//!    timestamp) between its key frames — drift grows smoothly, so this is accurate.
+//! 5. **Pair information and the gyro gate**: each matched pair keeps its inlier bearings, their
+//!    residual σ and the 3×3 information matrix Λ = Σ (I − a aᵀ)/σ² of its rotation — anisotropic:
+//!    bearings bunched in a small overlap say little about the twist about the axis through it.
+//!    A pair whose rotation differs from the gyro's by more than χ²₃ = `gate_chi2` against
+//!    Λ⁻¹ + σ_g²(Δt) I (σ_g: the bias prior's drift over the gap plus white noise) is rejected.
+//! 6. **Joint refinement** ([`crate::bundle`]): a rotation-only bundle adjustment over every
+//!    match with a Cauchy loss (graduated from a wide scale), the gyro's relative rotations between
+//!    consecutive key frames as priors, the first key frame as the anchor. The matches of one pair
+//!    share errors (parallax of the part of the scene they see, lens-model error), so a pair's
+//!    weight is capped by a systematic σ_sys (κ = 1/(1 + σ_sys² λ_max)), estimated from the pairs'
+//!    disagreement with the joint solution. Pairs the solution does not explain (median residual
+//!    beyond 3·√(σ² + σ_sys²)) are dropped and the problem re-solved. The marginal covariance
+//!    (inverse normal matrix) gives each key frame's confidence.
+//! 7. **Guard** (cross-validation): the edges are split into up to 10 folds; each fold is solved
+//!    without its edges and their matches are scored (robust cost) under that solution and under
+//!    the gyro's orientations. If the corrected total is not lower, every frame keeps the gyro's
+//!    orientation; otherwise a key frame keeps the gyro's when its own held-out matches are
+//!    predicted worse by more than `guard_margin` per held-out edge.
+//! 8. Every frame gets the world-side correction `C = R_est R_imu⁻¹` interpolated (slerp, by
+//!    timestamp) between its key frames — drift grows smoothly, so this is accurate. The report
+//!    lists every pair (inliers, σ, best/worst-axis σ, gyro χ², status) and every frame (source,
+//!    σ, inliers, correction).
 //!
 //! Angles in radians inside; the report uses degrees.
 
