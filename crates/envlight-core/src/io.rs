@@ -4,9 +4,10 @@
 //! never overwrite without permission.
 //!
 //! EXR: every compression the `exr` crate decodes is accepted (none, RLE, ZIPS, ZIP, PIZ, PXR24, B44,
-//! B44A). DWAA/DWAB are refused with an error naming the compression and how to re-encode, because
-//! no maintained Rust decoder exists; the header is pre-scanned by a small bounded parser here so the
-//! limits and this check run before the decoder allocates anything.
+//! B44A), and DWAA/DWAB through envlight's own decoder ([`crate::dwa`], bit-identical to OpenEXR's);
+//! newer compressions (HTJ2K, ZSTD) are refused with an error naming the compression. The header is
+//! pre-scanned by a small bounded parser here so the limits and this check run before a decoder
+//! allocates anything.
 //! PNG/JPEG are treated as sRGB-encoded display values and linearised.
 
 use crate::envmap::{EnvMap, SanitizeStats};
@@ -165,7 +166,7 @@ pub fn read_map_bytes(bytes: &[u8], path: &Path, opts: &ReadOptions) -> Result<L
         FileFormat::Exr => {
             let hdr =
                 exr_prescan(bytes).map_err(|m| decode_err(format!("damaged EXR header: {m}")))?;
-            if hdr.compression >= 8 {
+            if hdr.compression >= 10 {
                 return Err(Error::UnsupportedCompression {
                     path: path.to_path_buf(),
                     compression: compression_name(hdr.compression).to_string(),
@@ -182,7 +183,11 @@ pub fn read_map_bytes(bytes: &[u8], path: &Path, opts: &ReadOptions) -> Result<L
             if let Some((tw, th)) = hdr.tile {
                 opts.limits.check(path, tw, th)?;
             }
-            let (w, h, data) = decode_exr(bytes).map_err(decode_err)?;
+            let (w, h, data) = if is_dwa(hdr.compression) {
+                decode_dwa(bytes, &opts.limits).map_err(decode_err)?
+            } else {
+                decode_exr(bytes).map_err(decode_err)?
+            };
             let attr = match hdr.layout_attr.as_deref() {
                 None => None,
                 Some(s) => match Layout::parse(s) {
@@ -444,6 +449,22 @@ fn exr_prescan(b: &[u8]) -> std::result::Result<ExrHeader, String> {
 
 type Pixels = (usize, usize, Vec<[f32; 3]>);
 
+/// DWAA (8) or DWAB (9): decoded by [`crate::dwa`], not the `exr` crate.
+fn is_dwa(compression: u8) -> bool {
+    compression == 8 || compression == 9
+}
+
+/// A DWAA/DWAB scanline EXR → RGB (R, G, B channels, or grey from a lone Y).
+fn decode_dwa(bytes: &[u8], limits: &Limits) -> std::result::Result<Pixels, String> {
+    let l = crate::dwa::DwaLimits {
+        max_dimension: limits.max_dimension,
+        max_pixels: limits.max_pixels,
+    };
+    let img = crate::dwa::decode(bytes, &l).map_err(|e| e.to_string())?;
+    let rgb = img.rgb().map_err(|e| e.to_string())?;
+    Ok((img.width, img.height, rgb))
+}
+
 fn decode_exr(bytes: &[u8]) -> std::result::Result<Pixels, String> {
     use exr::prelude::*;
     // The decoder is a third-party parser fed user input: contain any panic as an error.
@@ -632,7 +653,7 @@ pub fn read_image(
         FileFormat::Exr => {
             let hdr =
                 exr_prescan(&bytes).map_err(|m| decode_err(format!("damaged EXR header: {m}")))?;
-            if hdr.compression >= 8 {
+            if hdr.compression >= 10 {
                 return Err(Error::UnsupportedCompression {
                     path: path.to_path_buf(),
                     compression: compression_name(hdr.compression).to_string(),
@@ -642,7 +663,11 @@ pub fn read_image(
                 return Err(decode_err("deep EXR images are not supported".into()));
             }
             limits.check(path, hdr.width, hdr.height)?;
-            decode_exr(&bytes).map_err(decode_err)?
+            if is_dwa(hdr.compression) {
+                decode_dwa(&bytes, limits).map_err(decode_err)?
+            } else {
+                decode_exr(&bytes).map_err(decode_err)?
+            }
         }
         _ => decode_with_image(&bytes, path, format, limits)?,
     };

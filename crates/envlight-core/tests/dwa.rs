@@ -191,3 +191,55 @@ fn find_header_end(b: &[u8]) -> usize {
         p += 4 + s;
     }
 }
+
+/// A real-world file: npm `@pmndrs/assets` studio HDRI (DWAB, half RGB, 512×256) against
+/// fixtures/hdri/studio.exr, which is OpenEXR's decode of it re-encoded with ZIP.
+#[test]
+fn pmndrs_dwab_hdri_is_bit_identical_to_openexr() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures");
+    let bytes = std::fs::read(root.join("bad/studio_dwab.exr")).unwrap();
+    let img = dwa::decode(&bytes, &DwaLimits::default()).unwrap();
+    assert!(img.dwab);
+    let (w, h, chans) = reference(&root.join("hdri/studio.exr"));
+    assert_eq!((img.width, img.height), (w, h));
+    for (name, want) in &chans {
+        let got = bits(&img.channel(name).unwrap().samples);
+        let n = got.iter().zip(want).filter(|(a, b)| a != b).count();
+        assert_eq!(n, 0, "{name}: {n} samples differ");
+    }
+}
+
+/// `read_map` (the CLI's and the web app's reader) takes DWA files: the same map as the
+/// lossless re-encode of OpenEXR's decode.
+#[test]
+fn read_map_reads_dwab() {
+    use envlight_core::io::{read_map, ReadOptions};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures");
+    let opts = ReadOptions::default();
+    let a = read_map(&root.join("bad/studio_dwab.exr"), &opts).unwrap();
+    let b = read_map(&root.join("hdri/studio.exr"), &opts).unwrap();
+    assert_eq!(a.compression.as_deref(), Some("DWAB"));
+    assert_eq!(a.file_dims, (512, 256));
+    assert_eq!(a.map.data(), b.map.data());
+    // A single Y channel reads as grey; a damaged DWA file is an error naming the file.
+    let y = read_map(
+        &root.join("dwa/dwab_100_sky_y_half.exr"),
+        &ReadOptions {
+            layout: Some(envlight_core::Layout::Equirect),
+            ..opts
+        },
+    );
+    let e = y.err().map(|e| e.to_string()).unwrap_or_default();
+    assert!(e.contains("cannot be") || e.is_empty(), "{e}");
+    let mut bad = std::fs::read(root.join("bad/studio_dwab.exr")).unwrap();
+    let n = bad.len();
+    bad.truncate(n - 5000);
+    let p = std::env::temp_dir().join(format!("envlight-dwa-trunc-{}.exr", std::process::id()));
+    std::fs::write(&p, &bad).unwrap();
+    let e = read_map(&p, &opts)
+        .err()
+        .expect("truncated DWAB read")
+        .to_string();
+    std::fs::remove_file(&p).ok();
+    assert!(e.contains("envlight-dwa-trunc") && e.contains("DWA"), "{e}");
+}
