@@ -1126,20 +1126,20 @@ fn idct_avx(d: &mut [f32; 64], n: usize) {
         // Odd outputs.
         let mut b0 = r1 * B;
         if p(3) {
-            b0 = r3 * D + b0;
+            b0 += r3 * D;
         }
         if p(5) {
             let mut t = r5 * E;
             if p(7) {
-                t = r7 * G + t;
+                t += r7 * G;
             }
-            b0 = t + b0;
+            b0 += t;
         }
         let mut b1 = r1 * D;
         if p(3) {
             let mut t = r3 * G;
             if p(5) {
-                t = r5 * B + t;
+                t += r5 * B;
             }
             b1 -= t;
         }

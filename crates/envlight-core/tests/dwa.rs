@@ -145,9 +145,9 @@ fn damaged_files_give_clean_errors() {
     assert!(errors > 1000, "{errors}");
     // A specific message: a truncated file names the offset table or the chunk.
     let bytes = std::fs::read(&fixtures()[0]).unwrap();
-    let e = dwa::decode(&bytes[..bytes.len() - 10], &limits)
-        .err()
-        .expect("truncated file decoded");
+    let Err(e) = dwa::decode(&bytes[..bytes.len() - 10], &limits) else {
+        panic!("truncated file decoded");
+    };
     assert!(
         matches!(e, DwaError::Chunk { .. } | DwaError::OffsetTable(_)),
         "{e}"
@@ -236,10 +236,10 @@ fn read_map_reads_dwab() {
     bad.truncate(n - 5000);
     let p = std::env::temp_dir().join(format!("envlight-dwa-trunc-{}.exr", std::process::id()));
     std::fs::write(&p, &bad).unwrap();
-    let e = read_map(&p, &opts)
-        .err()
-        .expect("truncated DWAB read")
-        .to_string();
+    let Err(e) = read_map(&p, &opts) else {
+        panic!("truncated DWAB read");
+    };
+    let e = e.to_string();
     std::fs::remove_file(&p).ok();
     assert!(e.contains("envlight-dwa-trunc") && e.contains("DWA"), "{e}");
 }
