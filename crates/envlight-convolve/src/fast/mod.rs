@@ -137,7 +137,13 @@ pub(crate) fn run(
     }
     let lobes = crate::lobes_of(&opts.shininess);
     let shape = map.shape();
-    let omega = shape.solid_angles();
+    // The rows in parallel, as `input_nodes` does (the exact region integrals took 0.3 s at 1024²).
+    let omega: Vec<f64> = par_map_vec(shape.height, |j| {
+        (0..shape.width)
+            .map(|i| shape.solid_angle(i, j))
+            .collect::<Vec<_>>()
+    })
+    .concat();
     let std_nodes = crate::nodes::InputNodes::new(map, opts.supersample, 16, &omega);
     let n_in = std_nodes.len() as f64;
     let n_out = out.valid as f64;
