@@ -14,7 +14,7 @@
 //!    bearings bunched in a small overlap say little about the twist about the axis through it.
 //!    A pair whose rotation differs from the gyro's by more than χ²₃ = `gate_chi2` against
 //!    Λ⁻¹ + σ_g²(Δt) I (σ_g: the bias prior's drift over the gap plus white noise) is rejected.
-//! 6. **Joint refinement** ([`crate::bundle`]): a rotation-only bundle adjustment over every
+//! 6. **Joint refinement** (`bundle.rs`): a rotation-only bundle adjustment over every
 //!    match with a Cauchy loss (graduated from a wide scale), the gyro's relative rotations between
 //!    consecutive key frames as priors, the first key frame as the anchor. The matches of one pair
 //!    share errors (parallax of the part of the scene they see, lens-model error), so a pair's
