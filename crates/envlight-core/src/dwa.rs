@@ -231,7 +231,7 @@ pub fn decode_with(bytes: &[u8], limits: &DwaLimits, idct: Idct) -> Result<DwaIm
             limits.max_dimension
         )));
     }
-    if width * height > limits.max_pixels {
+    if width.saturating_mul(height) > limits.max_pixels {
         return Err(too_large(format!(
             "at most {} pixels in all",
             limits.max_pixels
@@ -248,6 +248,15 @@ pub fn decode_with(bytes: &[u8], limits: &DwaLimits, idct: Idct) -> Result<DwaIm
         }
     };
     let (w, hgt) = (width as usize, height as usize);
+    // All channels are decoded: hold their total to 16 bytes per allowed pixel (four f32s).
+    let bytes_per_px: u64 = h.channels.iter().map(|c| c.ty.bytes() as u64).sum();
+    if bytes_per_px.saturating_mul(width * height) > limits.max_pixels.saturating_mul(16) {
+        return Err(too_large(format!(
+            "{} channels of {bytes_per_px} bytes per pixel in all; at most {} bytes",
+            h.channels.len(),
+            limits.max_pixels.saturating_mul(16)
+        )));
+    }
     let n_chunks = height.div_ceil(lines_per_chunk) as usize;
     let table_end = h
         .header_end
@@ -285,7 +294,7 @@ pub fn decode_with(bytes: &[u8], limits: &DwaLimits, idct: Idct) -> Result<DwaIm
         }
         let data = usize::try_from(size)
             .ok()
-            .and_then(|s| bytes.get(start + 8..start + 8 + s))
+            .and_then(|s| bytes.get(start + 8..(start + 8).checked_add(s)?))
             .ok_or_else(|| {
                 chunk_err(format!(
                     "data size {size} is negative or runs past the end of the file"

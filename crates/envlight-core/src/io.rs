@@ -186,7 +186,7 @@ pub fn read_map_bytes(bytes: &[u8], path: &Path, opts: &ReadOptions) -> Result<L
             let (w, h, data) = if is_dwa(hdr.compression) {
                 decode_dwa(bytes, &opts.limits).map_err(decode_err)?
             } else {
-                decode_exr(bytes).map_err(decode_err)?
+                decode_exr(bytes, &opts.limits).map_err(decode_err)?
             };
             let attr = match hdr.layout_attr.as_deref() {
                 None => None,
@@ -465,17 +465,27 @@ fn decode_dwa(bytes: &[u8], limits: &Limits) -> std::result::Result<Pixels, Stri
     Ok((img.width, img.height, rgb))
 }
 
-fn decode_exr(bytes: &[u8]) -> std::result::Result<Pixels, String> {
+fn decode_exr(bytes: &[u8], limits: &Limits) -> std::result::Result<Pixels, String> {
     use exr::prelude::*;
+    // The layer the exr crate picks can be larger than the first header the pre-scan checked
+    // (a fuzzed file with a second header asked for 8 GB): such a layer gets no buffer, its
+    // pixels are dropped and the size mismatch below becomes the error.
+    let max_pixels = limits.max_pixels;
     // The decoder is a third-party parser fed user input: contain any panic as an error.
     let result = std::panic::catch_unwind(|| {
         read()
             .no_deep_data()
             .largest_resolution_level()
             .rgb_channels(
-                |res, _| (res.width(), vec![[0.0f32; 3]; res.width() * res.height()]),
+                |res, _| {
+                    let n = (res.width() as u64).saturating_mul(res.height() as u64);
+                    let n = if n <= max_pixels { n as usize } else { 0 };
+                    (res.width(), vec![[0.0f32; 3]; n])
+                },
                 |px: &mut (usize, Vec<[f32; 3]>), pos, (r, g, b): (f32, f32, f32)| {
-                    px.1[pos.y() * px.0 + pos.x()] = [r, g, b]
+                    if let Some(p) = px.1.get_mut(pos.y() * px.0 + pos.x()) {
+                        *p = [r, g, b];
+                    }
                 },
             )
             .first_valid_layer()
@@ -486,6 +496,13 @@ fn decode_exr(bytes: &[u8]) -> std::result::Result<Pixels, String> {
         Ok(Ok(img)) => {
             let size = img.layer_data.size;
             let (_, data) = img.layer_data.channel_data.pixels;
+            if data.len() != size.width() * size.height() {
+                return Err(format!(
+                    "the EXR layer is {}×{} pixels, beyond the limit of {max_pixels} pixels",
+                    size.width(),
+                    size.height()
+                ));
+            }
             Ok((size.width(), size.height(), data))
         }
         Ok(Err(e)) => Err(match e {
@@ -666,7 +683,7 @@ pub fn read_image(
             if is_dwa(hdr.compression) {
                 decode_dwa(&bytes, limits).map_err(decode_err)?
             } else {
-                decode_exr(&bytes).map_err(decode_err)?
+                decode_exr(&bytes, limits).map_err(decode_err)?
             }
         }
         _ => decode_with_image(&bytes, path, format, limits)?,
