@@ -13,7 +13,7 @@
 //! box-downscaled to 640×480:
 //! (1) after correction the median angle to Hugin's orientations is ≤ 0.65° and ≤ 0.35× the
 //!     drifted track's, its max no larger than the drifted max. The target is 0.3°; the
-//!     method reaches 0.56° (see the assertion) — a known shortfall, not a silent loosening;
+//!     method reaches 0.54° (max 1.73°) — a known shortfall, not a silent loosening;
 //! (2) started from Hugin's orientations themselves, the correction moves them ≤ 0.3° median;
 //! (3) no frame ends up worse than `GUARD_SLACK_DEG` beyond its gyro-only error.
 
@@ -201,7 +201,7 @@ fn durlach_drift_is_corrected_and_hugin_is_kept() {
     );
     eprintln!("per frame before {before:.2?}\nafter {after:.2?}\nmoved {moved:.2?}");
     let (b, a, amax, m) = (median(&before), median(&after), max(&after), median(&moved));
-    // The target is 0.3° median; measured 0.56° (max 1.77°) at the defaults — reported as
+    // The target is 0.3° median; measured 0.54° (max 1.73°) at the defaults — reported as
     // a shortfall, the bound here is what the method reaches (with a little slack), not 0.3°.
     assert!(
         a <= 0.65 && a <= 0.35 * b,
