@@ -243,3 +243,22 @@ fn read_map_reads_dwab() {
     std::fs::remove_file(&p).ok();
     assert!(e.contains("envlight-dwa-trunc") && e.contains("DWA"), "{e}");
 }
+
+/// Found by the map_exr fuzz target while checking the DWA hook: a 2.4 kB (ZIP) EXR whose layer,
+/// as the exr crate reads it, is larger than the pre-scanned header and asked for 8 GB. Now a
+/// decode error, with no large allocation.
+#[test]
+fn fuzzed_exr_with_a_huge_second_layer_is_an_error() {
+    use envlight_core::io::{read_map_bytes, Limits, ReadOptions};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures");
+    let bytes = std::fs::read(root.join("dwa/regress_exr_layer_8gb.bin")).unwrap();
+    let opts = ReadOptions {
+        limits: Limits {
+            max_dimension: 4096,
+            max_pixels: 1 << 22,
+            max_file_bytes: 64 << 20,
+        },
+        ..Default::default()
+    };
+    assert!(read_map_bytes(&bytes, Path::new("fuzz.exr"), &opts).is_err());
+}
