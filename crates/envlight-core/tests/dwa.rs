@@ -262,3 +262,31 @@ fn fuzzed_exr_with_a_huge_second_layer_is_an_error() {
     };
     assert!(read_map_bytes(&bytes, Path::new("fuzz.exr"), &opts).is_err());
 }
+
+/// OpenEXR's SSE2 and scalar inverse DCTs (CPUs without AVX, ARM) round differently from its
+/// AVX one, which made the references; printed for information: these two paths are written from
+/// OpenEXR's source but could not be checked against an OpenEXR running them here.
+#[test]
+fn other_idct_paths_decode_and_differ_only_slightly() {
+    for idct in [Idct::Sse2, Idct::Scalar] {
+        let (mut bad, mut total, mut worst) = (0usize, 0usize, 0u32);
+        for f in fixtures() {
+            let bytes = std::fs::read(&f).unwrap();
+            let a = dwa::decode_with(&bytes, &DwaLimits::default(), Idct::Avx).unwrap();
+            let b = dwa::decode_with(&bytes, &DwaLimits::default(), idct).unwrap();
+            for (ca, cb) in a.channels.iter().zip(&b.channels) {
+                for (x, y) in bits(&ca.samples).iter().zip(bits(&cb.samples)) {
+                    total += 1;
+                    if *x != y {
+                        bad += 1;
+                        worst = worst.max(x.abs_diff(y));
+                    }
+                }
+            }
+        }
+        eprintln!(
+            "{idct:?}: {bad} of {total} samples differ from the AVX path (bit patterns at most {worst} apart: a float channel holds halves, 8192 per half ulp)"
+        );
+        assert!(bad * 20 < total, "{idct:?}: {bad} of {total}");
+    }
+}
