@@ -45,11 +45,9 @@ fn bad_corpus(dir: &Path) -> Vec<(PathBuf, &'static str)> {
     let mut inverted = good.clone();
     inverted[at + 8..at + 12].copy_from_slice(&(-5i32).to_le_bytes());
     put("inverted.exr", &inverted, "dataWindow");
-    put(
-        "dwab.exr",
-        &std::fs::read(fixture("bad/studio_dwab.exr")).unwrap(),
-        "DWAB",
-    );
+    // DWAB is read now (envlight_core::dwa); a truncated one is a damaged-chunk error.
+    let dwab = std::fs::read(fixture("bad/studio_dwab.exr")).unwrap();
+    put("truncated_dwab.exr", &dwab[..dwab.len() * 7 / 10], "DWA");
     let nan = EnvMap::constant(MapShape::equirect(8), [f32::NAN; 3]);
     put(
         "nan.exr",

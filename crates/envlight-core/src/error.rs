@@ -14,8 +14,9 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
-    /// A compression the decoder does not implement (DWAA/DWAB in the `exr` crate).
-    #[error("{path}: EXR compression {compression} is not supported by envlight's EXR decoder (the Rust `exr` crate implements none of DWAA/DWAB). Re-encode losslessly, e.g. `oiiotool {path} --compression zip -o out.exr`, or with Python: `pip install openexr` then see scripts/make_fixtures.py")]
+    /// A compression no decoder here implements (HTJ2K, ZSTD and newer: neither the `exr` crate nor
+    /// envlight's own DWAA/DWAB decoder).
+    #[error("{path}: EXR compression {compression} is not supported by envlight's EXR decoders (the Rust `exr` crate reads uncompressed, RLE, ZIP, PIZ, PXR24 and B44; envlight's own decoder DWAA and DWAB). Re-encode losslessly, e.g. `oiiotool {path} --compression zip -o out.exr`, or with Python: `pip install openexr` then see scripts/make_fixtures.py")]
     UnsupportedCompression {
         /// The file.
         path: PathBuf,
