@@ -546,29 +546,6 @@ pub struct RenderArgs {
     quiet: bool,
 }
 
-fn sized_camera(cam: Camera, w: Option<usize>, h: Option<usize>) -> Result<Camera> {
-    let (w, h) = match (w, h) {
-        (None, None) => return Ok(cam),
-        (Some(w), None) => (
-            w,
-            ((w * cam.height) as f64 / cam.width as f64)
-                .round()
-                .max(1.0) as usize,
-        ),
-        (None, Some(h)) => (
-            ((h * cam.width) as f64 / cam.height as f64)
-                .round()
-                .max(1.0) as usize,
-            h,
-        ),
-        (Some(w), Some(h)) => (w, h),
-    };
-    if !(1..=16384).contains(&w) || !(1..=16384).contains(&h) {
-        bail!("image size {w}×{h} must be 1…16384 per side");
-    }
-    Ok(cam.resized(w, h))
-}
-
 pub fn cmd_render(a: RenderArgs) -> Result<()> {
     let png = a.out.clone();
     let ext = png
@@ -588,7 +565,11 @@ pub fn cmd_render(a: RenderArgs) -> Result<()> {
     }
     let t0 = Instant::now();
     let ls = load_scene(&a.scene, a.quiet)?;
-    let cam = sized_camera(ls.scene.camera(), a.width, a.height)?;
+    let cam = ls
+        .scene
+        .camera()
+        .sized(a.width, a.height)
+        .map_err(|e| anyhow::anyhow!(e))?;
     if !a.quiet {
         for (name, r) in &ls.reports {
             eprintln!(

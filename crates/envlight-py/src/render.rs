@@ -3,9 +3,9 @@
 //! scene loading (SceneFile → World, environment map read with ReadOptions, maps convolved with
 //! `ConvolveOptions::new(cube(size), shininess)` or read from a convolve folder), the same AO
 //! settings, render settings, MIP levels (128) and path-tracer settings, so the arrays are the
-//! CLI's EXR pixels bit for bit. The CLI's part that is only orchestration (its `load_scene`,
-//! `sized_camera`, the shadow ratio it writes) is restated here in a few lines each, calling the
-//! same library functions; messages that the CLI prints go into the returned info's `warnings`.
+//! CLI's EXR pixels bit for bit (image sizing is `Camera::sized`, shared with the CLI). The CLI's
+//! part that is only orchestration (its `load_scene`, the shadow ratio it writes) is restated here
+//! in a few lines each, calling the same library functions; messages that the CLI prints go into the returned info's `warnings`.
 
 use crate::arrays::map_from_array;
 use crate::errors::{core_err, internal, lib_err, type_err, value};
@@ -19,7 +19,7 @@ use envlight_render::mip::MipMaps;
 use envlight_render::pathtrace::{path_trace, PtSettings};
 use envlight_render::render::{render_lit, Background, Image, Lighting, RenderSettings};
 use envlight_render::scene::SceneFile;
-use envlight_render::{Camera, World};
+use envlight_render::World;
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
@@ -216,32 +216,6 @@ fn maps_from_arrays(m: &MapsArg<'_>, shininess: &[f64]) -> PyResult<ReflectionMa
     )
 }
 
-/// The CLI's `sized_camera`: --width/--height with the other side following the aspect.
-fn sized_camera(cam: Camera, w: Option<usize>, h: Option<usize>) -> PyResult<Camera> {
-    let (w, h) = match (w, h) {
-        (None, None) => return Ok(cam),
-        (Some(w), None) => (
-            w,
-            ((w * cam.height) as f64 / cam.width as f64)
-                .round()
-                .max(1.0) as usize,
-        ),
-        (None, Some(h)) => (
-            ((h * cam.width) as f64 / cam.height as f64)
-                .round()
-                .max(1.0) as usize,
-            h,
-        ),
-        (Some(w), Some(h)) => (w, h),
-    };
-    if !(1..=16384).contains(&w) || !(1..=16384).contains(&h) {
-        return Err(value(&format!(
-            "image size {w}×{h} must be 1…16384 per side"
-        )));
-    }
-    Ok(cam.resized(w, h))
-}
-
 fn ao_settings(
     mut s: AoSettings,
     samples: Option<usize>,
@@ -339,7 +313,7 @@ pub fn render<'py>(
     let t0 = Instant::now();
     let mut warnings = Vec::new();
     let sc = py.detach(|| load_scene_file(&scene, scene_text.as_deref(), base.as_deref()))?;
-    let cam = sized_camera(sc.camera(), width, height)?;
+    let cam = sc.camera().sized(width, height).map_err(|e| value(&e))?;
     let world = py.detach(|| build_world(&sc, &mut warnings))?;
     // Python maps are converted here, with the GIL; everything after runs without it.
     let given = maps

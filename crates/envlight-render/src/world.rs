@@ -101,6 +101,31 @@ impl Camera {
         (self.rotation * d).normalize()
     }
 
+    /// The camera at a requested width and/or height, the other side following its aspect (the
+    /// CLI's `--width`/`--height`, the Python `render(width=, height=)`); each side 1…16384.
+    pub fn sized(&self, width: Option<usize>, height: Option<usize>) -> Result<Camera, String> {
+        let (w, h) = match (width, height) {
+            (None, None) => return Ok(*self),
+            (Some(w), None) => (
+                w,
+                ((w * self.height) as f64 / self.width as f64)
+                    .round()
+                    .max(1.0) as usize,
+            ),
+            (None, Some(h)) => (
+                ((h * self.width) as f64 / self.height as f64)
+                    .round()
+                    .max(1.0) as usize,
+                h,
+            ),
+            (Some(w), Some(h)) => (w, h),
+        };
+        if !(1..=16384).contains(&w) || !(1..=16384).contains(&h) {
+            return Err(format!("image size {w}×{h} must be 1…16384 per side"));
+        }
+        Ok(self.resized(w, h))
+    }
+
     /// The same camera at another resolution (intrinsics scaled).
     pub fn resized(&self, width: usize, height: usize) -> Camera {
         let (sx, sy) = (
@@ -207,4 +232,24 @@ impl World {
 /// Mirror of the view direction `d` (camera → surface) about `n`: ωr = d − 2(d·n)n.
 pub fn reflect(d: Vec3, n: Vec3) -> Vec3 {
     (d - 2.0 * d.dot(n) * n).normalize()
+}
+
+#[cfg(test)]
+mod camera_tests {
+    use super::*;
+
+    #[test]
+    fn sized_keeps_the_aspect_and_checks_the_range() {
+        let c = Camera::look_at(640, 480, 60.0, Vec3::ZERO, Vec3::Z, Vec3::Y);
+        let s = c.sized(Some(320), None).expect("width");
+        assert_eq!((s.width, s.height), (320, 240));
+        assert!((s.fx - c.fx * 0.5).abs() < 1e-6 && (s.cy - c.cy * 0.5).abs() < 1e-6);
+        let s = c.sized(None, Some(1)).expect("height");
+        assert_eq!((s.width, s.height), (1, 1)); // 4/3 rounds to 1
+        assert_eq!(c.sized(None, None).expect("none").width, 640);
+        assert_eq!(c.sized(Some(7), Some(9)).expect("both").height, 9);
+        let e = c.sized(Some(20000), None).expect_err("too wide");
+        assert!(e.contains("20000×15000"), "{e}");
+        assert!(c.sized(Some(0), Some(5)).is_err());
+    }
 }
