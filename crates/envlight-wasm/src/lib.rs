@@ -12,3 +12,5 @@ pub mod core;
 
 #[cfg(target_arch = "wasm32")]
 mod bindings;
+
+pub mod engine;

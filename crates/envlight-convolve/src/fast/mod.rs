@@ -22,6 +22,7 @@
 // Channel loops index several arrays in step.
 #![allow(clippy::needless_range_loop)]
 
+pub mod gpu_api;
 pub mod sh;
 pub mod tree;
 
