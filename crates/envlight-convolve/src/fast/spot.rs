@@ -1,0 +1,167 @@
+//! The fast method's spot check: the exact sum at K seeded random output pixels, compared with the
+//! fast maps in the tolerance metric (|fast − exact| / (|exact| + 0.01·mean)). f32 exact kernel for
+//! lobes up to [`F64_SHININESS`], an f64 sum for narrower ones.
+
+// Channel loops index several arrays in step.
+#![allow(clippy::needless_range_loop)]
+
+use super::{par_map_vec, SpotCheck, F64_SHININESS};
+use crate::kernel::Isa;
+use crate::nodes::OutputBlocks;
+use crate::{ConvolveError, ConvolveOptions, Sums};
+use envlight_core::Lobe;
+use std::f64::consts::PI;
+use std::sync::atomic::AtomicBool;
+
+/// splitmix64: a tiny seeded generator for the spot check's pixel choice.
+fn splitmix(state: &mut u64) -> u64 {
+    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn spot_check(
+    nodes: &crate::nodes::InputNodes,
+    out: &OutputBlocks,
+    lobes: &[Lobe],
+    shininess: &[f64],
+    sums: &Sums,
+    opts: &ConvolveOptions,
+    isa: Isa,
+    cancel: &AtomicBool,
+) -> Result<SpotCheck, ConvolveError> {
+    let n = opts.spot_check.min(out.valid);
+    let mut state = opts.seed;
+    let mut slots: Vec<usize> = if n == out.valid {
+        (0..n).collect()
+    } else {
+        let mut chosen = std::collections::BTreeSet::new();
+        while chosen.len() < n {
+            chosen.insert((splitmix(&mut state) % out.valid as u64) as usize);
+        }
+        chosen.into_iter().collect()
+    };
+    slots.sort_unstable();
+    let dirs: Vec<_> = slots.iter().map(|&s| out.dirs[s]).collect();
+    let blocks = OutputBlocks::from_dirs(slots.clone(), dirs, isa.lanes());
+    let soa = crate::soa(nodes, false);
+    // Narrow lobes are summed in f64 below; the f32 pass takes only the others.
+    let narrow: Vec<usize> = (0..lobes.len())
+        .filter(|&k| lobes[k].exponent() > F64_SHININESS)
+        .collect();
+    let wide: Vec<usize> = (1..lobes.len()).filter(|k| !narrow.contains(k)).collect();
+    let wide_sh: Vec<f64> = wide.iter().map(|&k| shininess[k - 1]).collect();
+    let (wide_sums, _) =
+        crate::exact_sums(nodes, &soa, &blocks, &wide_sh, isa, &|_, _| {}, cancel)?;
+    let mut exact = vec![vec![[0.0f64; 3]; lobes.len()]; slots.len()];
+    for (e, w) in exact.iter_mut().zip(&wide_sums) {
+        e[0] = w[0];
+        for (p, &k) in wide.iter().enumerate() {
+            e[k] = w[p + 1];
+        }
+    }
+    // Narrow lobes: the f64 sum over every node (the f32 kernel rounds the cosine too coarsely).
+    if !narrow.is_empty() {
+        // c^s < e^-60 (≈ 1e-26 of the lobe's peak) is left out: far below any tolerance, and it
+        // spares the power for most of the hemisphere.
+        let c_min: Vec<f64> = narrow
+            .iter()
+            .map(|&k| (-60.0 / lobes[k].exponent()).exp())
+            .collect();
+        let c_all = c_min.iter().cloned().fold(1.0, f64::min);
+        let theta_all = c_all.acos();
+        // c^s by repeated squaring where s is an integer (relative error ≈ 2·log₂s·ε, and no
+        // logarithm or exponential per pair), else exp(s·ln c).
+        let pow: Vec<(f64, Option<i32>)> = narrow
+            .iter()
+            .map(|&k| {
+                let e = lobes[k].exponent();
+                (e, (e.fract() == 0.0 && e < 1e9).then_some(e as i32))
+            })
+            .collect();
+        // Groups of pixels share each pass over the nodes: one pass per pixel was memory-bound
+        // (24 bytes per node read 256 times, 3 s at 1024²).
+        const GROUP: usize = 16;
+        let groups = par_map_vec(slots.len().div_ceil(GROUP), |g| {
+            let rs: Vec<_> = slots[g * GROUP..((g + 1) * GROUP).min(slots.len())]
+                .iter()
+                .map(|&s| out.dirs[s])
+                .collect();
+            let mut acc = vec![vec![[0.0f64; 3]; narrow.len()]; rs.len()];
+            for ch in &nodes.chunks {
+                // A chunk whose cone lies farther than θ_all from every pixel of the group holds
+                // only nodes with c < c_all (the test is conservative: cone margins included).
+                let reach = ch.half_angle + theta_all;
+                if reach < PI && rs.iter().all(|r| r.dot(ch.axis) < reach.cos() - 1e-12) {
+                    continue;
+                }
+                for j in ch.start..ch.end {
+                    let d = nodes.dirs[j];
+                    for (r, a) in rs.iter().zip(acc.iter_mut()) {
+                        let c = r.dot(d);
+                        if c <= c_all {
+                            continue;
+                        }
+                        let l = nodes.radiance[j];
+                        let w = nodes.weights[j];
+                        let lc = if pow.iter().any(|p| p.1.is_none()) {
+                            c.ln()
+                        } else {
+                            0.0
+                        };
+                        for ((a, &(e, ip)), &cm) in a.iter_mut().zip(&pow).zip(&c_min) {
+                            if c <= cm {
+                                continue;
+                            }
+                            let p = match ip {
+                                Some(i) => c.powi(i),
+                                None => (e * lc).exp(),
+                            } * w;
+                            for ch in 0..3 {
+                                a[ch] += p * l[ch] as f64;
+                            }
+                        }
+                    }
+                }
+            }
+            acc
+        });
+        let f64_sums: Vec<Vec<[f64; 3]>> = groups.into_iter().flatten().collect();
+        for (i, s) in f64_sums.into_iter().enumerate() {
+            for (n, &k) in narrow.iter().enumerate() {
+                exact[i][k] = s[n];
+            }
+        }
+    }
+    let mut max_error = vec![0.0f64; lobes.len()];
+    for (k, lobe) in lobes.iter().enumerate() {
+        let norm = lobe.norm();
+        let mean: f64 = sums
+            .iter()
+            .map(|s| s[k].iter().map(|v| (v * norm).abs()).sum::<f64>())
+            .sum::<f64>()
+            / (3.0 * sums.len().max(1) as f64);
+        for (i, &slot) in slots.iter().enumerate() {
+            for c in 0..3 {
+                let e = exact[i][k][c] * norm;
+                let f = sums[slot][k][c] * norm;
+                let err = (f - e).abs() / (e.abs() + 0.01 * mean);
+                if err.is_finite() {
+                    max_error[k] = max_error[k].max(err);
+                } else if (f - e).abs() > 0.0 {
+                    max_error[k] = f64::INFINITY;
+                }
+            }
+        }
+    }
+    let max_error_all = max_error.iter().cloned().fold(0.0, f64::max);
+    Ok(SpotCheck {
+        pixels: n,
+        seed: opts.seed,
+        max_error,
+        max_error_all,
+    })
+}
