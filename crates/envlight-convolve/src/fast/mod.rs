@@ -121,6 +121,22 @@ struct Harm {
     eps: f64,
 }
 
+/// Strategy name of the lobes an outside back end sums with its exact kernel ([`gpu_api`]).
+pub const EXACT_ELSEWHERE: &str = "exact-gpu";
+
+/// The fast method between its stages: every lobe the CPU serves is summed; `deferred` lobes (only
+/// when staged with `defer`) wait for an exact kernel elsewhere to fill their column of `sums`.
+pub(crate) struct Staged {
+    pub(crate) lobes: Vec<Lobe>,
+    pub(crate) sums: Sums,
+    pub(crate) plans: Vec<LobePlan>,
+    /// Lobe indices, ascending.
+    pub(crate) deferred: Vec<usize>,
+    pub(crate) std_nodes: crate::nodes::InputNodes,
+    pub(crate) seconds: [f64; 4],
+    pub(crate) tree_direct_nodes_per_output: f64,
+}
+
 /// Runs the fast method; returns the unnormalised sums per output slot (the exact method's
 /// contract) and the report.
 pub(crate) fn run(
@@ -131,6 +147,22 @@ pub(crate) fn run(
     progress: &(dyn Fn(usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<(Sums, FastReport, crate::nodes::InputNodes), ConvolveError> {
+    let st = stage(map, opts, out, isa, false, progress, cancel)?;
+    finish(st, opts, out, isa, cancel)
+}
+
+/// Plans every lobe and sums those the CPU serves. With `defer`, the lobes an exact kernel serves
+/// (tree lobes, direct and cap lobes up to [`F64_SHININESS`]) are left to the caller instead: a GPU
+/// sums them exactly in f32 at O(N_in·N_out) faster than the CPU's tree (issue 13, part 3).
+pub(crate) fn stage(
+    map: &EnvMap,
+    opts: &ConvolveOptions,
+    out: &OutputBlocks,
+    isa: Isa,
+    defer: bool,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<Staged, ConvolveError> {
     let tol = opts.tolerance;
     if !(MIN_TOLERANCE..=0.5).contains(&tol) {
         return Err(ConvolveError::Invalid(format!(
@@ -207,7 +239,7 @@ pub(crate) fn run(
     // t², so the sums at −n follow from those at n and the map's first and second moments, in f64
     // (the tree's f32 part is only the horizon band, far below the budget either way). Not for
     // s = 0: its step at t = 0 is decided by rounding in the exact method, not by an identity.
-    let partner = if need_s0 {
+    let partner = if need_s0 || defer {
         vec![None; out.valid]
     } else {
         antipodes(&oshape, out)
@@ -215,7 +247,12 @@ pub(crate) fn run(
     let primary: Vec<usize> = (0..out.valid)
         .filter(|&o| partner[o].is_none_or(|p| o < p))
         .collect();
-    let ts = if primary.len() < out.valid {
+    let ts = if defer {
+        tree::TreeSums {
+            sums: Vec::new(),
+            direct_nodes_per_output: 0.0,
+        }
+    } else if primary.len() < out.valid {
         let sub = OutputBlocks::from_dirs(
             primary.clone(),
             primary.iter().map(|&o| out.dirs[o]).collect(),
@@ -264,7 +301,7 @@ pub(crate) fn run(
         for (slot, s) in ts.sums.iter().enumerate() {
             sums[slot][k] = s[idx];
         }
-        plans[k].strategy = "tree";
+        plans[k].strategy = if defer { EXACT_ELSEWHERE } else { "tree" };
     }
     seconds[0] = crate::secs(t0);
 
@@ -338,6 +375,8 @@ pub(crate) fn run(
                 {
                     harm.push(hm)
                 }
+                // An exact kernel elsewhere beats a cap where it is accurate enough.
+                _ if defer && s <= F64_SHININESS => direct.push(k),
                 _ if c_cap <= direct_cost => caps.push((k, cap.expect("finite cost").0, eps)),
                 _ => direct.push(k),
             }
@@ -441,7 +480,7 @@ pub(crate) fn run(
     let (wide, narrow): (Vec<usize>, Vec<usize>) = direct
         .iter()
         .partition(|&&k| lobes[k].exponent() <= F64_SHININESS);
-    if !wide.is_empty() {
+    if !wide.is_empty() && !defer {
         let shin: Vec<f64> = wide.iter().map(|&k| lobes[k].exponent()).collect();
         let soa = crate::soa(&std_nodes, false);
         let (ds, _) = crate::exact_sums(&std_nodes, &soa, out, &shin, isa, progress, cancel)?;
@@ -462,7 +501,11 @@ pub(crate) fn run(
     }
     for &k in &direct {
         let p = &mut plans[k];
-        p.strategy = "direct";
+        p.strategy = if defer && wide.contains(&k) {
+            EXACT_ELSEWHERE
+        } else {
+            "direct"
+        };
         p.l_max = None;
         p.bound = 0.0;
         p.bound_metric = 0.0;
@@ -474,7 +517,41 @@ pub(crate) fn run(
     }
     drop(tree);
     seconds[2] = crate::secs(t2);
+    let mut deferred: Vec<usize> = Vec::new();
+    if defer {
+        deferred = (0..lobes.len())
+            .filter(|&k| plans[k].strategy == EXACT_ELSEWHERE)
+            .collect();
+    }
+    Ok(Staged {
+        lobes,
+        sums,
+        plans,
+        deferred,
+        std_nodes,
+        seconds,
+        tree_direct_nodes_per_output: ts.direct_nodes_per_output,
+    })
+}
 
+/// The spot check against the exact method and the report, once every lobe's sums are in.
+pub(crate) fn finish(
+    st: Staged,
+    opts: &ConvolveOptions,
+    out: &OutputBlocks,
+    isa: Isa,
+    cancel: &AtomicBool,
+) -> Result<(Sums, FastReport, crate::nodes::InputNodes), ConvolveError> {
+    let Staged {
+        lobes,
+        sums,
+        plans,
+        std_nodes,
+        mut seconds,
+        tree_direct_nodes_per_output,
+        ..
+    } = st;
+    let tol = opts.tolerance;
     // 4. Spot check against the exact method.
     let t3 = crate::now();
     let spot_check = if opts.spot_check > 0 {
@@ -495,7 +572,7 @@ pub(crate) fn run(
     let report = FastReport {
         tolerance: tol,
         lobes: plans,
-        tree_direct_nodes_per_output: ts.direct_nodes_per_output,
+        tree_direct_nodes_per_output,
         spot_check: spot_check.clone(),
         seconds,
     };
