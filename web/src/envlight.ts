@@ -193,21 +193,24 @@ export async function convolve(
         const stop = () => cancelWorker(worker);
         signal?.addEventListener('abort', stop, { once: true });
         let r;
+        // A fresh copy of the pixels: transferred to the worker, not cloned.
+        const rgb = map.rgb;
         try {
-          r = await runInWorker<{ files: [string, Uint8Array][]; exps: number[]; mapsJson: string }>(
-            { op: 'convolve', layout: map.layout, width: map.width, height: map.height, rgb: map.rgb, size, shininess, method },
-            [],
+          r = await runInWorker<{ maps: import('./worker').ConvolvedMap[]; mapsJson: string }>(
+            { op: 'convolve', layout: map.layout, width: map.width, height: map.height, rgb, size, shininess, method },
+            [rgb.buffer],
             ([d, t]: [number, number]) => progress(d, t),
             worker,
           );
         } finally {
           signal?.removeEventListener('abort', stop);
         }
+        const out = r.maps;
         const maps: MapsLike = {
-          count: r.files.length,
-          map: (i) => w.readMap(r.files[i][1], r.files[i][0]),
-          exponent: (i) => r.exps[i],
-          fileName: (i) => r.files[i][0],
+          count: out.length,
+          map: (i) => new w.Map(out[i].layout, out[i].width, out[i].height, out[i].rgb),
+          exponent: (i) => out[i].exponent,
+          fileName: (i) => out[i].file,
           mapsJson: () => r.mapsJson,
         };
         return { maps, backend: 'cpu', adapter: `CPU (wasm, in a worker; ${method === 'fast' ? 'fast method, tolerance 1e-4' : 'exact method'})`, seconds: (performance.now() - t0) / 1e3, skipped: errors.join('; ') };

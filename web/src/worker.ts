@@ -16,6 +16,28 @@ export type Job =
   | { op: 'merge-add'; rgb: Uint8Array; q: number[]; exposure: number }
   | { op: 'merge-preview'; fill: boolean };
 
+/** One map of a convolution as the worker returns it (its `rgb` buffer is transferred). */
+export interface ConvolvedMap {
+  file: string;
+  exponent: number;
+  layout: string;
+  width: number;
+  height: number;
+  rgb: Float32Array;
+}
+
+/** A progress callback posting at most every 100 ms (and the last step): each post is a message
+ * the page handles on its thread. */
+function progressEvery(post: (m: object) => void) {
+  let last = -Infinity;
+  return (d: number, t: number) => {
+    const now = performance.now();
+    if (d < t && now - last < 100) return;
+    last = now;
+    post({ progress: [d, t] });
+  };
+}
+
 let merger: w.Merger | null = null;
 let mergeScan: w.Scan | null = null;
 
@@ -29,15 +51,24 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
     if (job.op === 'convolve') {
       const map = new w.Map(job.layout, job.width, job.height, job.rgb);
       const t0 = performance.now();
-      const r = w.convolveCpu(map, 'angular', job.size, new Float64Array(job.shininess), (d: number, t: number) => post({ progress: [d, t] }), job.method);
-      const seconds = (performance.now() - t0) / 1e3;
-      const files: [string, Uint8Array][] = [];
-      const exps: number[] = [];
-      for (let i = 0; i < r.count; i++) {
-        files.push([r.fileName(i), r.map(i).toExr(false)]);
-        exps.push(r.exponent(i));
+      let r: w.Maps;
+      try {
+        r = w.convolveCpu(map, 'angular', job.size, new Float64Array(job.shininess), progressEvery(post), job.method);
+      } finally {
+        map.free(); // the input's copy in wasm memory (12 MB at 1024²), not left to the GC
       }
-      post({ ok: true, files, exps, mapsJson: r.mapsJson(), seconds }, files.map(([, b]) => b.buffer));
+      const seconds = (performance.now() - t0) / 1e3;
+      // Raw f32 RGB, transferred (no copy): the page builds its Maps from them; an EXR per map
+      // here and a decode there cost more than the copy (0.3–0.5 s for 9 maps of 256²).
+      const maps: ConvolvedMap[] = [];
+      for (let i = 0; i < r.count; i++) {
+        const m = r.map(i);
+        maps.push({ file: r.fileName(i), exponent: r.exponent(i), layout: m.layout, width: m.width, height: m.height, rgb: m.rgb });
+        m.free();
+      }
+      const mapsJson = r.mapsJson();
+      r.free();
+      post({ ok: true, maps, mapsJson, seconds }, maps.map((m) => m.rgb.buffer));
     } else if (job.op === 'merge-begin') {
       merger?.free();
       mergeScan?.free();

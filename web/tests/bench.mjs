@@ -3,6 +3,10 @@
 //   node tests/bench.mjs     (after `npm run build` and a release build of the CLI)
 //   ONLY=open node tests/bench.mjs    just the time to the first lit model and to full-size maps
 //   ONLY=fast node tests/bench.mjs    just the 1024² → 256² row (CPU worker, fast method)
+//   ONLY=stages node tests/bench.mjs  where the wasm's time goes: the same package in Node (V8, as
+//     in Chromium) under V8's sampling profiler, time per stage of the fast method (wasm32 has no
+//     clock, so maps.json's `seconds` are 0 there); compare with `envlight convolve --method fast`
+//     under RAYON_NUM_THREADS=1
 import { chromium } from 'playwright-core';
 import { createServer } from 'node:http';
 import { readFile, mkdir } from 'node:fs/promises';
@@ -32,6 +36,85 @@ if (!process.env.ONLY && !existsSync(join(scan480, 'response.json'))) {
   execFileSync(envlight, ['simulate-scan', join(root, 'fixtures/hdri/venice.exr'), '--out', scan480, '--width', '640', '--height', '480', '--duration', '2', '--fps', '10', '--frames', 'png'], { stdio: 'pipe' });
   execFileSync(envlight, ['calibrate', join(scan480, 'bracket'), '--out', join(scan480, 'response.json')], { stdio: 'pipe' });
 }
+if (process.env.ONLY === 'stages') {
+  await stages();
+  process.exit(0);
+}
+
+/** The fast method's stages in the web app's wasm package, run in this Node process (the same V8
+ * engine as Chromium; no worker, no page) under the inspector's CPU profiler: inclusive time of
+ * each stage's function, from the profile's samples (the profiler adds about 10 %). */
+async function stages() {
+  const { Session } = await import('node:inspector/promises');
+  const pkg = resolve(process.env.PKG ?? join(web, 'src', 'pkg')); // PKG: another build of the package
+  const w = await import(join(pkg, 'envlight_wasm.js'));
+  await w.default({ module_or_path: await readFile(join(pkg, 'envlight_wasm_bg.wasm')) });
+  const jobs = [
+    ['1024² → 256², irradiance + 8 lobes (the browser row)', input1024, 256, [1, 5, 10, 20, 40, 60, 100, 160]],
+    ['256² → 256², irradiance + 10, 60, 300 (a 256² scan\'s live maps)', null, 256, [10, 60, 300]],
+  ];
+  const session = new Session();
+  session.connect();
+  await session.post('Profiler.enable');
+  await session.post('Profiler.setSamplingInterval', { interval: 200 });
+  for (const [label, file, size, shininess] of jobs) {
+    const src = w.readMap(await readFile(input1024), 'venice1024.exr');
+    const map = file ? src : src.resample('angular', 256);
+    await session.post('Profiler.start');
+    const t0 = performance.now();
+    const r = w.convolveCpu(map, 'angular', size, new Float64Array(shininess), null, 'fast');
+    const wall = (performance.now() - t0) / 1e3;
+    const { profile } = await session.post('Profiler.stop');
+    const rep = JSON.parse(r.mapsJson()).report;
+    const by = inclusive(profile);
+    // Stages as natively timed (fast/mod.rs `seconds`), from the functions each runs (the
+    // sampled names survive inlining differently per build: a stage is the sum of its parts).
+    const t = (re) => [...by].filter(([f]) => re.test(f)).reduce((a, [, v]) => a + v, 0);
+    const tree = t(/fast::tree::Tree::new|fast::tree::sums::/);
+    const harm = t(/fast::sh::(spread|analyse|synthesise|interpolate_at|Legendre::new|funk_hecke)::/);
+    const spot = t(/fast::spot::spot_check::/);
+    const quad = t(/envlight_convolve::quadrature_check::/);
+    console.log(`\n${label}: ${wall.toFixed(2)} s in wasm (Node ${process.version}), ${rep.fast.lobes.map((l) => `${l.lobe.shininess ?? 'E'} ${l.strategy}`).join(', ')}`);
+    console.log('| tree (s) | harmonics (s) | spot check (s) | quadrature check (s) | rest (s) |');
+    console.log('|---|---|---|---|---|');
+    console.log(`| ${tree.toFixed(2)} | ${harm.toFixed(2)} | ${spot.toFixed(2)} | ${quad.toFixed(2)} | ${(wall - tree - harm - spot - quad).toFixed(2)} |`);
+    const self = selfTimes(profile);
+    console.log('  hottest functions (self s): ' + self.slice(0, 6).map(([f, v]) => `${f.replace(/::h[0-9a-f]{16}$/, '').slice(-60)} ${v.toFixed(2)}`).join('; '));
+    r.free();
+    map.free();
+  }
+  session.disconnect();
+}
+
+/** Seconds per function name, inclusive (a function counted once per sample however deep). */
+function inclusive(p) {
+  const parent = new Map();
+  const node = new Map(p.nodes.map((n) => [n.id, n]));
+  for (const n of p.nodes) for (const c of n.children ?? []) parent.set(c, n.id);
+  const out = new Map();
+  p.samples.forEach((id, k) => {
+    const dt = p.timeDeltas[k] / 1e6;
+    const seen = new Set();
+    for (let x = id; x !== undefined; x = parent.get(x)) {
+      const f = node.get(x).callFrame.functionName;
+      if (seen.has(f)) continue;
+      seen.add(f);
+      out.set(f, (out.get(f) ?? 0) + dt);
+    }
+  });
+  return out;
+}
+
+function selfTimes(p) {
+  const node = new Map(p.nodes.map((n) => [n.id, n]));
+  const out = new Map();
+  p.samples.forEach((id, k) => {
+    const f = node.get(id).callFrame.functionName || '(program)';
+    out.set(f, (out.get(f) ?? 0) + p.timeDeltas[k] / 1e6);
+  });
+  return [...out].sort((a, b) => b[1] - a[1]);
+}
+
 const types = { '.html': 'text/html', '.js': 'text/javascript', '.wasm': 'application/wasm' };
 const server = createServer(async (req, res) => {
   const p = decodeURIComponent(new URL(req.url, 'http://x').pathname);
@@ -55,7 +138,12 @@ try {
     await page.goto(`http://127.0.0.1:${server.address().port}/?test`);
     await page.evaluate(() => window.envlight.ready);
     const shininess = [1, 5, 10, 20, 40, 60, 100, 160];
-    const cpu = await page.evaluate((o) => window.envlight.benchConvolve(o), { input: '/bench/venice1024.exr', size: 256, shininess, backend: 'cpu', repeat: 1, warm: false, method: 'fast' });
+    // The worker started and its wasm compiled by a tiny job first; then the row's job, its maps
+    // compared with the CLI's fast maps of the same job (compareWithCli: max |browser − CLI| /
+    // max(|CLI|, 1e-6·peak) over every value of every map).
+    execFileSync(envlight, ['convolve', input1024, '--size', '256', '--shininess', shininess.join(','), '--method', 'fast', '--out', join(out, 'cli256'), '--force', '-q'], { stdio: 'pipe' });
+    await page.evaluate((o) => window.envlight.benchConvolve(o), { input: '/bench/venice128.exr', size: 8, shininess, backend: 'cpu', repeat: 1, warm: false, method: 'fast' });
+    const cpu = await page.evaluate((o) => window.envlight.compareWithCli(o), { input: '/bench/venice1024.exr', cli: '/bench/cli256', size: 256, shininess, backend: 'cpu' });
     const gpu = {};
     for (const backend of ['webgpu', 'webgl2']) {
       gpu[backend] = await page.evaluate((o) => window.envlight.benchConvolve(o), { input: '/bench/venice1024.exr', size: 16, shininess, backend, repeat: 1, warm: false });
@@ -65,6 +153,7 @@ try {
     console.log(`\nvenice → 1024² angular → 256² angular, irradiance + 8 Phong lobes (s = ${shininess.join(', ')}), one run`);
     console.log('| CPU worker, wasm, 1 thread, fast (s) | WebGPU, exact (s) | WebGL2, exact (s) |');
     console.log('|---|---|---|');
+    console.log(`CPU worker's maps vs envlight convolve --method fast (native): max relative difference ${cpu.maxRel.toExponential(2)} (${cpu.at})`);
     console.log(`| ${cpu.seconds.toFixed(2)} | ≈ ${(gpu.webgpu.seconds * scale).toFixed(0)} (16²: ${gpu.webgpu.seconds.toFixed(2)} s × ${scale}) | ≈ ${(gpu.webgl2.seconds * scale).toFixed(0)} (16²: ${gpu.webgl2.seconds.toFixed(2)} s × ${scale}) |`);
     await page.close();
   }
