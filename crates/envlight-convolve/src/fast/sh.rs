@@ -296,11 +296,22 @@ pub fn spread(g: &Grid, p: usize, dirs: &[DVec3], values: &[[f64; 3]]) -> Vec<[f
                     continue;
                 }
                 let row = &mut out[(q - q0) * g.np..(q - q0 + 1) * g.np];
-                for k in 0..p {
-                    let w = s.wr[i] * s.wc[k];
-                    let n = (s.c0 + k + shift) % g.np;
-                    for c in 0..3 {
-                        row[n][c] += w * v[c];
+                let wv = [0, 1, 2].map(|c| s.wr[i] * v[c]);
+                // One modulo per row, not per tap (an integer division per tap was most of the
+                // spreading's time).
+                let start = (s.c0 + shift) % g.np;
+                if start + p <= g.np {
+                    for (o, &wc) in row[start..start + p].iter_mut().zip(&s.wc[..p]) {
+                        for c in 0..3 {
+                            o[c] += wc * wv[c];
+                        }
+                    }
+                } else {
+                    for k in 0..p {
+                        let o = &mut row[(start + k) % g.np];
+                        for c in 0..3 {
+                            o[c] += s.wc[k] * wv[c];
+                        }
                     }
                 }
             }
