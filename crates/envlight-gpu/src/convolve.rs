@@ -19,6 +19,11 @@
 //! measured rate (native only; the browser keeps the initial budget), so a desktop GPU soon runs
 //! large chunks. The exact hemisphere cull of the CPU kernel is applied per output tile on the CPU:
 //! input chunks whose cone lies entirely more than 90° from the tile's cone are not drawn.
+//!
+//! [`Method::Fast`] (issue 13) runs the CPU's plan and its O(N_in + N_out) harmonic lobes, and gives
+//! the lobes the CPU would sum by its tree, a cap or directly (irradiance, s ≤ 100 that harmonics do
+//! not serve) to this kernel — exact, so within any tolerance; the CPU's spot check (its exact
+//! kernel at K seeded pixels) and per-lobe bounds make up the report, as on the CPU.
 
 use crate::context::GpuContext;
 use crate::GpuError;
@@ -231,34 +236,23 @@ pub async fn convolve_async(
 ) -> Result<(Convolved, GpuReport), GpuError> {
     opts.validate()
         .map_err(|e| GpuError::Invalid(e.to_string()))?;
-    if opts.method != Method::Exact {
-        return Err(GpuError::Invalid(
-            "the GPU back end runs the exact f32 kernel; the f64 reference is CPU-only".into(),
-        ));
-    }
     if !(16..=4096).contains(&gopts.tile) {
         return Err(GpuError::Invalid(format!(
             "tile {} is outside 16..=4096",
             gopts.tile
         )));
     }
+    match opts.method {
+        Method::Exact => {}
+        Method::Fast => return convolve_fast(ctx, map, opts, gopts, progress, cancel).await,
+        Method::Reference => {
+            return Err(GpuError::Invalid(
+                "the GPU back end runs the exact f32 kernel and the fast method; the f64 reference is CPU-only".into(),
+            ))
+        }
+    }
     let t0 = now_ms();
-    let (variant, auto_choice) = match gopts.variant {
-        Variant::Auto => pick_variant(ctx, opts.shininess.len() + 1).await?,
-        v => (v, None),
-    };
-    if variant == Variant::Render && !ctx.report.float_targets {
-        return Err(GpuError::Unsupported(format!(
-            "{} cannot render to Rgba32Float targets (no EXT_color_buffer_float?)",
-            ctx.report.chosen.name
-        )));
-    }
-    if variant == Variant::Compute && !ctx.report.compute {
-        return Err(GpuError::Unsupported(format!(
-            "{} has no compute shaders (WebGL2?): use the render variant",
-            ctx.report.chosen.name
-        )));
-    }
+    let (variant, auto_choice) = choose_variant(ctx, gopts, opts.shininess.len() + 1).await?;
     let nodes = input_nodes(map, opts.supersample, 256);
     let lobes = lobes_of(&opts.shininess);
     let mut run = Run::new(ctx, &nodes, opts, gopts, variant, &lobes)?;
@@ -303,6 +297,97 @@ pub async fn convolve_async(
         final_pairs_per_submit: run.budget,
     };
     Ok((Convolved { maps, report }, gpu))
+}
+
+/// The variant `gopts` asks for, checked against the adapter (auto: calibrated for `lobes`).
+async fn choose_variant(
+    ctx: &GpuContext,
+    gopts: &GpuConvolveOptions,
+    lobes: usize,
+) -> Result<(Variant, Option<String>), GpuError> {
+    let (variant, auto_choice) = match gopts.variant {
+        Variant::Auto => pick_variant(ctx, lobes).await?,
+        v => (v, None),
+    };
+    if variant == Variant::Render && !ctx.report.float_targets {
+        return Err(GpuError::Unsupported(format!(
+            "{} cannot render to Rgba32Float targets (no EXT_color_buffer_float?)",
+            ctx.report.chosen.name
+        )));
+    }
+    if variant == Variant::Compute && !ctx.report.compute {
+        return Err(GpuError::Unsupported(format!(
+            "{} has no compute shaders (WebGL2?): use the render variant",
+            ctx.report.chosen.name
+        )));
+    }
+    Ok((variant, auto_choice))
+}
+
+fn from_convolve(e: envlight_convolve::ConvolveError) -> GpuError {
+    match e {
+        envlight_convolve::ConvolveError::Cancelled => GpuError::Cancelled,
+        e => GpuError::Invalid(e.to_string()),
+    }
+}
+
+/// [`Method::Fast`]: the CPU's plan, harmonic transforms and narrow f64 lobes
+/// ([`envlight_convolve::fast::gpu_api`]); the tree, cap and direct lobes by this exact kernel; the
+/// CPU's spot check over all of it.
+async fn convolve_fast(
+    ctx: &GpuContext,
+    map: &EnvMap,
+    opts: &ConvolveOptions,
+    gopts: &GpuConvolveOptions,
+    progress: &dyn Fn(usize, usize),
+    cancel: &AtomicBool,
+) -> Result<(Convolved, GpuReport), GpuError> {
+    let job = envlight_convolve::fast::gpu_api::plan(map, opts, cancel).map_err(from_convolve)?;
+    let lobes = job.exact_lobes();
+    let mut gpu = GpuReport {
+        adapter: ctx.report.headline(),
+        variant: gopts.variant,
+        auto_choice: None,
+        lobes_per_pass: 0,
+        passes: 0,
+        tiles: 0,
+        draws: 0,
+        submissions: 0,
+        longest_submission_ms: 0.0,
+        final_pairs_per_submit: gopts.pairs_per_submit,
+    };
+    let mut sums: Vec<Vec<[f32; 3]>> = Vec::new();
+    let mut exact_seconds = 0.0;
+    if !lobes.is_empty() {
+        let (variant, auto_choice) = choose_variant(ctx, gopts, lobes.len()).await?;
+        let nodes = input_nodes(map, opts.supersample, 256);
+        let mut run = Run::new(ctx, &nodes, opts, gopts, variant, &lobes)?;
+        let t = now_ms();
+        sums = run.execute(progress, cancel).await?;
+        exact_seconds = (now_ms() - t) / 1e3;
+        gpu = GpuReport {
+            variant,
+            auto_choice,
+            lobes_per_pass: run.per_pass,
+            passes: lobes.len().div_ceil(run.per_pass as usize),
+            tiles: run.tiles.len(),
+            draws: run.draws,
+            submissions: run.submissions,
+            longest_submission_ms: run.longest_ms,
+            final_pairs_per_submit: run.budget,
+            ..gpu
+        };
+    }
+    let backend = format!("gpu-{} on {}", gpu.variant.name(), ctx.report.chosen.name);
+    let c = job
+        .finish(
+            |i, p| sums[i][p].map(|v| v as f64),
+            exact_seconds,
+            &backend,
+            cancel,
+        )
+        .map_err(from_convolve)?;
+    Ok((c, gpu))
 }
 
 /// Auto: render where there is no compute; otherwise time both on a small problem (best of two,

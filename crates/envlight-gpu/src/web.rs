@@ -94,3 +94,27 @@ impl crate::GpuContext {
         Ok(ctx)
     }
 }
+
+/// The fast method (issue 13) on WebGPU or WebGL2: `opts` with [`Method::Fast`], its tolerance and
+/// spot check. The CPU stages (plan, harmonic lobes, spot check) run on the calling thread — call it
+/// from a worker; the exact lobes (irradiance, s ≤ 100 the harmonics do not serve) run on `ctx`
+/// with `variant` (WebGL2: render). Yields to the event loop between the stages.
+///
+/// [`Method::Fast`]: envlight_convolve::Method::Fast
+pub async fn convolve_fast(
+    ctx: &crate::GpuContext,
+    map: &envlight_core::EnvMap,
+    opts: &envlight_convolve::ConvolveOptions,
+    variant: crate::Variant,
+    progress: &dyn Fn(usize, usize),
+    cancel: &std::sync::atomic::AtomicBool,
+) -> Result<(envlight_convolve::Convolved, crate::GpuReport), crate::GpuError> {
+    let mut o = opts.clone();
+    o.method = envlight_convolve::Method::Fast;
+    sleep_ms(0).await;
+    let g = crate::GpuConvolveOptions {
+        variant,
+        ..Default::default()
+    };
+    crate::convolve::convolve_async(ctx, map, &o, &g, progress, cancel).await
+}

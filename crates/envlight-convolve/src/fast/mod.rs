@@ -192,12 +192,15 @@ pub(crate) fn stage(
     let s_avg = (s_ch[0] + s_ch[1] + s_ch[2]) / 3.0;
     // Lower estimate of each map's pixel mean: Σ_o E_o/N ≥ min_o 1/(N Ω_o) · Σ_o E_o Ω_o ≈ … · S/(4π)·4π.
     let oshape = opts.output;
-    let omega_max = out
-        .pixels
-        .iter()
-        .take(out.valid)
-        .map(|&p| oshape.solid_angle(p % oshape.width, p / oshape.width))
-        .fold(0.0f64, f64::max);
+    // In parallel: each angular pixel's solid angle is a region integral (0.2 s serial at 1024²).
+    let omega_max = par_map_vec(out.valid.div_ceil(4096), |b| {
+        out.pixels[b * 4096..((b + 1) * 4096).min(out.valid)]
+            .iter()
+            .map(|&p| oshape.solid_angle(p % oshape.width, p / oshape.width))
+            .fold(0.0f64, f64::max)
+    })
+    .into_iter()
+    .fold(0.0f64, f64::max);
     let rho_min = if omega_max > 0.0 {
         1.0 / (n_out * omega_max)
     } else {
@@ -234,7 +237,13 @@ pub(crate) fn stage(
     let need_s2 = lobes
         .iter()
         .any(|l| matches!(l, Lobe::Phong { shininess } if *shininess == 2.0));
-    let tree = tree::Tree::new(map, opts.supersample, &omega);
+    // Deferring, the tree serves only the f64 lobes above F64_SHININESS (caps, narrow direct).
+    let need_tree = !defer
+        || lobes
+            .iter()
+            .any(|l| !is_tree(l) && l.exponent() > F64_SHININESS);
+    let tree_built = need_tree.then(|| tree::Tree::new(map, opts.supersample, &omega));
+    let tree_of = || tree_built.as_ref().expect("tree built for these lobes");
     // Antipodal grids (cube, equirect): max(0, t) − max(0, −t) = t and max(0, t)² + max(0, −t)² =
     // t², so the sums at −n follow from those at n and the map's first and second moments, in f64
     // (the tree's f32 part is only the horizon band, far below the budget either way). Not for
@@ -258,8 +267,8 @@ pub(crate) fn stage(
             primary.iter().map(|&o| out.dirs[o]).collect(),
             out.lanes,
         );
-        let sub_sums = tree::sums(&tree, &sub, need_s0, need_s2, isa, progress, cancel)?;
-        let (m1, m2) = tree.total_moments();
+        let sub_sums = tree::sums(tree_of(), &sub, need_s0, need_s2, isa, progress, cancel)?;
+        let (m1, m2) = tree_of().total_moments();
         let mut full = vec![[[0.0f64; 3]; 3]; out.valid];
         for (i, &o) in primary.iter().enumerate() {
             let s = sub_sums.sums[i];
@@ -284,7 +293,7 @@ pub(crate) fn stage(
                 / out.valid as f64,
         }
     } else {
-        tree::sums(&tree, out, need_s0, need_s2, isa, progress, cancel)?
+        tree::sums(tree_of(), out, need_s0, need_s2, isa, progress, cancel)?
     };
     for (k, lobe) in lobes.iter().enumerate() {
         if !is_tree(lobe) {
@@ -307,7 +316,7 @@ pub(crate) fn stage(
 
     // 2. The other lobes: harmonics, a cap around r, or the direct sum, by a cost model.
     let t1 = crate::now();
-    let leaf_half = tree.leaf_half_angle();
+    let leaf_half = tree_built.as_ref().map_or(0.0, |t| t.leaf_half_angle());
     let mut direct: Vec<usize> = Vec::new();
     let mut pending: Vec<(usize, f64)> = lobes
         .iter()
@@ -434,7 +443,8 @@ pub(crate) fn stage(
         if !caps.is_empty() {
             let cos_cut = caps.iter().map(|c| c.1).fold(1.0, f64::min);
             let shin: Vec<f64> = caps.iter().map(|c| lobes[c.0].exponent()).collect();
-            let (cs, per_out) = tree::cap_sums_f64(&tree, out, &shin, cos_cut, progress, cancel)?;
+            let (cs, per_out) =
+                tree::cap_sums_f64(tree_of(), out, &shin, cos_cut, progress, cancel)?;
             for (slot, v) in cs.iter().enumerate() {
                 for (i, c) in caps.iter().enumerate() {
                     sums[slot][c.0] = v[i];
@@ -492,7 +502,7 @@ pub(crate) fn stage(
     }
     if !narrow.is_empty() {
         let shin: Vec<f64> = narrow.iter().map(|&k| lobes[k].exponent()).collect();
-        let (ds, _) = tree::cap_sums_f64(&tree, out, &shin, 0.0, progress, cancel)?;
+        let (ds, _) = tree::cap_sums_f64(tree_of(), out, &shin, 0.0, progress, cancel)?;
         for (slot, s) in ds.iter().enumerate() {
             for (i, &k) in narrow.iter().enumerate() {
                 sums[slot][k] = s[i];
@@ -515,7 +525,7 @@ pub(crate) fn stage(
         p.cap_deg = None;
         p.cap_nodes_per_output = None;
     }
-    drop(tree);
+    drop(tree_built);
     seconds[2] = crate::secs(t2);
     let mut deferred: Vec<usize> = Vec::new();
     if defer {
