@@ -161,7 +161,8 @@ function webgpuAdapterInfo(): Promise<string> {
 }
 
 /** Convolves `map` on `backend` (auto: WebGPU, else WebGL2, else the CPU worker), with progress;
- * `method` is the CPU worker's (the GPUs run the exact kernel), `worker` which CPU worker; `signal` cancels it (the CPU worker is stopped, the GPU stops between tile passes) with Cancelled. */
+ * `method` is the CPU worker's (the GPUs run the exact kernel), `worker` which CPU worker, `tolerance` the fast method's
+ * (a looser one for maps replaced soon, e.g. a scan's live maps); `signal` cancels it (the CPU worker is stopped, the GPU stops between tile passes) with Cancelled. */
 export async function convolve(
   map: Pkg.Map,
   size: number,
@@ -172,6 +173,7 @@ export async function convolve(
   signal?: AbortSignal,
   method: 'fast' | 'exact' = 'fast',
   worker = 'convolve',
+  tolerance = 1e-4,
 ): Promise<Result> {
   const w = await wasm();
   if (signal?.aborted) throw new Cancelled();
@@ -197,7 +199,7 @@ export async function convolve(
         const rgb = map.rgb;
         try {
           r = await runInWorker<{ maps: import('./worker').ConvolvedMap[]; mapsJson: string }>(
-            { op: 'convolve', layout: map.layout, width: map.width, height: map.height, rgb, size, shininess, method },
+            { op: 'convolve', layout: map.layout, width: map.width, height: map.height, rgb, size, shininess, method, tolerance },
             [rgb.buffer],
             ([d, t]: [number, number]) => progress(d, t),
             worker,
@@ -213,7 +215,7 @@ export async function convolve(
           fileName: (i) => out[i].file,
           mapsJson: () => r.mapsJson,
         };
-        return { maps, backend: 'cpu', adapter: `CPU (wasm, in a worker; ${method === 'fast' ? 'fast method, tolerance 1e-4' : 'exact method'})`, seconds: (performance.now() - t0) / 1e3, skipped: errors.join('; ') };
+        return { maps, backend: 'cpu', adapter: `CPU (wasm, in a worker; ${method === 'fast' ? `fast method, tolerance ${tolerance.toExponential(0)}` : 'exact method'})`, seconds: (performance.now() - t0) / 1e3, skipped: errors.join('; ') };
       }
       if (b === 'webgl2' && !webglFloatTargets()) throw new Error('no float render targets (EXT_color_buffer_float) in this browser');
       const dev = await gpu(b as 'webgpu' | 'webgl2');

@@ -6,7 +6,7 @@
 import init, * as w from './pkg/envlight_wasm.js';
 
 export type Job =
-  | { op: 'convolve'; layout: string; width: number; height: number; rgb: Float32Array; size: number; shininess: number[]; method: 'fast' | 'exact' }
+  | { op: 'convolve'; layout: string; width: number; height: number; rgb: Float32Array; size: number; shininess: number[]; method: 'fast' | 'exact'; tolerance?: number }
   | { op: 'capture'; manifest: string; response?: string; frames: Uint8Array[]; size: number; drift: boolean; fill: boolean }
   | { op: 'calibrate'; images: Uint8Array[]; exposures: number[]; pixels: number }
   // The AO bake (envlight-render's baker) for a model on its floor proxy, with progress.
@@ -53,7 +53,7 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
       const t0 = performance.now();
       let r: w.Maps;
       try {
-        r = w.convolveCpu(map, 'angular', job.size, new Float64Array(job.shininess), progressEvery(post), job.method);
+        r = w.convolveCpu(map, 'angular', job.size, new Float64Array(job.shininess), progressEvery(post), job.method, job.tolerance);
       } finally {
         map.free(); // the input's copy in wasm memory (12 MB at 1024²), not left to the GC
       }

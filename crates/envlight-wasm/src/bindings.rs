@@ -160,7 +160,8 @@ thread_local! {
 }
 
 /// The CPU convolution (blocks: call it from a worker); `progress(done, total)` as output tiles
-/// finish; `method` "fast" (default) or "exact". Cancelled by terminating the worker.
+/// finish; `method` "fast" (default) or "exact"; `tolerance` the fast method's (default 1e-4).
+/// Cancelled by terminating the worker.
 #[wasm_bindgen(js_name = convolveCpu)]
 pub fn convolve_cpu(
     map: &Map,
@@ -169,9 +170,11 @@ pub fn convolve_cpu(
     shininess: &[f64],
     progress: Option<js_sys::Function>,
     method: Option<String>,
+    tolerance: Option<f64>,
 ) -> Result<Maps, JsError> {
     let o = core::options(out_layout, out_size, shininess).map_err(err)?;
     let o = core::with_method(o, method.as_deref().unwrap_or("fast")).map_err(err)?;
+    let o = core::with_tolerance(o, tolerance).map_err(err)?;
     CPU_PROGRESS.with(|p| *p.borrow_mut() = progress);
     let cb = |d: usize, t: usize| {
         CPU_PROGRESS.with(|p| {

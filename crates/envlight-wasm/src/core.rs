@@ -104,6 +104,27 @@ pub fn with_method(mut o: ConvolveOptions, method: &str) -> Result<ConvolveOptio
     Ok(o)
 }
 
+/// The fast method's tolerance (the metric of [`with_method`]): `None` keeps the default (1e-4). A
+/// looser one makes cheaper maps, e.g. the live maps of a scan, which are replaced seconds later;
+/// the spot check still holds them to it. Outside [`MIN_TOLERANCE`, 0.5] is an error.
+///
+/// [`MIN_TOLERANCE`]: envlight_convolve::fast::MIN_TOLERANCE
+pub fn with_tolerance(
+    mut o: ConvolveOptions,
+    tolerance: Option<f64>,
+) -> Result<ConvolveOptions, String> {
+    use envlight_convolve::fast::MIN_TOLERANCE;
+    if let Some(t) = tolerance {
+        if !(MIN_TOLERANCE..=0.5).contains(&t) {
+            return Err(format!(
+                "tolerance {t} is outside [{MIN_TOLERANCE}, 0.5] (the fast method's)"
+            ));
+        }
+        o.tolerance = t;
+    }
+    Ok(o)
+}
+
 /// The CPU convolution (one thread in the browser); `progress(done, total)` as output tiles finish.
 pub fn convolve_cpu(
     map: &EnvMap,
@@ -528,6 +549,44 @@ mod tests {
             }
         }
         assert!(with_method(o, "nope").unwrap_err().contains("nope"));
+    }
+
+    /// A looser tolerance is kept (report, spot check) and still met against the exact sums; one
+    /// outside the fast method's range is refused before any work.
+    #[test]
+    fn tolerance_is_passed_and_checked() {
+        let mut rgb = vec![0.2f32; 16 * 16 * 3];
+        rgb[3 * (5 * 16 + 9)..3 * (5 * 16 + 9) + 3].copy_from_slice(&[500.0, 450.0, 400.0]);
+        let m = map_from("angular", 16, 16, &rgb).unwrap();
+        let o = with_method(options("angular", 8, &[20.0]).unwrap(), "fast").unwrap();
+        assert_eq!(with_tolerance(o.clone(), None).unwrap().tolerance, 1e-4);
+        let loose = with_tolerance(o.clone(), Some(1e-2)).unwrap();
+        let fast = convolve_cpu(&m, &loose, &|_, _| {}).unwrap();
+        let j: serde_json::Value = serde_json::from_str(&maps_json(&fast, "cpu", None)).unwrap();
+        assert_eq!(j["report"]["fast"]["tolerance"], 1e-2);
+        let spot = j["report"]["fast"]["spot_check"]["max_error_all"]
+            .as_f64()
+            .unwrap();
+        assert!(spot <= 1e-2, "spot check {spot:e}");
+        let exact =
+            convolve_cpu(&m, &with_method(o.clone(), "exact").unwrap(), &|_, _| {}).unwrap();
+        let (e, f) = (&exact.maps.specular[0].map, &fast.maps.specular[0].map);
+        let mean = e
+            .data()
+            .iter()
+            .flatten()
+            .map(|v| v.abs() as f64)
+            .sum::<f64>()
+            / (3 * e.data().len()) as f64;
+        for (a, b) in e.data().iter().flatten().zip(f.data().iter().flatten()) {
+            let err = (*a as f64 - *b as f64).abs() / ((*a as f64).abs() + 0.01 * mean);
+            assert!(err <= 1e-2, "fast {b} vs exact {a}: {err:e}");
+        }
+        for bad in [1e-6, 0.6, f64::NAN] {
+            assert!(with_tolerance(o.clone(), Some(bad))
+                .unwrap_err()
+                .contains("tolerance"));
+        }
     }
 
     #[test]
