@@ -83,7 +83,12 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
       if (!merger) throw new Error('no merge in progress');
       const m = (await merger.preview(job.fill)) as w.Merged;
       const map = m.map;
-      post({ ok: true, width: map.width, rgb: map.rgb, coverage: m.coverage.rgb, stats: m.stats });
+      const cov = m.coverage;
+      const [width, rgb, coverage, stats] = [map.width, map.rgb, cov.rgb, m.stats];
+      map.free();
+      cov.free();
+      m.free();
+      post({ ok: true, width, rgb, coverage, stats }, [rgb.buffer, coverage.buffer]);
     } else if (job.op === 'bake-ao') {
       const t0 = performance.now();
       const r = w.bakeAo(job.positions, job.indices, job.floorZ, job.floorHalf, job.samples, job.lightmap, (d: number, t: number) => post({ progress: [d, t] }));
@@ -100,9 +105,13 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
       const scan = new w.Scan(job.manifest, job.response);
       const t0 = performance.now();
       const m = scan.capture(job.frames, job.size, job.drift, job.fill, (stage: string, d: number, t: number) => post({ progress: [stage, d, t] }));
+      const seconds = (performance.now() - t0) / 1e3;
       const map = m.map;
       const cov = m.coverage;
-      post({ ok: true, width: map.width, rgb: map.rgb, coverage: cov.rgb, stats: m.stats, report: m.report, seconds: (performance.now() - t0) / 1e3 });
+      const [width, rgb, coverage, stats, report] = [map.width, map.rgb, cov.rgb, m.stats, m.report];
+      // Freed now: each holds a copy of the map in wasm memory (12 MB at 1024²).
+      for (const o of [map, cov, m, scan]) o.free();
+      post({ ok: true, width, rgb, coverage, stats, report, seconds }, [rgb.buffer, coverage.buffer]);
     }
   } catch (err) {
     post({ ok: false, error: String((err as Error).message ?? err) });
