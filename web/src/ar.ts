@@ -8,6 +8,7 @@
 import * as THREE from 'three';
 import { runInWorker, cancelWorker, Cancelled } from './envlight';
 import { type Orientation, type Q } from './scan';
+import { floorMaterial, lighting, SHADOWED, MAX_LIGHTS } from './material';
 
 /** Envlight (z up) → three.js (y up) for rotations: a quarter turn about x. */
 const ENV_TO_THREE = new THREE.Quaternion().setFromAxisAngle(new THREE.Vector3(1, 0, 0), -Math.PI / 2);
@@ -80,27 +81,112 @@ export async function bake(geometry: THREE.BufferGeometry, samples = 64, lightma
     const yEnv = -(pp.getZ(i) - cz);
     uv.setXY(i, x, 1 - (yEnv / (2 * half) + 0.5));
   }
-  const floor = new THREE.Mesh(
-    plane,
-    new THREE.ShaderMaterial({
-      uniforms: { shadow: { value: tex } },
-      transparent: true,
-      depthWrite: false,
-      blending: THREE.MultiplyBlending,
-      premultipliedAlpha: true,
-      vertexShader: 'varying vec2 vUv; void main() { vUv = uv; gl_Position = projectionMatrix * modelViewMatrix * vec4(position, 1.0); }',
-      // The outer 15 % fades to 1 so the proxy's square edge never shows (the baked ratio there
-      // is within noise of 1 already).
-      fragmentShader: `uniform sampler2D shadow; varying vec2 vUv;
-        void main() {
-          vec2 e = min(vUv, 1.0 - vUv);
-          float f = smoothstep(0.0, 0.15, min(e.x, e.y));
-          gl_FragColor = vec4(mix(vec3(1.0), texture2D(shadow, vUv).rgb, f), 1.0);
-        }`,
-    }),
-  );
+  const floor = new THREE.Mesh(plane, floorMaterial(tex));
   floor.renderOrder = 1;
   return { vertex: r.vertex, floor, seconds: (performance.now() - t0) / 1e3, vertices };
+}
+
+/** A light found in the map (envlight_core::lights::Light, the fields used here). */
+export interface FoundLight {
+  direction: [number, number, number];
+  power: [number, number, number];
+  cone_half_angle_deg: number;
+  share: number;
+}
+
+/** Envlight direction (z up) → three.js (y up): (x, y, z) → (x, z, −y). */
+export const envToThree = (d: [number, number, number]) => new THREE.Vector3(d[0], d[2], -d[1]);
+
+/** The lights' direct term and shadow maps (issue 18): writes the shared `lighting` uniforms and
+ * renders one depth map per shadowed light, an orthographic view along the light fitted to the
+ * model's bounding sphere (what falls outside it is lit), again whenever the model moves or the
+ * lights change. */
+export class LightRig {
+  readonly SIZE = 1024;
+  private targets: THREE.WebGLRenderTarget[] = [];
+  private cams: THREE.OrthographicCamera[] = [];
+  private scene = new THREE.Scene();
+  private caster = new THREE.Mesh(new THREE.BufferGeometry(), new THREE.MeshBasicMaterial({ colorWrite: false, side: THREE.DoubleSide }));
+  private key = '';
+  lights: FoundLight[] = [];
+  /** Turns every light about the up axis by this many degrees (tests: the shadow must follow). */
+  turn = 0;
+  /** The sun-direction marker (an arrow from the model's base towards the strongest light). */
+  readonly arrow = new THREE.ArrowHelper(new THREE.Vector3(0, 1, 0), new THREE.Vector3(), 1, 0xffd166, 0.18, 0.09);
+  constructor() {
+    this.caster.matrixAutoUpdate = false;
+    this.scene.add(this.caster);
+    this.arrow.visible = false;
+    for (let k = 0; k < SHADOWED; k++) {
+      const t = new THREE.WebGLRenderTarget(this.SIZE, this.SIZE, { depthBuffer: true, depthTexture: new THREE.DepthTexture(this.SIZE, this.SIZE) });
+      this.targets.push(t);
+      this.cams.push(new THREE.OrthographicCamera());
+      (lighting as Record<string, { value: unknown }>)[`shadowMap${k}`].value = t.depthTexture;
+      lighting.shadowTexel.value[k] = 1 / this.SIZE;
+    }
+  }
+  set(lights: FoundLight[]) {
+    this.lights = lights.slice(0, MAX_LIGHTS);
+    this.key = '';
+  }
+  /** three.js direction towards light k (with the test turn applied). */
+  dir(k: number): THREE.Vector3 {
+    return envToThree(this.lights[k].direction).applyAxisAngle(new THREE.Vector3(0, 1, 0), (this.turn * Math.PI) / 180).normalize();
+  }
+  /** Updates the uniforms and, where needed, the shadow maps for `mesh` as it is now. */
+  update(renderer: THREE.WebGLRenderer, mesh: THREE.Mesh, enabled: boolean) {
+    const n = enabled ? this.lights.length : 0;
+    lighting.nLights.value = n;
+    this.arrow.visible = n > 0 && mesh.visible !== false;
+    if (!n) return;
+    mesh.updateWorldMatrix(true, false);
+    const key = `${mesh.matrixWorld.elements.join(',')}|${mesh.geometry.uuid}|${this.turn}|${this.lights.map((l) => l.direction.join(',')).join(';')}`;
+    for (let k = 0; k < n; k++) {
+      lighting.lightDir.value[k].copy(this.dir(k));
+      lighting.lightPower.value[k].set(...this.lights[k].power);
+    }
+    // The arrow: just outside the model's bounding sphere, pointing at the strongest light.
+    const box = new THREE.Box3().setFromObject(mesh);
+    const sphere = box.getBoundingSphere(new THREE.Sphere());
+    const scale = mesh.parent ? mesh.parent.getWorldScale(new THREE.Vector3()).x : 1;
+    const start = sphere.center.clone().addScaledVector(this.dir(0), 1.05 * sphere.radius);
+    this.arrow.position.copy(mesh.parent ? mesh.parent.worldToLocal(start) : start);
+    this.arrow.setDirection(this.dir(0));
+    this.arrow.setLength((0.8 * sphere.radius) / scale, (0.25 * sphere.radius) / scale, (0.12 * sphere.radius) / scale);
+    if (key === this.key) return;
+    this.key = key;
+    this.caster.geometry = mesh.geometry;
+    this.caster.matrix.copy(mesh.matrixWorld);
+    this.caster.matrixWorld.copy(mesh.matrixWorld);
+    const R = sphere.radius * 1.02;
+    const prev = renderer.getRenderTarget();
+    const xr = renderer.xr.enabled;
+    renderer.xr.enabled = false;
+    for (let k = 0; k < Math.min(n, SHADOWED); k++) {
+      const l = this.dir(k);
+      const cam = this.cams[k];
+      const D = 3 * R;
+      // Far enough for the floor points a low light's shadow reaches (beyond: lit).
+      const far = D + R + (4 * R) / Math.max(Math.abs(l.y), 0.1);
+      cam.left = cam.bottom = -R;
+      cam.right = cam.top = R;
+      cam.near = D - R;
+      cam.far = far;
+      cam.position.copy(sphere.center).addScaledVector(l, D);
+      cam.up.set(Math.abs(l.y) > 0.99 ? 1 : 0, Math.abs(l.y) > 0.99 ? 0 : 1, 0);
+      cam.lookAt(sphere.center);
+      cam.updateProjectionMatrix();
+      cam.updateMatrixWorld();
+      lighting.shadowMatrix.value[k].multiplyMatrices(cam.projectionMatrix, cam.matrixWorldInverse);
+      const tanHalf = Math.tan((Math.max(this.lights[k].cone_half_angle_deg, 0.05) * Math.PI) / 180);
+      lighting.shadowSoft.value[k] = (tanHalf * (far - (D - R))) / (2 * R);
+      renderer.setRenderTarget(this.targets[k]);
+      renderer.clear(true, true, false);
+      renderer.render(this.scene, cam);
+    }
+    renderer.setRenderTarget(prev);
+    renderer.xr.enabled = xr;
+  }
 }
 
 /** The camera image as a background quad that covers the canvas (cropped, not stretched); returns

@@ -9,10 +9,10 @@ import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
 import { mergeGeometries } from 'three/examples/jsm/utils/BufferGeometryUtils.js';
 import { zipSync, unzipSync, gunzipSync } from 'fflate';
 import { wasm, type Wasm, gpu, convolve, runInWorker, cancelWorker, warmWorker, dropDevices, Cancelled, memoryNeeded, memoryBudget, type Backend, type Result, type MapsLike } from './envlight';
-import { paperMaterial, backgroundMaterial, mapTexture } from './material';
+import { paperMaterial, backgroundMaterial, mapTexture, lighting } from './material';
 import { ScanSession, type MergedLike, openCamera, openOrientation, exposureSweep, intrinsicsFromFov, guidance, cameraFromDevice, qrot, injected, type Camera, type Orientation, type Q } from './scan';
 import { store, type StoredFrame, type StoredHeader } from './store';
-import { bake, Passthrough, track, floorHit, xrSupported, startXr } from './ar';
+import { bake, Passthrough, track, floorHit, xrSupported, startXr, LightRig, type FoundLight } from './ar';
 import type * as Pkg from './pkg/envlight_wasm.js';
 
 const $ = <T extends HTMLElement>(id: string) => document.getElementById(id) as T;
@@ -107,6 +107,9 @@ const group = new THREE.Group();
 const mesh = new THREE.Mesh<THREE.BufferGeometry, THREE.Material>(new THREE.BufferGeometry(), material);
 group.add(mesh);
 scene.add(group);
+/** The lights found in the environment (issue 18): their direct light and shadows, the arrow. */
+const rig = new LightRig();
+group.add(rig.arrow);
 let floor: THREE.Mesh | null = null;
 let modelName = '';
 /** The screens: home (the lit model, the three actions), scan (camera, coverage, Stop), ar (camera
@@ -261,6 +264,7 @@ async function setEnv(m: Pkg.Map, name: string, bytes?: Uint8Array) {
   env = m;
   envName = name;
   envSource = { id: envSource.id + 1, file: name, sha256: w.sha256(bytes ?? m.toExr(false)) };
+  findLightsOf(m, envSource.id, w);
   const bundled = HDRIS.find((h) => `${h}.exr` === name);
   const menu = $<HTMLSelectElement>('hdri');
   otherEnv.hidden = !!bundled;
@@ -269,6 +273,20 @@ async function setEnv(m: Pkg.Map, name: string, bytes?: Uint8Array) {
   for (const b of $('samples').querySelectorAll('button')) b.setAttribute('aria-pressed', String(b.dataset.hdri === bundled));
   viewOf(m, envSource.id);
   if (!current) showView();
+}
+
+/** The lights of environment `id` (envlight_core::lights with its defaults), applied with its maps. */
+let found: { id: number; lights: Pkg.Lights | null; list: FoundLight[]; stop: string } = { id: -1, lights: null, list: [], stop: '' };
+function findLightsOf(m: Pkg.Map, id: number, w: Wasm) {
+  found.lights?.free();
+  try {
+    const l = w.findLights(m.layout, m.width, m.height, m.rgb);
+    const j = JSON.parse(l.json) as { lights: FoundLight[]; report: { stop: string } };
+    found = { id, lights: j.lights.length ? l : null, list: j.lights, stop: j.report.stop };
+    if (!j.lights.length) l.free();
+  } catch (e) {
+    found = { id, lights: null, list: [], stop: `not searched: ${(e as Error).message ?? e}` };
+  }
 }
 
 /** The background and tone mapping of environment `id`; shown with its maps (showView), so the
@@ -307,13 +325,29 @@ async function loadBundled(name: string) {
   await loadEnv(await fetchBytes(`./hdri/${name}.exr`), `${name}.exr`);
 }
 
+/** The remainder's irradiance at the floor's normal (+z: the angular map's centre, as the floor
+ * shader's bilinear lookup reads it) and its maps' source id. */
+let floorEd: { id: number; rgb: [number, number, number] } = { id: -1, rgb: [0, 0, 0] };
 function useLobe() {
   if (!current) return;
   invalidate();
   const i = Math.min(Number($<HTMLSelectElement>('lobe').value || 1), current.maps.length - 1);
-  const tex = (m: Pkg.Map) => mapTexture(m.rgb, m.width, m.height, floatLinear);
-  material.uniforms.irradiance.value = tex(current.maps[0]);
-  material.uniforms.specular.value = tex(current.maps[Math.max(i, 0)]);
+  const L = found.id === current.source.id ? found.lights : null;
+  // With lights: the remainder's maps (the lights' excess taken out, engine.rs without_sources).
+  const rgbOf = (m: Pkg.Map, s: number) => (L ? Float32Array.from(L.withoutLights(m.layout, m.width, m.height, m.rgb, s)) : m.rgb);
+  const m0 = current.maps[0];
+  const irr = rgbOf(m0, -1);
+  const ms = current.maps[Math.max(i, 0)];
+  const irrTex = mapTexture(irr, m0.width, m0.height, floatLinear);
+  material.uniforms.irradiance.value = irrTex;
+  material.uniforms.specular.value = i > 0 ? mapTexture(rgbOf(ms, current.exponents[i]), ms.width, ms.height, floatLinear) : irrTex;
+  material.uniforms.shininess.value = current.exponents[i] ?? 1;
+  lighting.irradianceRem.value = irrTex;
+  rig.set(L ? found.list : []);
+  const c = [0, 0, 0] as [number, number, number];
+  const w = m0.width;
+  for (const [x, y] of [[w / 2 - 1, w / 2 - 1], [w / 2, w / 2 - 1], [w / 2 - 1, w / 2], [w / 2, w / 2]]) for (let ch = 0; ch < 3; ch++) c[ch] += irr[3 * (Math.floor(y) * w + Math.floor(x)) + ch] / 4;
+  floorEd = { id: current.source.id, rgb: c };
 }
 
 /** Milliseconds from navigation to the first maps on the model, and to maps of the chosen size. */
@@ -1284,6 +1318,7 @@ const loop = (t: number, frame?: XRFrame) => {
   if (mode === 'viewer' && redraw === 0 && now - drawnAt < 1000) return;
   redraw = Math.max(0, redraw - 1);
   drawnAt = now;
+  rig.update(renderer, mesh, true);
   renderer.render(scene, camera);
 };
 renderer.setAnimationLoop(loop);
@@ -1744,6 +1779,78 @@ async function compareZipWithCli(o: { zip: string; cli: string }) {
   return { maxRel, environment: meta.environment, maps: meta.lobes.length, method: meta.method };
 }
 
+/** The AR view's floor ratio (issue 18's test): the view drawn with the model hidden (its shadow
+ * caster kept) over the view with nothing of ours (the camera image), per pixel, green channel;
+ * the shadow region (ratio below halfway to the expected umbra), its median ratio and centroid,
+ * and the umbra the lights predict, Ed_rem(up) / (Ed_rem(up) + Σ P·cos/π) (contact shadow off). */
+async function shadowProbe(o: { contact?: boolean; turn?: number } = {}) {
+  lighting.contact.value = o.contact === false ? 0 : 1;
+  rig.turn = o.turn ?? 0;
+  const grab = async () => {
+    invalidate();
+    await new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)));
+    const c = document.createElement('canvas');
+    c.width = canvas.width;
+    c.height = canvas.height;
+    const g = c.getContext('2d')!;
+    g.drawImage(canvas, 0, 0);
+    return g.getImageData(0, 0, c.width, c.height).data;
+  };
+  try {
+    mesh.visible = false;
+    const withShadow = await grab();
+    group.visible = false;
+    const bare = await grab();
+    const W = canvas.width;
+    const eWith = floorEd.rgb[1];
+    let eAll = floorEd.rgb[1];
+    for (let k = 0; k < rig.lights.length; k++) {
+      const c = rig.dir(k).y;
+      if (c > 0) eAll += (rig.lights[k].power[1] * c) / Math.PI;
+    }
+    const expected = eWith / eAll;
+    const cut = 1 - 0.5 * (1 - Math.min(expected, 0.8));
+    const region: number[] = [];
+    let sx = 0;
+    let sy = 0;
+    for (let p = 0; p < withShadow.length / 4; p++) {
+      const b = bare[4 * p + 1];
+      if (b < 40) continue;
+      const r = withShadow[4 * p + 1] / b;
+      if (r < cut) {
+        region.push(r);
+        sx += p % W;
+        sy += Math.floor(p / W);
+      }
+    }
+    region.sort((a, b) => a - b);
+    const proj = (v: THREE.Vector3) => {
+      const q = v.clone().project(camera);
+      return [((q.x + 1) / 2) * W, ((1 - q.y) / 2) * canvas.height];
+    };
+    const l = rig.lights.length ? rig.dir(0) : new THREE.Vector3(0, 1, 0);
+    const away = new THREE.Vector3(-l.x, 0, -l.z).normalize().multiplyScalar(0.3);
+    return {
+      lights: rig.lights.length,
+      expected,
+      cut,
+      count: region.length,
+      median: region.length ? region[Math.floor(region.length / 2)] : 1,
+      p10: region.length ? region[Math.floor(region.length / 10)] : 1,
+      centroid: region.length ? [sx / region.length, sy / region.length] : null,
+      base: proj(group.position),
+      away: proj(group.position.clone().add(away)),
+      canvas: [W, canvas.height],
+    };
+  } finally {
+    mesh.visible = true;
+    group.visible = true;
+    lighting.contact.value = 1;
+    rig.turn = 0;
+    invalidate();
+  }
+}
+
 /** The canvas as PNG bytes (base64) after two rendered frames. */
 async function snapshot(): Promise<string> {
   invalidate();
@@ -1821,6 +1928,7 @@ const ready = (async () => {
   modelRect,
   modelBox,
   compareZipWithCli,
+  shadowProbe,
   state: () => ({
     result: !!current,
     status: $('status').title, // the whole text (Settings → Details)
@@ -1841,5 +1949,6 @@ const ready = (async () => {
     live: { gen: live.gen, refreshes: live.refreshes, dropped: live.dropped, applied: live.applied, delays: live.delays, seconds: live.seconds, size: live.size, running: live.running, pending: live.pending, stages: live.stages },
     ao: aoFor === mesh.geometry ? { note: aoNote, sum: (mesh.geometry.getAttribute('aoVertex').array as Float32Array).reduce((a, v) => a + v, 0), floor: floor?.uuid ?? '' } : null,
     timing,
+    lights: found.id === current?.source.id ? { count: found.list.length, stop: found.stop, directions: found.list.map((l) => l.direction) } : null,
   }),
 };

@@ -457,7 +457,65 @@ async function aoTests() {
   phase('AO bake job');
 }
 
-const only = { ui: uiTests, live: liveTests, ao: aoTests }[process.env.ONLY ?? ''];
+/** Issue 18 §3: the real light's shadow in the AR view. On sky.exr (a bundled sunny HDRI: one
+ * light, the sun, 73 % of a facing surface's irradiance) the floor proxy's ratio with the model
+ * hidden (its shadow caster kept) over the bare camera image is read per pixel (green channel):
+ * the shadow region's median must be the umbra the lights predict, Ed_rem(up) / (Ed_rem(up) +
+ * P·cos/π), within 0.03 (8-bit camera values 120–150: ±0.004 per pixel; the sun's 0.5° penumbra
+ * and PCF's 1.5-texel minimum blur the rim only; the median sits in the umbra as long as the
+ * region is wider than its rim); the shadow lies on the side away from the sun and moves when the
+ * light turns 90° about the up axis; venice.exr (no light found: overcast) gives no shadow region. */
+async function shadowTests() {
+  const ctx = await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 3, isMobile: true, hasTouch: true, permissions: ['camera'] });
+  const p = await ctx.newPage();
+  p.on('pageerror', (e) => logs.push(`shadow pageerror: ${e.message}`));
+  const shaderErrors = [];
+  p.on('console', (m) => /Shader Error|program not valid/.test(m.text()) && shaderErrors.push(m.text().split('\n').find((l) => /ERROR/.test(l)) ?? m.text().slice(0, 120)));
+  try {
+    await p.goto(`${base}/?sensors=inject&size=16&backend=cpu`);
+    await fullMaps(p);
+    await lookDown(p, 50);
+    await p.click('#ar');
+    await until(p, () => window.envlight.state().mode === 'ar' || window.envlight.state().error, null, 30000);
+    await cameraShown(p);
+    const ov = await p.evaluate(() => window.envlight.shadowProbe({ contact: false }));
+    const ovState = await p.evaluate(() => window.envlight.state());
+    check(ov.lights === 0 && ovState.lights?.count === 0 && ov.count === 0,
+      `overcast (venice.exr): ${ovState.lights?.count} lights found ("${ovState.lights?.stop}"); floor pixels darkened below ${ov.cut.toFixed(2)} by a light's shadow: ${ov.count}`);
+    await p.click('#ar-exit');
+    await p.click('#samples-open');
+    await p.click('#samples button[data-hdri=sky]');
+    await until(p, () => (window.envlight.state().maps?.file === 'sky.exr' && !window.envlight.state().maps.quick && !window.envlight.state().job) || window.envlight.state().error, null, 120000);
+    await p.click('#ar');
+    await until(p, () => window.envlight.state().mode === 'ar' || window.envlight.state().error, null, 30000);
+    await cameraShown(p);
+    const st = await p.evaluate(() => window.envlight.state());
+    const a = await p.evaluate(() => window.envlight.shadowProbe({ contact: false }));
+    const b = await p.evaluate(() => window.envlight.shadowProbe({ contact: false, turn: 90 }));
+    const away = (r) => {
+      if (!r.centroid) return -1;
+      const v = [r.away[0] - r.base[0], r.away[1] - r.base[1]];
+      const c = [r.centroid[0] - r.base[0], r.centroid[1] - r.base[1]];
+      return (v[0] * c[0] + v[1] * c[1]) / (Math.hypot(...v) * Math.hypot(...c) + 1e-9);
+    };
+    const moved = a.centroid && b.centroid ? Math.hypot(a.centroid[0] - b.centroid[0], a.centroid[1] - b.centroid[1]) : 0;
+    const minArea = 0.0005 * a.canvas[0] * a.canvas[1];
+    check(!st.error && st.lights?.count === 1 && a.lights === 1 && a.count > minArea && Math.abs(a.median - a.expected) <= 0.03 && away(a) > 0.5,
+      `sky.exr in AR: ${st.lights?.count} light found at ${JSON.stringify(st.lights?.directions?.[0]?.map((v) => +v.toFixed(3)))}; its shadow on the floor: ${a.count} px (> ${Math.round(minArea)}), median ratio ${a.median.toFixed(3)} (10th percentile ${a.p10.toFixed(3)}) vs the predicted umbra ${a.expected.toFixed(3)} (±0.03); cosine between the shadow's offset from the model and the direction away from the sun ${away(a).toFixed(2)} (> 0.5)${st.error ? ' — error: ' + st.error : ''}`);
+    check(b.count > minArea && moved > 0.02 * a.canvas[0] && away(b) > 0.5 && Math.abs(b.median - b.expected) <= 0.03,
+      `the light turned 90° about the up axis: the shadow's centroid moved ${moved.toFixed(0)} px (> ${(0.02 * a.canvas[0]).toFixed(0)}), still away from the light (cosine ${away(b).toFixed(2)}), median ${b.median.toFixed(3)} vs ${b.expected.toFixed(3)}`);
+    // The photo: camera image, the model, its contact shadow and the sun's shadow, the sun arrow.
+    const shot = join(out, 'ar_sun_shadow.png');
+    await p.screenshot({ path: shot, scale: 'css' });
+    console.log(`note the AR view under sky.exr's sun: ${shot}`);
+    check(shaderErrors.length === 0, `the model's and the floor's shaders compile (${shaderErrors.length ? shaderErrors.slice(0, 2).join('; ') : 'no WebGL errors'})`);
+  } finally {
+    await ctx.close();
+  }
+  phase('AR: the real sun\'s shadow');
+}
+
+const only = { ui: uiTests, live: liveTests, ao: aoTests, shadow: shadowTests }[process.env.ONLY ?? ''];
 if (only) {
   try {
     await only();
@@ -798,6 +856,7 @@ try {
   await uiTests();
   await liveTests();
   await aoTests();
+  await shadowTests();
 
   // ---- Failures a person meets.
   // Camera permission denied (no grant in this context): a message, and the page goes on.
