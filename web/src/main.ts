@@ -125,6 +125,7 @@ async function useModel(name: string, g?: THREE.BufferGeometry, bakeNow = true) 
   modelInUse = name;
   mesh.geometry.dispose();
   mesh.geometry = geo;
+  material.uniforms.useAoMap.value = 0;
   if (floor) group.remove(floor);
   floor = null;
   frameModel();
@@ -595,6 +596,79 @@ function exportMaps() {
   download(zip, 'envlight-maps.zip');
   return zip;
 }
+
+/** "Export for engines" (issue 17 §4): one zip with the maps in use as KTX2 cube maps (the CLI's
+ * `envlight export MAPS --format ktx2` files, R32G32B32A32_SFLOAT, y-up, shininess levels as mips;
+ * engine.rs), the environment's SH irradiance probe as three.js LightProbe JSON (`envlight export
+ * ENV --sh three`), and the model as a .glb with its AO (three's GLTFExporter: a lightmap as the
+ * occlusion texture on TEXCOORD_1, per-vertex AO as COLOR_0, which glTF multiplies into the base
+ * colour, as the CLI's export-scene does). */
+async function exportEngines(): Promise<Uint8Array> {
+  if (!current) throw new Error('compute or import maps first');
+  const w = await wasm();
+  const m0 = current.maps[0];
+  const all = new Float32Array(m0.width * m0.height * 3 * current.maps.length);
+  current.maps.forEach((m, i) => all.set(m.rgb, i * m0.width * m0.height * 3));
+  const k = w.engineKtx2(m0.layout, m0.width, m0.height, all, Float64Array.from(current.exponents.slice(1)), false);
+  const nSpec = Number(new DataView(k.buffer, k.byteOffset, 8).getBigUint64(0, true));
+  const files: Record<string, [Uint8Array, { level: 0; mtime: Date }]> = {};
+  const put = (n: string, b: Uint8Array) => (files[n] = [b, { level: 0, mtime: ZIP_TIME }]);
+  if (nSpec) put('specular_phong.ktx2', k.slice(8, 8 + nSpec));
+  put('irradiance.ktx2', k.slice(8 + nSpec));
+  const listed = Object.keys(files);
+  if (env && envSource.id === current.source.id) {
+    put('lightprobe.json', new TextEncoder().encode(w.threeProbeJson(env.layout, env.width, env.height, env.rgb, current.source.file)));
+    listed.push('lightprobe.json');
+  }
+  put('model.glb', await modelGlb());
+  listed.push('model.glb');
+  const about = {
+    generator: 'envlight web app: Export for engines',
+    environment: current.source,
+    files: listed,
+    ktx2: 'as envlight export MAPS --format ktx2: R32G32B32A32_SFLOAT cube maps, y-up (engine (x, y, z) = envlight (x, z, -y)), specular_phong.ktx2 mip k = the k-th sharpest Phong lobe (envlight:levels)',
+    sh: 'as envlight export ENV --sh three: order 2, no window; three.js LightProbe (ObjectLoader JSON)',
+    glb: `the model in use; AO ${aoMapFor === mesh.geometry ? 'lightmap as occlusionTexture (TEXCOORD_1)' : 'per vertex as COLOR_0'}; kd, ks as in the page (KHR-less: baseColorFactor = kd·albedo, roughness from the Phong exponent as export-scene's sqrt(2/(s+2)))`,
+  };
+  put('engines.json', new TextEncoder().encode(JSON.stringify(about, null, 2)));
+  const zip = zipSync(files);
+  download(zip, 'envlight-engines.zip');
+  return zip;
+}
+
+/** The model in use as a binary glTF with its AO, y-up metres as shown in the viewer. */
+async function modelGlb(): Promise<Uint8Array> {
+  const { GLTFExporter } = await import('three/examples/jsm/exporters/GLTFExporter.js');
+  const g = new THREE.BufferGeometry();
+  const src = mesh.geometry;
+  g.setAttribute('position', src.getAttribute('position').clone());
+  if (src.getAttribute('normal')) g.setAttribute('normal', src.getAttribute('normal').clone());
+  if (src.index) g.setIndex(src.index.clone());
+  const kd = material.uniforms.kd.value as number;
+  const s = material.uniforms.shininess.value as number;
+  const mat = new THREE.MeshStandardMaterial({ color: new THREE.Color(kd, kd, kd), metalness: 0, roughness: Math.min(1, Math.sqrt(2 / (s + 2))) });
+  if (aoMapFor === mesh.geometry && aoMap && src.getAttribute('uv1')) {
+    g.setAttribute('uv1', src.getAttribute('uv1').clone());
+    g.setAttribute('uv', src.getAttribute('uv1').clone()); // glTF numbers UV sets from 0
+    mat.aoMap = aoMap.png;
+    mat.aoMap.channel = 1;
+  } else {
+    const ao = src.getAttribute('aoVertex');
+    const c = new Float32Array(3 * ao.count);
+    for (let i = 0; i < ao.count; i++) c.fill(ao.getX(i), 3 * i, 3 * i + 3);
+    g.setAttribute('color', new THREE.BufferAttribute(c, 3));
+    mat.vertexColors = true;
+  }
+  const out = new THREE.Mesh(g, mat);
+  out.name = modelName || modelInUse;
+  const r = await new GLTFExporter().parseAsync(out, { binary: true });
+  return new Uint8Array(r as ArrayBuffer);
+}
+
+/** An AO lightmap from `envlight bake-ao` (NAME.ao.exr, AO in every channel, row 0 at v = 0 of the
+ * mesh's TEXCOORD_1) as the texture the material samples, and an 8-bit copy for the glb. */
+let aoMap: { tex: THREE.DataTexture; png: THREE.Texture; size: number } | null = null;
+let aoMapFor: THREE.BufferGeometry | null = null;
 
 function unzip(zip: Uint8Array, name: string): Map<string, Uint8Array> {
   let entries: Record<string, Uint8Array>;
@@ -1390,6 +1464,7 @@ $('photo').onclick = guard(async () => {
 });
 $('ar-export').onclick = guard(exportMaps);
 $('export').onclick = guard(exportMaps);
+$('export-engines').onclick = guard(exportEngines);
 $('export-exr').onclick = guard(() => exportEnv('exr'));
 $('export-hdr').onclick = guard(() => exportEnv('hdr'));
 $<HTMLInputElement>('import').onchange = guard(async () => {
@@ -1433,11 +1508,14 @@ $<HTMLInputElement>('glb').onchange = guard(async () => {
     if (!m.isMesh) return;
     const g = new THREE.BufferGeometry();
     g.setAttribute('position', m.geometry.getAttribute('position').clone());
+    // TEXCOORD_1 (three's uv1): the lightmap UVs of `envlight bake-ao`'s .ao.exr.
+    if (m.geometry.getAttribute('uv1')) g.setAttribute('uv1', m.geometry.getAttribute('uv1').clone());
     if (m.geometry.index) g.setIndex(m.geometry.index.clone());
     g.applyMatrix4(m.matrixWorld);
     parts.push(g);
   });
   if (!parts.length) throw new Error(`${f.name}: has no triangle meshes`);
+  if (parts.some((g) => !g.getAttribute('uv1'))) for (const g of parts) g.deleteAttribute('uv1'); // merged only if every part has it
   const merged = mergeGeometries(parts.map((g) => (g.index ? g : g.toNonIndexed())).map((g) => (g.index ? g : (g.setIndex([...Array(g.getAttribute('position').count).keys()]), g))));
   if (!merged) throw new Error(`${f.name}: its meshes could not be merged`);
   merged.computeVertexNormals();
@@ -1450,9 +1528,11 @@ $<HTMLInputElement>('glb').onchange = guard(async () => {
   status(`${f.name}: ${merged.getAttribute('position').count} vertices${aoNote ? `; ${aoNote}` : ''}`);
 });
 $<HTMLInputElement>('aojson').onchange = guard(async () => {
-  // `envlight bake-ao`'s per-vertex AO (NAME.ao.json) for the model in use, same vertex order.
+  // `envlight bake-ao`'s per-vertex AO (NAME.ao.json) for the model in use, same vertex order,
+  // or its lightmap (NAME.ao.exr) on the mesh's TEXCOORD_1.
   const f = $<HTMLInputElement>('aojson').files?.[0];
   if (!f) return;
+  if (/\.exr$/i.test(f.name)) return useAoLightmap(new Uint8Array(await f.arrayBuffer()), f.name);
   let j: { vertices?: number; ao?: number[] };
   try {
     j = JSON.parse(await f.text());
@@ -1468,6 +1548,59 @@ $<HTMLInputElement>('aojson').onchange = guard(async () => {
   aoFor = mesh.geometry;
   status(`AO of ${modelName} from ${f.name}`);
 });
+/** Applies an `envlight bake-ao` lightmap (.ao.exr) to the model in use (it needs TEXCOORD_1). */
+async function useAoLightmap(bytes: Uint8Array, name: string) {
+  const geo = mesh.geometry;
+  if (!geo.getAttribute('uv1')) throw new Error(`${name}: ${modelName || modelInUse} has no second UV set (TEXCOORD_1) for a lightmap; load the .glb that envlight bake-ao baked, or its per-vertex .ao.json`);
+  const { EXRLoader } = await import('three/examples/jsm/loaders/EXRLoader.js');
+  let d;
+  try {
+    d = new EXRLoader().setDataType(THREE.FloatType).parse(bytes.slice().buffer as ArrayBuffer);
+  } catch (e) {
+    throw new Error(`${name}: not a readable EXR (${(e as Error).message ?? e})`);
+  }
+  const width = d.width ?? 0;
+  const height = d.height ?? 0;
+  const px = d.data as Float32Array;
+  const ch = px.length / (width * height);
+  if (width !== height || !(ch >= 1)) throw new Error(`${name}: expected a square AO lightmap, found ${width}×${height}`);
+  const rgba = new Float32Array(width * height * 4);
+  const bytes8 = new Uint8Array(width * height * 4);
+  for (let k = 0; k < width * height; k++) {
+    const v = px[k * ch];
+    if (!(v >= 0 && v <= 1)) throw new Error(`${name}: AO value ${v} at texel ${k} is outside [0, 1]`);
+    rgba.set([v, v, v, 1], 4 * k);
+    const b = Math.round(255 * v);
+    bytes8.set([b, b, b, 255], 4 * k);
+  }
+  // EXRLoader's rows run bottom-up (flipY false, GL order); glTF's v = 0 is the image's top row,
+  // the first row of the file: flip back so texel row 0 is sampled at v = 0 (three's glTF convention).
+  const flip = (a: Float32Array | Uint8Array) => {
+    const row = 4 * width;
+    const o = a.slice();
+    for (let y = 0; y < height; y++) o.set(a.subarray((height - 1 - y) * row, (height - y) * row), y * row);
+    return o;
+  };
+  const tex = new THREE.DataTexture(flip(rgba) as Float32Array, width, height, THREE.RGBAFormat, THREE.FloatType);
+  tex.magFilter = tex.minFilter = floatLinear ? THREE.LinearFilter : THREE.NearestFilter;
+  tex.needsUpdate = true;
+  const cv = document.createElement('canvas');
+  cv.width = width;
+  cv.height = height;
+  cv.getContext('2d')!.putImageData(new ImageData(new Uint8ClampedArray(flip(bytes8).buffer as ArrayBuffer), width, height), 0, 0);
+  const png = new THREE.CanvasTexture(cv);
+  png.flipY = false;
+  if (aoJob) cancelJob(aoJob); // a bake running for this mesh would replace the AO just loaded
+  aoMap = { tex, png, size: width };
+  aoMapFor = geo;
+  // The lightmap replaces the per-vertex AO (1 everywhere) in the material.
+  geo.setAttribute('aoVertex', new THREE.BufferAttribute(new Float32Array(geo.getAttribute('position').count).fill(1), 1));
+  material.uniforms.aoMap.value = tex;
+  material.uniforms.useAoMap.value = 1;
+  aoFor = geo;
+  invalidate();
+  status(`AO lightmap of ${modelName || modelInUse} from ${name} (${width}², TEXCOORD_1)`);
+}
 for (const k of ['kd', 'ks'] as const) {
   $<HTMLInputElement>(k).oninput = () => {
     const v = Number($<HTMLInputElement>(k).value);
@@ -1851,6 +1984,74 @@ async function shadowProbe(o: { contact?: boolean; turn?: number } = {}) {
   }
 }
 
+/** The engines zip (base64) read back by three.js (KTX2Loader on the KTX2 files, ObjectLoader on
+ * lightprobe.json, GLTFLoader on model.glb) against the CLI's `envlight export` files at `cli`
+ * (URLs of specular_phong.ktx2, irradiance.ktx2 and lightprobe.json). */
+async function checkEngineFiles(o: { zip: string; cli: string }) {
+  const entries = unzip(Uint8Array.from(atob(o.zip), (c) => c.charCodeAt(0)), 'engines.zip');
+  const { KTX2Loader } = await import('three/examples/jsm/loaders/KTX2Loader.js');
+  const loader = new KTX2Loader().detectSupport(renderer);
+  const out: Record<string, unknown> = {};
+  for (const f of ['specular_phong.ktx2', 'irradiance.ktx2']) {
+    const mine = entries.get(f);
+    const cli = await fetchBytes(`${o.cli}/${f}`);
+    if (!mine) {
+      out[f] = { missing: true };
+      continue;
+    }
+    let same = mine.length === cli.length;
+    for (let i = 0; same && i < mine.length; i++) same = mine[i] === cli[i];
+    // What three's loader reads: the texel data of every level, compared value by value.
+    const a = (await (loader as unknown as { _createTexture(b: ArrayBuffer): Promise<THREE.Texture> })._createTexture(mine.slice().buffer as ArrayBuffer)) as THREE.DataTexture;
+    const b = (await (loader as unknown as { _createTexture(b: ArrayBuffer): Promise<THREE.Texture> })._createTexture(cli.slice().buffer as ArrayBuffer)) as THREE.DataTexture;
+    const lv = (t: THREE.DataTexture) => (t.mipmaps?.length ? t.mipmaps : [t.image]).map((m) => (m as { data: Float32Array }).data);
+    const la = lv(a);
+    const lb = lv(b);
+    let maxAbs = 0;
+    let values = 0;
+    for (let k = 0; k < Math.min(la.length, lb.length); k++) {
+      for (let i = 0; i < la[k].length; i++) maxAbs = Math.max(maxAbs, Math.abs(la[k][i] - lb[k][i]));
+      values += la[k].length;
+    }
+    out[f] = { bytesEqual: same, bytes: mine.length, loader: a.isDataTexture ? 'DataTexture' : 'texture', type: a.type === THREE.FloatType ? 'float' : String(a.type), levels: [la.length, lb.length], values, maxAbs, width: a.image.width, height: a.image.height };
+  }
+  const pj = entries.get('lightprobe.json');
+  if (pj) {
+    const mine = new THREE.ObjectLoader().parse(JSON.parse(new TextDecoder().decode(pj))) as THREE.LightProbe;
+    const cli = new THREE.ObjectLoader().parse(await (await fetch(`${o.cli}/lightprobe.json`)).json()) as THREE.LightProbe;
+    let maxRel = 0;
+    let scale = 0;
+    for (const c of cli.sh.coefficients) scale = Math.max(scale, Math.abs(c.x), Math.abs(c.y), Math.abs(c.z));
+    mine.sh.coefficients.forEach((c, i) => {
+      const r = cli.sh.coefficients[i];
+      maxRel = Math.max(maxRel, Math.abs(c.x - r.x) / scale, Math.abs(c.y - r.y) / scale, Math.abs(c.z - r.z) / scale);
+    });
+    out.probe = { type: mine.type, isLightProbe: !!mine.isLightProbe, maxRel, l00: mine.sh.coefficients[0].toArray() };
+  }
+  const glb = entries.get('model.glb');
+  if (glb) {
+    const g = await new GLTFLoader().parseAsync(glb.slice().buffer as ArrayBuffer, '');
+    let vertices = 0;
+    let color = false;
+    let occlusion = false;
+    let sumAo = 0;
+    g.scene.traverse((x) => {
+      const m = x as THREE.Mesh;
+      if (!m.isMesh) return;
+      vertices += m.geometry.getAttribute('position').count;
+      const c = m.geometry.getAttribute('color');
+      if (c) {
+        color = true;
+        for (let i = 0; i < c.count; i++) sumAo += c.getX(i);
+      }
+      occlusion ||= !!(m.material as THREE.MeshStandardMaterial).aoMap;
+    });
+    out.glb = { vertices, color, occlusion, sumAo };
+  }
+  out.about = JSON.parse(new TextDecoder().decode(entries.get('engines.json')!));
+  return out;
+}
+
 /** The canvas as PNG bytes (base64) after two rendered frames. */
 async function snapshot(): Promise<string> {
   invalidate();
@@ -1929,6 +2130,9 @@ const ready = (async () => {
   modelBox,
   compareZipWithCli,
   shadowProbe,
+  exportEngines: async () => btoa(Array.from(await exportEngines(), (c) => String.fromCharCode(c)).join('')),
+  checkEngineFiles,
+  loadAoLightmap: async (b64: string, name: string) => useAoLightmap(Uint8Array.from(atob(b64), (c) => c.charCodeAt(0)), name),
   state: () => ({
     result: !!current,
     status: $('status').title, // the whole text (Settings → Details)

@@ -109,16 +109,21 @@ export function paperMaterial(): THREE.ShaderMaterial {
       scale: { value: 1.0 },
       white2: { value: 1e6 },
       shininess: { value: 1.0 }, // the specular map's exponent (for the lights' lobe)
+      aoMap: { value: null }, // envlight bake-ao's lightmap (.ao.exr) on TEXCOORD_1
+      useAoMap: { value: 0 },
       ...lighting,
     },
     vertexShader: /* glsl */ `
       attribute float aoVertex; // baked AO (paper §3.4), 1 where none is baked
+      attribute vec2 uv1; // lightmap UVs (TEXCOORD_1), where the mesh has them
+      varying vec2 vUv1;
       varying vec3 vN;
       varying vec3 vW;
       varying float vAo;
       varying float vScale;
       void main() {
         vAo = aoVertex;
+        vUv1 = uv1;
         vScale = length(vec3(modelMatrix[0]));
         vec4 w = modelMatrix * vec4(position, 1.0);
         vW = w.xyz;
@@ -129,6 +134,9 @@ export function paperMaterial(): THREE.ShaderMaterial {
       ${lookup}
       ${direct}
       uniform float shininess;
+      uniform sampler2D aoMap;
+      uniform float useAoMap;
+      varying vec2 vUv1;
       uniform sampler2D irradiance;
       uniform sampler2D specular;
       uniform vec3 albedo;
@@ -145,7 +153,8 @@ export function paperMaterial(): THREE.ShaderMaterial {
         vec3 r = reflect(-v, n);
         vec3 ed = texture2D(irradiance, angularUV(toEnv(n))).rgb;
         vec3 es = texture2D(specular, angularUV(toEnv(r))).rgb;
-        vec3 lo = kd * albedo * ao * vAo * ed + ks * es;
+        float a = useAoMap > 0.5 ? texture2D(aoMap, vUv1).r : vAo;
+        vec3 lo = kd * albedo * ao * a * ed + ks * es;
         for (int k = 0; k < ${MAX_LIGHTS}; k++) {
           if (k >= nLights) break;
           vec3 l = lightDir[k];

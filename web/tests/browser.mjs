@@ -515,7 +515,58 @@ async function shadowTests() {
   phase('AR: the real sun\'s shadow');
 }
 
-const only = { ui: uiTests, live: liveTests, ao: aoTests, shadow: shadowTests }[process.env.ONLY ?? ''];
+/** Issue 17 §4: Settings → "Export for engines" gives one zip; its KTX2 files must be the bytes
+ * `envlight export MAPS --format ktx2` writes from the page's own maps export (f32 EXR, lossless:
+ * so bit-equal, not merely within rounding), three's KTX2Loader must read the same texels from
+ * both, its lightprobe.json (ObjectLoader → LightProbe) must equal `envlight export ENV --sh three`
+ * within 1e-12 of the largest coefficient (the same f64 sums; wasm's libm may differ from the
+ * native one in the last bit of a pixel direction), and its model.glb must hold the model with
+ * its per-vertex AO (COLOR_0) as the page has it. */
+async function engineTests() {
+  const ctx = await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 3, isMobile: true, hasTouch: true, acceptDownloads: true });
+  const p = await ctx.newPage();
+  p.on('pageerror', (e) => logs.push(`engines pageerror: ${e.message}`));
+  try {
+    await p.goto(`${base}/?sensors=inject&size=16&backend=cpu`);
+    await fullMaps(p);
+    await until(p, () => window.envlight.state().ao || window.envlight.state().error, null, 60000);
+    let dl;
+    await inSettings(p, async () => {
+      [dl] = await Promise.all([p.waitForEvent('download'), p.click('#export-engines')]);
+    });
+    const zipPath = join(out, 'engines.zip');
+    await dl.saveAs(zipPath);
+    const [mdl] = await Promise.all([p.waitForEvent('download'), p.click('#ar-export')]);
+    const maps = unzipSync(new Uint8Array(await readFile(await mdl.path())));
+    const mapsDir = join(out, 'engine_maps');
+    await rm(mapsDir, { recursive: true, force: true });
+    await mkdir(mapsDir, { recursive: true });
+    for (const [n, b] of Object.entries(maps)) await writeFile(join(mapsDir, n), b);
+    const cliDir = join(out, 'engine_cli');
+    execFileSync(envlight, ['export', mapsDir, '--format', 'ktx2', '--out', cliDir, '--force'], { stdio: 'pipe' });
+    execFileSync(envlight, ['export', join(root, 'fixtures/hdri/venice.exr'), '--sh', 'three', '--out', join(out, 'engine_sh'), '--force'], { stdio: 'pipe' });
+    await copyFile(join(out, 'engine_sh', 'lightprobe.json'), join(cliDir, 'lightprobe.json'));
+    const zip = (await readFile(zipPath)).toString('base64');
+    const r = await p.evaluate((o) => window.envlight.checkEngineFiles(o), { zip, cli: `${fx}/test-output/engine_cli` });
+    const st = await p.evaluate(() => window.envlight.state());
+    const names = Object.keys(unzipSync(new Uint8Array(await readFile(zipPath)))).sort().join(', ');
+    for (const f of ['specular_phong.ktx2', 'irradiance.ktx2']) {
+      const k = r[f];
+      check(k && k.bytesEqual && k.maxAbs === 0 && k.values > 0 && k.levels[0] === k.levels[1] && k.levels[0] === (f === 'irradiance.ktx2' ? 1 : 3),
+        `Export for engines, ${f}: ${k?.bytes} bytes, bit-equal to envlight export --format ktx2 of the page's maps: ${k?.bytesEqual}; three's KTX2Loader reads a ${k?.loader} (${k?.type}, ${k?.width}×${k?.height}, ${k?.levels?.[0]} levels) with the same ${k?.values} values as from the CLI's file (max |Δ| ${k?.maxAbs})`);
+    }
+    check(r.probe?.isLightProbe && r.probe.maxRel <= 1e-12,
+      `Export for engines, lightprobe.json: three's ObjectLoader makes a ${r.probe?.type}; its 27 coefficients vs envlight export --sh three of venice.exr: max |Δ| ${r.probe?.maxRel?.toExponential(2)} of the largest`);
+    const n = await p.evaluate(() => window.envlight.modelBox && document.querySelector('#model').value);
+    check(r.glb && r.glb.color && r.glb.vertices > 0 && st.ao && Math.abs(r.glb.sumAo - st.ao.sum) <= 1e-3 * r.glb.vertices,
+      `Export for engines, model.glb (${n}): GLTFLoader reads ${r.glb?.vertices} vertices with AO in COLOR_0 (sum ${r.glb?.sumAo?.toFixed(3)} vs the page's ${st.ao?.sum?.toFixed(3)}); the zip holds ${names}`);
+  } finally {
+    await ctx.close();
+  }
+  phase('Export for engines (KTX2, SH, glb) vs the CLI');
+}
+
+const only = { ui: uiTests, live: liveTests, ao: aoTests, shadow: shadowTests, engines: engineTests }[process.env.ONLY ?? ''];
 if (only) {
   try {
     await only();
@@ -857,6 +908,7 @@ try {
   await liveTests();
   await aoTests();
   await shadowTests();
+  await engineTests();
 
   // ---- Failures a person meets.
   // Camera permission denied (no grant in this context): a message, and the page goes on.
