@@ -357,17 +357,45 @@ fn gpu_table(
     if let Some(why) = &w.auto_choice {
         println!("variant: {why}");
     }
+    println!(
+        "fast = --method fast --backend gpu (tolerance {:.0e}: the CPU's plan and harmonic lobes, the GPU's exact kernel for the tree/cap/direct lobes, the CPU's spot check); error = max |fast − exact| / (|exact| + 0.01·mean|exact|) against the GPU exact maps of the same row; CPU fast = the CPU's --method fast on the same job, same run; plan: g = exact on the GPU, hL = harmonics to degree L, c = cap, d = direct (f64 on the CPU)",
+        a.tolerance
+    );
     println!();
-    println!("| output | valid in px | valid out px | lobe-pairs | wall (s) | lobe-pairs/s | variant | lobes/pass | submissions | longest (ms) | Tegra K1 (s, paper) | vs K1 | vs CPU kernel |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("| output | valid in px | valid out px | lobe-pairs | wall (s) | lobe-pairs/s | variant | lobes/pass | submissions | longest (ms) | Tegra K1 (s, paper) | vs K1 | vs CPU kernel | fast (s) | fast error | spot check | CPU fast (s) | plan |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for &n in sizes {
         let opts = ConvolveOptions::new(MapShape::angular(n), shininess.to_vec());
         let (out, r) =
             envlight_gpu::convolve::convolve(ctx, input, &opts, &g, &|_, _| {}, &crate::CANCEL)?;
         let s = &out.report;
         let k1 = TEGRA_K1.iter().find(|(sz, _)| *sz == n).map(|(_, t)| *t);
+        let mut fopts = opts.clone();
+        fopts.method = envlight_convolve::Method::Fast;
+        fopts.tolerance = a.tolerance;
+        let (f, _) =
+            envlight_gpu::convolve::convolve(ctx, input, &fopts, &g, &|_, _| {}, &crate::CANCEL)?;
+        let cf = crate::run_convolution(input, &fopts, true)?;
+        let fr = f.report.fast.as_ref().expect("fast report");
+        let plan: Vec<String> = fr
+            .lobes
+            .iter()
+            .map(|l| match (l.strategy, l.l_max) {
+                (envlight_convolve::fast::EXACT_ELSEWHERE, _) => "g".to_string(),
+                (st, Some(lm)) => format!("{}{lm}", &st[..1]),
+                (st, None) => st[..1].to_string(),
+            })
+            .collect();
+        let fast_cols = format!(
+            "{:.3} | {:.2e} | {:.2e} | {:.3} | {}",
+            f.report.wall_seconds,
+            max_metric(&f.maps, &out.maps),
+            fr.spot_check.as_ref().map_or(0.0, |c| c.max_error_all),
+            cf.report.wall_seconds,
+            plan.join(" ")
+        );
         println!(
-            "| {n}² | {} | {} | {:.3e} | {:.3} | {:.3e} | {} | {} | {} | {:.1} | {} | {} | {:.3}× |",
+            "| {n}² | {} | {} | {:.3e} | {:.3} | {:.3e} | {} | {} | {} | {:.1} | {} | {} | {:.3}× | {fast_cols} |",
             s.input_pixels,
             s.output_pixels,
             s.lobe_pairs,

@@ -81,10 +81,10 @@ pub fn open(args: &GpuArgs, method: Method, quiet: bool) -> Result<Device> {
         }
         return Ok(Device::Cpu);
     }
-    if method == Method::Fast {
-        if args.backend == BackendArg::Gpu {
-            bail!("--method fast runs on the CPU only so far (its tree and harmonic transforms have no GPU port yet); drop --backend gpu or use --method exact");
-        }
+    // Fast on auto stays on the CPU: its GPU form (the CPU's plan and harmonics, the exact kernel
+    // for the rest) is only faster where the GPU's brute force beats the CPU's tree, not measured
+    // on hardware yet. --backend gpu asks for it explicitly.
+    if method == Method::Fast && args.backend == BackendArg::Auto {
         return Ok(Device::Cpu);
     }
     let opts = GpuOptions {
