@@ -867,6 +867,7 @@ pub fn cmd_compare(a: CompareArgs) -> Result<()> {
     println!("| HDRI | ours rel. RMSE | ours + lights rel. RMSE | MIP rel. RMSE | ours sRGB RMSE | ours + lights sRGB RMSE | MIP sRGB RMSE | ours SSIM | ours + lights SSIM | MIP SSIM | lights | reference spp (noise) | closer |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut all_ours_closer = true;
+    let mut ablation = Vec::new();
     for (name, env) in &hdris {
         let maps = maps_for(env, &world.shininess, 64, a.quiet)?;
         let mip = MipMaps::new(env, 128, &world.shininess);
@@ -882,6 +883,18 @@ pub fn cmd_compare(a: CompareArgs) -> Result<()> {
             Some((m, dl, _)) => render_image_lit(&world, &cam, m, dl, &ao, &bg, &rs, a.quiet)?,
             None => ours.clone(),
         };
+        // Ablation: ours with the mirror-ray rule alone (the map's own maps, no lights), to tell
+        // what the lights add from what the one bounce of self-reflection adds.
+        let ours_mirror = render_image_lit(
+            &world,
+            &cam,
+            &maps,
+            &DirectLights::none(),
+            &ao,
+            &bg,
+            &rs,
+            a.quiet,
+        )?;
         let pt = path_trace_image(
             &world,
             &cam,
@@ -912,6 +925,19 @@ pub fn cmd_compare(a: CompareArgs) -> Result<()> {
         };
         let (o, mp) = (m(&ours, &d_ours), m(&mipimg, &d_mip));
         let ol = m(&ours_l, &d_ours_l);
+        let om = m(&ours_mirror, &display(&tm, &ours_mirror.data, stats));
+        ablation.push(format!(
+            "| {name} | {:.2} % | {:.2} % | {:.2} % | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
+            100.0 * o.0,
+            100.0 * om.0,
+            100.0 * ol.0,
+            o.1,
+            om.1,
+            ol.1,
+            o.2,
+            om.2,
+            ol.2
+        ));
         let closer = o.0 < mp.0 && o.1 < mp.1 && o.2 > mp.2;
         all_ours_closer &= closer;
         println!(
@@ -1008,6 +1034,7 @@ pub fn cmd_compare(a: CompareArgs) -> Result<()> {
             "hdri": name,
             "ours": { "relative_rmse": o.0, "srgb_rmse": o.1, "ssim": o.2 },
             "ours_lights": { "relative_rmse": ol.0, "srgb_rmse": ol.1, "ssim": ol.2, "lights": n_lights },
+            "ours_mirror_only": { "relative_rmse": om.0, "srgb_rmse": om.1, "ssim": om.2 },
             "mip": { "relative_rmse": mp.0, "srgb_rmse": mp.1, "ssim": mp.2, "irradiance_lod": mip.irradiance_lod, "specular_lod": mip.specular_lod[0] },
             "reference": { "spp": pt.spp, "noise": pt.noise, "seconds": pt.seconds },
             "object_pixels": mask.iter().filter(|&&m| m).count(),
@@ -1025,6 +1052,14 @@ pub fn cmd_compare(a: CompareArgs) -> Result<()> {
         "compare.json",
         serde_json::to_string_pretty(&json)?.as_bytes(),
     )?;
+    println!(
+        "Ablation: ours | ours + the mirror-ray rule alone (no lights) | ours + lights (which includes it)"
+    );
+    println!("| HDRI | ours rel. RMSE | mirror only rel. RMSE | ours + lights rel. RMSE | ours sRGB RMSE | mirror only sRGB RMSE | ours + lights sRGB RMSE | ours SSIM | mirror only SSIM | ours + lights SSIM |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for l in &ablation {
+        println!("{l}");
+    }
     let path = dir.commit()?;
     println!(
         "{}: <hdri>_figure.png (ours | ours + lights | MIP | reference / |ours − ref| | |ours + lights − ref| | |MIP − ref| ×5), <hdri>_maps.png (Es_{} ours | MIP); {}",

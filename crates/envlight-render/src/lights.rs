@@ -8,6 +8,9 @@
 //! to kd·AO·Ed_rem(n) + ks·Es_rem(ωr) of the remainder's maps — the same integrand as the path
 //! tracer's BRDF, so the sum is a deterministic quadrature of what it estimates by sampling, and
 //! the shadow's penumbra is the visibility averaged over the light's area (soft shadows).
+//! Shadowing the lights' specular lobe needs its counterpart: where the mirror ray ωr hits an
+//! object, ks·Es_rem(ωr) becomes ks·L(object), the object shaded by the maps and the lights as
+//! points (one bounce of the self-reflection the paper leaves out; `render::trace_primary_lit`).
 //! Units: radiance in the map's units; directions +z up, towards the light.
 
 use envlight_core::envmap::luminance;
@@ -31,6 +34,9 @@ pub struct DirectLights {
     pub samples: Vec<LightSample>,
     /// Each light's range in `samples`.
     pub ranges: Vec<std::ops::Range<usize>>,
+    /// Each light as one point: its total power at its samples' power-weighted mean direction (how
+    /// a surface seen in a mirror ray is lit, [`crate::render::trace_primary_lit`]).
+    pub centres: Vec<LightSample>,
 }
 
 impl DirectLights {
@@ -111,6 +117,25 @@ impl DirectLights {
             }
             out.ranges.push(start..out.samples.len());
         }
+        out.centres = out
+            .ranges
+            .iter()
+            .map(|r| {
+                let part = &out.samples[r.clone()];
+                let mut power = [0.0f32; 3];
+                let mut dir = Vec3::ZERO;
+                for s in part {
+                    for (a, b) in power.iter_mut().zip(s.power) {
+                        *a += b;
+                    }
+                    dir += s.dir * luminance(s.power);
+                }
+                LightSample {
+                    dir: dir.try_normalize().unwrap_or(Vec3::Z),
+                    power,
+                }
+            })
+            .collect();
         out
     }
 

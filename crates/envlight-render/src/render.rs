@@ -177,12 +177,59 @@ pub fn direct_light(
     (diff, full)
 }
 
+/// Radiance leaving the hit `h` of a ray along `w` back towards its origin, as the map renderer
+/// shades it (kd·AO·Ed + ks·Es of `lighting`) plus each light as one unshadowed point: one bounce
+/// of what a mirror ray sees, cheap (two lookups and one term per light).
+fn occluder_radiance(
+    world: &World,
+    lights: &DirectLights,
+    lighting: &dyn Lighting,
+    ao: &AoBake,
+    h: &crate::accel::Hit,
+    w: Vec3,
+) -> [f32; 3] {
+    let inst = h.instance as usize;
+    let i = &world.instances[inst];
+    let sp = world.surface(h, w);
+    let rq = reflect(w, sp.ns);
+    let a = if i.real {
+        ao.real_ao(inst, sp.uv)
+    } else {
+        ao.at(world, inst, h.triangle, h.b1, h.b2, sp.uv)
+    };
+    let mut lo = shade(lighting, i.material, i.lobe, a, sp.ns, rq);
+    let m = i.material;
+    let s = m.shininess as f32;
+    let norm = (s + 1.0) / (2.0 * std::f32::consts::PI);
+    for l in &lights.centres {
+        let c = sp.ns.dot(l.dir);
+        if c <= 0.0 || l.dir.dot(sp.ng) <= 0.0 {
+            continue;
+        }
+        let cr = rq.dot(l.dir);
+        let spec = if cr > 0.0 { norm * cr.powf(s) } else { 0.0 };
+        for (k, v) in lo.iter_mut().enumerate() {
+            *v += (m.kd[k] * c / std::f32::consts::PI + m.ks[k] * spec) * l.power[k];
+        }
+    }
+    lo
+}
+
 #[allow(clippy::too_many_arguments)]
 /// [`trace_primary`] with extracted lights (issue 18): virtual objects get kd·AO·Ed(n) + ks·Es(ωr)
-/// from `lighting` (the remainder's maps) plus the lights' shadowed direct term; a real proxy's
-/// photo is multiplied per channel by (A·Ed(n) + D_all) / (A_real·Ed(n) + D_real), D the lights'
-/// diffuse term with every occluder or only the real ones — the contact-shadow ratio extended to
-/// the lights' shadows. `lights = None` is exactly [`trace_primary`].
+/// from `lighting` (the remainder's maps) plus the lights' shadowed direct term, and where the
+/// mirror ray ωr hits an object, Es(ωr) is replaced by that object's radiance (one bounce, shaded
+/// by the maps and the lights as points: [`occluder_radiance`]); a real proxy's photo is
+/// multiplied per channel by (A·Ed(n) + D_all) / (A_real·Ed(n) + D_real), D the lights' diffuse
+/// term with every occluder or only the real ones — the contact-shadow ratio extended to the
+/// lights' shadows. `lights = None` is exactly [`trace_primary`]; lights with no samples give the
+/// mirror rule alone (the ablation `envlight compare` prints).
+///
+/// Why the mirror ray: the paper's Es is unoccluded, which stands in for the self-reflection it
+/// leaves out (an occluder in the lobe is assumed to look like the environment behind it). Once a
+/// light's lobe is shadowed, that stand-in is gone for the light: on `hall` the handle's inside,
+/// which mirrors the body, went black where the reference shows the body's own highlight (+0.4
+/// points rel. RMSE against ours before this rule).
 pub fn trace_primary_lit(
     world: &World,
     lighting: &dyn Lighting,
@@ -201,9 +248,8 @@ pub fn trace_primary_lit(
     let i = &world.instances[inst];
     let sp = world.surface(&hit, d);
     let r = reflect(d, sp.ns);
-    let lights = lights.filter(|(l, _)| !l.is_empty());
     if i.real {
-        let Some((dl, g)) = lights else {
+        let Some((dl, g)) = lights.filter(|(l, _)| !l.is_empty()) else {
             let base = match bg {
                 Background::Environment(_) => {
                     let a = ao.real_ao(inst, sp.uv);
@@ -240,13 +286,27 @@ pub fn trace_primary_lit(
         return ([0, 1, 2].map(|c| base[c] * k[c]), false);
     }
     let a = ao.at(world, inst, hit.triangle, hit.b1, hit.b2, sp.uv);
-    let mut lo = shade(lighting, i.material, i.lobe, a, sp.ns, r);
-    if let Some((dl, g)) = lights {
-        let (_, f) = direct_light(world, dl, g, i.material, sp.p, sp.ng, sp.ns, r, &|_| true);
-        for c in 0..3 {
-            lo[c] += f[c];
+    let Some((dl, g)) = lights else {
+        return (shade(lighting, i.material, i.lobe, a, sp.ns, r), true);
+    };
+    let m = i.material;
+    let ed = lighting.irradiance(sp.ns);
+    // The mirror ray: where it hits an object, the specular lobe sees that object instead of the
+    // remainder map. The lights' own lobe is shadowed (V), so without this a blocked lobe would see
+    // black where the reference sees the object mirroring the same lights (module docs).
+    let es = if r.dot(sp.ng) > 0.0 {
+        match world
+            .accel
+            .intersect(sp.p + sp.ng * world.epsilon(), r, 0.0, f32::INFINITY)
+        {
+            Some(h) => occluder_radiance(world, dl, lighting, ao, &h, r),
+            None => lighting.specular(i.lobe, r),
         }
-    }
+    } else {
+        lighting.specular(i.lobe, r)
+    };
+    let (_, f) = direct_light(world, dl, g, m, sp.p, sp.ng, sp.ns, r, &|_| true);
+    let lo = [0, 1, 2].map(|c| m.kd[c] * a * ed[c] + m.ks[c] * es[c] + f[c]);
     (lo, true)
 }
 
