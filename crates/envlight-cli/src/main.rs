@@ -97,7 +97,8 @@ enum MethodArg {
     Exact,
     /// f64 with powf per pair (slow; verification).
     Reference,
-    /// The exact sums to --tolerance, proven per lobe and spot-checked against exact (CPU).
+    /// The exact sums to --tolerance, proven per lobe and spot-checked against exact (CPU; with
+    /// --backend gpu the GPU's exact kernel takes the tree, cap and direct lobes).
     Fast,
 }
 
@@ -136,8 +137,8 @@ struct ConvolveArgs {
     #[arg(long, default_value = "1")]
     supersample: String,
     /// Implementation: fast (the exact sums to --tolerance, proven per lobe and spot-checked; the
-    /// default), exact (the paper's sum, the oracle; the default with --backend gpu, which has only
-    /// it) or reference (f64).
+    /// default), exact (the paper's sum, the oracle; stays the default with --backend gpu, where
+    /// fast also runs) or reference (f64).
     #[arg(long, value_enum)]
     method: Option<MethodArg>,
     /// --method fast: largest |fast − exact| / (|exact| + 0.01·mean|exact|) per output value.

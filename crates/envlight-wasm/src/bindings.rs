@@ -10,6 +10,10 @@ use std::rc::Rc;
 use std::sync::atomic::AtomicBool;
 use wasm_bindgen::prelude::*;
 
+// `Gpu.convolveFast`: a child module, as it reads `Gpu`, `Map` and `Cancel` internals.
+#[path = "gpu_fast.rs"]
+mod gpu_fast;
+
 fn err(e: impl std::fmt::Display) -> JsError {
     JsError::new(&e.to_string())
 }
