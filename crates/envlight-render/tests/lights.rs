@@ -266,3 +266,123 @@ fn box_shadow_on_a_real_floor_matches_the_path_tracer() {
         "AO alone: {ratio_plain} vs {ratio_r}"
     );
 }
+
+/// The mirror-ray rule of `render_lit` (a shadowed light's lobe must see the occluder, not black):
+/// a glossy floor (kd = 0, ks = 1, s = 60) under a constant sky of L = 1 mirrors a black virtual
+/// box. Closed form without the rule: ks·Es = 1 everywhere (the paper's unoccluded lobe). The path
+/// tracer sees ≈ 0 where the mirror ray hits the box; the rule gives exactly 0 there (the box's
+/// kd·AO·Ed + ks·Es = 0) and exactly 1 where it escapes, so it is far closer to the reference.
+#[test]
+fn a_glossy_floor_mirrors_a_black_box_as_the_path_tracer_does() {
+    let env = EnvMap::constant(MapShape::equirect(32), [1.0; 3]);
+    let mirror = Material {
+        kd: [0.0; 3],
+        ks: [1.0; 3],
+        shininess: 60.0,
+    };
+    let black = Material {
+        kd: [0.0; 3],
+        ks: [0.0; 3],
+        shininess: 60.0,
+    };
+    let cube = Mesh::cuboid(Vec3::new(1.0, 1.0, 1.0), false, 1)
+        .transformed(&glam::Affine3A::from_translation(Vec3::new(0.0, 1.5, 1.5)));
+    let world = World::new(vec![
+        Instance {
+            name: "floor".into(),
+            mesh: Mesh::plane(8.0, 8.0, 4),
+            material: mirror,
+            real: false,
+            lobe: 0,
+        },
+        Instance {
+            name: "box".into(),
+            mesh: cube,
+            material: black,
+            real: false,
+            lobe: 0,
+        },
+    ]);
+    let maps = maps_for(&env, &world.shininess, 8);
+    let no = AtomicBool::new(false);
+    let ao = bake(
+        &world,
+        &AoSettings {
+            samples: 16,
+            lightmap_size: 16,
+            ..Default::default()
+        },
+        &|_, _| {},
+        &no,
+    )
+    .unwrap();
+    let (w, h) = (24, 18);
+    // Looking down at 45°: the centre's mirror ray goes up at 45° through the box's centre; the box
+    // itself is outside the 30° field of view.
+    let cam = Camera::look_at(w, h, 30.0, Vec3::new(0.0, -2.0, 2.0), Vec3::ZERO, Vec3::Z);
+    let rs = RenderSettings { aa: 2, seed: 1 };
+    let render = |lights: Option<&DirectLights>| {
+        render_lit(
+            &world,
+            &cam,
+            &maps,
+            lights,
+            &ao,
+            &Background::Environment(&env),
+            &rs,
+            &|_, _| {},
+            &no,
+        )
+        .unwrap()
+    };
+    let plain = render(None);
+    let rule = render(Some(&DirectLights::none()));
+    let pt = path_trace(
+        &world,
+        &cam,
+        &env,
+        &PtSettings {
+            batch: 64,
+            max_spp: 256,
+            target_noise: 0.0,
+            max_depth: 2,
+            seed: 3,
+        },
+        &|_, _, _| {},
+        &no,
+    )
+    .unwrap();
+    let c = (h / 2) * w + w / 2;
+    assert!(
+        plain.data[c].iter().all(|&v| (v - 1.0).abs() < 0.02),
+        "{:?}",
+        plain.data[c]
+    );
+    assert!(
+        rule.data[c].iter().all(|&v| v.abs() < 1e-6),
+        "{:?}",
+        rule.data[c]
+    );
+    assert!(
+        pt.image.data[c][1] < 0.1,
+        "reference {:?}",
+        pt.image.data[c]
+    );
+    let err = |img: &[[f32; 3]]| {
+        let (mut s, mut n) = (0.0f64, 0usize);
+        for k in 0..w * h {
+            if plain.coverage[k] >= 1.0 {
+                s += ((img[k][1] - pt.image.data[k][1]) as f64).powi(2);
+                n += 1;
+            }
+        }
+        (s / n as f64).sqrt()
+    };
+    let (e_plain, e_rule) = (err(&plain.data), err(&rule.data));
+    eprintln!(
+        "RMSE against the path tracer: unoccluded lobe {e_plain:.4}, mirror rule {e_rule:.4}"
+    );
+    // Some pixels see the box (the rule changes them) and the rule is well closer overall.
+    assert!(rule.data.iter().filter(|p| p[1] < 0.5).count() >= 4);
+    assert!(e_rule < 0.5 * e_plain, "{e_rule} vs {e_plain}");
+}
