@@ -70,6 +70,18 @@ pub struct BlockOut {
 const SQRT2: f32 = std::f32::consts::SQRT_2;
 const MAGIC: f32 = 12_582_912.0; // 1.5·2^23: adding it rounds to an integer in the mantissa.
 
+/// max(a, b) for a non-NaN `b` (NaN `a` gives `b`, as `f32::max` does). Why not `f32::max`: wasm's
+/// `f32.max` propagates NaN, so on wasm32 `f32::max` is a call to compiler-builtins' `fmaxf` per
+/// lane, which also stops the loop from vectorising; a compare and select is one `f32x4.pmax`.
+#[inline(always)]
+fn maxf(a: f32, b: f32) -> f32 {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
 #[inline(always)]
 fn fmadd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
     if FMA {
@@ -123,7 +135,7 @@ pub const EXP2_FLUSH: f32 = -60.0;
 #[inline(always)]
 fn exp2_fast<const FMA: bool>(t: f32) -> f32 {
     let keep = t >= EXP2_FLUSH;
-    let t = t.max(EXP2_FLUSH);
+    let t = maxf(t, EXP2_FLUSH);
     let k = t + MAGIC;
     let f = t - (k - MAGIC);
     let mut p = fmadd::<FMA>(f, 0.009_570_102, 0.055_917_86);
@@ -168,7 +180,7 @@ fn block<const L: usize, const K: usize, const FMA: bool, const ACC: bool>(
                         fmadd::<FMA>(ox[l], xs[j0], fmadd::<FMA>(oy[l], ys[j0], oz[l] * zs[j0]));
                     let c1 =
                         fmadd::<FMA>(ox[l], xs[j1], fmadd::<FMA>(oy[l], ys[j1], oz[l] * zs[j1]));
-                    let (c0, c1) = (c0.max(0.0), c1.max(0.0));
+                    let (c0, c1) = (maxf(c0, 0.0), maxf(c1, 0.0));
                     irr[0][l] = fmadd::<FMA>(c0, rs[j0], irr[0][l]);
                     irr[1][l] = fmadd::<FMA>(c0, gs[j0], irr[1][l]);
                     irr[2][l] = fmadd::<FMA>(c0, bs[j0], irr[2][l]);
@@ -181,7 +193,7 @@ fn block<const L: usize, const K: usize, const FMA: bool, const ACC: bool>(
                 let j = xs.len() - 1;
                 for l in 0..L {
                     let c = fmadd::<FMA>(ox[l], xs[j], fmadd::<FMA>(oy[l], ys[j], oz[l] * zs[j]));
-                    let c = c.max(0.0);
+                    let c = maxf(c, 0.0);
                     irr2[0][l] = fmadd::<FMA>(c, rs[j], irr2[0][l]);
                     irr2[1][l] = fmadd::<FMA>(c, gs[j], irr2[1][l]);
                     irr2[2][l] = fmadd::<FMA>(c, bs[j], irr2[2][l]);
@@ -202,7 +214,7 @@ fn block<const L: usize, const K: usize, const FMA: bool, const ACC: bool>(
                 // Mask the radiance once per pair (not each lobe): every lobe is 0 where c ≤ 0.
                 let pos = c > 0.0;
                 let lm = lr.map(|v| if pos { v } else { 0.0 });
-                let cc = c.max(1e-30);
+                let cc = maxf(c, 1e-30);
                 for ch in 0..3 {
                     irr[ch][l] = fmadd::<FMA>(cc, lm[ch], irr[ch][l]);
                 }
@@ -273,7 +285,84 @@ unsafe fn run_avx2(job: &BlockJob, out: &mut BlockOut) {
     dispatch_k!(8, true, job, out)
 }
 
+/// The irradiance-only block (K = 0, 4 lanes) in wasm SIMD: LLVM leaves [`block`]'s two-node
+/// loop scalar on wasm32 (48 `f32.mul` per step). The same operations in the same order, so the
+/// same sums bit for bit.
+#[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+fn irradiance_wasm(job: &BlockJob, out: &mut BlockOut) {
+    use core::arch::wasm32::*;
+    let ld = |v: &[f32]| f32x4(v[0], v[1], v[2], v[3]);
+    let (ox, oy, oz) = (ld(job.ox), ld(job.oy), ld(job.oz));
+    let n = job.nodes;
+    let zero = f32x4_splat(0.0);
+    let hi = |v: v128| i32x4_shuffle::<2, 3, 0, 1>(v, v);
+    let mut acc = [f64x2_splat(0.0); 6];
+    for &(start, end) in job.ranges {
+        let xs = &n.x[start..end];
+        let len = xs.len();
+        let (ys, zs) = (&n.y[start..start + len], &n.z[start..start + len]);
+        let (rs, gs, bs) = (
+            &n.r[start..start + len],
+            &n.g[start..start + len],
+            &n.b[start..start + len],
+        );
+        let cos = |j: usize| {
+            let c = f32x4_add(
+                f32x4_mul(ox, f32x4_splat(xs[j])),
+                f32x4_add(
+                    f32x4_mul(oy, f32x4_splat(ys[j])),
+                    f32x4_mul(oz, f32x4_splat(zs[j])),
+                ),
+            );
+            // pmax(0, c) = 0 < c ? c : 0: max(0, c), and 0 for NaN as f32::max gives.
+            f32x4_pmax(zero, c)
+        };
+        let add = |a: &mut [v128; 3], c: v128, j: usize| {
+            a[0] = f32x4_add(f32x4_mul(c, f32x4_splat(rs[j])), a[0]);
+            a[1] = f32x4_add(f32x4_mul(c, f32x4_splat(gs[j])), a[1]);
+            a[2] = f32x4_add(f32x4_mul(c, f32x4_splat(bs[j])), a[2]);
+        };
+        let (mut a, mut b) = ([zero; 3], [zero; 3]);
+        for p in 0..len / 2 {
+            let (j0, j1) = (2 * p, 2 * p + 1);
+            let (c0, c1) = (cos(j0), cos(j1));
+            add(&mut a, c0, j0);
+            add(&mut b, c1, j1);
+        }
+        if len % 2 == 1 {
+            add(&mut b, cos(len - 1), len - 1);
+        }
+        for ch in 0..3 {
+            let lo = f64x2_add(
+                f64x2_promote_low_f32x4(a[ch]),
+                f64x2_promote_low_f32x4(b[ch]),
+            );
+            let up = f64x2_add(
+                f64x2_promote_low_f32x4(hi(a[ch])),
+                f64x2_promote_low_f32x4(hi(b[ch])),
+            );
+            acc[2 * ch] = f64x2_add(acc[2 * ch], lo);
+            acc[2 * ch + 1] = f64x2_add(acc[2 * ch + 1], up);
+        }
+    }
+    for ch in 0..3 {
+        out.irr[ch * 4] += f64x2_extract_lane::<0>(acc[2 * ch]);
+        out.irr[ch * 4 + 1] += f64x2_extract_lane::<1>(acc[2 * ch]);
+        out.irr[ch * 4 + 2] += f64x2_extract_lane::<0>(acc[2 * ch + 1]);
+        out.irr[ch * 4 + 3] += f64x2_extract_lane::<1>(acc[2 * ch + 1]);
+    }
+}
+
 fn run_portable(job: &BlockJob, out: &mut BlockOut) {
+    #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+    if job.shininess.is_empty() {
+        return irradiance_wasm(job, out);
+    }
+    // wasm32: 4 lanes, one v128 per row of `irradiance_wasm` (the general kernel costs about the
+    // same at 4 and 8 lanes there).
+    #[cfg(target_arch = "wasm32")]
+    dispatch_k!(4, false, job, out);
+    #[cfg(not(target_arch = "wasm32"))]
     dispatch_k!(8, false, job, out)
 }
 
@@ -332,6 +421,8 @@ impl Isa {
     pub fn lanes(self) -> usize {
         match self {
             Isa::Avx512 => 16,
+            #[cfg(target_arch = "wasm32")]
+            Isa::Portable => 4,
             _ => 8,
         }
     }
