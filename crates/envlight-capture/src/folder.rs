@@ -20,10 +20,23 @@ pub struct CaptureFolder {
     pub dir: PathBuf,
     pub manifest: Manifest,
     pub response: Response,
+    /// The manifest names a response file that is not there ([`CaptureFolder::open_lenient`]
+    /// only; `response` is then sRGB, a stand-in for self-calibration from the scan).
+    pub response_missing: bool,
 }
 
 impl CaptureFolder {
     pub fn open(dir: &Path) -> Result<CaptureFolder> {
+        CaptureFolder::open_with(dir, false)
+    }
+
+    /// As [`CaptureFolder::open`], but a missing response file is not an error (the response is
+    /// calibrated from the scan instead): `response` is sRGB and `response_missing` is set.
+    pub fn open_lenient(dir: &Path) -> Result<CaptureFolder> {
+        CaptureFolder::open_with(dir, true)
+    }
+
+    fn open_with(dir: &Path, lenient: bool) -> Result<CaptureFolder> {
         let mpath = dir.join(MANIFEST);
         if !dir.is_dir() {
             return Err(CaptureError::Manifest {
@@ -56,11 +69,18 @@ impl CaptureFolder {
                 });
             }
         }
-        let response = load_response(dir, &manifest.response, &mname)?;
+        let builtin = matches!(manifest.response.as_str(), "srgb" | "linear");
+        let missing = lenient && !builtin && !dir.join(&manifest.response).is_file();
+        let response = if missing {
+            Response::srgb()
+        } else {
+            load_response(dir, &manifest.response, &mname)?
+        };
         Ok(CaptureFolder {
             dir: dir.to_path_buf(),
             manifest,
             response,
+            response_missing: missing,
         })
     }
 

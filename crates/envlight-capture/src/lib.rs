@@ -5,7 +5,8 @@
 //!
 //! 1. reads a capture folder ([`manifest`]: frames + JSON) or simulates one ([`simulate`]),
 //! 2. linearises 8-bit values with an inverse response calibrated by Robertson et al.'s (2003)
-//!    iterative method ([`response`]),
+//!    iterative method ([`response`]), from a static bracket or from the scan's own registered
+//!    overlaps after drift correction ([`selfcal`]),
 //! 3. corrects gyro drift by matching features between overlapping key frames (RANSAC over bearing
 //!    vectors, then a rotation pose graph; [`drift`]),
 //! 4. estimates relative exposures when the platform does not report them ([`exposure`]),
@@ -32,6 +33,7 @@ pub mod merge;
 pub mod orientations;
 pub mod pipeline;
 pub mod response;
+pub mod selfcal;
 pub mod simulate;
 
 pub use camera::Camera;

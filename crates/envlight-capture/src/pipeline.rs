@@ -1,5 +1,6 @@
-//! The whole §3.1 pipeline over a manifest: orientations (raw or drift-corrected), exposures
-//! (given or estimated), streaming Robertson merge.
+//! The whole §3.1 pipeline over a manifest: orientations (raw or drift-corrected), the inverse
+//! response (given, or calibrated from the scan's registered overlaps), exposures (given or
+//! estimated), streaming Robertson merge.
 
 use crate::camera::Camera;
 use crate::exposure::{merge_unknown, ExposureReport};
@@ -23,6 +24,11 @@ pub struct CaptureOptions {
     pub ignore_exposures: bool,
     pub exposure_passes: usize,
     pub workers: usize,
+    /// Calibrate the inverse response from the scan's registered overlaps after drift correction
+    /// ([`crate::selfcal`]) and merge with it; the response passed to [`capture`] then only
+    /// linearises the frames for drift correction's feature matching and is checked against the
+    /// scan's curve. `None`: merge with the given response.
+    pub self_calibrate: Option<crate::selfcal::SelfCalOptions>,
 }
 
 impl CaptureOptions {
@@ -36,6 +42,7 @@ impl CaptureOptions {
             ignore_exposures: false,
             exposure_passes: 2,
             workers: default_workers(),
+            self_calibrate: None,
         }
     }
 }
@@ -55,7 +62,18 @@ pub fn default_workers() -> usize {
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Timings {
     pub drift_s: f64,
+    /// Self-calibration from the scan (0 when not run).
+    pub calibrate_s: f64,
     pub merge_s: f64,
+}
+
+/// What self-calibration from the scan found.
+pub struct SelfCalibrated {
+    pub calibration: crate::response::Calibration,
+    pub report: crate::selfcal::SelfCalReport,
+    /// Median and largest relative difference of the response given to [`capture`] from the
+    /// scan's, levels 32…224 (a check of a bracket's curve; large for a stand-in such as sRGB).
+    pub given_vs_scan: (f64, f64),
 }
 
 pub struct CaptureOutput {
@@ -68,6 +86,8 @@ pub struct CaptureOutput {
     #[cfg(feature = "drift")]
     pub drift: Option<crate::drift::DriftReport>,
     pub exposure: Option<ExposureReport>,
+    /// Present when the response was calibrated from the scan.
+    pub self_calibration: Option<SelfCalibrated>,
     pub timings: Timings,
 }
 
@@ -106,6 +126,28 @@ pub fn capture(
         (0..n).map(|i| manifest.rotation(i)).collect()
     };
     let drift_s = t0.seconds();
+    let tc = now();
+    let self_calibration = match &opts.self_calibrate {
+        Some(so) => {
+            let (calibration, report) =
+                crate::selfcal::calibrate_from_scan(manifest, &cam, &rotations, load, so, cancel)?;
+            let given_vs_scan = response.error_vs(&calibration.response, 32, 224);
+            Some(SelfCalibrated {
+                calibration,
+                report,
+                given_vs_scan,
+            })
+        }
+        None => None,
+    };
+    let calibrate_s = if self_calibration.is_some() {
+        tc.seconds()
+    } else {
+        0.0
+    };
+    let response = self_calibration
+        .as_ref()
+        .map_or(response, |s| &s.calibration.response);
     let t1 = now();
     let proj = Projector::new(cam, response);
     let known = manifest.has_exposures() && !opts.ignore_exposures;
@@ -157,8 +199,10 @@ pub fn capture(
         #[cfg(feature = "drift")]
         drift,
         exposure,
+        self_calibration,
         timings: Timings {
             drift_s,
+            calibrate_s,
             merge_s: t1.seconds(),
         },
     })

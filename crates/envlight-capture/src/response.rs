@@ -416,6 +416,48 @@ pub fn isotonic(y: &[f64], w: &[f64]) -> Vec<f64> {
     x
 }
 
+/// Calibration data grouped by scene point: group g (a bracket pixel, or a map direction of a
+/// scan) holds observations `offsets[g]..offsets[g + 1]`, each an 8-bit RGB value with the
+/// effective exposure it was taken at (t·gain·vignetting, any consistent unit). Robertson's
+/// formulation needs nothing else: every group gets its own radiance E_g.
+#[derive(Clone, Debug, Default)]
+pub struct Observations {
+    pub offsets: Vec<usize>,
+    pub exposure: Vec<f64>,
+    pub rgb: Vec<[u8; 3]>,
+}
+
+impl Observations {
+    pub fn new() -> Observations {
+        Observations {
+            offsets: vec![0],
+            exposure: Vec::new(),
+            rgb: Vec::new(),
+        }
+    }
+
+    /// Appends one group (a scene point seen in `obs.len()` images).
+    pub fn push_group(&mut self, obs: impl IntoIterator<Item = (f64, [u8; 3])>) {
+        for (t, z) in obs {
+            self.exposure.push(t);
+            self.rgb.push(z);
+        }
+        self.offsets.push(self.rgb.len());
+    }
+
+    pub fn groups(&self) -> usize {
+        self.offsets.len().saturating_sub(1)
+    }
+
+    pub fn len(&self) -> usize {
+        self.rgb.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.rgb.is_empty()
+    }
+}
+
 /// Robertson et al. (2003) on a static bracket (all images of one view, same size). `max_samples`
 /// pixel positions are taken on a regular grid. Converges when the objective's relative decrease
 /// falls below `tol` (or after `max_iter` iterations). The curve is kept non-decreasing by weighted
@@ -450,7 +492,48 @@ pub fn calibrate(
         }
     }
     let step = (pixels / max_samples.max(1)).max(1);
-    let idx: Vec<usize> = (0..pixels).step_by(step).collect();
+    let mut obs = Observations::new();
+    for p in (0..pixels).step_by(step) {
+        obs.push_group(images.iter().map(|im| {
+            (
+                im.exposure,
+                [im.rgb[p * 3], im.rgb[p * 3 + 1], im.rgb[p * 3 + 2]],
+            )
+        }));
+    }
+    calibrate_observations(&obs, tol, max_iter, "robertson2003")
+}
+
+/// Robertson's iteration over grouped observations (see [`Observations`]; [`calibrate`] for a
+/// bracket, [`crate::selfcal`] for a scan's registered overlaps). `method` names the data in the
+/// response file.
+pub fn calibrate_observations(
+    obs: &Observations,
+    tol: f64,
+    max_iter: u32,
+    method: &str,
+) -> Result<Calibration> {
+    if obs.offsets.first() != Some(&0)
+        || obs.offsets.windows(2).any(|w| w[1] < w[0])
+        || obs.offsets.last().copied().unwrap_or(0) != obs.rgb.len()
+        || obs.exposure.len() != obs.rgb.len()
+    {
+        return Err(CaptureError::Invalid(
+            "calibration data: group offsets do not match the observations".into(),
+        ));
+    }
+    if let Some(t) = obs.exposure.iter().find(|t| !(t.is_finite() && **t > 0.0)) {
+        return Err(CaptureError::Invalid(format!(
+            "calibration data: exposures must be > 0, got {t}"
+        )));
+    }
+    if obs.is_empty() {
+        return Err(CaptureError::Invalid(
+            "calibration data: no observations (nothing seen at more than one exposure)".into(),
+        ));
+    }
+    let g = &obs.offsets;
+    let t = &obs.exposure;
     let mut inverse: [Vec<f32>; 3] = Default::default();
     let mut samples: [Vec<u64>; 3] = Default::default();
     let mut std_error: [Vec<Option<f32>>; 3] = Default::default();
@@ -460,31 +543,25 @@ pub fn calibrate(
     let mut iterations = 0;
     let mut converged = true;
     let w: Vec<f64> = (0..=255u8).map(|z| weight(z) as f64).collect();
-    let t: Vec<f64> = images.iter().map(|im| im.exposure).collect();
     for c in 0..3 {
-        let z: Vec<Vec<u8>> = images
-            .iter()
-            .map(|im| idx.iter().map(|&p| im.rgb[p * 3 + c]).collect())
-            .collect();
+        let z: Vec<u8> = obs.rgb.iter().map(|v| v[c]).collect();
         // Start from a gamma-2.2 curve (closer to real responses than a line: faster convergence).
         let mut finv: Vec<f64> = (0..256).map(|m| (m as f64 / 128.0).powf(2.2)).collect();
-        let mut e = vec![0.0f64; idx.len()];
+        let mut e = vec![0.0f64; obs.groups()];
         let mut prev_obj = f64::INFINITY;
         let mut it = 0;
         let mut change;
         let mut cnt = [0u64; 256];
-        for zi in &z {
-            for &zz in zi {
-                cnt[zz as usize] += 1;
-            }
+        for &zz in &z {
+            cnt[zz as usize] += 1;
         }
         loop {
             it += 1;
-            radiances(&z, &t, &w, &finv, &mut e);
+            radiances(g, &z, t, &w, &finv, &mut e);
             let mut sum = [0.0f64; 256];
-            for i in 0..images.len() {
-                for (j, &ej) in e.iter().enumerate() {
-                    sum[z[i][j] as usize] += t[i] * ej;
+            for (j, &ej) in e.iter().enumerate() {
+                for k in g[j]..g[j + 1] {
+                    sum[z[k] as usize] += t[k] * ej;
                 }
             }
             // Robertson's update, over-relaxed: plain alternation converges very slowly along a
@@ -502,17 +579,17 @@ pub fn calibrate(
             let s = finv[128];
             if !(s.is_finite() && s > 0.0) {
                 return Err(CaptureError::Invalid(
-                    "calibration failed: no bracket pixel reaches the middle levels; use a wider bracket"
+                    "calibration failed: no pixel reaches the middle levels; use a wider bracket (or a scan that sees mid-tones)"
                         .into(),
                 ));
             }
             finv.iter_mut().for_each(|v| *v /= s);
             e.iter_mut().for_each(|v| *v /= s);
             let mut obj = 0.0;
-            for i in 0..images.len() {
-                for (j, &ej) in e.iter().enumerate() {
-                    let zz = z[i][j] as usize;
-                    let r = finv[zz] - t[i] * ej;
+            for (j, &ej) in e.iter().enumerate() {
+                for k in g[j]..g[j + 1] {
+                    let zz = z[k] as usize;
+                    let r = finv[zz] - t[k] * ej;
                     obj += w[zz] * r * r;
                 }
             }
@@ -528,8 +605,8 @@ pub fn calibrate(
         iterations = iterations.max(it);
         objective[c] = prev_obj;
         last_change[c] = change;
-        radiances(&z, &t, &w, &finv, &mut e);
-        let se = level_std_errors(&z, &t, &w, &finv, &e, &cnt);
+        radiances(g, &z, t, &w, &finv, &mut e);
+        let se = level_std_errors(g, &z, t, &w, &finv, &e, &cnt);
         rel_std_error[c] = se
             .iter()
             .zip(&finv)
@@ -546,7 +623,7 @@ pub fn calibrate(
         response: Response {
             format: FORMAT.into(),
             version: 1,
-            method: "robertson2003".into(),
+            method: method.into(),
             inverse,
             iterations,
             converged,
@@ -555,7 +632,7 @@ pub fn calibrate(
         },
         objective,
         last_change,
-        samples: idx.len() * images.len(),
+        samples: obs.len(),
         coverage: Coverage {
             samples,
             rel_std_error,
@@ -565,13 +642,13 @@ pub fn calibrate(
 }
 
 /// Robertson's radiance step: `E_j = Σ_i w t_i f⁻¹(z_ij) / Σ_i w t_i²` (0 where no weight).
-fn radiances(z: &[Vec<u8>], t: &[f64], w: &[f64], finv: &[f64], e: &mut [f64]) {
+fn radiances(g: &[usize], z: &[u8], t: &[f64], w: &[f64], finv: &[f64], e: &mut [f64]) {
     for (j, ej) in e.iter_mut().enumerate() {
         let (mut num, mut den) = (0.0, 0.0);
-        for (zi, &ti) in z.iter().zip(t) {
-            let zz = zi[j] as usize;
-            num += w[zz] * ti * finv[zz];
-            den += w[zz] * ti * ti;
+        for k in g[j]..g[j + 1] {
+            let zz = z[k] as usize;
+            num += w[zz] * t[k] * finv[zz];
+            den += w[zz] * t[k] * t[k];
         }
         *ej = if den > 0.0 { num / den } else { 0.0 };
     }
@@ -588,7 +665,8 @@ fn radiances(z: &[Vec<u8>], t: &[f64], w: &[f64], finv: &[f64], e: &mut [f64]) {
 /// than inverse variances. Levels pooled by the isotonic step are one parameter (their block's
 /// standard error). Levels without weight or without a link to level 128 get `None`.
 fn level_std_errors(
-    z: &[Vec<u8>],
+    g: &[usize],
+    z: &[u8],
     t: &[f64],
     w: &[f64],
     finv: &[f64],
@@ -597,18 +675,21 @@ fn level_std_errors(
 ) -> Vec<Option<f64>> {
     let mut h = vec![0.0f64; 256 * 256];
     let mut meat = vec![0.0f64; 256 * 256];
-    let n_img = z.len();
-    let mut lv = vec![0usize; n_img];
-    let mut dt = vec![0.0f64; n_img];
+    let mut lv: Vec<usize> = Vec::new();
+    let mut dt: Vec<f64> = Vec::new();
     let mut score = [0.0f64; 256];
-    let mut touched: Vec<usize> = Vec::with_capacity(n_img);
+    let mut touched: Vec<usize> = Vec::new();
     for (j, &ej) in e.iter().enumerate() {
+        let r = g[j]..g[j + 1];
+        let n_img = r.len();
+        lv.clear();
+        dt.clear();
         let mut den = 0.0;
-        for i in 0..n_img {
-            let m = z[i][j] as usize;
-            lv[i] = m;
-            dt[i] = w[m] * t[i];
-            den += dt[i] * t[i];
+        for k in r.clone() {
+            let m = z[k] as usize;
+            lv.push(m);
+            dt.push(w[m] * t[k]);
+            den += w[m] * t[k] * t[k];
         }
         if den <= 0.0 {
             continue;
@@ -621,12 +702,12 @@ fn level_std_errors(
             }
         }
         touched.clear();
-        for i in 0..n_img {
+        for (i, k) in r.enumerate() {
             let m = lv[i];
             if score[m] == 0.0 && !touched.contains(&m) {
                 touched.push(m);
             }
-            score[m] += w[m] * (finv[m] - t[i] * ej);
+            score[m] += w[m] * (finv[m] - t[k] * ej);
         }
         for &a in &touched {
             for &b in &touched {

@@ -52,6 +52,21 @@ pub struct SimConfig {
     pub max_exposure_s: f64,
     pub max_gain: f64,
     pub seed: u64,
+    /// Where the static bracket is aimed.
+    #[serde(default)]
+    pub bracket_view: BracketView,
+}
+
+/// Where the user points the phone for the static bracket.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BracketView {
+    /// The brightest of 36 views (lights, a window: the bracket sees a wide range).
+    #[default]
+    Brightest,
+    /// The flattest of them (lowest spread of log-luminance: a blank wall), a deliberately poor
+    /// bracket that sees little of the range.
+    Flattest,
 }
 
 impl SimConfig {
@@ -95,6 +110,7 @@ impl Default for SimConfig {
             max_exposure_s: 1.0,
             max_gain: 8.0,
             seed: 1,
+            bracket_view: BracketView::Brightest,
         }
     }
 }
@@ -233,6 +249,8 @@ fn radiance(gt: &EnvMap, d: Vec3) -> [f32; 3] {
 
 struct Meter {
     log_avg: f64,
+    /// Standard deviation of ln Y over the view (its contrast).
+    log_sd: f64,
     saturated: f64,
 }
 
@@ -247,7 +265,7 @@ fn meter(
 ) -> Meter {
     let rot = glam::Mat3::from_quat(q.as_quat());
     let (w, h) = (cam.width as usize, cam.height as usize);
-    let (mut sum, mut n, mut sat) = (0.0, 0.0, 0.0);
+    let (mut sum, mut sum2, mut n, mut sat) = (0.0, 0.0, 0.0, 0.0);
     let x_sat = (0..3)
         .map(|c| TrueResponse::default().x_sat(c))
         .fold(f64::INFINITY, f64::min);
@@ -257,6 +275,7 @@ fn meter(
             let l = radiance(gt, rot * Vec3::from_array(rays[p]));
             let y = envlight_core::envmap::luminance(l) as f64 * vig[p] as f64;
             sum += (y + 1e-4).ln();
+            sum2 += (y + 1e-4).ln().powi(2);
             n += 1.0;
             if l.iter().any(|&v| v as f64 * vig[p] as f64 * t_ae > x_sat) {
                 sat += 1.0;
@@ -265,6 +284,7 @@ fn meter(
     }
     Meter {
         log_avg: (sum / n).exp(),
+        log_sd: (sum2 / n - (sum / n) * (sum / n)).max(0.0).sqrt(),
         saturated: sat / n,
     }
 }
@@ -476,7 +496,10 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
             let q = (yaw * base * pitch).normalize();
             (q, meter(gt, &cam, &rays, &vig, q, 1.0, 8))
         })
-        .max_by(|a, b| a.1.log_avg.total_cmp(&b.1.log_avg))
+        .max_by(|a, b| match cfg.bracket_view {
+            BracketView::Brightest => a.1.log_avg.total_cmp(&b.1.log_avg),
+            BracketView::Flattest => b.1.log_sd.total_cmp(&a.1.log_sd),
+        })
         .expect("36 views");
     // Eleven exposures, 2⁻⁷…2³ × auto-exposure, at base gain (calibrate at base ISO: gain noise
     // biases Robertson's estimate); the phone is on a support, so long exposures are fine.

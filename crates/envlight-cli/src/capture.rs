@@ -335,6 +335,12 @@ pub struct CaptureArgs {
     /// Map size: angular N×N, equirect 2N×N, cube N per face.
     #[arg(long, default_value_t = 256)]
     pub size: usize,
+    /// Inverse response: `scan` calibrates it from the scan's registered overlaps after drift
+    /// correction (needs exposure times; the scan's curve goes beside OUT as
+    /// `STEM.response.json`), a path reads a response file (`envlight calibrate`'s). Default: the
+    /// manifest's `response` file, or `scan` where that file does not exist.
+    #[arg(long)]
+    pub response: Option<String>,
     /// Use the IMU orientations as they are (no feature-based drift correction).
     #[arg(long)]
     pub no_drift: bool,
@@ -382,20 +388,58 @@ pub fn cmd_capture(a: CaptureArgs) -> Result<()> {
             );
         }
     }
-    let folder = CaptureFolder::open(&a.input).map_err(cap_err)?;
+    let folder = CaptureFolder::open_lenient(&a.input).map_err(cap_err)?;
     let shape = MapShape::with_size(a.layout.into(), a.size);
     let mut opts = CaptureOptions::new(shape);
     opts.drift = !a.no_drift;
     opts.fill_holes = a.fill;
     opts.ignore_exposures = a.ignore_exposures;
+    let from_scan = match a.response.as_deref() {
+        Some("scan") => true,
+        Some(_) => false,
+        None => folder.response_missing,
+    };
+    let given = match a.response.as_deref() {
+        Some(p) if p != "scan" => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("--response {p}"))?;
+            envlight_capture::Response::parse(&text, p).map_err(cap_err)?
+        }
+        _ => folder.response.clone(),
+    };
+    if from_scan {
+        if folder.response_missing {
+            println!(
+                "response: {} not found; calibrating from the scan (drift correction matches features with sRGB in the meantime)",
+                a.input.join(&folder.manifest.response).display()
+            );
+        }
+        opts.self_calibrate = Some(Default::default());
+    }
+    let resp_path = {
+        let stem = a
+            .out
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        a.out.with_file_name(format!("{stem}.response.json"))
+    };
+    if from_scan && resp_path.exists() && !a.force {
+        bail!(
+            "{}: already exists (pass --force to replace it)",
+            resp_path.display()
+        );
+    }
     let out = run_capture(
         &folder.manifest,
-        &folder.response,
+        &given,
         &|i| folder.load_frame(i),
         &opts,
         a.quiet,
     )?;
     print_capture_report(&out, folder.manifest.frames.len());
+    if let Some(sc) = &out.self_calibration {
+        print_self_calibration(sc, &given, &a.input.join("capture.json"));
+    }
     if let Some(t) = &a.truth {
         let gt = crate::load(t, None)?
             .map
@@ -421,6 +465,14 @@ pub fn cmd_capture(a: CaptureArgs) -> Result<()> {
     write_map(&cov_path, &out.coverage, ExrPrecision::F32, a.force)?;
     let orient = envlight_capture::orientations::to_json(&folder.manifest, &out);
     envlight_core::io::write_atomic(&orient_path, orient.as_bytes(), a.force)?;
+    if let Some(sc) = &out.self_calibration {
+        let json = sc.calibration.response.to_json();
+        envlight_core::io::write_atomic(&resp_path, json.as_bytes(), a.force)?;
+        println!(
+            "{}: the scan's response (reuse it with --response)",
+            resp_path.display()
+        );
+    }
     println!(
         "{}: map written; {}: coverage; {}: orientations",
         a.out.display(),
@@ -428,6 +480,55 @@ pub fn cmd_capture(a: CaptureArgs) -> Result<()> {
         orient_path.display()
     );
     Ok(())
+}
+
+/// The scan's calibration: what it used, how well it is constrained, warnings with what to do,
+/// and how far the given response (a bracket's, or the sRGB stand-in) is from it.
+fn print_self_calibration(
+    sc: &envlight_capture::pipeline::SelfCalibrated,
+    given: &envlight_capture::Response,
+    manifest_path: &Path,
+) {
+    let r = &sc.report;
+    println!(
+        "response from the scan: {} directions seen flat in ≥ 2 frames, {} observations ({} left out for local contrast, {} saturated), {} iterations ({})",
+        r.directions,
+        r.observations,
+        r.rejected_texture,
+        r.rejected_saturated,
+        sc.calibration.response.iterations,
+        if sc.calibration.response.converged { "converged" } else { "NOT converged" }
+    );
+    print_coverage(&sc.calibration);
+    let warnings = sc.calibration.warnings();
+    for w in &warnings {
+        eprintln!(
+            "envlight: warning: {}: self-calibration: {w}",
+            manifest_path.display()
+        );
+    }
+    if !warnings.is_empty() {
+        eprintln!(
+            "envlight: warning: {}: the scan does not pin the response down everywhere (the levels named above are extrapolated); scan longer so that every part of the room is seen at several exposures, or calibrate a bracket of a scene with varied brightness and pass it with --response",
+            manifest_path.display()
+        );
+    }
+    let (med, max) = sc.given_vs_scan;
+    if given.method != "srgb" && given.method != "linear" {
+        println!(
+            "given response ({}) vs the scan's: median {:.2} %, max {:.2} % over levels 32…224",
+            given.method,
+            100.0 * med,
+            100.0 * max
+        );
+        if med > 0.05 {
+            eprintln!(
+                "envlight: warning: {}: the given response differs from the scan's by {:.1} % median; the scan's is used (a bracket of a low-contrast view is the usual cause)",
+                manifest_path.display(),
+                100.0 * med
+            );
+        }
+    }
 }
 
 fn print_capture_report(out: &CaptureOutput, frames: usize) {
@@ -464,15 +565,39 @@ pub struct EvalArgs {
     /// Reconstruction size (angular N×N).
     #[arg(long, default_value_t = 256)]
     pub size: usize,
+    /// The response the user workflow merges with: `scan` (calibrated from the scan's overlaps
+    /// after drift correction, what `capture` does without a response file) or `bracket`
+    /// (Robertson on the simulated static bracket, `calibrate` + `capture`). The simulator's true
+    /// curve is only ever the second, reference row.
+    #[arg(long, value_enum, default_value = "scan")]
+    pub response: EvalResponse,
+    /// Also evaluate a second scan with plain auto-exposure (no adaptive sweep).
+    #[arg(long)]
+    pub plain_ae: bool,
+    /// Where the simulated user aims the static bracket.
+    #[arg(long, value_enum, default_value = "brightest")]
+    pub bracket_view: EvalBracketView,
     #[command(flatten)]
     pub sim: SimArgs,
     #[arg(long, short)]
     pub quiet: bool,
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EvalResponse {
+    Scan,
+    Bracket,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EvalBracketView {
+    Brightest,
+    Flattest,
+}
+
 /// One evaluated configuration.
 pub struct EvalRow {
-    pub mode: &'static str,
+    pub mode: String,
     pub median_rel: f64,
     pub p90_rel: f64,
     pub irr_median: f64,
@@ -481,12 +606,22 @@ pub struct EvalRow {
     pub light_energy: f64,
     pub orient_median: f64,
     pub orient_gauge_free: f64,
-    pub scale: f64,
+    /// Median and max relative error of the merged-with response vs the true curve (levels
+    /// 32…224); `None` for the true-response row.
+    pub response_error: Option<(f64, f64)>,
+    /// Warnings of that calibration.
+    pub warnings: usize,
 }
 
-/// Evaluate one scan in three modes: IMU only, drift-corrected, drift-corrected with exposures
-/// removed (scale fitted first).
-pub fn evaluate(scan: &Scan, gt: &EnvMap, size: usize) -> Result<Vec<EvalRow>> {
+/// Evaluate one scan as a user runs it (drift correction, response calibrated from `source`),
+/// then with the simulator's true response as the reference row. `label` prefixes the modes.
+pub fn evaluate(
+    scan: &Scan,
+    gt: &EnvMap,
+    size: usize,
+    source: EvalResponse,
+    label: &str,
+) -> Result<Vec<EvalRow>> {
     let shape = MapShape::angular(size);
     let gt_out = gt.resample(shape, None, Frame::Z_UP, Frame::Z_UP);
     let truth: Vec<glam::DQuat> = scan
@@ -495,26 +630,49 @@ pub fn evaluate(scan: &Scan, gt: &EnvMap, size: usize) -> Result<Vec<EvalRow>> {
         .iter()
         .map(|q| q.to_dquat())
         .collect();
-    let resp = scan.truth.response.inverse();
+    let true_resp = scan.truth.response.inverse();
     let (gt_light, gt_energy) = brightest_light(&gt_out, 5.0);
+    let bracket = scan.calibrate().map_err(cap_err)?;
     let mut rows = Vec::new();
-    for (mode, drift, unknown) in [
-        ("IMU only", false, false),
-        ("drift-corrected", true, false),
-        ("no exposure times", true, true),
-    ] {
+    for user in [true, false] {
         let mut o = CaptureOptions::new(shape);
-        o.drift = drift;
-        o.ignore_exposures = unknown;
+        o.drift = true;
         o.fill_holes = true;
+        let given = if !user {
+            true_resp.clone()
+        } else {
+            match source {
+                EvalResponse::Scan => {
+                    // The bracket is optional: drift correction sees sRGB, as with no file.
+                    o.self_calibrate = Some(Default::default());
+                    envlight_capture::Response::srgb()
+                }
+                EvalResponse::Bracket => bracket.response.clone(),
+            }
+        };
         let out = run_capture(
             &scan.manifest,
-            &resp,
+            &given,
             &|i| Ok(scan.frames[i].clone()),
             &o,
             true,
         )?;
-        let me = map_errors(&out.map, &gt_out, &out.coverage, unknown);
+        let (response_error, warnings, mode) = if !user {
+            (None, 0, format!("{label}true response (reference)"))
+        } else if let Some(sc) = &out.self_calibration {
+            (
+                Some(sc.calibration.response.error_vs(&true_resp, 32, 224)),
+                sc.calibration.warnings().len(),
+                format!("{label}user: response from the scan"),
+            )
+        } else {
+            (
+                Some(bracket.response.error_vs(&true_resp, 32, 224)),
+                bracket.warnings().len(),
+                format!("{label}user: response from the bracket"),
+            )
+        };
+        let me = map_errors(&out.map, &gt_out, &out.coverage, false);
         let (im, ix) = irradiance_errors(&out.map, &gt_out, 32, me.scale);
         let (l, e) = light_near(&out.map, gt_light, 5.0);
         let oe = orientation_errors(&out.rotations, &truth);
@@ -528,8 +686,12 @@ pub fn evaluate(scan: &Scan, gt: &EnvMap, size: usize) -> Result<Vec<EvalRow>> {
             light_energy: e * me.scale / gt_energy,
             orient_median: oe.median_deg,
             orient_gauge_free: oe.median_gauge_free_deg,
-            scale: me.scale,
+            response_error,
+            warnings,
         });
+        if cancelled() {
+            bail!("cancelled");
+        }
     }
     Ok(rows)
 }
@@ -544,48 +706,54 @@ pub fn cmd_eval(a: EvalArgs) -> Result<()> {
     } else {
         a.inputs.clone()
     };
-    let cfg = a.sim.config()?;
+    let mut cfg = a.sim.config()?;
+    cfg.bracket_view = match a.bracket_view {
+        EvalBracketView::Brightest => envlight_capture::simulate::BracketView::Brightest,
+        EvalBracketView::Flattest => envlight_capture::simulate::BracketView::Flattest,
+    };
     println!(
-        "Simulated scans: {}×{} frames, {:.0}° hfov, {:.0} s at {} frames/s, drift {:.1}°, bracket {:?} EV, seed {}; reconstruction {}² angular; irradiance {}² angular.",
-        cfg.width, cfg.height, cfg.hfov_deg, cfg.duration_s, cfg.fps, cfg.drift_deg, cfg.sweep_ev, cfg.seed, a.size, 32
+        "Simulated scans: {}×{} frames, {:.0}° hfov, {:.0} s at {} frames/s, drift {:.1}°, bracket {:?} EV{}, static bracket aimed at the {:?} view, seed {}; reconstruction {}² angular; irradiance {}² angular.",
+        cfg.width, cfg.height, cfg.hfov_deg, cfg.duration_s, cfg.fps, cfg.drift_deg, cfg.sweep_ev,
+        if a.plain_ae { " (and a second scan with plain auto-exposure)" } else { "" },
+        a.bracket_view, cfg.seed, a.size, 32
     );
-    println!("Errors on covered pixels (relative luminance); light = the ground truth's brightest light (5° cone).");
+    println!("User workflow: drift correction, response from the {}; the true-response row is the reference. Errors on covered pixels (relative luminance), no scale fitted; light = the ground truth's brightest light (5° cone); response error vs the true curve over levels 32…224.", match a.response { EvalResponse::Scan => "scan's overlaps", EvalResponse::Bracket => "static bracket" });
     println!();
-    println!("| map | mode | median rel. | p90 rel. | irradiance median | irradiance max | light Δ° | light energy | orientation median° (gauge-free) | scale fitted |");
+    println!("| map | mode | median rel. | p90 rel. | irradiance median | irradiance max | light Δ° | light energy | response error median / max (warnings) | orientation median° (gauge-free) |");
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for p in &inputs {
         let gt = crate::load(p, None)?.map;
-        let scan = simulate_with_bar(&gt, &cfg, a.quiet, "simulating")?;
-        // Calibration from the scan's bracket against the simulator's true curve.
-        let cal = scan.calibrate().map_err(cap_err)?;
-        let (cm, cx) = cal
-            .response
-            .error_vs(&scan.truth.response.inverse(), 32, 224);
         let name = p
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
-        for r in evaluate(&scan, &gt, a.size)? {
-            println!(
-                "| {name} | {} | {:.2} % | {:.2} % | {:.2} % | {:.2} % | {:.3} | {:.3} | {:.3} ({:.3}) | {} |",
-                r.mode,
-                100.0 * r.median_rel,
-                100.0 * r.p90_rel,
-                100.0 * r.irr_median,
-                100.0 * r.irr_max,
-                r.light_deg,
-                r.light_energy,
-                r.orient_median,
-                r.orient_gauge_free,
-                if r.scale == 1.0 { "—".to_string() } else { format!("{:.4}", r.scale) }
-            );
+        let mut scans = vec![("", cfg.clone())];
+        if a.plain_ae {
+            let mut c = cfg.clone();
+            c.sweep_ev.clear();
+            scans.push(("plain AE, ", c));
         }
-        println!(
-            "| {name} | Robertson calibration | median {:.3} %, max {:.3} % vs true curve (levels 32…224), {} iterations | | | | | | | |",
-            100.0 * cm,
-            100.0 * cx,
-            cal.response.iterations
-        );
+        for (label, c) in scans {
+            let scan = simulate_with_bar(&gt, &c, a.quiet, "simulating")?;
+            for r in evaluate(&scan, &gt, a.size, a.response, label)? {
+                println!(
+                    "| {name} | {} | {:.2} % | {:.2} % | {:.2} % | {:.2} % | {:.3} | {:.3} | {} | {:.3} ({:.3}) |",
+                    r.mode,
+                    100.0 * r.median_rel,
+                    100.0 * r.p90_rel,
+                    100.0 * r.irr_median,
+                    100.0 * r.irr_max,
+                    r.light_deg,
+                    r.light_energy,
+                    match r.response_error {
+                        Some((m, x)) => format!("{:.2} % / {:.1} % ({})", 100.0 * m, 100.0 * x, r.warnings),
+                        None => "—".into(),
+                    },
+                    r.orient_median,
+                    r.orient_gauge_free,
+                );
+            }
+        }
         if cancelled() {
             bail!("cancelled");
         }
@@ -760,12 +928,13 @@ pub fn scan_and_capture(
 ) -> Result<(Scan, CaptureOutput)> {
     let cfg = SimConfig::default();
     let scan = simulate_with_bar(gt, &cfg, quiet, "simulating a 52 s scan")?;
-    let cal = scan.calibrate().map_err(cap_err)?;
+    // The user workflow without a bracket: the response from the scan's own overlaps.
     let mut o = CaptureOptions::new(shape);
     o.fill_holes = true;
+    o.self_calibrate = Some(Default::default());
     let out = run_capture(
         &scan.manifest,
-        &cal.response,
+        &envlight_capture::Response::srgb(),
         &|i| Ok(scan.frames[i].clone()),
         &o,
         quiet,
