@@ -265,7 +265,7 @@ async function setEnv(m: Pkg.Map, name: string, bytes?: Uint8Array) {
   env = m;
   envName = name;
   envSource = { id: envSource.id + 1, file: name, sha256: w.sha256(bytes ?? m.toExr(false)) };
-  findLightsOf(m, envSource.id, w);
+  envWasm = w;
   const bundled = HDRIS.find((h) => `${h}.exr` === name);
   const menu = $<HTMLSelectElement>('hdri');
   otherEnv.hidden = !!bundled;
@@ -276,17 +276,21 @@ async function setEnv(m: Pkg.Map, name: string, bytes?: Uint8Array) {
   if (!current) showView();
 }
 
-/** The lights of environment `id` (envlight_core::lights with its defaults), applied with its maps. */
-let found: { id: number; lights: Pkg.Lights | null; list: FoundLight[]; stop: string } = { id: -1, lights: null, list: [], stop: '' };
+let envWasm: Wasm | null = null;
+/** The lights of environment `id` (envlight_core::lights with its defaults), applied with its maps:
+ * searched when its full maps arrive (not for quick maps, nor for every live refresh of a scan,
+ * where a 1024² map's search would hold the main thread each time). */
+let found: { id: number; lights: Pkg.Lights | null; list: FoundLight[]; stop: string; ms: number; removeMs: number } = { id: -1, lights: null, list: [], stop: '', ms: 0, removeMs: 0 };
 function findLightsOf(m: Pkg.Map, id: number, w: Wasm) {
   found.lights?.free();
+  const t0 = performance.now();
   try {
     const l = w.findLights(m.layout, m.width, m.height, m.rgb);
     const j = JSON.parse(l.json) as { lights: FoundLight[]; report: { stop: string } };
-    found = { id, lights: j.lights.length ? l : null, list: j.lights, stop: j.report.stop };
+    found = { id, lights: j.lights.length ? l : null, list: j.lights, stop: j.report.stop, ms: performance.now() - t0, removeMs: 0 };
     if (!j.lights.length) l.free();
   } catch (e) {
-    found = { id, lights: null, list: [], stop: `not searched: ${(e as Error).message ?? e}` };
+    found = { id, lights: null, list: [], stop: `not searched: ${(e as Error).message ?? e}`, ms: 0, removeMs: 0 };
   }
 }
 
@@ -333,15 +337,19 @@ function useLobe() {
   if (!current) return;
   invalidate();
   const i = Math.min(Number($<HTMLSelectElement>('lobe').value || 1), current.maps.length - 1);
-  const L = found.id === current.source.id ? found.lights : null;
+  if (!current.quick && found.id !== current.source.id && env && envWasm && envSource.id === current.source.id) findLightsOf(env, envSource.id, envWasm);
+  const L = found.id === current.source.id && !current.quick ? found.lights : null;
   // With lights: the remainder's maps (the lights' excess taken out, engine.rs without_sources).
   const rgbOf = (m: Pkg.Map, s: number) => (L ? Float32Array.from(L.withoutLights(m.layout, m.width, m.height, m.rgb, s)) : m.rgb);
   const m0 = current.maps[0];
+  const t0 = performance.now();
   const irr = rgbOf(m0, -1);
   const ms = current.maps[Math.max(i, 0)];
+  const spec = i > 0 ? rgbOf(ms, current.exponents[i]) : irr;
+  if (L) found.removeMs = performance.now() - t0;
   const irrTex = mapTexture(irr, m0.width, m0.height, floatLinear);
   material.uniforms.irradiance.value = irrTex;
-  material.uniforms.specular.value = i > 0 ? mapTexture(rgbOf(ms, current.exponents[i]), ms.width, ms.height, floatLinear) : irrTex;
+  material.uniforms.specular.value = i > 0 ? mapTexture(spec, ms.width, ms.height, floatLinear) : irrTex;
   material.uniforms.shininess.value = current.exponents[i] ?? 1;
   lighting.irradianceRem.value = irrTex;
   rig.set(L ? found.list : []);
@@ -2153,6 +2161,6 @@ const ready = (async () => {
     live: { gen: live.gen, refreshes: live.refreshes, dropped: live.dropped, applied: live.applied, delays: live.delays, seconds: live.seconds, size: live.size, running: live.running, pending: live.pending, stages: live.stages },
     ao: aoFor === mesh.geometry ? { note: aoNote, sum: (mesh.geometry.getAttribute('aoVertex').array as Float32Array).reduce((a, v) => a + v, 0), floor: floor?.uuid ?? '' } : null,
     timing,
-    lights: found.id === current?.source.id ? { count: found.list.length, stop: found.stop, directions: found.list.map((l) => l.direction) } : null,
+    lights: found.id === current?.source.id ? { count: found.list.length, stop: found.stop, directions: found.list.map((l) => l.direction), ms: found.ms, removeMs: found.removeMs } : null,
   }),
 };

@@ -466,7 +466,9 @@ async function aoTests() {
  * region is wider than its rim); the shadow lies on the side away from the sun and moves when the
  * light turns 90° about the up axis; venice.exr (no light found: overcast) gives no shadow region. */
 async function shadowTests() {
-  const ctx = await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 3, isMobile: true, hasTouch: true, permissions: ['camera'] });
+  // A phone's viewport at 1 pixel per CSS pixel (the layout at dpr 3 is the UI tests' part; this
+  // keeps SwiftShader's work, and the suite's time, down). The engine export runs on the same page.
+  const ctx = await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 1, isMobile: true, hasTouch: true, permissions: ['camera'], acceptDownloads: true });
   const p = await ctx.newPage();
   p.on('pageerror', (e) => logs.push(`shadow pageerror: ${e.message}`));
   const shaderErrors = [];
@@ -474,6 +476,7 @@ async function shadowTests() {
   try {
     await p.goto(`${base}/?sensors=inject&size=16&backend=cpu`);
     await fullMaps(p);
+    await engineTests(p);
     await lookDown(p, 50);
     await p.click('#ar');
     await until(p, () => window.envlight.state().mode === 'ar' || window.envlight.state().error, null, 30000);
@@ -501,7 +504,7 @@ async function shadowTests() {
     const moved = a.centroid && b.centroid ? Math.hypot(a.centroid[0] - b.centroid[0], a.centroid[1] - b.centroid[1]) : 0;
     const minArea = 0.0005 * a.canvas[0] * a.canvas[1];
     check(!st.error && st.lights?.count === 1 && a.lights === 1 && a.count > minArea && Math.abs(a.median - a.expected) <= 0.03 && away(a) > 0.5,
-      `sky.exr in AR: ${st.lights?.count} light found at ${JSON.stringify(st.lights?.directions?.[0]?.map((v) => +v.toFixed(3)))}; its shadow on the floor: ${a.count} px (> ${Math.round(minArea)}), median ratio ${a.median.toFixed(3)} (10th percentile ${a.p10.toFixed(3)}) vs the predicted umbra ${a.expected.toFixed(3)} (±0.03); cosine between the shadow's offset from the model and the direction away from the sun ${away(a).toFixed(2)} (> 0.5)${st.error ? ' — error: ' + st.error : ''}`);
+      `sky.exr in AR: ${st.lights?.count} light found at ${JSON.stringify(st.lights?.directions?.[0]?.map((v) => +v.toFixed(3)))} (search ${st.lights?.ms?.toFixed(0)} ms, lights taken out of two ${st.maps?.size}² maps ${st.lights?.removeMs?.toFixed(0)} ms); its shadow on the floor: ${a.count} px (> ${Math.round(minArea)}), median ratio ${a.median.toFixed(3)} (10th percentile ${a.p10.toFixed(3)}) vs the predicted umbra ${a.expected.toFixed(3)} (±0.03); cosine between the shadow's offset from the model and the direction away from the sun ${away(a).toFixed(2)} (> 0.5)${st.error ? ' — error: ' + st.error : ''}`);
     check(b.count > minArea && moved > 0.02 * a.canvas[0] && away(b) > 0.5 && Math.abs(b.median - b.expected) <= 0.03,
       `the light turned 90° about the up axis: the shadow's centroid moved ${moved.toFixed(0)} px (> ${(0.02 * a.canvas[0]).toFixed(0)}), still away from the light (cosine ${away(b).toFixed(2)}), median ${b.median.toFixed(3)} vs ${b.expected.toFixed(3)}`);
     // The photo: camera image, the model, its contact shadow and the sun's shadow, the sun arrow.
@@ -512,7 +515,7 @@ async function shadowTests() {
   } finally {
     await ctx.close();
   }
-  phase('AR: the real sun\'s shadow');
+  phase('AR: the real sun\'s shadow; Export for engines vs the CLI');
 }
 
 /** Issue 17 §4: Settings → "Export for engines" gives one zip; its KTX2 files must be the bytes
@@ -522,13 +525,15 @@ async function shadowTests() {
  * within 1e-12 of the largest coefficient (the same f64 sums; wasm's libm may differ from the
  * native one in the last bit of a pixel direction), and its model.glb must hold the model with
  * its per-vertex AO (COLOR_0) as the page has it. */
-async function engineTests() {
-  const ctx = await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 3, isMobile: true, hasTouch: true, acceptDownloads: true });
-  const p = await ctx.newPage();
+async function engineTests(shared) {
+  const ctx = shared ? null : await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 1, isMobile: true, hasTouch: true, acceptDownloads: true });
+  const p = shared ?? (await ctx.newPage());
   p.on('pageerror', (e) => logs.push(`engines pageerror: ${e.message}`));
   try {
-    await p.goto(`${base}/?sensors=inject&size=16&backend=cpu`);
-    await fullMaps(p);
+    if (!shared) {
+      await p.goto(`${base}/?sensors=inject&size=16&backend=cpu`);
+      await fullMaps(p);
+    }
     await until(p, () => window.envlight.state().ao || window.envlight.state().error, null, 60000);
     let dl;
     await inSettings(p, async () => {
@@ -561,9 +566,9 @@ async function engineTests() {
     check(r.glb && r.glb.color && r.glb.vertices > 0 && st.ao && Math.abs(r.glb.sumAo - st.ao.sum) <= 1e-3 * r.glb.vertices,
       `Export for engines, model.glb (${n}): GLTFLoader reads ${r.glb?.vertices} vertices with AO in COLOR_0 (sum ${r.glb?.sumAo?.toFixed(3)} vs the page's ${st.ao?.sum?.toFixed(3)}); the zip holds ${names}`);
   } finally {
-    await ctx.close();
+    await ctx?.close();
   }
-  phase('Export for engines (KTX2, SH, glb) vs the CLI');
+  if (!shared) phase('Export for engines (KTX2, SH, glb) vs the CLI');
 }
 
 const only = { ui: uiTests, live: liveTests, ao: aoTests, shadow: shadowTests, engines: engineTests }[process.env.ONLY ?? ''];
@@ -750,6 +755,25 @@ try {
   const wrongAo = (await app.evaluate(() => window.envlight.state())).error;
   check(/teapot\.ao\.json: expected 5 AO values/.test(wrongAo), `an .ao.json for another mesh: the page says "${wrongAo}"`);
   await dismiss(app);
+  // AO lightmaps (issue 17 §4): a lightmap on a mesh without TEXCOORD_1 is refused; the pyramid
+  // with lightmap UVs (TEXCOORD_1), baked by `envlight bake-ao` into pyramid_lm.ao.exr, takes it.
+  await writeFile(join(out, 'pyramid_lm.glb'), pyramidGlb(true));
+  const lmScene = JSON.parse(await readFile(join(out, 'pyramid_scene.json'), 'utf8'));
+  lmScene.objects[0] = { name: 'pyramid_lm', mesh: join(out, 'pyramid_lm.glb'), y_up: true };
+  await writeFile(join(out, 'pyramid_lm_scene.json'), JSON.stringify(lmScene));
+  execFileSync(envlight, ['bake-ao', join(out, 'pyramid_lm_scene.json'), '--out', join(out, 'pyramid_lm_ao'), '--force', '-q'], { stdio: 'pipe' });
+  const lmExr = await readFile(join(out, 'pyramid_lm_ao/pyramid_lm.ao.exr'));
+  await inSettings(app, () => app.setInputFiles('#aojson', { name: 'pyramid_lm.ao.exr', mimeType: 'image/x-exr', buffer: lmExr }));
+  await until(app, () => window.envlight.state().error, null, 30000);
+  const noUv = (await app.evaluate(() => window.envlight.state())).error;
+  check(/pyramid_lm\.ao\.exr: .* has no second UV set \(TEXCOORD_1\)/.test(noUv), `a lightmap for a mesh without TEXCOORD_1: the page says "${noUv}"`);
+  await dismiss(app);
+  await inSettings(app, () => app.setInputFiles('#glb', { name: 'pyramid_lm.glb', mimeType: 'model/gltf-binary', buffer: pyramidGlb(true) }));
+  await until(app, () => /pyramid_lm\.glb: 5 vertices/.test(window.envlight.state().status) || window.envlight.state().error, null, 60000);
+  await inSettings(app, () => app.setInputFiles('#aojson', { name: 'pyramid_lm.ao.exr', mimeType: 'image/x-exr', buffer: lmExr }));
+  await until(app, () => /AO lightmap of pyramid_lm\.glb/.test(window.envlight.state().status) || window.envlight.state().error, null, 30000);
+  const lmState = await app.evaluate(() => window.envlight.state());
+  check(/AO lightmap of pyramid_lm\.glb from pyramid_lm\.ao\.exr \(32², TEXCOORD_1\)/.test(lmState.status) && !lmState.error, `envlight bake-ao's lightmap pyramid_lm.ao.exr (32²) on the .glb's TEXCOORD_1: ${lmState.status.split('\n').pop()}${lmState.error ? ' — error: ' + lmState.error : ''}`);
   await inSettings(app, () => app.setInputFiles('#glb', { name: 'broken.glb', mimeType: 'model/gltf-binary', buffer: Buffer.from('glTF but not really') }));
   await until(app, () => window.envlight.state().error, null, 30000);
   const bg = (await app.evaluate(() => window.envlight.state())).error;
@@ -907,8 +931,7 @@ try {
   await uiTests();
   await liveTests();
   await aoTests();
-  await shadowTests();
-  await engineTests();
+  await shadowTests(); // runs engineTests on its page
 
   // ---- Failures a person meets.
   // Camera permission denied (no grant in this context): a message, and the page goes on.
