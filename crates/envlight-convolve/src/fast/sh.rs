@@ -167,6 +167,21 @@ fn lagrange_into(p: usize, u: f64, w: &mut [f64; 12]) {
     }
 }
 
+/// The smallest n' ≥ n whose prime factors are 2, 3 and 5.
+fn smooth5(n: usize) -> usize {
+    (n.max(1)..)
+        .find(|&k| {
+            let mut k = k;
+            for p in [2, 3, 5] {
+                while k % p == 0 {
+                    k /= p;
+                }
+            }
+            k == 1
+        })
+        .expect("5-smooth numbers are unbounded")
+}
+
 /// The equiangular grid: Nθ rings, Nφ = 2Nθ columns, spacing h = π/Nθ.
 #[derive(Clone, Copy, Debug)]
 pub struct Grid {
@@ -182,6 +197,9 @@ impl Grid {
         let nt = ((PI * l_max.max(1) as f64 / beta).ceil() as usize)
             .max(l_max + 2)
             .max(4);
+        // 5-smooth sizes: a ring's FFT of 2·Nθ points with a large prime factor (2570 = 2·5·257)
+        // runs Rader's algorithm, several times slower than the few percent more points cost.
+        let nt = smooth5(nt);
         Grid { nt, np: 2 * nt }
     }
 
@@ -407,35 +425,42 @@ pub fn coef_len(l_max: usize) -> usize {
 /// Analysis on the grid: c_lm = Σ_q V_q Y*_lm(ω_q), for l ≤ l_max, m ≥ 0.
 pub fn analyse(g: &Grid, vals: &[[f64; 3]], leg: &Legendre) -> Vec<[Complex64; 3]> {
     let l_max = leg.l_max;
-    let rings: Vec<Vec<[Complex64; 3]>> = super::par_map_vec(g.nt, |q| {
+    // Rings in a fixed number of bands, each summing into one coefficient vector (one per ring
+    // allocated and summed ~10⁹ bytes at 1024²), with one FFT plan per band; the bands are fixed,
+    // so the sums do not depend on the thread count.
+    let bands = 32.min(g.nt);
+    let per = g.nt.div_ceil(bands);
+    let parts: Vec<Vec<[Complex64; 3]>> = super::par_map_vec(bands, |b| {
         let mut planner = RealFftPlanner::<f64>::new();
         let fft = planner.plan_fft_forward(g.np);
         let mut spec = [0, 1, 2].map(|_| fft.make_output_vec());
         let mut input = fft.make_input_vec();
-        let row = &vals[q * g.np..(q + 1) * g.np];
-        for (c, sp) in spec.iter_mut().enumerate() {
-            for (x, v) in input.iter_mut().zip(row) {
-                *x = v[c];
-            }
-            fft.process(&mut input, sp).expect("FFT sizes");
-        }
         let mut out = vec![[Complex64::new(0.0, 0.0); 3]; coef_len(l_max)];
         let mut buf = Vec::with_capacity(l_max + 1);
-        leg.each_m(g.theta(q), &mut buf, |m, p| {
-            // realfft's forward transform is Σ_n x_n e^{−2πi mn/N} = Σ_n x_n e^{−imφ_n}.
-            let f = [spec[0][m], spec[1][m], spec[2][m]];
-            let base = coef_index(l_max, m, m);
-            for (k, &pv) in p.iter().enumerate() {
-                let o = &mut out[base + k];
-                for c in 0..3 {
-                    o[c] += f[c] * pv;
+        for q in b * per..((b + 1) * per).min(g.nt) {
+            let row = &vals[q * g.np..(q + 1) * g.np];
+            for (c, sp) in spec.iter_mut().enumerate() {
+                for (x, v) in input.iter_mut().zip(row) {
+                    *x = v[c];
                 }
+                fft.process(&mut input, sp).expect("FFT sizes");
             }
-        });
+            leg.each_m(g.theta(q), &mut buf, |m, p| {
+                // realfft's forward transform is Σ_n x_n e^{−2πi mn/N} = Σ_n x_n e^{−imφ_n}.
+                let f = [spec[0][m], spec[1][m], spec[2][m]];
+                let base = coef_index(l_max, m, m);
+                for (k, &pv) in p.iter().enumerate() {
+                    let o = &mut out[base + k];
+                    for c in 0..3 {
+                        o[c] += f[c] * pv;
+                    }
+                }
+            });
+        }
         out
     });
     let mut c = vec![[Complex64::new(0.0, 0.0); 3]; coef_len(l_max)];
-    for r in rings {
+    for r in parts {
         for (a, b) in c.iter_mut().zip(r) {
             for ch in 0..3 {
                 a[ch] += b[ch];
@@ -454,42 +479,53 @@ pub fn synthesise(
     lk: usize,
 ) -> Vec<[f64; 3]> {
     let leg = Legendre::new(lk);
-    let rows = super::par_map_vec(g.nt, |q| {
+    // Rings in bands with one FFT plan each (a plan per ring recomputed its twiddles every ring).
+    let bands = 64.min(g.nt);
+    let per = g.nt.div_ceil(bands);
+    let parts = super::par_map_vec(bands, |b| {
         let mut planner = RealFftPlanner::<f64>::new();
         let ifft = planner.plan_fft_inverse(g.np);
         let mut spec = [0, 1, 2].map(|_| ifft.make_input_vec());
         let mut buf = Vec::with_capacity(lk + 1);
-        leg.each_m(g.theta(q), &mut buf, |m, p| {
-            let mut acc = [Complex64::new(0.0, 0.0); 3];
-            let base = coef_index(c_lmax, m, m);
-            for (k, &pv) in p.iter().enumerate() {
-                let w = pv * lambda[m + k];
-                let cc = &c[base + k];
-                for ch in 0..3 {
-                    acc[ch] += cc[ch] * w;
-                }
-            }
-            for ch in 0..3 {
-                spec[ch][m] = acc[ch];
-            }
-        });
-        let mut out = vec![[0.0f64; 3]; g.np];
         let mut x = ifft.make_output_vec();
-        for (ch, sp) in spec.iter_mut().enumerate() {
-            sp[0].im = 0.0;
-            if let Some(last) = sp.last_mut() {
-                last.im = 0.0;
+        let (q0, q1) = (b * per, ((b + 1) * per).min(g.nt));
+        let mut out = vec![[0.0f64; 3]; q1.saturating_sub(q0) * g.np];
+        for q in q0..q1 {
+            // The inverse FFT uses its input as scratch: clear it for every ring.
+            for sp in spec.iter_mut() {
+                sp.fill(Complex64::new(0.0, 0.0));
             }
-            // realfft's inverse is Σ_k X_k e^{+ikφ_n} over the full Hermitian spectrum, i.e.
-            // X_0 + 2 Re Σ_{m>0} X_m e^{imφ_n}: the real synthesis of the m ≥ 0 coefficients.
-            ifft.process(sp, &mut x).expect("FFT sizes");
-            for (o, v) in out.iter_mut().zip(&x) {
-                o[ch] = *v;
+            leg.each_m(g.theta(q), &mut buf, |m, p| {
+                let mut acc = [Complex64::new(0.0, 0.0); 3];
+                let base = coef_index(c_lmax, m, m);
+                for (k, &pv) in p.iter().enumerate() {
+                    let w = pv * lambda[m + k];
+                    let cc = &c[base + k];
+                    for ch in 0..3 {
+                        acc[ch] += cc[ch] * w;
+                    }
+                }
+                for ch in 0..3 {
+                    spec[ch][m] = acc[ch];
+                }
+            });
+            let row = &mut out[(q - q0) * g.np..(q - q0 + 1) * g.np];
+            for (ch, sp) in spec.iter_mut().enumerate() {
+                sp[0].im = 0.0;
+                if let Some(last) = sp.last_mut() {
+                    last.im = 0.0;
+                }
+                // realfft's inverse is Σ_k X_k e^{+ikφ_n} over the full Hermitian spectrum, i.e.
+                // X_0 + 2 Re Σ_{m>0} X_m e^{imφ_n}: the real synthesis of the m ≥ 0 coefficients.
+                ifft.process(sp, &mut x).expect("FFT sizes");
+                for (o, v) in row.iter_mut().zip(&x) {
+                    o[ch] = *v;
+                }
             }
         }
         out
     });
-    rows.concat()
+    parts.concat()
 }
 
 /// Interpolates the grid values at the direction with [`angles`] `tp` (computed once per output
