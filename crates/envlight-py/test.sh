@@ -14,8 +14,10 @@ if ! "$VENV/bin/python" -c "import maturin, numpy, pytest, ray, tqdm" 2>/dev/nul
   "$VENV/bin/pip" install -q --upgrade pip
   "$VENV/bin/pip" install -q "maturin>=1.7,<2" numpy pytest "ray>=2.9" tqdm
 fi
-# The CLI is the tests' oracle (cargo test --release has usually built it already).
-cargo build --release -q -p envlight-cli
+# The CLI is the tests' oracle. Built as `cargo test --workspace --release` builds it (features
+# unified over the workspace), so after ./test.sh's test step this is a no-op; `cargo build -p
+# envlight-cli` would resolve other features and rebuild the CLI's release tree.
+cargo test --release --workspace --no-run --quiet --test calibrate
 rm -f target/wheels/envlight-*.whl
 "$VENV/bin/maturin" build --release -q -m crates/envlight-py/Cargo.toml -o target/wheels -i "$VENV/bin/python"
 "$VENV/bin/pip" install -q --force-reinstall --no-deps target/wheels/envlight-*.whl
