@@ -636,7 +636,7 @@ async function exportEngines(): Promise<Uint8Array> {
     files: listed,
     ktx2: 'as envlight export MAPS --format ktx2: R32G32B32A32_SFLOAT cube maps, y-up (engine (x, y, z) = envlight (x, z, -y)), specular_phong.ktx2 mip k = the k-th sharpest Phong lobe (envlight:levels)',
     sh: 'as envlight export ENV --sh three: order 2, no window; three.js LightProbe (ObjectLoader JSON)',
-    glb: `the model in use; AO ${aoMapFor === mesh.geometry ? 'lightmap as occlusionTexture (TEXCOORD_1)' : 'per vertex as COLOR_0'}; kd, ks as in the page (KHR-less: baseColorFactor = kd·albedo, roughness from the Phong exponent as export-scene's sqrt(2/(s+2)))`,
+    glb: `the model in use; AO ${aoMapFor === mesh.geometry ? 'lightmap as occlusionTexture (TEXCOORD_1)' : 'per vertex as COLOR_0'}; baseColorFactor = kd, metallic 0, roughness = sqrt(2/(s+2)) of the specular map's Phong exponent s (the Blinn-Phong relation; envlight export-scene maps by lobe half-width instead, and adds ks through KHR_materials_specular: not done here)`,
   };
   put('engines.json', new TextEncoder().encode(JSON.stringify(about, null, 2)));
   const zip = zipSync(files);
