@@ -1924,7 +1924,7 @@ async function compareZipWithCli(o: { zip: string; cli: string }) {
  * caster kept) over the view with nothing of ours (the camera image), per pixel, green channel;
  * the shadow region (ratio below halfway to the expected umbra), its median ratio and centroid,
  * and the umbra the lights predict, Ed_rem(up) / (Ed_rem(up) + Σ P·cos/π) (contact shadow off). */
-async function shadowProbe(o: { contact?: boolean; turn?: number } = {}) {
+async function shadowProbe(o: { contact?: boolean; turn?: number; away?: [number, number, number] } = {}) {
   lighting.contact.value = o.contact === false ? 0 : 1;
   rig.turn = o.turn ?? 0;
   const grab = async () => {
@@ -1970,7 +1970,9 @@ async function shadowProbe(o: { contact?: boolean; turn?: number } = {}) {
       return [((q.x + 1) / 2) * W, ((1 - q.y) / 2) * canvas.height];
     };
     const l = rig.lights.length ? rig.dir(0) : new THREE.Vector3(0, 1, 0);
-    const away = new THREE.Vector3(-l.x, 0, -l.z).normalize().multiplyScalar(0.3);
+    // The direction away from the light on the floor: the test's own (from the lights' envlight
+    // directions), else the page's.
+    const away = (o.away ? new THREE.Vector3(...o.away) : new THREE.Vector3(-l.x, 0, -l.z)).normalize().multiplyScalar(0.3);
     return {
       lights: rig.lights.length,
       expected,

@@ -493,8 +493,13 @@ async function shadowTests() {
     await until(p, () => window.envlight.state().mode === 'ar' || window.envlight.state().error, null, 30000);
     await cameraShown(p);
     const st = await p.evaluate(() => window.envlight.state());
-    const a = await p.evaluate(() => window.envlight.shadowProbe({ contact: false }));
-    const b = await p.evaluate(() => window.envlight.shadowProbe({ contact: false, turn: 90 }));
+    // Away from the sun on the floor, from envlight's direction (z up) by the test itself: three.js
+    // (x, y, z) = envlight (x, z, −y), so the horizontal away vector is (−d_x, 0, d_y); turned 90°
+    // about +y: (x, y, z) → (z, y, −x).
+    const d = st.lights?.directions?.[0] ?? [0, 0, 1];
+    const away0 = [-d[0], 0, d[1]];
+    const a = await p.evaluate((away) => window.envlight.shadowProbe({ contact: false, away }), away0);
+    const b = await p.evaluate((away) => window.envlight.shadowProbe({ contact: false, turn: 90, away }), [away0[2], 0, -away0[0]]);
     const away = (r) => {
       if (!r.centroid) return -1;
       const v = [r.away[0] - r.base[0], r.away[1] - r.base[1]];
