@@ -54,9 +54,37 @@ impl DirectLights {
         excess: &[[f32; 3]],
         max_samples: usize,
     ) -> DirectLights {
-        let max_samples = max_samples.max(1);
+        let counts = vec![max_samples; lights.len()];
+        DirectLights::from_lights_each(shape, lights, excess, &counts)
+    }
+
+    /// Samples a light of `solid_angle` sr needs under a Phong lobe of shininess `s`: the samples'
+    /// spacing √(Ω/N) at most 1/8 of the lobe's half-width at half maximum, acos(½^(1/s)), so the
+    /// highlight of a wide light (dawn's 9.5° glow) is not a few point highlights; at least
+    /// `min`, at most 16 × `min`. (At s = 60: dawn's 0.57 sr glow 64 → 1024
+    /// samples, compare's rel. RMSE 17.1 → 11.4 %; the sky's and hall's lights keep 64.)
+    pub fn samples_for_lobe(solid_angle: f64, s: f64, min: usize) -> usize {
+        let min = min.max(1);
+        let half = 0.5f64.powf(1.0 / s.max(1e-3)).clamp(-1.0, 1.0).acos();
+        let spacing = half / 8.0;
+        let n = (solid_angle.max(0.0) / (spacing * spacing)).ceil();
+        if n.is_finite() {
+            (n as usize).clamp(min, 16 * min)
+        } else {
+            min
+        }
+    }
+
+    /// [`DirectLights::from_lights`] with a sample budget per light (`counts[i]` for `lights[i]`).
+    pub fn from_lights_each(
+        shape: MapShape,
+        lights: &[Light],
+        excess: &[[f32; 3]],
+        counts: &[usize],
+    ) -> DirectLights {
         let mut out = DirectLights::default();
-        for l in lights {
+        for (l, &max_samples) in lights.iter().zip(counts) {
+            let max_samples = max_samples.max(1);
             let start = out.samples.len();
             let px = &l.pixels;
             let w = shape.width;

@@ -370,9 +370,9 @@ fn a_glossy_floor_mirrors_a_black_box_as_the_path_tracer_does() {
     );
     let err = |img: &[[f32; 3]]| {
         let (mut s, mut n) = (0.0f64, 0usize);
-        for k in 0..w * h {
-            if plain.coverage[k] >= 1.0 {
-                s += ((img[k][1] - pt.image.data[k][1]) as f64).powi(2);
+        for ((p, r), cov) in img.iter().zip(&pt.image.data).zip(&plain.coverage) {
+            if *cov >= 1.0 {
+                s += ((p[1] - r[1]) as f64).powi(2);
                 n += 1;
             }
         }
