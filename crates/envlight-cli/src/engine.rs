@@ -12,9 +12,7 @@ use envlight_core::ktx2::{self, Ktx2Format};
 use envlight_core::{sh, EnvMap, Frame, Layout, MapShape};
 use std::path::PathBuf;
 
-/// What `envlight:frame` says of the files written here (the frame, engine = (x, z, −y)).
-pub const FRAME_Y_UP: &str =
-    "y-up: texel direction c of the Vulkan cube table holds envlight's radiance from direction (c_x, -c_z, c_y)";
+pub use envlight_core::ktx2::{cube_to_frame, FRAME_Y_UP};
 
 /// Output container of `envlight convolve`.
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
@@ -76,21 +74,6 @@ fn ktx_format(half: bool) -> Ktx2Format {
     }
 }
 
-/// A z-up cube map re-indexed into the y-up file frame. Exact: the frame change is a rotation of
-/// the cube onto itself, so every texel maps onto one texel (a permutation, no resampling).
-pub fn cube_to_frame(map: &EnvMap, frame: Frame) -> EnvMap {
-    let s = map.shape();
-    let m = frame.to_world();
-    let mut out = EnvMap::constant(s, [0.0; 3]);
-    for j in 0..s.height {
-        for i in 0..s.width {
-            let (si, sj) = s.nearest_pixel(m * s.pixel_dir(i, j));
-            out.data_mut()[j * s.width + i] = map.data()[sj * s.width + si];
-        }
-    }
-    out
-}
-
 fn write_ktx(
     dir: &outdir::OutDir,
     name: &str,
@@ -98,12 +81,7 @@ fn write_ktx(
     format: Ktx2Format,
     levels_json: serde_json::Value,
 ) -> Result<()> {
-    let refs: Vec<&EnvMap> = levels.iter().collect();
-    let kv = [
-        ("envlight:frame", FRAME_Y_UP.to_string()),
-        ("envlight:levels", levels_json.to_string()),
-    ];
-    let bytes = ktx2::encode_cube(&refs, format, &kv)
+    let bytes = ktx2::encode_envlight_cube(levels, format, &levels_json)
         .map_err(anyhow::Error::msg)
         .with_context(|| format!("{}", dir.path().join(name).display()))?;
     dir.write(name, &bytes)
@@ -406,54 +384,6 @@ fn export_ktx(a: &ExportArgs) -> Result<()> {
 /// Normals at which `export --sh` reports the SH irradiance against envlight's exact one.
 const SH_CHECK_NORMALS: usize = 64;
 
-/// A deterministic UUID-shaped id (FNV-1a of the coefficients), so equal probes give equal files.
-fn probe_uuid(coeffs: &[[f64; 3]]) -> String {
-    let mut h: u128 = 0x6c62272e07bb014262b821756295c58d;
-    for v in coeffs.iter().flatten() {
-        for b in v.to_le_bytes() {
-            h ^= b as u128;
-            h = h.wrapping_mul(0x0000000001000000000000000000013B);
-        }
-    }
-    let x = format!("{h:032x}");
-    format!(
-        "{}-{}-4{}-a{}-{}",
-        &x[0..8],
-        &x[8..12],
-        &x[13..16],
-        &x[17..20],
-        &x[20..32]
-    )
-}
-
-/// three.js `LightProbe.toJSON()`'s shape (what `ObjectLoader.parse` reads), with envlight's
-/// description of the probe in `userData`.
-fn three_json(coeffs: &[[f64; 3]], user: serde_json::Value) -> serde_json::Value {
-    let sh: Vec<f64> = coeffs.iter().flatten().copied().collect();
-    serde_json::json!({
-        "metadata": {"version": 4.7, "type": "Object", "generator": "envlight export --sh three"},
-        "object": {
-            "uuid": probe_uuid(coeffs),
-            "type": "LightProbe",
-            "name": "envlight SH irradiance probe",
-            "castShadow": false,
-            "receiveShadow": false,
-            "visible": true,
-            "frustumCulled": true,
-            "renderOrder": 0,
-            "static": false,
-            "matrixAutoUpdate": true,
-            "layers": 1,
-            "matrix": [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1],
-            "up": [0, 1, 0],
-            "userData": {"envlight": user},
-            "color": 16777215,
-            "intensity": 1,
-            "sh": sh,
-        }
-    })
-}
-
 /// cmgen's `outputSh` text: one `(r, g, b); // Llm, irradiance[, pre-scaled base]` line per
 /// coefficient, l(l+1)+m order, 15 decimals in 18 columns.
 fn filament_text(coeffs: &[[f64; 3]], order: usize, prescaled: bool) -> String {
@@ -526,7 +456,7 @@ fn export_sh(a: &ExportArgs, kind: ShArg) -> Result<()> {
                 "source": a.input.display().to_string(),
                 "coefficients": "radiance SH L_lm, three.js basis; getIrradianceAt(n) = pi * Ed(n)",
             });
-            let j = three_json(&c, user);
+            let j = sh::three_json(&c, user);
             (
                 "lightprobe.json",
                 serde_json::to_string_pretty(&j)?.into_bytes(),

@@ -108,6 +108,41 @@ fn lcm4(n: usize) -> usize {
     }
 }
 
+/// What `envlight:frame` says of the files envlight writes (the engines' y-up frame, engine =
+/// envlight (x, z, −y)).
+pub const FRAME_Y_UP: &str =
+    "y-up: texel direction c of the Vulkan cube table holds envlight's radiance from direction (c_x, -c_z, c_y)";
+
+/// A z-up cube map re-indexed into the y-up file frame. Exact: the frame change is a rotation of
+/// the cube onto itself, so every texel maps onto one texel (a permutation, no resampling).
+pub fn cube_to_frame(map: &crate::EnvMap, frame: crate::Frame) -> crate::EnvMap {
+    let s = map.shape();
+    let m = frame.to_world();
+    let mut out = crate::EnvMap::constant(s, [0.0; 3]);
+    for j in 0..s.height {
+        for i in 0..s.width {
+            let (si, sj) = s.nearest_pixel(m * s.pixel_dir(i, j));
+            out.data_mut()[j * s.width + i] = map.data()[sj * s.width + si];
+        }
+    }
+    out
+}
+
+/// [`encode_cube`] with envlight's two key/value entries: `envlight:frame` ([`FRAME_Y_UP`]) and
+/// `envlight:levels` (per level its lobe, roughness or shininess, as JSON).
+pub fn encode_envlight_cube(
+    levels: &[crate::EnvMap],
+    format: Ktx2Format,
+    levels_json: &serde_json::Value,
+) -> Result<Vec<u8>, String> {
+    let refs: Vec<&crate::EnvMap> = levels.iter().collect();
+    let kv = [
+        ("envlight:frame", FRAME_Y_UP.to_string()),
+        ("envlight:levels", levels_json.to_string()),
+    ];
+    encode_cube(&refs, format, &kv)
+}
+
 /// Encodes cube-layout `levels` (level k must have faces of max(1, N >> k) texels) as a KTX2 cube
 /// map; `key_values` (keys other than `KTXwriter`) are written as NUL-terminated UTF-8, sorted.
 pub fn encode_cube(

@@ -514,6 +514,54 @@ pub fn fibonacci_dirs(n: usize) -> Vec<DVec3> {
         .collect()
 }
 
+/// A deterministic UUID-shaped id (FNV-1a of the coefficients), so equal probes give equal files.
+fn probe_uuid(coeffs: &[[f64; 3]]) -> String {
+    let mut h: u128 = 0x6c62272e07bb014262b821756295c58d;
+    for v in coeffs.iter().flatten() {
+        for b in v.to_le_bytes() {
+            h ^= b as u128;
+            h = h.wrapping_mul(0x0000000001000000000000000000013B);
+        }
+    }
+    let x = format!("{h:032x}");
+    format!(
+        "{}-{}-4{}-a{}-{}",
+        &x[0..8],
+        &x[8..12],
+        &x[13..16],
+        &x[17..20],
+        &x[20..32]
+    )
+}
+
+/// three.js `LightProbe.toJSON()`'s shape (what `ObjectLoader.parse` reads) for three.js-basis
+/// coefficients ([`ShProbe::three_coeffs`]), with envlight's description of the probe in `userData`.
+pub fn three_json(coeffs: &[[f64; 3]], user: serde_json::Value) -> serde_json::Value {
+    let sh: Vec<f64> = coeffs.iter().flatten().copied().collect();
+    serde_json::json!({
+        "metadata": {"version": 4.7, "type": "Object", "generator": "envlight export --sh three"},
+        "object": {
+            "uuid": probe_uuid(coeffs),
+            "type": "LightProbe",
+            "name": "envlight SH irradiance probe",
+            "castShadow": false,
+            "receiveShadow": false,
+            "visible": true,
+            "frustumCulled": true,
+            "renderOrder": 0,
+            "static": false,
+            "matrixAutoUpdate": true,
+            "layers": 1,
+            "matrix": [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1],
+            "up": [0, 1, 0],
+            "userData": {"envlight": user},
+            "color": 16777215,
+            "intensity": 1,
+            "sh": sh,
+        }
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -13,10 +13,9 @@
 //! page's maps may come from a resampled copy of the map; where a lobe is sharper than its pixels
 //! the two differ by that resampling, not by the method).
 //!
-//! Duplication (reported to the lead): `cube_to_frame`, `FRAME_Y_UP`, the `envlight:levels`
-//! entries, `probe_uuid` and `three_json` are copies of the CLI's (crates/envlight-cli/src/engine.rs),
-//! kept byte-identical so that the page's files equal the CLI's; the container writer and the SH
-//! projection are envlight-core's, shared.
+//! The engine files use envlight-core's writers and frame (`ktx2::encode_envlight_cube`,
+//! `ktx2::cube_to_frame`, `sh::three_json`), the same code as `envlight export`, so the page's files
+//! equal the CLI's byte for byte.
 
 use envlight_core::ktx2::{self, Ktx2Format};
 use envlight_core::lights::{self, LightOptions};
@@ -98,23 +97,7 @@ pub fn without_sources(map: &EnvMap, lobe: Lobe, sources: &[Source]) -> EnvMap {
     out
 }
 
-/// What `envlight:frame` says of the KTX2 files (the CLI's text, engine = (x, z, −y)).
-pub const FRAME_Y_UP: &str =
-    "y-up: texel direction c of the Vulkan cube table holds envlight's radiance from direction (c_x, -c_z, c_y)";
-
-/// A z-up cube map re-indexed into the y-up file frame (a permutation of texels; the CLI's).
-fn cube_to_frame(map: &EnvMap, frame: Frame) -> EnvMap {
-    let s = map.shape();
-    let m = frame.to_world();
-    let mut out = EnvMap::constant(s, [0.0; 3]);
-    for j in 0..s.height {
-        for i in 0..s.width {
-            let (si, sj) = s.nearest_pixel(m * s.pixel_dir(i, j));
-            out.data_mut()[j * s.width + i] = map.data()[sj * s.width + si];
-        }
-    }
-    out
-}
+pub use envlight_core::ktx2::{cube_to_frame, FRAME_Y_UP};
 
 fn to_cube(m: &EnvMap, n: usize) -> EnvMap {
     if m.shape() == MapShape::cube(n) && m.shape().layout == Layout::Cube {
@@ -129,12 +112,7 @@ fn write_ktx(
     format: Ktx2Format,
     lj: serde_json::Value,
 ) -> Result<Vec<u8>, String> {
-    let refs: Vec<&EnvMap> = levels.iter().collect();
-    let kv = [
-        ("envlight:frame", FRAME_Y_UP.to_string()),
-        ("envlight:levels", lj.to_string()),
-    ];
-    ktx2::encode_cube(&refs, format, &kv)
+    ktx2::encode_envlight_cube(levels, format, &lj)
 }
 
 /// The two files `envlight export MAPS --format ktx2 [--size N] [--half]` writes for maps in
@@ -180,26 +158,6 @@ pub fn engine_ktx2(
     Ok((phong, irr))
 }
 
-/// A deterministic UUID-shaped id (FNV-1a of the coefficients; the CLI's).
-fn probe_uuid(coeffs: &[[f64; 3]]) -> String {
-    let mut h: u128 = 0x6c62272e07bb014262b821756295c58d;
-    for v in coeffs.iter().flatten() {
-        for b in v.to_le_bytes() {
-            h ^= b as u128;
-            h = h.wrapping_mul(0x0000000001000000000000000000013B);
-        }
-    }
-    let x = format!("{h:032x}");
-    format!(
-        "{}-{}-4{}-a{}-{}",
-        &x[0..8],
-        &x[8..12],
-        &x[13..16],
-        &x[17..20],
-        &x[20..32]
-    )
-}
-
 /// `envlight export MAP --sh three` (order 2, no window) of a radiance map in memory: three.js
 /// `LightProbe` JSON (ObjectLoader format) in the engines' y-up frame. `source` names the map.
 pub fn three_probe_json(map: &EnvMap, source: &str) -> Result<String, String> {
@@ -214,29 +172,7 @@ pub fn three_probe_json(map: &EnvMap, source: &str) -> Result<String, String> {
         "coefficients": "radiance SH L_lm, three.js basis; getIrradianceAt(n) = pi * Ed(n)",
         "generator": "envlight web app (Export for engines)",
     });
-    let sh: Vec<f64> = c.iter().flatten().copied().collect();
-    let j = serde_json::json!({
-        "metadata": {"version": 4.7, "type": "Object", "generator": "envlight export --sh three"},
-        "object": {
-            "uuid": probe_uuid(&c),
-            "type": "LightProbe",
-            "name": "envlight SH irradiance probe",
-            "castShadow": false,
-            "receiveShadow": false,
-            "visible": true,
-            "frustumCulled": true,
-            "renderOrder": 0,
-            "static": false,
-            "matrixAutoUpdate": true,
-            "layers": 1,
-            "matrix": [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1],
-            "up": [0, 1, 0],
-            "userData": {"envlight": user},
-            "color": 16777215,
-            "intensity": 1,
-            "sh": sh,
-        }
-    });
+    let j = sh::three_json(&c, user);
     serde_json::to_string_pretty(&j).map_err(|e| e.to_string())
 }
 
