@@ -267,7 +267,7 @@ impl std::fmt::Display for CalibrationWarning {
             } => {
                 write!(
                     f,
-                    "channel {}: the bracket constrains only levels {a}–{b} (≥ {MIN_LEVEL_SAMPLES} observations, standard error ≤ {:.0} % each); the curve is extrapolated",
+                    "channel {}: the calibration data constrain only levels {a}–{b} (≥ {MIN_LEVEL_SAMPLES} observations, standard error ≤ {:.0} % each); the curve is extrapolated",
                     CHANNELS[*channel],
                     100.0 * MAX_LEVEL_REL_SE
                 )?;
