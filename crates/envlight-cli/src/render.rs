@@ -120,12 +120,7 @@ pub fn lights_for(
     let maps = maps_for(&ex.remainder, shininess, size, quiet)?;
     // At least `samples` per light, more for lights wider than the sharpest lobe resolves.
     let s_max = shininess.iter().cloned().fold(0.0, f64::max);
-    let counts: Vec<usize> = ex
-        .lights
-        .iter()
-        .map(|l| DirectLights::samples_for_lobe(l.region_solid_angle, s_max, samples))
-        .collect();
-    let dl = DirectLights::from_lights_each(env.shape(), &ex.lights, &ex.excess, &counts);
+    let dl = DirectLights::for_lobes(env.shape(), &ex.lights, &ex.excess, s_max, samples);
     Ok(Some((maps, dl, ex)))
 }
 

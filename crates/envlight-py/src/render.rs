@@ -400,7 +400,9 @@ pub fn render<'py>(
                 None
             } else {
                 let m = maps_for(&ex.remainder, &world.shininess, size, &mut warnings)?;
-                let dl = DirectLights::from_lights(env.shape(), &ex.lights, &ex.excess, light_samples);
+                // The CLI's rule (`render --lights`): more samples where the sharpest lobe resolves a wide light.
+                let s_max = world.shininess.iter().cloned().fold(0.0, f64::max);
+                let dl = DirectLights::for_lobes(env.shape(), &ex.lights, &ex.excess, s_max, light_samples);
                 Some((m, dl))
             }
         } else {

@@ -75,6 +75,23 @@ impl DirectLights {
         }
     }
 
+    /// The sample sets `render --lights` uses (CLI and Python alike): per light at least `min`
+    /// samples, more where the sharpest lobe (shininess `s_max`) resolves a wide light
+    /// ([`DirectLights::samples_for_lobe`]).
+    pub fn for_lobes(
+        shape: MapShape,
+        lights: &[Light],
+        excess: &[[f32; 3]],
+        s_max: f64,
+        min: usize,
+    ) -> DirectLights {
+        let counts: Vec<usize> = lights
+            .iter()
+            .map(|l| DirectLights::samples_for_lobe(l.region_solid_angle, s_max, min))
+            .collect();
+        DirectLights::from_lights_each(shape, lights, excess, &counts)
+    }
+
     /// [`DirectLights::from_lights`] with a sample budget per light (`counts[i]` for `lights[i]`).
     pub fn from_lights_each(
         shape: MapShape,
