@@ -409,7 +409,8 @@ fn scan_calibrate_capture_through_files() {
     ] {
         assert!(scan.join(f).is_file(), "{f} missing");
     }
-    // Before calibration the manifest's response file does not exist: a clear error.
+    // Before calibration the manifest's response file does not exist: capture says so and
+    // calibrates from the scan itself, writing that curve beside the map.
     let env = tmp.path().join("env.exr");
     let o = run(&[
         "capture",
@@ -418,12 +419,22 @@ fn scan_calibrate_capture_through_files() {
         env.to_str().unwrap(),
         "-q",
     ]);
-    assert!(
-        !o.status.success() && stderr(&o).contains("response"),
-        "{}",
-        stderr(&o)
-    );
-    assert!(!env.exists());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(text.contains("calibrating from the scan"), "{text}");
+    let scan_resp = tmp.path().join("env.response.json");
+    assert!(scan_resp.is_file());
+    for f in [
+        "env.exr",
+        "env.coverage.exr",
+        "env.orientations.json",
+        "env.response.json",
+    ] {
+        let p = tmp.path().join(f);
+        if p.exists() {
+            std::fs::remove_file(p).unwrap();
+        }
+    }
     let resp = scan.join("response.json");
     let o = run(&[
         "calibrate",
