@@ -9,7 +9,7 @@ use envlight_convolve::ggx::{self, GgxOptions};
 use envlight_convolve::ConvolveOptions;
 use envlight_core::io::{encode_exr, ExrPrecision};
 use envlight_core::ktx2::{self, Ktx2Format};
-use envlight_core::{sh, EnvMap, Frame, Layout, MapShape};
+use envlight_core::{sh, EnvMap, Frame, MapShape};
 use std::path::PathBuf;
 
 pub use envlight_core::ktx2::{cube_to_frame, FRAME_Y_UP};
@@ -322,59 +322,30 @@ fn export_exr(a: &ExportArgs) -> Result<()> {
 fn export_ktx(a: &ExportArgs) -> Result<()> {
     let mj = a.input.join("maps.json");
     let index = crate::outdir::read_index(&a.input)?;
-    let frame = match index.frame.as_deref() {
-        Some("z-up") | None => Frame::Z_UP,
-        Some(f) => bail!("{}: frame '{f}' is not envlight's z-up", mj.display()),
-    };
+    if let Some(f) = index.frame.as_deref().filter(|f| *f != "z-up") {
+        bail!("{}: frame '{f}' is not envlight's z-up", mj.display());
+    }
     let read = |file: &str| -> Result<EnvMap> { Ok(load(&a.input.join(file), None)?.map) };
     let irr = Some(read(index.irradiance_file())?);
     let mut spec: Vec<(f64, EnvMap)> = Vec::new();
     for (s, file) in index.phong() {
         spec.push((s, read(file)?));
     }
-    spec.sort_by(|x, y| y.0.total_cmp(&x.0));
     let size = a
         .size
         .or(index.json["output"]["size"].as_u64().map(|s| s as usize))
         .unwrap_or(256);
-    if !(1..=8192).contains(&size) || (!spec.is_empty() && size >> (spec.len() - 1) == 0) {
-        bail!("face size {size} cannot hold {} mip levels", spec.len());
-    }
+    let refs: Vec<(f64, &EnvMap)> = spec.iter().map(|(s, m)| (*s, m)).collect();
+    let (phong, irr) = ktx2::encode_engine_set(irr.as_ref(), &refs, size, ktx_format(a.half))
+        .map_err(anyhow::Error::msg)
+        .with_context(|| a.input.display().to_string())?;
     let dir = outdir::OutDir::create(&a.out, a.force)?;
-    let format = ktx_format(a.half);
-    let to_cube = |m: &EnvMap, n: usize| -> EnvMap {
-        if m.shape() == MapShape::cube(n) && m.shape().layout == Layout::Cube {
-            cube_to_frame(m, Frame::Y_UP)
-        } else {
-            m.resample(MapShape::cube(n), None, frame, Frame::Y_UP)
-        }
-    };
     let mut files = Vec::new();
-    if !spec.is_empty() {
-        let maps: Vec<EnvMap> = spec
-            .iter()
-            .enumerate()
-            .map(|(k, (_, m))| to_cube(m, size >> k))
-            .collect();
-        let lj: Vec<_> = spec
-            .iter()
-            .enumerate()
-            .map(|(k, (s, _))| serde_json::json!({"level": k, "lobe": "phong", "shininess": s, "size": size >> k}))
-            .collect();
-        write_ktx(
-            &dir,
-            "specular_phong.ktx2",
-            &maps,
-            format,
-            serde_json::json!(lj),
-        )?;
-        files.push("specular_phong.ktx2");
-    }
-    if let Some(m) = irr {
-        let n = m.shape().size().min(size).max(1);
-        let lj = serde_json::json!([{"level": 0, "lobe": "irradiance", "size": n}]);
-        write_ktx(&dir, "irradiance.ktx2", &[to_cube(&m, n)], format, lj)?;
-        files.push("irradiance.ktx2");
+    for (name, bytes) in [("specular_phong.ktx2", phong), ("irradiance.ktx2", irr)] {
+        if let Some(b) = bytes {
+            dir.write(name, &b)?;
+            files.push(name);
+        }
     }
     let p = dir.commit()?;
     println!("{}: {}", p.display(), files.join(", "));

@@ -128,6 +128,66 @@ pub fn cube_to_frame(map: &crate::EnvMap, frame: crate::Frame) -> crate::EnvMap 
     out
 }
 
+/// The files of [`encode_engine_set`]: (the Phong chain, the irradiance), each absent without its maps.
+pub type EngineSet = (Option<Vec<u8>>, Option<Vec<u8>>);
+
+/// A z-up map as a y-up cube of face size `n` for the engine files: a cube of that size is
+/// re-indexed exactly ([`cube_to_frame`]), anything else resampled.
+pub fn engine_cube(m: &crate::EnvMap, n: usize) -> crate::EnvMap {
+    use crate::{Frame, Layout, MapShape};
+    if m.shape() == MapShape::cube(n) && m.shape().layout == Layout::Cube {
+        cube_to_frame(m, Frame::Y_UP)
+    } else {
+        m.resample(MapShape::cube(n), None, Frame::Z_UP, Frame::Y_UP)
+    }
+}
+
+/// The engine files of a map set (`envlight export MAPS --format ktx2`, and the web app's export):
+/// the Phong maps as one cube whose mip chain holds one lobe per level, sharpest first, at face
+/// size `size` halving per level (None without Phong maps), and the irradiance as its own cube of
+/// face size min(its size, `size`). Maps are envlight's z-up.
+pub fn encode_engine_set(
+    irradiance: Option<&crate::EnvMap>,
+    phong: &[(f64, &crate::EnvMap)],
+    size: usize,
+    format: Ktx2Format,
+) -> Result<EngineSet, String> {
+    let mut spec: Vec<(f64, &crate::EnvMap)> = phong.to_vec();
+    spec.sort_by(|x, y| y.0.total_cmp(&x.0));
+    if !(1..=8192).contains(&size) || (!spec.is_empty() && size >> (spec.len() - 1) == 0) {
+        return Err(format!(
+            "face size {size} cannot hold {} mip levels",
+            spec.len()
+        ));
+    }
+    let phong = if spec.is_empty() {
+        None
+    } else {
+        let maps: Vec<crate::EnvMap> = spec
+            .iter()
+            .enumerate()
+            .map(|(k, (_, m))| engine_cube(m, size >> k))
+            .collect();
+        let lj: Vec<_> = spec
+            .iter()
+            .enumerate()
+            .map(|(k, (s, _))| {
+                serde_json::json!({"level": k, "lobe": "phong", "shininess": s, "size": size >> k})
+            })
+            .collect();
+        Some(encode_envlight_cube(&maps, format, &serde_json::json!(lj))?)
+    };
+    let irr = match irradiance {
+        Some(m) => {
+            let n = m.shape().size().min(size).max(1);
+            let lj = serde_json::json!([{"level": 0, "lobe": "irradiance", "size": n}]);
+            Some(encode_envlight_cube(&[engine_cube(m, n)], format, &lj)?)
+        }
+        None => None,
+    };
+    Ok((phong, irr))
+}
+
 /// [`encode_cube`] with envlight's two key/value entries: `envlight:frame` ([`FRAME_Y_UP`]) and
 /// `envlight:levels` (per level its lobe, roughness or shininess, as JSON).
 pub fn encode_envlight_cube(

@@ -19,7 +19,7 @@
 
 use envlight_core::ktx2::{self, Ktx2Format};
 use envlight_core::lights::{self, LightOptions};
-use envlight_core::{sh, EnvMap, Frame, Layout, Lobe, MapShape};
+use envlight_core::{sh, EnvMap, Lobe};
 use glam::DVec3;
 
 /// One excess pixel of a light: its direction and its excess radiance × solid angle (radiance·sr).
@@ -99,22 +99,6 @@ pub fn without_sources(map: &EnvMap, lobe: Lobe, sources: &[Source]) -> EnvMap {
 
 pub use envlight_core::ktx2::{cube_to_frame, FRAME_Y_UP};
 
-fn to_cube(m: &EnvMap, n: usize) -> EnvMap {
-    if m.shape() == MapShape::cube(n) && m.shape().layout == Layout::Cube {
-        cube_to_frame(m, Frame::Y_UP)
-    } else {
-        m.resample(MapShape::cube(n), None, Frame::Z_UP, Frame::Y_UP)
-    }
-}
-
-fn write_ktx(
-    levels: &[EnvMap],
-    format: Ktx2Format,
-    lj: serde_json::Value,
-) -> Result<Vec<u8>, String> {
-    ktx2::encode_envlight_cube(levels, format, &lj)
-}
-
 /// The two files `envlight export MAPS --format ktx2 [--size N] [--half]` writes for maps in
 /// memory: (specular_phong.ktx2 — empty when there is no specular map —, irradiance.ktx2).
 /// `size` None: the maps' own size (`maps.json`'s output size).
@@ -124,38 +108,14 @@ pub fn engine_ktx2(
     size: Option<usize>,
     half: bool,
 ) -> Result<(Vec<u8>, Vec<u8>), String> {
-    let mut spec: Vec<(f64, &EnvMap)> = specular.to_vec();
-    spec.sort_by(|x, y| y.0.total_cmp(&x.0));
     let size = size.unwrap_or(irradiance.shape().size());
-    if !(1..=8192).contains(&size) || (!spec.is_empty() && size >> (spec.len() - 1) == 0) {
-        return Err(format!(
-            "face size {size} cannot hold {} mip levels",
-            spec.len()
-        ));
-    }
     let format = if half {
         Ktx2Format::Rgba16F
     } else {
         Ktx2Format::Rgba32F
     };
-    let mut phong = Vec::new();
-    if !spec.is_empty() {
-        let maps: Vec<EnvMap> = spec
-            .iter()
-            .enumerate()
-            .map(|(k, (_, m))| to_cube(m, size >> k))
-            .collect();
-        let lj: Vec<_> = spec
-            .iter()
-            .enumerate()
-            .map(|(k, (s, _))| serde_json::json!({"level": k, "lobe": "phong", "shininess": s, "size": size >> k}))
-            .collect();
-        phong = write_ktx(&maps, format, serde_json::json!(lj))?;
-    }
-    let n = irradiance.shape().size().min(size).max(1);
-    let lj = serde_json::json!([{"level": 0, "lobe": "irradiance", "size": n}]);
-    let irr = write_ktx(&[to_cube(irradiance, n)], format, lj)?;
-    Ok((phong, irr))
+    let (phong, irr) = ktx2::encode_engine_set(Some(irradiance), specular, size, format)?;
+    Ok((phong.unwrap_or_default(), irr.unwrap_or_default()))
 }
 
 /// `envlight export MAP --sh three` (order 2, no window) of a radiance map in memory: three.js
@@ -289,6 +249,7 @@ mod bind {
 mod tests {
     use super::*;
     use envlight_convolve::{convolve, ConvolveOptions, Method};
+    use envlight_core::MapShape;
     use std::sync::atomic::AtomicBool;
 
     /// A sky (smooth, 0.2…1) with a sun disc of radius `r` radians, radiance `l`, at `sun`.
