@@ -14,6 +14,16 @@ use wasm_bindgen::prelude::*;
 #[path = "gpu_fast.rs"]
 mod gpu_fast;
 
+/// The GPU variant a JS caller names ("auto", "render", "compute").
+fn variant_of(name: &str) -> Result<Variant, JsError> {
+    match name {
+        "auto" => Ok(Variant::Auto),
+        "render" => Ok(Variant::Render),
+        "compute" => Ok(Variant::Compute),
+        v => Err(err(format!("unknown variant {v:?}"))),
+    }
+}
+
 fn err(e: impl std::fmt::Display) -> JsError {
     JsError::new(&e.to_string())
 }
@@ -276,12 +286,7 @@ impl Gpu {
         cancel: Option<Cancel>,
     ) -> Result<js_sys::Promise, JsError> {
         let o = core::options(out_layout, out_size, &shininess).map_err(err)?;
-        let variant = match variant {
-            "auto" => Variant::Auto,
-            "render" => Variant::Render,
-            "compute" => Variant::Compute,
-            v => return Err(err(format!("unknown variant {v:?}"))),
-        };
+        let variant = variant_of(variant)?;
         let ctx = self.ctx.clone();
         let input = map.map.clone();
         let flag = cancel.map(|c| c.flag).unwrap_or_default();

@@ -5,7 +5,6 @@
 
 use super::{err, maps_of, Cancel, Gpu, Map};
 use crate::core;
-use envlight_gpu::Variant;
 use wasm_bindgen::prelude::*;
 
 #[wasm_bindgen]
@@ -36,12 +35,7 @@ impl Gpu {
         if let Some(k) = spot_check {
             o.spot_check = k;
         }
-        let variant = match variant {
-            "auto" => Variant::Auto,
-            "render" => Variant::Render,
-            "compute" => Variant::Compute,
-            v => return Err(err(format!("unknown variant {v:?}"))),
-        };
+        let variant = super::variant_of(variant)?;
         let ctx = self.ctx.clone();
         let input = map.map.clone();
         let flag = cancel.map(|c| c.flag).unwrap_or_default();
