@@ -284,18 +284,7 @@ pub async fn convolve_async(
         quadrature,
         fast: None,
     };
-    let gpu = GpuReport {
-        adapter: ctx.report.headline(),
-        variant,
-        auto_choice,
-        lobes_per_pass: run.per_pass,
-        passes: lobes.len().div_ceil(run.per_pass as usize),
-        tiles: run.tiles.len(),
-        draws: run.draws,
-        submissions: run.submissions,
-        longest_submission_ms: run.longest_ms,
-        final_pairs_per_submit: run.budget,
-    };
+    let gpu = run.report(ctx, variant, auto_choice, lobes.len());
     Ok((Convolved { maps, report }, gpu))
 }
 
@@ -365,18 +354,7 @@ async fn convolve_fast(
         let t = now_ms();
         sums = run.execute(progress, cancel).await?;
         exact_seconds = (now_ms() - t) / 1e3;
-        gpu = GpuReport {
-            variant,
-            auto_choice,
-            lobes_per_pass: run.per_pass,
-            passes: lobes.len().div_ceil(run.per_pass as usize),
-            tiles: run.tiles.len(),
-            draws: run.draws,
-            submissions: run.submissions,
-            longest_submission_ms: run.longest_ms,
-            final_pairs_per_submit: run.budget,
-            ..gpu
-        };
+        gpu = run.report(ctx, variant, auto_choice, lobes.len());
     }
     let backend = format!("gpu-{} on {}", gpu.variant.name(), ctx.report.chosen.name);
     let c = job
@@ -506,6 +484,28 @@ const F4: u64 = 16;
 const PARAMS_BYTES: u64 = 16;
 
 impl<'a> Run<'a> {
+    /// What a finished run reports (the exact and the fast path alike).
+    fn report(
+        &self,
+        ctx: &GpuContext,
+        variant: Variant,
+        auto_choice: Option<String>,
+        lobes: usize,
+    ) -> GpuReport {
+        GpuReport {
+            adapter: ctx.report.headline(),
+            variant,
+            auto_choice,
+            lobes_per_pass: self.per_pass,
+            passes: lobes.div_ceil(self.per_pass as usize),
+            tiles: self.tiles.len(),
+            draws: self.draws,
+            submissions: self.submissions,
+            longest_submission_ms: self.longest_ms,
+            final_pairs_per_submit: self.budget,
+        }
+    }
+
     fn new(
         ctx: &'a GpuContext,
         nodes: &InputNodes,
