@@ -27,9 +27,12 @@ function invalidate() {
   redraw = 2;
 }
 for (const ev of ['input', 'change', 'click', 'pointerdown', 'pointerup', 'keydown', 'wheel', 'resize', 'orientationchange', 'visibilitychange']) addEventListener(ev, invalidate, { capture: true, passive: true });
+let rest = { line: '', detail: '' };
 /** The status line (always on screen; two lines shown, the rest in Settings → Details). */
 function status(s: string, detail = s) {
   invalidate();
+  // The last settled status (not a job's progress line): what a finished background job (AO) goes back to.
+  if (!/…/.test(s.split('\n')[0])) rest = { line: s, detail };
   $('status').textContent = s;
   $('status').title = detail;
   if (detail) $('details').textContent = detail;
@@ -168,7 +171,8 @@ async function bakeModel(name: string) {
   floor.visible = mode === 'ar';
   group.add(floor);
   aoNote = `AO baked for ${name}: ${b.vertices} vertices + a 96² floor map, ${samples} directions each, in ${b.seconds.toFixed(2)} s`;
-  if (!job) status(`${$('status').textContent}`, `${$('status').title.split('\n').filter((l) => !/^AO baked for/.test(l)).join('\n')}\n${aoNote}`);
+  // The status the bake's progress replaced (the maps' line, why a back end was not used), with the AO line.
+  if (!job) status(rest.line || ($('status').textContent ?? ''), `${rest.detail.split('\n').filter((l) => !/^AO baked for/.test(l)).join('\n')}\n${aoNote}`);
   frameModel();
   modelName = name; // last: tests wait for it
 }
