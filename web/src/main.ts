@@ -14,6 +14,7 @@ import { ScanSession, type MergedLike, openCamera, openOrientation, exposureSwee
 import { store, type StoredFrame, type StoredHeader } from './store';
 import { bake, Passthrough, track, floorHit, xrSupported, startXr, LightRig, type FoundLight } from './ar';
 import type * as Pkg from './pkg/envlight_wasm.js';
+import type { MapData } from './worker';
 
 const $ = <T extends HTMLElement>(id: string) => document.getElementById(id) as T;
 /** Frames the 3-D view still has to draw. The viewer draws on demand — after an input, a resize,
@@ -42,13 +43,17 @@ function fail(s: string) {
   invalidate();
   $('error').textContent = s;
   $('toast').hidden = !s;
-  if (s && /…$/.test($('status').textContent ?? '')) status(current ? `Lit by ${current.source.file}` : 'Ready');
+  if (s && /…$/.test($('status').textContent ?? '')) status(current ? `Lit by ${roomName(current.source.file)}` : 'Ready');
 }
 const params = new URLSearchParams(location.search);
 const plural = (n: number, one: string, many = `${one}s`) => `${n} ${n === 1 ? one : many}`;
 
 const HDRIS = ['venice', 'hall', 'sky', 'studio', 'esplanade'];
 const LABELS: Record<string, string> = { venice: 'Venice', hall: 'Hall', sky: 'Sky', studio: 'Studio', esplanade: 'Esplanade' };
+/** A room's name for the status line: a bundled HDRI's label, else its file name. */
+function roomName(file: string) {
+  return LABELS[file.replace(/\.exr$/, '')] ?? file;
+}
 for (const h of HDRIS) {
   $<HTMLSelectElement>('hdri').add(new Option(LABELS[h], h));
   const b = document.createElement('button');
@@ -153,7 +158,7 @@ async function bakeModel(name: string) {
     return;
   }
   const samples = aoSamples();
-  const j = beginJob(`Baking AO for ${name} (${samples} directions)`, () => {}, 'ao');
+  const j = beginJob(`Baking AO for ${name} (${samples} directions)`, () => {}, 'ao', `Adding soft shadows to the ${name}`);
   let b;
   try {
     b = await bake(geo, samples, 96, (d, t) => jobProgress(j, d, t), j.abort.signal);
@@ -269,7 +274,6 @@ async function setEnv(m: Pkg.Map, name: string, bytes?: Uint8Array) {
   env = m;
   envName = name;
   envSource = { id: envSource.id + 1, file: name, sha256: w.sha256(bytes ?? m.toExr(false)) };
-  envWasm = w;
   const bundled = HDRIS.find((h) => `${h}.exr` === name);
   const menu = $<HTMLSelectElement>('hdri');
   otherEnv.hidden = !!bundled;
@@ -280,22 +284,34 @@ async function setEnv(m: Pkg.Map, name: string, bytes?: Uint8Array) {
   if (!current) showView();
 }
 
-let envWasm: Wasm | null = null;
-/** The lights of environment `id` (envlight_core::lights with its defaults), applied with its maps:
- * searched when its full maps arrive (not for quick maps, nor for every live refresh of a scan,
- * where a 1024² map's search would hold the main thread each time). */
-let found: { id: number; lights: Pkg.Lights | null; list: FoundLight[]; stop: string; ms: number; removeMs: number } = { id: -1, lights: null, list: [], stop: '', ms: 0, removeMs: 0 };
-function findLightsOf(m: Pkg.Map, id: number, w: Wasm) {
-  found.lights?.free();
-  const t0 = performance.now();
-  try {
-    const l = w.findLights(m.layout, m.width, m.height, m.rgb);
-    const j = JSON.parse(l.json) as { lights: FoundLight[]; report: { stop: string } };
-    found = { id, lights: j.lights.length ? l : null, list: j.lights, stop: j.report.stop, ms: performance.now() - t0, removeMs: 0 };
-    if (!j.lights.length) l.free();
-  } catch (e) {
-    found = { id, lights: null, list: [], stop: `not searched: ${(e as Error).message ?? e}`, ms: 0, removeMs: 0 };
-  }
+/** The lights of the maps in use (envlight_core::lights with its defaults) and those maps with
+ * the lights' part taken out, both computed in a worker ("lights") when a set of full maps
+ * arrives with its environment (not for quick maps, nor for a scan's live refreshes); until they
+ * come the model is lit by the full maps, without the lights' shadows. `maps` is the set they
+ * belong to: a result for another set (a newer room, size or lobe list) is dropped. */
+let found: { id: number; maps: Pkg.Map[] | null; list: FoundLight[]; stop: string; ms: number; removeMs: number; rem: Float32Array[] } = { id: -1, maps: null, list: [], stop: '', ms: 0, removeMs: 0, rem: [] };
+/** The set of maps whose lights the worker is searching (null: none). */
+let lightsFor: Pkg.Map[] | null = null;
+function searchLights() {
+  if (!current || current.quick || !env || envSource.id !== current.source.id) return;
+  const { maps, exponents, source } = current;
+  if (found.maps === maps || lightsFor === maps) return; // done, or running
+  if (lightsFor) cancelWorker('lights'); // a search for maps no longer in use
+  lightsFor = maps;
+  const data = (m: Pkg.Map): MapData => ({ layout: m.layout, width: m.width, height: m.height, rgb: m.rgb }); // rgb: a fresh copy, transferred
+  const job = { op: 'lights' as const, env: data(env), maps: maps.map((m, i) => ({ ...data(m), shininess: i === 0 ? -1 : exponents[i] })) };
+  runInWorker<{ json: string; rem: Float32Array[]; ms: number; removeMs: number }>(job, [job.env.rgb.buffer, ...job.maps.map((m) => m.rgb.buffer)], undefined, 'lights')
+    .then((r) => {
+      const j = JSON.parse(r.json) as { lights: FoundLight[]; report: { stop: string } };
+      return { id: source.id, maps, list: j.lights, stop: j.report.stop, ms: r.ms, removeMs: r.removeMs, rem: r.rem };
+    })
+    .catch((e) => (e instanceof Cancelled ? null : { id: source.id, maps, list: [], stop: `not searched: ${(e as Error).message ?? e}`, ms: 0, removeMs: 0, rem: [] }))
+    .then((f) => {
+      if (lightsFor === maps) lightsFor = null;
+      if (!f || current?.maps !== maps) return; // cancelled, or other maps since
+      found = f;
+      useLobe();
+    });
 }
 
 /** The background and tone mapping of environment `id`; shown with its maps (showView), so the
@@ -341,22 +357,19 @@ function useLobe() {
   if (!current) return;
   invalidate();
   const i = Math.min(Number($<HTMLSelectElement>('lobe').value || 1), current.maps.length - 1);
-  if (!current.quick && found.id !== current.source.id && env && envWasm && envSource.id === current.source.id) findLightsOf(env, envSource.id, envWasm);
-  const L = found.id === current.source.id && !current.quick ? found.lights : null;
-  // With lights: the remainder's maps (the lights' excess taken out, engine.rs without_sources).
-  const rgbOf = (m: Pkg.Map, s: number) => (L ? Float32Array.from(L.withoutLights(m.layout, m.width, m.height, m.rgb, s)) : m.rgb);
+  searchLights();
+  // With lights: the remainder's maps (the lights' excess taken out in the worker, engine.rs without_sources).
+  const R = found.maps === current.maps && found.rem.length === current.maps.length ? found.rem : null;
   const m0 = current.maps[0];
-  const t0 = performance.now();
-  const irr = rgbOf(m0, -1);
+  const irr = R ? R[0] : m0.rgb;
   const ms = current.maps[Math.max(i, 0)];
-  const spec = i > 0 ? rgbOf(ms, current.exponents[i]) : irr;
-  if (L) found.removeMs = performance.now() - t0;
+  const spec = i > 0 ? (R ? R[i] : ms.rgb) : irr;
   const irrTex = mapTexture(irr, m0.width, m0.height, floatLinear);
   material.uniforms.irradiance.value = irrTex;
   material.uniforms.specular.value = i > 0 ? mapTexture(spec, ms.width, ms.height, floatLinear) : irrTex;
   material.uniforms.shininess.value = current.exponents[i] ?? 1;
   lighting.irradianceRem.value = irrTex;
-  rig.set(L ? found.list : []);
+  rig.set(R ? found.list : []);
   const c = [0, 0, 0] as [number, number, number];
   const w = m0.width;
   for (const [x, y] of [[w / 2 - 1, w / 2 - 1], [w / 2, w / 2 - 1], [w / 2 - 1, w / 2], [w / 2, w / 2]]) for (let ch = 0; ch < 3; ch++) c[ch] += irr[3 * (Math.floor(y) * w + Math.floor(x)) + ch] / 4;
@@ -377,7 +390,9 @@ function setMaps(maps: Pkg.Map[], exponents: number[], files: [string, Uint8Arra
   const lobe = $<HTMLSelectElement>('lobe');
   const keep = lobe.value;
   lobe.innerHTML = '';
-  for (let i = 1; i < maps.length; i++) lobe.add(new Option(`s = ${exponents[i]}`, String(i)));
+  // Words first (what a highlight looks like), the exponent after them for those who know it.
+  const shine = (e: number) => (e < 30 ? 'Soft' : e < 150 ? 'Medium' : e < 1000 ? 'Sharp' : 'Mirror-like');
+  for (let i = 1; i < maps.length; i++) lobe.add(new Option(`${shine(exponents[i])} highlight (s = ${exponents[i]})`, String(i)));
   if ([...lobe.options].some((o) => o.value === keep)) lobe.value = keep;
   useLobe();
   showView(source.id);
@@ -425,12 +440,16 @@ interface Job {
   id: number;
   kind: JobKind;
   what: string;
+  /** What the status line says of it: plain words (`what`, with sizes and files, is in Details). */
+  say: string;
   abort: AbortController;
   t0: number;
   /** The last progress shown (fraction, null = not yet) and its line, to show again when the
    * job it was hidden behind ends. */
   frac: number | null;
   line: string;
+  /** The line with the technical names (Settings → Details). */
+  detail: string;
   /** What this job cancelled when it began ("" if nothing). */
   cancelled: string;
 }
@@ -459,31 +478,33 @@ function showJobBar() {
   if (!j) return;
   if (j.frac === null) bar.removeAttribute('value'); // indeterminate until the first progress report
   else bar.value = j.frac;
-  if (j.line) status(j.line);
+  if (j.line) status(j.line, j.detail || j.line);
 }
 
-function beginJob(what: string, onCancel: () => void = () => {}, kind: JobKind = 'maps'): Job {
+function beginJob(what: string, onCancel: () => void = () => {}, kind: JobKind = 'maps', say = what): Job {
   const old = slot(kind);
   old?.abort.abort();
   const cancelled = old?.what ?? '';
   if (kind === 'maps') lastCancelled = cancelled; // what the maps' status lines name
-  const j: Job = { id: ++jobs, kind, what, abort: new AbortController(), t0: performance.now(), frac: null, line: '', cancelled };
+  const j: Job = { id: ++jobs, kind, what, say, abort: new AbortController(), t0: performance.now(), frac: null, line: '', detail: '', cancelled };
   j.abort.signal.addEventListener('abort', onCancel, { once: true });
   setSlot(kind, j);
-  j.line = `${what}…${cancelled ? `\n(cancelled: ${cancelled})` : ''}`;
+  j.line = `${say}…`;
+  j.detail = `${what}…${cancelled ? `\n(cancelled: ${cancelled})` : ''}`;
   showJobBar();
   return j;
 }
 
 /** Progress of `j`: the bar, and an estimate from the rate so far (on the status line if `j` is the job it shows). */
-function jobProgress(j: Job, done: number, total: number, label = j.what) {
+function jobProgress(j: Job, done: number, total: number, label = j.what, say = j.say) {
   if (slot(j.kind) !== j || total <= 0) return;
   const f = Math.min(done / total, 1);
   const el = (performance.now() - j.t0) / 1e3;
   const left = f > 0 && el > 0.5 ? (el * (1 - f)) / f : NaN;
   const eta = Number.isFinite(left) ? (left < 1 ? ' · almost done' : ` · about ${left < 90 ? `${Math.ceil(left)} s` : `${Math.ceil(left / 60)} min`} left`) : '';
   j.frac = f;
-  j.line = `${label}… ${Math.round(100 * f)} %${eta}${j.cancelled ? `\n(cancelled: ${j.cancelled})` : ''}`;
+  j.line = `${say}… ${Math.round(100 * f)} %${eta}`;
+  j.detail = `${label}… ${Math.round(100 * f)} %${eta}${j.cancelled ? `\n(cancelled: ${j.cancelled})` : ''}`;
   if (shownJob() === j) showJobBar();
 }
 
@@ -508,7 +529,9 @@ function cancelJob(j = shownJob()) {
   if (!j) return;
   j.abort.abort();
   endJob(j);
+  const room = current ? roomName(current.source.file) : '';
   status(
+    j.kind === 'ao' ? `Cancelled. The model keeps ${aoFor === mesh.geometry ? 'the shadows it had' : 'no soft shadows'}.` : `Cancelled. ${current ? `The model stays lit by ${room}.` : ''}`,
     j.kind === 'ao'
       ? `Cancelled: ${j.what}. The model keeps ${aoFor === mesh.geometry ? 'the AO it had' : 'no AO'}.`
       : `Cancelled: ${j.what}. ${current ? `The model keeps the maps of ${current.source.file}.` : ''}`,
@@ -548,7 +571,8 @@ async function compute(size = Number($<HTMLSelectElement>('size').value), quiet 
   // Refused before the quick maps too: a set that cannot finish is not started.
   const need = memoryNeeded(input.width * input.height, size, shininess.length + 1);
   if (need > memoryBudget()) await convolve(input, size, shininess, backend); // throws its message
-  const j = beginJob(`Lighting the model with ${source.file} (${size}² maps)`);
+  const room = roomName(source.file);
+  const j = beginJob(`Lighting the model with ${source.file} (${size}² maps)`, () => {}, 'maps', `Lighting the model with ${room}`);
   const steps: [Pkg.Map, number, boolean][] = [];
   // Quick maps first whenever the room is larger than the quick copy (the cost is input × output pixels).
   if (input.width * input.height > 2 * 128 * 128) steps.push([input.resample('angular', 128), Math.min(size, 32), true]);
@@ -556,18 +580,19 @@ async function compute(size = Number($<HTMLSelectElement>('size').value), quiet 
   try {
     for (const [map, n, quick] of steps) {
       const label = quick ? `Quick maps from ${source.file}` : `${n}² maps from ${source.file}`;
-      jobProgress(j, 0, 1, label);
+      const say = quick ? `Lighting the model with ${room}: a first look` : `Lighting the model with ${room}`;
+      jobProgress(j, 0, 1, label, say);
       // The quick set always on the CPU worker (the cheaper method): a GPU's start-up (device,
       // shaders) costs more than these few thousand pixels.
-      const r = await convolve(map, n, shininess, quick ? 'cpu' : backend, (d, t) => jobProgress(j, d, t, label), 'auto', j.abort.signal, quick ? cheaperMethod(map, n, shininess.length + 1) : method());
+      const r = await convolve(map, n, shininess, quick ? 'cpu' : backend, (d, t) => jobProgress(j, d, t, label, say), 'auto', j.abort.signal, quick ? cheaperMethod(map, n, shininess.length + 1) : method());
       if (j.abort.signal.aborted || envSource.id !== source.id) return; // a newer job or room: drop it
       result = r;
       const { maps, exps, files, aliased } = await mapsFrom(r.maps, source);
       setMaps(maps, exps, files, source, quick);
       const note = aliased.length ? `\nNote: s = ${aliased.join(', ')} is sharper than ${n}² maps can show without aliasing; a larger map size (Settings) shows it properly.` : '';
-      const room = LABELS[source.file.replace(/\.exr$/, '')] ?? source.file;
+      // The line in plain words; sizes, back ends and the aliasing note in Details.
       status(
-        quick ? `Lit by ${room} (quick maps); refining to ${size}²…` : `Lit by ${room} · ${n}² maps${aliased.length ? `\ns = ${aliased.join(', ')} needs larger maps to look sharp` : ''}`,
+        quick ? `Lit by ${room} (a first look); sharpening…` : `Lit by ${room}`,
         `${quick ? `Quick maps; refining to ${size}²` : `${r.maps.count} maps ${n}² from ${source.file}`} in ${r.seconds.toFixed(2)} s on ${r.backend}: ${r.adapter}` +
           (r.skipped ? `\n(not used: ${r.skipped})` : '') +
           (lastCancelled ? `\n(cancelled: ${lastCancelled})` : '') +
@@ -995,7 +1020,7 @@ async function liveRefresh() {
     live.refreshes++;
     live.seconds = r.seconds;
     live.size = n;
-    live.note = `Model lit by ${plural(frames, 'frame')} (${n}² maps, ${r.seconds.toFixed(1)} s)`;
+    live.note = `Model lit by ${plural(frames, 'frame')}`;
   } catch (e) {
     if (!(e instanceof Cancelled) && gen === live.gen) live.note = `Live maps failed: ${(e as Error).message ?? e}`;
   } finally {
@@ -1206,7 +1231,7 @@ async function processScan() {
     how = `merged live on ${session.backend}`;
   } else {
     // A job of its own: Cancel (or a new job) stops the worker; the scan itself is kept.
-    const j = beginJob(`Processing the scan (${plural(session.frames.length, 'frame')})`, () => cancelWorker('main'));
+    const j = beginJob(`Processing the scan (${plural(session.frames.length, 'frame')})`, () => cancelWorker('main'), 'maps', 'Processing the scan');
     let r;
     try {
       r = await runInWorker<{ rgb: Float32Array; report: string; seconds: number }>(
@@ -1384,7 +1409,7 @@ function exitAr() {
   camera.fov = 45;
   setScreen('home');
   resize();
-  status(current ? `Lit by ${current.source.file}` : '');
+  status(current ? `Lit by ${roomName(current.source.file)}` : '');
 }
 
 canvas.addEventListener('pointerdown', (e) => {
@@ -2167,6 +2192,7 @@ const ready = (async () => {
     live: { gen: live.gen, refreshes: live.refreshes, dropped: live.dropped, applied: live.applied, delays: live.delays, seconds: live.seconds, size: live.size, running: live.running, pending: live.pending, stages: live.stages },
     ao: aoFor === mesh.geometry ? { note: aoNote, sum: (mesh.geometry.getAttribute('aoVertex').array as Float32Array).reduce((a, v) => a + v, 0), floor: floor?.uuid ?? '' } : null,
     timing,
-    lights: found.id === current?.source.id ? { count: found.list.length, stop: found.stop, directions: found.list.map((l) => l.direction), ms: found.ms, removeMs: found.removeMs } : null,
+    lights: found.maps && found.maps === current?.maps ? { count: found.list.length, stop: found.stop, directions: found.list.map((l) => l.direction), ms: found.ms, removeMs: found.removeMs, maps: found.rem.length } : null,
+    lightsPending: !!lightsFor,
   }),
 };

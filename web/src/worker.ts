@@ -1,7 +1,7 @@
 // The CPU work off the page's thread: the convolution (envlight-convolve: the fast method by
 // default, the exact one on request), the CLI's whole
-// capture pipeline (drift correction, exposure estimation), the Robertson calibration and the AO
-// bake run here so the page stays responsive (and a job is cancelled by terminating its worker). Messages carry plain arrays and bytes; maps come back as EXR files + maps.json (what
+// capture pipeline (drift correction, exposure estimation), the Robertson calibration, the AO
+// bake and the lights' search and subtraction (issue 18) run here so the page stays responsive (and a job is cancelled by terminating its worker). Messages carry plain arrays and bytes; maps come back as EXR files + maps.json (what
 // Export writes) and as RGB.
 import init, * as w from './pkg/envlight_wasm.js';
 
@@ -14,7 +14,18 @@ export type Job =
   // The live merge's CPU fallback: one merger per worker, frames streamed in.
   | { op: 'merge-begin'; width: number; height: number; intrinsics: string; response: string; size: number }
   | { op: 'merge-add'; rgb: Uint8Array; q: number[]; exposure: number }
-  | { op: 'merge-preview'; fill: boolean };
+  | { op: 'merge-preview'; fill: boolean }
+  // The lights of an environment (envlight_core::lights, as `envlight lights`) and, if any, every
+  // map of a set with their part taken out (engine.rs without_sources; shininess < 0: irradiance).
+  | { op: 'lights'; env: MapData; maps: (MapData & { shininess: number })[] };
+
+/** A map as plain data: interleaved linear RGB, `layout` ("angular", …), width × height. */
+export interface MapData {
+  layout: string;
+  width: number;
+  height: number;
+  rgb: Float32Array;
+}
 
 /** One map of a convolution as the worker returns it (its `rgb` buffer is transferred). */
 export interface ConvolvedMap {
@@ -69,6 +80,22 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
       const mapsJson = r.mapsJson();
       r.free();
       post({ ok: true, maps, mapsJson, seconds }, maps.map((m) => m.rgb.buffer));
+    } else if (job.op === 'lights') {
+      // ≈ texels × light pixels per map (638 ms for studio's two 64² maps on the page's thread
+      // before it moved here): the page keeps drawing meanwhile.
+      const t0 = performance.now();
+      const l = w.findLights(job.env.layout, job.env.width, job.env.height, job.env.rgb);
+      try {
+        const json = l.json;
+        const ms = performance.now() - t0;
+        const t1 = performance.now();
+        const found = (JSON.parse(json) as { lights: unknown[] }).lights.length > 0;
+        // Fresh JS arrays (wasm-bindgen copies a Vec<f32> out): transferred, not cloned.
+        const rem = found ? job.maps.map((m) => l.withoutLights(m.layout, m.width, m.height, m.rgb, m.shininess)) : [];
+        post({ ok: true, json, rem, ms, removeMs: performance.now() - t1 }, rem.map((r) => r.buffer));
+      } finally {
+        l.free();
+      }
     } else if (job.op === 'merge-begin') {
       merger?.free();
       mergeScan?.free();

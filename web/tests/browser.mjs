@@ -179,7 +179,7 @@ async function dismiss(p) {
   if (await p.isVisible('#toast')) await p.click('#error-close');
 }
 /** Maps of the chosen size (not the quick first set) or an error. */
-const fullMaps = (p, ms = 180000) => until(p, () => (window.envlight?.state().maps && !window.envlight.state().maps.quick && !window.envlight.state().job) || window.envlight?.state().error, null, ms);
+const fullMaps = (p, ms = 180000) => until(p, () => (window.envlight?.state().maps && !window.envlight.state().maps.quick && !window.envlight.state().job && !window.envlight.state().lightsPending) || window.envlight?.state().error, null, ms);
 /** The phone-first interface and the one-job rule (ONLY=ui runs just these). */
 async function uiTests() {
   // ---- The phone-first interface at phone and desktop viewports.
@@ -222,6 +222,53 @@ async function uiTests() {
         .map((e) => e.id || e.className || e.tagName);
       return { W, H, dpr: devicePixelRatio, canvas: [r.left, r.top, r.width, r.height], buffer: [c.width, c.height], model: window.envlight.modelBox(), status: [status.left, status.top, status.right, status.bottom], free: [status.bottom, Math.min(H, ...dock)], covering };
     });
+  /** What a phone user meets on a screen (CSS px): visible controls under 44×44 (a checkbox counts
+   * by its label's box, which takes the tap), controls or panels outside the safe area (insets
+   * `safe` = [top, right, bottom, left] set through the page's --safe-* properties, as a notched
+   * phone's env(safe-area-inset-*) would give them), and buttons over the picture whose text is
+   * below 4.5:1 against their own backing over either a white or a black picture (WCAG AA). */
+  const phoneFacts = (p, safe = [0, 0, 0, 0]) =>
+    p.evaluate((safe) => {
+      const root = document.documentElement.style;
+      ['t', 'r', 'b', 'l'].forEach((k, i) => root.setProperty(`--safe-${k}`, `${safe[i]}px`));
+      dispatchEvent(new Event('resize'));
+      const W = innerWidth;
+      const H = innerHeight;
+      const shown = (e) => e.getClientRects().length > 0 && getComputedStyle(e).visibility !== 'hidden';
+      const name = (e) => e.id || e.dataset.preset || e.dataset.hdri || e.textContent.trim().slice(0, 24) || e.tagName;
+      const dialog = document.getElementById('settings');
+      const controls = [...document.querySelectorAll('button, select, input, .file')].filter((e) => shown(e) && !(e.tagName === 'INPUT' && e.closest('.file')) && (!e.closest('dialog') || dialog.open));
+      const small = controls
+        .map((e) => [e, (e.type === 'checkbox' || e.type === 'radio') && e.closest('label') ? e.closest('label') : e])
+        .map(([e, t]) => [name(e), Math.round(t.getBoundingClientRect().width), Math.round(t.getBoundingClientRect().height)])
+        .filter(([, w, h]) => w < 44 || h < 44);
+      const outside = [...controls.filter((e) => !e.closest('dialog')), ...[...document.querySelectorAll('.panel')].filter(shown)]
+        .filter((e) => {
+          const b = e.getBoundingClientRect();
+          return b.top < safe[0] - 0.5 || b.right > W - safe[1] + 0.5 || b.bottom > H - safe[2] + 0.5 || b.left < safe[3] - 0.5;
+        })
+        .map(name);
+      const rgba = (c) => (c.match(/[\d.]+/g) ?? ['0', '0', '0', '0']).map(Number).concat([1]).slice(0, 4);
+      const lum = ([r, g, b]) => [r, g, b].map((v) => (v /= 255) <= 0.03928 ? v / 12.92 : ((v + 0.055) / 1.055) ** 2.4).reduce((a, v, i) => a + v * [0.2126, 0.7152, 0.0722][i], 0);
+      const ratio = (a, b) => (Math.max(lum(a), lum(b)) + 0.05) / (Math.min(lum(a), lum(b)) + 0.05);
+      const over = (c, under) => c.slice(0, 3).map((v, i) => c[3] * v + (1 - c[3]) * under[i]);
+      const lowContrast = controls
+        .filter((e) => e.tagName === 'BUTTON' && !e.closest('.panel, dialog'))
+        .map((e) => {
+          const cs = getComputedStyle(e);
+          const bg = rgba(cs.backgroundColor);
+          const fg = rgba(cs.color);
+          const op = Number(cs.opacity);
+          return [name(e), Math.min(...[[255, 255, 255], [0, 0, 0]].map((u) => { const b = over(bg, u); return ratio(over([...fg.slice(0, 3), fg[3] * op], b), b); }))];
+        })
+        .filter(([, r]) => r < 4.5)
+        .map(([n, r]) => `${n} ${r.toFixed(1)}:1`);
+      ['t', 'r', 'b', 'l'].forEach((k) => root.removeProperty(`--safe-${k}`));
+      dispatchEvent(new Event('resize'));
+      return { small, outside, lowContrast, line: document.getElementById('status').textContent };
+    }, safe);
+  /** A notched phone's insets, [top, right, bottom, left] CSS px: portrait (iPhone 14: 47 at the top, the home bar 34) and landscape (the notch at the side). */
+  const notch = (v) => (v.width > v.height ? [0, 47, 21, 47] : [47, 0, 34, 0]);
   const near = (a, b, tol = 0.51) => Math.abs(a - b) <= tol;
   const canvasOk = (g) => near(g.canvas[0], 0) && near(g.canvas[1], 0) && near(g.canvas[2], g.W) && near(g.canvas[3], g.H) && Math.abs(g.buffer[0] - g.W * Math.min(g.dpr, 2)) <= 1 && Math.abs(g.buffer[1] - g.H * Math.min(g.dpr, 2)) <= 1;
   const inFree = (g) => g.model[0] >= -0.5 && g.model[2] <= g.W + 0.5 && g.model[1] >= g.free[0] - 0.5 && g.model[3] <= g.free[1] + 0.5;
@@ -251,6 +298,26 @@ async function uiTests() {
       const fh = flipCompare(`ui_${name}_home`, homeShot, home.model);
       check(!s0.error && canvasOk(home) && inFree(home) && statusOk(home) && !fh.error && fh.mean <= FLIP_MAX && fh.box_mean <= FLIP_MAX,
         `${name} start screen: canvas ${fmt(home.canvas)} CSS px for a ${home.W}×${home.H} viewport, buffer ${home.buffer.join('×')}; model box ${fmt(home.model)} inside the free band y ${fmt(home.free)}; status line ${fmt(home.status)}; FLIP vs reference ${fh.mean?.toFixed(4)} (screen), ${fh.box_mean?.toFixed(4)} (model)${fh.error ? ' — ' + fh.error : ''}; "${s0.line}"${s0.error ? ' — error: ' + s0.error : ''}`);
+      if (mobile) {
+        // What a phone user meets on the start screen, its sample rooms, the material sheet and
+        // the settings sheet: tap targets, the notch and home bar, readable buttons, plain words
+        // on the status line (sizes, exponents, file names and back ends are in Details).
+        const facts = [['start screen', await phoneFacts(p, notch(viewport))]];
+        await p.click('#samples-open');
+        facts.push(['sample rooms', await phoneFacts(p, notch(viewport))]);
+        await p.click('#samples-open');
+        await p.click('#material-open');
+        facts.push(['material', await phoneFacts(p, notch(viewport))]);
+        await p.click('#material-close');
+        await p.click('#settings-open');
+        await p.waitForSelector('#settings[open]');
+        facts.push(['settings', await phoneFacts(p, notch(viewport))]);
+        await p.click('#settings-close');
+        const jargon = /²|\bs = \d|\.exr|\bAO\b|cpu|webgl|webgpu|maps/i;
+        const bad = facts.filter(([, f]) => f.small.length || f.outside.length || f.lowContrast.length);
+        check(!bad.length && !jargon.test(facts[0][1].line),
+          `${name} for a phone user (notch insets ${notch(viewport).join('/')} px): ${bad.length ? bad.map(([w, f]) => `${w}: under 44×44 ${JSON.stringify(f.small)}, outside the safe area ${JSON.stringify(f.outside)}, buttons below 4.5:1 ${JSON.stringify(f.lowContrast)}`).join('; ') : 'every control ≥ 44×44 CSS px, inside the safe area, buttons over the picture ≥ 4.5:1'} on ${facts.map(([w]) => w).join(', ')}; status line "${facts[0][1].line.replace(/\n/g, ' / ')}"${jargon.test(facts[0][1].line) ? ' has jargon' : ' in plain words'}`);
+      }
       if (name === viewports[0][0]) {
         // Negative control: the canvas laid out at twice the viewport (the old defect at dpr ≥ 2).
         await p.evaluate(() => {
@@ -437,14 +504,14 @@ async function aoTests() {
     const a0 = await p.evaluate(() => window.envlight.state());
     await inSettings(p, () => p.selectOption('#ao-samples', '1024'));
     await until(p, () => /Baking AO/.test(window.envlight.state().aoJob) && document.getElementById('progress').value > 0, null, 60000);
-    const shown = await p.evaluate(() => ({ line: document.getElementById('status').textContent, bar: document.getElementById('progress').value, barShown: !document.getElementById('progress').hidden, cancel: !document.getElementById('cancel').hidden }));
+    const shown = await p.evaluate(() => ({ line: document.getElementById('status').textContent, detail: document.getElementById('status').title, bar: document.getElementById('progress').value, barShown: !document.getElementById('progress').hidden, cancel: !document.getElementById('cancel').hidden }));
     await p.click('#cancel');
     const a1 = await p.evaluate(() => window.envlight.state());
     await p.waitForTimeout(3000); // a cancelled bake must not land afterwards
     const a2 = await p.evaluate(() => window.envlight.state());
-    check(a0.ao && !a0.error && shown.barShown && shown.cancel && shown.bar > 0 && /Baking AO for teapot \(1024 directions\)… \d+ %/.test(shown.line) && !a1.aoJob && /Cancelled: Baking AO/.test(a1.line) &&
+    check(a0.ao && !a0.error && shown.barShown && shown.cancel && shown.bar > 0 && /Adding soft shadows to the teapot… \d+ %/.test(shown.line) && /Baking AO for teapot \(1024 directions\)… \d+ %/.test(shown.detail) && !a1.aoJob && /Cancelled\. The model keeps the shadows it had/.test(a1.line) && /Cancelled: Baking AO/.test(a1.status) &&
       a2.ao?.sum === a0.ao.sum && a2.ao?.floor === a0.ao.floor && a2.ao?.note === a0.ao.note && !a2.error,
-      `AO bake at 1024 directions: the status line shows "${shown.line.replace(/\n/g, ' ')}" with its bar (${(100 * shown.bar).toFixed(0)} %) and Cancel; Cancel → "${a1.line}"; 3 s later the model keeps the AO it had (sum of its ${a0.ao?.note?.match(/(\d+) vertices/)?.[1]} vertex values ${a2.ao?.sum?.toFixed(3)} = ${a0.ao?.sum?.toFixed(3)}, same floor shadow)`);
+      `AO bake at 1024 directions: the status line shows "${shown.line.replace(/\n/g, ' ')}" (Details: "${shown.detail.replace(/\n/g, ' ')}") with its bar (${(100 * shown.bar).toFixed(0)} %) and Cancel; Cancel → "${a1.line}"; 3 s later the model keeps the AO it had (sum of its ${a0.ao?.note?.match(/(\d+) vertices/)?.[1]} vertex values ${a2.ao?.sum?.toFixed(3)} = ${a0.ao?.sum?.toFixed(3)}, same floor shadow)`);
     // Positive control: a bake left to finish (16 directions) replaces the AO.
     await inSettings(p, () => p.selectOption('#ao-samples', '16'));
     await until(p, () => /16 directions/.test(window.envlight.state().ao?.note ?? '') || window.envlight.state().error, null, 60000);
@@ -487,8 +554,15 @@ async function shadowTests() {
       `overcast (venice.exr): ${ovState.lights?.count} lights found ("${ovState.lights?.stop}"); floor pixels darkened below ${ov.cut.toFixed(2)} by a light's shadow: ${ov.count}`);
     await p.click('#ar-exit');
     await p.click('#samples-open');
+    // The page's main thread while sky's maps come and its lights are searched and taken out of
+    // them (in the worker): its longest task, printed (SwiftShader's drawing is on this thread too).
+    await p.evaluate(() => {
+      window.__long = [];
+      new PerformanceObserver((l) => window.__long.push(...l.getEntries().map((e) => e.duration))).observe({ type: 'longtask' });
+    });
     await p.click('#samples button[data-hdri=sky]');
-    await until(p, () => (window.envlight.state().maps?.file === 'sky.exr' && !window.envlight.state().maps.quick && !window.envlight.state().job) || window.envlight.state().error, null, 120000);
+    await until(p, () => (window.envlight.state().maps?.file === 'sky.exr' && !window.envlight.state().maps.quick && !window.envlight.state().job && window.envlight.state().lights) || window.envlight.state().error, null, 120000);
+    const longest = await p.evaluate(() => Math.max(0, ...window.__long));
     await p.click('#ar');
     await until(p, () => window.envlight.state().mode === 'ar' || window.envlight.state().error, null, 30000);
     await cameraShown(p);
@@ -509,7 +583,7 @@ async function shadowTests() {
     const moved = a.centroid && b.centroid ? Math.hypot(a.centroid[0] - b.centroid[0], a.centroid[1] - b.centroid[1]) : 0;
     const minArea = 0.0005 * a.canvas[0] * a.canvas[1];
     check(!st.error && st.lights?.count === 1 && a.lights === 1 && a.count > minArea && Math.abs(a.median - a.expected) <= 0.03 && away(a) > 0.5,
-      `sky.exr in AR: ${st.lights?.count} light found at ${JSON.stringify(st.lights?.directions?.[0]?.map((v) => +v.toFixed(3)))} (search ${st.lights?.ms?.toFixed(0)} ms, lights taken out of two ${st.maps?.size}² maps ${st.lights?.removeMs?.toFixed(0)} ms); its shadow on the floor: ${a.count} px (> ${Math.round(minArea)}), median ratio ${a.median.toFixed(3)} (10th percentile ${a.p10.toFixed(3)}) vs the predicted umbra ${a.expected.toFixed(3)} (±0.03); cosine between the shadow's offset from the model and the direction away from the sun ${away(a).toFixed(2)} (> 0.5)${st.error ? ' — error: ' + st.error : ''}`);
+      `sky.exr in AR: ${st.lights?.count} light found at ${JSON.stringify(st.lights?.directions?.[0]?.map((v) => +v.toFixed(3)))} (in the worker: search ${st.lights?.ms?.toFixed(0)} ms, lights taken out of the ${st.lights?.maps} ${st.maps?.size}² maps ${st.lights?.removeMs?.toFixed(0)} ms; the page's longest task meanwhile ${longest.toFixed(0)} ms); its shadow on the floor: ${a.count} px (> ${Math.round(minArea)}), median ratio ${a.median.toFixed(3)} (10th percentile ${a.p10.toFixed(3)}) vs the predicted umbra ${a.expected.toFixed(3)} (±0.03); cosine between the shadow's offset from the model and the direction away from the sun ${away(a).toFixed(2)} (> 0.5)${st.error ? ' — error: ' + st.error : ''}`);
     check(b.count > minArea && moved > 0.02 * a.canvas[0] && away(b) > 0.5 && Math.abs(b.median - b.expected) <= 0.03,
       `the light turned 90° about the up axis: the shadow's centroid moved ${moved.toFixed(0)} px (> ${(0.02 * a.canvas[0]).toFixed(0)}), still away from the light (cosine ${away(b).toFixed(2)}), median ${b.median.toFixed(3)} vs ${b.expected.toFixed(3)}`);
     // The photo: camera image, the model, its contact shadow and the sun's shadow, the sun arrow.
