@@ -1,11 +1,20 @@
 //! KTX 2.0 cube maps with mip chains (Khronos KTX 2.0 specification), the container engines load
 //! prefiltered environments from (three.js `KTX2Loader`, Filament, Babylon.js, glTF-IBL-Sampler).
 //!
-//! Written: uncompressed `VK_FORMAT_R16G16B16A16_SFLOAT` (97) or `VK_FORMAT_R32G32B32A32_SFLOAT`
-//! (109), faceCount 6 in the KTX/Vulkan order +X −X +Y −Y +Z −Z, each face's rows top to bottom as the
-//! Vulkan cube table orients them (the same table as envlight's [`Layout::Cube`]), alpha = 1, a basic
-//! data format descriptor (RGBSDA, BT.709 primaries, linear transfer), levels stored smallest first
-//! with their 8/16-byte alignment, key/value data sorted by key. Radiance units are the maps'.
+//! Written: uncompressed `VK_FORMAT_R16G16B16A16_SFLOAT` (97), `VK_FORMAT_R32G32B32A32_SFLOAT`
+//! (109) or `VK_FORMAT_B10G11R11_UFLOAT_PACK32` (122), faceCount 6 in the KTX/Vulkan order
+//! +X −X +Y −Y +Z −Z, each face's rows top to bottom as the Vulkan cube table orients them (the same
+//! table as envlight's [`Layout::Cube`]), alpha = 1 (the RGBA formats), a basic data format
+//! descriptor (RGBSDA, BT.709 primaries, linear transfer), levels stored smallest first with their
+//! 4/8/16-byte alignment, key/value data sorted by key. Radiance units are the maps'.
+//!
+//! `B10G11R11_UFLOAT_PACK32` packs R, G and B into one little-endian u32 (R bits 0–10, G 11–21,
+//! B 22–31) as the unsigned floats of the Khronos Data Format spec (§10.3/10.4, "Unsigned 11-bit /
+//! 10-bit floating-point numbers"): 5-bit exponent (bias 15), no sign, 6-bit (R, G) or 5-bit (B)
+//! mantissa, rounded to nearest even — relative error ≤ 2⁻⁷ (R, G) and 2⁻⁶ (B) above 2⁻¹⁴. It holds
+//! no negative or non-finite radiance: NaN, ±Inf and negative values become 0 and values above a
+//! channel's largest finite value (65024 for R/G, 64512 for B) become that value, both counted
+//! ([`PackStats`]).
 //!
 //! The maps handed to [`encode_cube`] are cube-layout [`EnvMap`]s already in the file frame; the
 //! callers put them in the engines' y-up frame ([`Frame::Y_UP`]: texel direction c holds envlight's
@@ -29,6 +38,9 @@ pub enum Ktx2Format {
     Rgba16F,
     /// `VK_FORMAT_R32G32B32A32_SFLOAT`: lossless for envlight's f32 maps.
     Rgba32F,
+    /// `VK_FORMAT_B10G11R11_UFLOAT_PACK32`: 4 bytes per texel, unsigned 11/11/10-bit floats
+    /// (values clamped to [0, 65024] and counted, [`PackStats`]).
+    B10G11R11UFloat,
 }
 
 impl Ktx2Format {
@@ -37,6 +49,7 @@ impl Ktx2Format {
         match self {
             Ktx2Format::Rgba16F => 97,
             Ktx2Format::Rgba32F => 109,
+            Ktx2Format::B10G11R11UFloat => 122,
         }
     }
 
@@ -44,21 +57,25 @@ impl Ktx2Format {
         match v {
             97 => Some(Ktx2Format::Rgba16F),
             109 => Some(Ktx2Format::Rgba32F),
+            122 => Some(Ktx2Format::B10G11R11UFloat),
             _ => None,
         }
     }
 
-    /// Bytes per channel (the header's typeSize).
+    /// The header's typeSize: bytes per channel, or per packed word for `_PACK32` (KTX 2.0 §3.2).
     pub fn type_size(self) -> usize {
         match self {
             Ktx2Format::Rgba16F => 2,
-            Ktx2Format::Rgba32F => 4,
+            Ktx2Format::Rgba32F | Ktx2Format::B10G11R11UFloat => 4,
         }
     }
 
     /// Bytes per texel.
     pub fn texel_size(self) -> usize {
-        4 * self.type_size()
+        match self {
+            Ktx2Format::B10G11R11UFloat => 4,
+            _ => 4 * self.type_size(),
+        }
     }
 
     /// The Vulkan name.
@@ -66,8 +83,130 @@ impl Ktx2Format {
         match self {
             Ktx2Format::Rgba16F => "R16G16B16A16_SFLOAT",
             Ktx2Format::Rgba32F => "R32G32B32A32_SFLOAT",
+            Ktx2Format::B10G11R11UFloat => "B10G11R11_UFLOAT_PACK32",
         }
     }
+}
+
+/// What packing into an unsigned format changed (only `B10G11R11_UFLOAT_PACK32` changes values):
+/// channel values that were NaN, ±Inf or negative (written as 0, [`crate::SanitizeStats`]'s
+/// counts) and finite values above the channel's largest finite value (written as that value).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct PackStats {
+    /// NaN / ±Inf / negative channel values written as 0.
+    pub invalid: crate::SanitizeStats,
+    /// Channel values above 65024 (R, G) or 64512 (B) written as that maximum.
+    pub clamped: u64,
+}
+
+impl PackStats {
+    /// Whether any value was changed beyond rounding.
+    pub fn any(&self) -> bool {
+        self.clamped > 0 || self.invalid.total() > 0
+    }
+
+    fn add(&mut self, o: PackStats) {
+        self.clamped += o.clamped;
+        self.invalid.nan += o.invalid.nan;
+        self.invalid.inf += o.invalid.inf;
+        self.invalid.negative += o.invalid.negative;
+    }
+}
+
+impl std::fmt::Display for PackStats {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} channel values above the format's maximum clamped to it (65024 R/G, 64512 B); {}",
+            self.clamped, self.invalid
+        )
+    }
+}
+
+/// Largest finite unsigned 11-bit float (exponent 30, mantissa 63): 2¹⁵·(1 + 63/64).
+pub const UF11_MAX: f32 = 65024.0;
+/// Largest finite unsigned 10-bit float (exponent 30, mantissa 31): 2¹⁵·(1 + 31/32).
+pub const UF10_MAX: f32 = 64512.0;
+
+/// An f32 in [0, the format's max] as an unsigned float with a 5-bit exponent (bias 15) and
+/// `mbits` mantissa bits (6: 11-bit, 5: 10-bit), rounded to nearest, ties to even. Values outside
+/// that range are the caller's ([`pack_b10g11r11`] clamps and counts them).
+pub fn f32_to_ufloat(v: f32, mbits: u32) -> u32 {
+    debug_assert!(v >= 0.0 && v.is_finite());
+    let bits = v.to_bits();
+    let exp = (bits >> 23) & 0xFF;
+    let man = bits & 0x7F_FFFF;
+    // Round-to-nearest-even of `x` shifted right by `shift` bits.
+    let rne = |x: u32, shift: u32| -> u32 {
+        if shift == 0 {
+            return x;
+        }
+        if shift > 24 {
+            return 0; // x < 2^24 ≤ half an output step
+        }
+        let q = x >> shift;
+        let r = x & ((1 << shift) - 1);
+        let half = 1 << (shift - 1);
+        q + u32::from(r > half || (r == half && q & 1 == 1))
+    };
+    if exp >= 113 {
+        // Normal in the target (unbiased exponent ≥ −14): exponent and mantissa side by side, so a
+        // mantissa carry moves into the exponent.
+        let e = exp - 112;
+        rne((e << 23) | man, 23 - mbits)
+    } else if exp == 0 {
+        0 // f32 subnormals are below 2⁻¹²⁶, far under half the smallest subnormal (2⁻²¹)
+    } else {
+        // Subnormal in the target: M = value · 2^(14 + mbits), from the full 24-bit significand.
+        rne(man | 0x80_0000, 136 - mbits - exp)
+    }
+}
+
+/// The unsigned float `code` (5-bit exponent, `mbits` mantissa bits) as an f32 (exact).
+pub fn ufloat_to_f32(code: u32, mbits: u32) -> f32 {
+    let e = code >> mbits;
+    let m = code & ((1 << mbits) - 1);
+    match e {
+        0 => m as f32 * (2f32).powi(-14 - mbits as i32),
+        31 if m == 0 => f32::INFINITY,
+        31 => f32::NAN,
+        _ => (1.0 + m as f32 / (1u32 << mbits) as f32) * (2f32).powi(e as i32 - 15),
+    }
+}
+
+/// Packs linear RGB as `B10G11R11_UFLOAT_PACK32` (R in bits 0–10, G 11–21, B 22–31), counting in
+/// `st` the values that are not representable (NaN/±Inf/negative → 0, above max → max).
+pub fn pack_b10g11r11(rgb: [f32; 3], st: &mut PackStats) -> u32 {
+    let mut word = 0;
+    for (c, &v) in rgb.iter().enumerate() {
+        let (mbits, max, shift) = [(6, UF11_MAX, 0), (6, UF11_MAX, 11), (5, UF10_MAX, 22)][c];
+        let v = if v.is_nan() {
+            st.invalid.nan += 1;
+            0.0
+        } else if v.is_infinite() {
+            st.invalid.inf += 1;
+            0.0
+        } else if v < 0.0 {
+            st.invalid.negative += 1;
+            0.0
+        } else if v > max {
+            st.clamped += 1;
+            max
+        } else {
+            v
+        };
+        word |= f32_to_ufloat(v, mbits) << shift;
+    }
+    word
+}
+
+/// Unpacks a `B10G11R11_UFLOAT_PACK32` word.
+pub fn unpack_b10g11r11(word: u32) -> [f32; 3] {
+    [
+        ufloat_to_f32(word & 0x7FF, 6),
+        ufloat_to_f32((word >> 11) & 0x7FF, 6),
+        ufloat_to_f32(word >> 22, 5),
+    ]
 }
 
 /// A decoded cube map: levels as cube-layout maps (N × 6N, in the file's frame) and key/value pairs.
@@ -152,6 +291,17 @@ pub fn encode_engine_set(
     size: usize,
     format: Ktx2Format,
 ) -> Result<EngineSet, String> {
+    encode_engine_set_counted(irradiance, phong, size, format).map(|(set, _)| set)
+}
+
+/// [`encode_engine_set`], also returning what packing changed over both files ([`PackStats`]).
+pub fn encode_engine_set_counted(
+    irradiance: Option<&crate::EnvMap>,
+    phong: &[(f64, &crate::EnvMap)],
+    size: usize,
+    format: Ktx2Format,
+) -> Result<(EngineSet, PackStats), String> {
+    let mut stats = PackStats::default();
     let mut spec: Vec<(f64, &crate::EnvMap)> = phong.to_vec();
     spec.sort_by(|x, y| y.0.total_cmp(&x.0));
     if !(1..=8192).contains(&size) || (!spec.is_empty() && size >> (spec.len() - 1) == 0) {
@@ -175,17 +325,21 @@ pub fn encode_engine_set(
                 serde_json::json!({"level": k, "lobe": "phong", "shininess": s, "size": size >> k})
             })
             .collect();
-        Some(encode_envlight_cube(&maps, format, &serde_json::json!(lj))?)
+        let (b, st) = encode_envlight_cube_counted(&maps, format, &serde_json::json!(lj))?;
+        stats.add(st);
+        Some(b)
     };
     let irr = match irradiance {
         Some(m) => {
             let n = m.shape().size().min(size).max(1);
             let lj = serde_json::json!([{"level": 0, "lobe": "irradiance", "size": n}]);
-            Some(encode_envlight_cube(&[engine_cube(m, n)], format, &lj)?)
+            let (b, st) = encode_envlight_cube_counted(&[engine_cube(m, n)], format, &lj)?;
+            stats.add(st);
+            Some(b)
         }
         None => None,
     };
-    Ok((phong, irr))
+    Ok(((phong, irr), stats))
 }
 
 /// [`encode_cube`] with envlight's two key/value entries: `envlight:frame` ([`FRAME_Y_UP`]) and
@@ -195,21 +349,41 @@ pub fn encode_envlight_cube(
     format: Ktx2Format,
     levels_json: &serde_json::Value,
 ) -> Result<Vec<u8>, String> {
+    encode_envlight_cube_counted(levels, format, levels_json).map(|(b, _)| b)
+}
+
+/// [`encode_envlight_cube`], also returning what packing changed ([`PackStats`]).
+pub fn encode_envlight_cube_counted(
+    levels: &[crate::EnvMap],
+    format: Ktx2Format,
+    levels_json: &serde_json::Value,
+) -> Result<(Vec<u8>, PackStats), String> {
     let refs: Vec<&crate::EnvMap> = levels.iter().collect();
     let kv = [
         ("envlight:frame", FRAME_Y_UP.to_string()),
         ("envlight:levels", levels_json.to_string()),
     ];
-    encode_cube(&refs, format, &kv)
+    encode_cube_counted(&refs, format, &kv)
 }
 
 /// Encodes cube-layout `levels` (level k must have faces of max(1, N >> k) texels) as a KTX2 cube
 /// map; `key_values` (keys other than `KTXwriter`) are written as NUL-terminated UTF-8, sorted.
+/// What `B10G11R11_UFLOAT_PACK32` could not hold is dropped silently here: callers that report it
+/// use [`encode_cube_counted`].
 pub fn encode_cube(
     levels: &[&EnvMap],
     format: Ktx2Format,
     key_values: &[(&str, String)],
 ) -> Result<Vec<u8>, String> {
+    encode_cube_counted(levels, format, key_values).map(|(b, _)| b)
+}
+
+/// [`encode_cube`], also returning what packing changed (all zero for the RGBA float formats).
+pub fn encode_cube_counted(
+    levels: &[&EnvMap],
+    format: Ktx2Format,
+    key_values: &[(&str, String)],
+) -> Result<(Vec<u8>, PackStats), String> {
     let Some(first) = levels.first() else {
         return Err("a KTX2 cube needs at least one level".into());
     };
@@ -271,6 +445,7 @@ pub fn encode_cube(
     let mut data = Vec::new();
     let data_start = kvd_off + kvd.len();
     let align = lcm4(texel);
+    let mut stats = PackStats::default();
     let mut index = vec![(0usize, 0usize); nlev];
     for k in (0..nlev).rev() {
         while (data_start + data.len()) % align != 0 {
@@ -288,6 +463,9 @@ pub fn encode_cube(
                     for v in [p[0], p[1], p[2], 1.0] {
                         data.extend_from_slice(&half::f16::from_f32(v).to_le_bytes());
                     }
+                }
+                Ktx2Format::B10G11R11UFloat => {
+                    data.extend_from_slice(&pack_b10g11r11(*p, &mut stats).to_le_bytes());
                 }
             }
         }
@@ -323,25 +501,39 @@ pub fn encode_cube(
     out.extend_from_slice(&dfd);
     out.extend_from_slice(&kvd);
     out.extend_from_slice(&data);
-    Ok(out)
+    Ok((out, stats))
 }
 
-/// The basic data format descriptor of an RGBA float format (KDF 1.3 §5).
+/// The basic data format descriptor (KDF 1.3 §5): one sample per channel, FLOAT; SIGNED with
+/// sampleLower −1.0 for the SFLOAT formats, unsigned with sampleLower 0.0 for the UFLOAT one
+/// (KDF §5.18: float samples give the values that map to the [0, 1] / [−1, 1] range, here 1.0).
 fn dfd(format: Ktx2Format) -> Vec<u8> {
-    let bits = 8 * format.type_size() as u32;
+    // (bit offset, bit length, channel id) per sample; RGBSDA ids R 0, G 1, B 2, A 15.
+    let (samples, signed): (Vec<(u32, u32, u32)>, bool) = match format {
+        Ktx2Format::B10G11R11UFloat => (vec![(0, 11, 0), (11, 11, 1), (22, 10, 2)], false),
+        _ => {
+            let bits = 8 * format.type_size() as u32;
+            let s = [0u32, 1, 2, 15]
+                .iter()
+                .enumerate()
+                .map(|(i, &ch)| (i as u32 * bits, bits, ch))
+                .collect();
+            (s, true)
+        }
+    };
     let mut w: Vec<u32> = vec![
-        0,                          // vendorId 0 (Khronos), descriptorType 0 (basic)
-        2 | (88 << 16),             // versionNumber 2, descriptorBlockSize 24 + 4·16
-        1 | (1 << 8) | (1 << 16),   // colorModel RGBSDA, primaries BT.709, transfer linear, flags 0
-        0,                          // texel block 1×1×1×1
+        0,                                            // vendorId 0 (Khronos), descriptorType 0 (basic)
+        2 | ((24 + 16 * samples.len() as u32) << 16), // versionNumber 2, descriptorBlockSize
+        1 | (1 << 8) | (1 << 16), // colorModel RGBSDA, primaries BT.709, transfer linear, flags 0
+        0,                        // texel block 1×1×1×1
         format.texel_size() as u32, // bytesPlane0
         0,
     ];
-    for (i, ch) in [0u32, 1, 2, 15].iter().enumerate() {
-        let dtype = 0x80 | 0x40 | ch; // FLOAT | SIGNED | channel id
-        w.push((i as u32 * bits) | ((bits - 1) << 16) | (dtype << 24));
+    for (off, len, ch) in samples {
+        let dtype = 0x80 | if signed { 0x40 } else { 0 } | ch; // FLOAT [| SIGNED] | channel id
+        w.push(off | ((len - 1) << 16) | (dtype << 24));
         w.push(0); // sample position
-        w.push(0xBF80_0000); // sampleLower −1.0f
+        w.push(if signed { 0xBF80_0000 } else { 0 }); // sampleLower −1.0f / 0.0f
         w.push(0x3F80_0000); // sampleUpper 1.0f
     }
     let mut out = Vec::with_capacity(4 + 4 * w.len());
@@ -375,7 +567,7 @@ pub fn decode_cube(b: &[u8]) -> Result<Ktx2Cube, String> {
     let (vk, _type_size, w, ht, depth, layers, faces, nlev, sc) =
         (h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
     let format = Ktx2Format::of_vk(vk).ok_or_else(|| {
-        format!("vkFormat {vk} is not one envlight reads (97 R16G16B16A16_SFLOAT, 109 R32G32B32A32_SFLOAT)")
+        format!("vkFormat {vk} is not one envlight reads (97 R16G16B16A16_SFLOAT, 109 R32G32B32A32_SFLOAT, 122 B10G11R11_UFLOAT_PACK32)")
     })?;
     if faces != 6 || w != ht || depth != 0 || layers > 1 {
         return Err(format!(
@@ -418,16 +610,18 @@ pub fn decode_cube(b: &[u8]) -> Result<Ktx2Cube, String> {
         let data: Vec<[f32; 3]> = bytes
             .chunks_exact(format.texel_size())
             .map(|t| {
-                let ch = |c: usize| -> f32 {
-                    let s = &t[c * ts..(c + 1) * ts];
-                    match format {
-                        Ktx2Format::Rgba32F => f32::from_le_bytes(s.try_into().expect("4 bytes")),
-                        Ktx2Format::Rgba16F => {
-                            half::f16::from_le_bytes(s.try_into().expect("2 bytes")).to_f32()
-                        }
+                let s = |c: usize| &t[c * ts..(c + 1) * ts];
+                match format {
+                    Ktx2Format::Rgba32F => {
+                        [0, 1, 2].map(|c| f32::from_le_bytes(s(c).try_into().expect("4 bytes")))
                     }
-                };
-                [ch(0), ch(1), ch(2)]
+                    Ktx2Format::Rgba16F => [0, 1, 2].map(|c| {
+                        half::f16::from_le_bytes(s(c).try_into().expect("2 bytes")).to_f32()
+                    }),
+                    Ktx2Format::B10G11R11UFloat => {
+                        unpack_b10g11r11(u32::from_le_bytes(s(0).try_into().expect("4 bytes")))
+                    }
+                }
             })
             .collect();
         levels.push(EnvMap::from_data(MapShape::cube(n), data).expect("sized above"));
@@ -519,5 +713,183 @@ mod tests {
         let mut bad = good.clone();
         bad[88..96].copy_from_slice(&u64::MAX.to_le_bytes()); // level 0 byteLength absurd
         assert!(decode_cube(&bad).is_err());
+    }
+
+    /// The Khronos Data Format spec's unsigned float (§10.3/10.4), in f64, written from the
+    /// formula and independent of [`ufloat_to_f32`]: E = 0 → 2⁻¹⁴·M/2^m; 0 < E < 31 →
+    /// 2^(E−15)·(1 + M/2^m); E = 31 → Inf (M = 0) / NaN.
+    fn spec_decode(code: u32, mbits: u32) -> f64 {
+        let (e, m) = (code >> mbits, code & ((1 << mbits) - 1));
+        let frac = m as f64 / f64::from(1u32 << mbits);
+        if e == 0 {
+            2f64.powi(-14) * frac
+        } else if e < 31 {
+            2f64.powi(e as i32 - 15) * (1.0 + frac)
+        } else if m == 0 {
+            f64::INFINITY
+        } else {
+            f64::NAN
+        }
+    }
+
+    /// The nearest finite code by exhaustive search; ties to the even code.
+    fn brute_nearest(v: f64, mbits: u32) -> u32 {
+        let mut best = 0u32;
+        for c in 1..(31u32 << mbits) {
+            let (d, db) = (
+                (spec_decode(c, mbits) - v).abs(),
+                (spec_decode(best, mbits) - v).abs(),
+            );
+            if d < db || (d == db && c % 2 == 0) {
+                best = c;
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn ufloat_known_bit_patterns() {
+        // 1.0 = 2^0: E = 15, M = 0.
+        assert_eq!(f32_to_ufloat(1.0, 6), 15 << 6);
+        assert_eq!(f32_to_ufloat(1.0, 5), 15 << 5);
+        assert_eq!(f32_to_ufloat(0.5, 6), 0x380);
+        // Largest finite: E = 30, M all ones.
+        assert_eq!(f32_to_ufloat(UF11_MAX, 6), 0x7BF);
+        assert_eq!(f32_to_ufloat(UF10_MAX, 5), 0x3DF);
+        // Smallest normal 2⁻¹⁴ and smallest subnormal 2⁻¹⁴·2⁻ᵐ.
+        assert_eq!(f32_to_ufloat(2f32.powi(-14), 6), 0x40);
+        assert_eq!(f32_to_ufloat(2f32.powi(-14), 5), 0x20);
+        assert_eq!(f32_to_ufloat(2f32.powi(-20), 6), 1);
+        assert_eq!(f32_to_ufloat(2f32.powi(-19), 5), 1);
+        // Half the smallest subnormal is a tie: to even, 0; just above it, 1.
+        assert_eq!(f32_to_ufloat(2f32.powi(-21), 6), 0);
+        assert_eq!(f32_to_ufloat(2f32.powi(-21).next_up(), 6), 1);
+        assert_eq!(f32_to_ufloat(0.0, 6), 0);
+        // (1, 1, 1) packed: R 0x3C0 | G 0x3C0 << 11 | B 0x1E0 << 22.
+        let mut st = PackStats::default();
+        assert_eq!(pack_b10g11r11([1.0; 3], &mut st), 0x781E_03C0);
+        assert!(!st.any());
+        assert_eq!(unpack_b10g11r11(0x781E_03C0), [1.0; 3]);
+        assert_eq!(ufloat_to_f32(0x7C0, 6), f32::INFINITY);
+        assert!(ufloat_to_f32(0x7C1, 6).is_nan());
+    }
+
+    #[test]
+    fn ufloat_rounds_to_the_nearest_code_ties_to_even() {
+        for mbits in [6u32, 5] {
+            // The decoder against the spec formula on every code.
+            for c in 0..(32u32 << mbits) {
+                let (a, b) = (ufloat_to_f32(c, mbits) as f64, spec_decode(c, mbits));
+                assert!(
+                    a == b || (a.is_nan() && b.is_nan()),
+                    "code {c:#x}: {a} vs {b}"
+                );
+            }
+            // Every midpoint between neighbouring finite codes (exact in f32: m + 1 bits), the
+            // f32 values either side of it, and log-uniform values over the whole range.
+            let mut vals = Vec::new();
+            for c in 0..(31u32 << mbits) - 1 {
+                let mid = (0.5 * (spec_decode(c, mbits) + spec_decode(c + 1, mbits))) as f32;
+                vals.extend([mid, mid.next_up(), mid.next_down()]);
+            }
+            let mut x = 0x9E37_79B9_7F4A_7C15u64;
+            for _ in 0..4000 {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                let u = (x >> 11) as f64 / (1u64 << 53) as f64;
+                vals.push(2f64.powf(-24.0 + 40.0 * u).min(64512.0) as f32);
+            }
+            for v in vals {
+                let want = brute_nearest(v as f64, mbits);
+                assert_eq!(
+                    f32_to_ufloat(v, mbits),
+                    want,
+                    "{v:e} with {mbits} mantissa bits"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn b10g11r11_counts_what_it_cannot_hold() {
+        let mut st = PackStats::default();
+        let w = pack_b10g11r11([f32::NAN, f32::INFINITY, -1.0], &mut st);
+        assert_eq!(w, 0);
+        assert_eq!(
+            (
+                st.invalid.nan,
+                st.invalid.inf,
+                st.invalid.negative,
+                st.clamped
+            ),
+            (1, 1, 1, 0)
+        );
+        let mut st = PackStats::default();
+        let w = pack_b10g11r11([UF11_MAX, 65025.0, 64600.0], &mut st);
+        assert_eq!(unpack_b10g11r11(w), [UF11_MAX, UF11_MAX, UF10_MAX]);
+        assert_eq!(
+            (st.clamped, st.invalid.total()),
+            (2, 0),
+            "65025 (G) and 64600 (B) clamped"
+        );
+        let mut st = PackStats::default();
+        pack_b10g11r11([f32::NEG_INFINITY, 1e30, UF10_MAX], &mut st);
+        assert_eq!((st.invalid.inf, st.clamped), (1, 1));
+    }
+
+    #[test]
+    fn b10g11r11_round_trip_within_its_rounding_and_its_dfd() {
+        let mut maps = chain(8, 4);
+        maps[1].data_mut()[3] = [3e-7, 1e4, 7e-5]; // subnormal R, large G
+        let refs: Vec<&EnvMap> = maps.iter().collect();
+        let (b, st) = encode_cube_counted(&refs, Ktx2Format::B10G11R11UFloat, &[]).unwrap();
+        // chain() has negative x and z components: those are counted, the rest round-trips.
+        let negatives = maps
+            .iter()
+            .flat_map(|m| m.data().iter().flatten())
+            .filter(|v| **v < 0.0)
+            .count();
+        assert_eq!(st.invalid.negative as usize, negatives);
+        assert!(negatives > 0 && st.clamped == 0);
+        let c = decode_cube(&b).unwrap();
+        assert_eq!(c.format, Ktx2Format::B10G11R11UFloat);
+        for (a, m) in c.levels.iter().zip(&maps) {
+            for (p, q) in a.data().iter().zip(m.data()) {
+                for ch in 0..3 {
+                    let mbits = if ch == 2 { 5 } else { 6 };
+                    let q = q[ch].max(0.0);
+                    // Round to nearest: half a step, 2^-(m+1) relative above 2⁻¹⁴ (2⁻⁷ for
+                    // R/G, 2⁻⁶ for B), half the subnormal step 2^-(15+m) below.
+                    let tol = q * 2f32.powi(-mbits - 1) + 2f32.powi(-15 - mbits);
+                    assert!((p[ch] - q).abs() <= tol, "{} vs {q}", p[ch]);
+                }
+            }
+        }
+        // Header: vkFormat 122, typeSize 4; level 0 holds 6·8² 4-byte words.
+        assert_eq!(u32_at(&b, 12).unwrap(), 122);
+        assert_eq!(u32_at(&b, 16).unwrap(), 4);
+        assert_eq!(u64_at(&b, 88).unwrap(), 6 * 64 * 4);
+        // DFD: totalSize 76, block size 72, RGBSDA/BT.709/linear, bytesPlane0 4, three samples
+        // R [0, 11), G [11, 22), B [22, 32), FLOAT and unsigned, lower 0.0, upper 1.0.
+        let d = u32_at(&b, 48).unwrap() as usize;
+        assert_eq!(u32_at(&b, 52).unwrap(), 76);
+        let w: Vec<u32> = (0..19).map(|i| u32_at(&b, d + 4 * i).unwrap()).collect();
+        assert_eq!(&w[..7], &[76, 0, 2 | (72 << 16), 0x0001_0101, 0, 4, 0]);
+        for (k, (off, len, ch)) in [(0u32, 11u32, 0u32), (11, 11, 1), (22, 10, 2)]
+            .into_iter()
+            .enumerate()
+        {
+            let s = &w[7 + 4 * k..11 + 4 * k];
+            assert_eq!(
+                s,
+                &[
+                    off | ((len - 1) << 16) | ((0x80 | ch) << 24),
+                    0,
+                    0,
+                    0x3F80_0000
+                ]
+            );
+        }
     }
 }
