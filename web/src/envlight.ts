@@ -33,6 +33,95 @@ export interface Result {
   seconds: number;
   /** Why auto skipped the back ends before this one ("" if it did not). */
   skipped: string;
+  /** What auto predicted and chose, in words ("" when a back end was forced). */
+  choice: string;
+}
+
+type GpuBackend = 'webgpu' | 'webgl2';
+/** What auto has measured on this device: the exact sums' throughput (pixel products a second)
+ * per back end, from its last run of ≥ 1e7 products (the CPU worker's from the quick maps, which
+ * run the exact sums; a GPU's from a probe or a real run), and the CPU worker's fast method per
+ * valid input pixel (seconds; its cost follows the input, nearly flat in the output size: venice
+ * 512² → 16²…128², 4 maps, 4.1–6.4 s in node here). `failed`: GPUs whose probe failed, and why. */
+export interface Speeds {
+  exact: Partial<Record<GpuBackend | 'cpu', number>>;
+  fastPerPixel?: number;
+  failed: Partial<Record<GpuBackend, string>>;
+}
+export const speeds: Speeds = { exact: {}, failed: {} };
+
+/** Pixels of a map that carry light (an angular map's disc). */
+export const validPixels = (layout: string, w: number, h: number) => (layout === 'angular' ? (Math.PI / 4) * w * h : w * h);
+
+const NAMES: Record<Backend, string> = { auto: 'auto', webgpu: 'WebGPU', webgl2: 'WebGL2', cpu: 'the CPU worker' };
+const sec = (t: number) => (t < 10 ? t.toFixed(1) : t.toFixed(0));
+
+/** auto's order of back ends (pure: the tests drive it with made-up speeds). The exact sums cost
+ * `products` = valid input × output pixels × maps at the measured throughput; the CPU worker's
+ * method costs (fast) `inputPixels` × its measured time per pixel, or (exact) `products` at its
+ * throughput. The predicted fastest goes first; with nothing measured for the CPU or for any GPU,
+ * the fixed order WebGPU, WebGL2, CPU. GPUs whose probe failed are left out; unmeasured ones come last. */
+export function chooseAuto(products: number, inputPixels: number, method: 'fast' | 'exact', s: Speeds): { order: Backend[]; why: string; predicted: Partial<Record<Backend, number>> } {
+  const gpus: GpuBackend[] = ['webgpu', 'webgl2'];
+  const predicted: Partial<Record<Backend, number>> = {};
+  for (const g of gpus) if (s.exact[g] && !s.failed[g]) predicted[g] = products / s.exact[g]!;
+  const cpu = method === 'fast' ? (s.fastPerPixel ? s.fastPerPixel * inputPixels : undefined) : s.exact.cpu ? products / s.exact.cpu : undefined;
+  if (cpu !== undefined) predicted.cpu = cpu;
+  const ok = gpus.filter((g) => !s.failed[g]);
+  const measured = ok.filter((g) => predicted[g] !== undefined);
+  if (!ok.length) return { order: ['cpu'], why: 'auto: the CPU worker (no GPU back end works in this browser)', predicted };
+  if (cpu === undefined || !measured.length) {
+    return { order: [...ok, 'cpu'], why: 'auto: WebGPU, WebGL2, then the CPU worker (nothing measured on this device yet)', predicted };
+  }
+  const ranked = [...measured, 'cpu' as const].sort((a, b) => predicted[a]! - predicted[b]!);
+  const order: Backend[] = [...ranked, ...ok.filter((g) => !measured.includes(g))];
+  const first = order[0];
+  const cpuWhat = `${NAMES.cpu} (${method} method) ${sec(cpu)} s (${method === 'fast' ? `${inputPixels.toExponential(1)} input pixels at ${s.fastPerPixel!.toExponential(1)} s each` : `${products.toExponential(1)} pixel products at ${s.exact.cpu!.toExponential(1)}/s`})`;
+  const gpuWhat = measured.map((g) => `${NAMES[g]} (exact sums) ${sec(predicted[g]!)} s (${products.toExponential(1)} pixel products at ${s.exact[g]!.toExponential(1)}/s)`).join(', ');
+  return { order, why: `auto chose ${NAMES[first]}: predicted ${first === 'cpu' ? `${cpuWhat} against ${gpuWhat}` : `${gpuWhat} against ${cpuWhat}`}, from speeds measured on this device`, predicted };
+}
+
+/** Measures what chooseAuto needs and is missing, on a 128² copy of `map`: the CPU worker's fast
+ * method (→ 16²) and the first GPU that opens (a warm-up at 8², then → 32² with `maps` lobes, so
+ * device and shader start-up are not counted). Each probe is a fraction of a second on a phone,
+ * ≈ 1 s on SwiftShader; a failed GPU is remembered with its error. */
+async function probe(map: Pkg.Map, shininess: number[], method: 'fast' | 'exact', signal?: AbortSignal) {
+  const needCpu = method === 'fast' ? speeds.fastPerPixel === undefined : speeds.exact.cpu === undefined;
+  const needGpu = !(['webgpu', 'webgl2'] as const).some((g) => speeds.exact[g] && !speeds.failed[g]) && !(speeds.failed.webgpu && speeds.failed.webgl2);
+  if (!needCpu && !needGpu) return;
+  const small = map.resample('angular', 128);
+  // Both at once: the CPU worker and the GPU are separate (on SwiftShader they share the cores,
+  // which slows both alike, so their ratio, what the choice uses, holds).
+  const cpu = async () => {
+    if (needCpu) await convolve(small, method === 'fast' ? 16 : 32, shininess, 'cpu', () => {}, 'auto', signal, method, 'convolve');
+  };
+  const gpu = async () => {
+    for (const g of ['webgpu', 'webgl2'] as const) {
+      if (!needGpu || speeds.failed[g]) continue;
+      try {
+        await convolve(small.resample('angular', 16), 8, shininess.slice(0, 1), g, () => {}, 'auto', signal);
+        await convolve(small, 32, shininess, g, () => {}, 'auto', signal);
+        break;
+      } catch (e) {
+        if (e instanceof Cancelled || signal?.aborted) throw e;
+        speeds.failed[g] = String((e as Error).message ?? e).replace(/^no back end could compute the maps: \w+: /, '');
+      }
+    }
+  };
+  // Both settled before `small` is freed (one may still be reading it when the other fails).
+  const done = await Promise.allSettled([cpu(), gpu()]);
+  small.free();
+  for (const d of done) if (d.status === 'rejected') throw d.reason;
+}
+
+/** Records a finished run's speed for chooseAuto. */
+function measured(b: Backend, method: 'fast' | 'exact', products: number, inputPixels: number, seconds: number) {
+  if (seconds <= 0) return;
+  if (b === 'cpu' && method === 'fast') speeds.fastPerPixel = seconds / inputPixels;
+  else if (b !== 'auto' && products >= 1e7) {
+    speeds.exact[b] = products / seconds;
+    if (b !== 'cpu') delete speeds.failed[b];
+  }
 }
 
 const devices = new Map<string, Promise<Pkg.Gpu>>();
@@ -160,7 +249,8 @@ function webgpuAdapterInfo(): Promise<string> {
   return webgpuInfo;
 }
 
-/** Convolves `map` on `backend` (auto: WebGPU, else WebGL2, else the CPU worker), with progress;
+/** Convolves `map` on `backend` (auto: the back end predicted fastest on this device, chooseAuto;
+ * the next ones if it fails), with progress;
  * `method` is the CPU worker's (the GPUs run the exact kernel), `worker` which CPU worker, `tolerance` the fast method's
  * (a looser one for maps replaced soon, e.g. a scan's live maps); `signal` cancels it (the CPU worker is stopped, the GPU stops between tile passes) with Cancelled. */
 export async function convolve(
@@ -184,10 +274,25 @@ export async function convolve(
         `this device lets the page use about ${Math.round(memoryBudget() / 2 ** 20)} MB; choose a smaller map size or fewer shininess values`,
     );
   }
+  const inputPixels = validPixels(map.layout, map.width, map.height);
+  const products = inputPixels * validPixels('angular', size, size) * (shininess.length + 1);
+  let order: Backend[] = [backend];
+  let choice = '';
+  if (backend === 'auto') {
+    await probe(map, shininess, method, signal);
+    const c = chooseAuto(products, inputPixels, method, speeds);
+    order = c.order;
+    choice = c.why;
+  }
   const t0 = performance.now();
-  const order: Backend[] = backend === 'auto' ? ['webgpu', 'webgl2', 'cpu'] : [backend];
+  // GPUs whose probe failed are not tried again by auto (forcing one still tries it): their errors say why.
   const errors: string[] = [];
+  if (backend === 'auto') {
+    for (const g of ['webgpu', 'webgl2'] as const) if (speeds.failed[g]) errors.push(`${g}: ${speeds.failed[g]}`);
+    order = order.filter((b) => b === 'cpu' || b === 'auto' || !speeds.failed[b]);
+  }
   for (const b of order) {
+    const tb = performance.now(); // this back end's own time (not a failed one's before it)
     try {
       if (b === 'cpu') {
         // Its own worker ("convolve"; the scan's live maps use "live"), so cancelling it never
@@ -208,6 +313,7 @@ export async function convolve(
           signal?.removeEventListener('abort', stop);
         }
         const out = r.maps;
+        measured('cpu', method, products, inputPixels, (performance.now() - tb) / 1e3);
         const maps: MapsLike = {
           count: out.length,
           map: (i) => new w.Map(out[i].layout, out[i].width, out[i].height, out[i].rgb),
@@ -215,7 +321,7 @@ export async function convolve(
           fileName: (i) => out[i].file,
           mapsJson: () => r.mapsJson,
         };
-        return { maps, backend: 'cpu', adapter: `CPU (wasm, in a worker; ${method === 'fast' ? `fast method, tolerance ${tolerance.toExponential(0)}` : 'exact method'})`, seconds: (performance.now() - t0) / 1e3, skipped: errors.join('; ') };
+        return { maps, backend: 'cpu', adapter: `CPU (wasm, in a worker; ${method === 'fast' ? `fast method, tolerance ${tolerance.toExponential(0)}` : 'exact method'})`, seconds: (performance.now() - t0) / 1e3, skipped: errors.join('; '), choice };
       }
       if (b === 'webgl2' && !webglFloatTargets()) throw new Error('no float render targets (EXT_color_buffer_float) in this browser');
       const dev = await gpu(b as 'webgpu' | 'webgl2');
@@ -230,6 +336,7 @@ export async function convolve(
         token.free();
       }
       if (signal?.aborted) throw new Cancelled();
+      measured(b, 'exact', products, inputPixels, (performance.now() - tb) / 1e3);
       const rep = JSON.parse(dev.report());
       const name = rep.chosen.name || (b === 'webgpu' ? await webgpuAdapterInfo() : '') || `${rep.chosen.device_type} (the browser does not name it)`;
       return {
@@ -238,6 +345,7 @@ export async function convolve(
         adapter: `${name} (${rep.chosen.backend})`,
         seconds: (performance.now() - t0) / 1e3,
         skipped: errors.join('; '),
+        choice,
       };
     } catch (e) {
       if (e instanceof Cancelled || signal?.aborted) throw new Cancelled();

@@ -8,7 +8,7 @@ import { PLYLoader } from 'three/examples/jsm/loaders/PLYLoader.js';
 import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
 import { mergeGeometries } from 'three/examples/jsm/utils/BufferGeometryUtils.js';
 import { zipSync, unzipSync, gunzipSync } from 'fflate';
-import { wasm, type Wasm, gpu, convolve, runInWorker, cancelWorker, warmWorker, dropDevices, Cancelled, memoryNeeded, memoryBudget, type Backend, type Result, type MapsLike } from './envlight';
+import { wasm, type Wasm, gpu, convolve, chooseAuto, speeds, runInWorker, cancelWorker, warmWorker, dropDevices, Cancelled, memoryNeeded, memoryBudget, type Backend, type Result, type MapsLike } from './envlight';
 import { paperMaterial, backgroundMaterial, mapTexture, lighting } from './material';
 import { ScanSession, type MergedLike, openCamera, openOrientation, exposureSweep, intrinsicsFromFov, guidance, cameraFromDevice, qrot, injected, type Camera, type Orientation, type Q } from './scan';
 import { store, type StoredFrame, type StoredHeader } from './store';
@@ -280,7 +280,7 @@ async function setEnv(m: Pkg.Map, name: string, bytes?: Uint8Array) {
   if (!bundled) otherEnv.text = otherEnv.value = name;
   menu.value = bundled ?? name;
   for (const b of $('samples').querySelectorAll('button')) b.setAttribute('aria-pressed', String(b.dataset.hdri === bundled));
-  viewOf(m, envSource.id);
+  await viewOf(m, envSource.id);
   if (!current) showView();
 }
 
@@ -317,10 +317,19 @@ function searchLights() {
 /** The background and tone mapping of environment `id`; shown with its maps (showView), so the
  * model is never seen lit by one room in front of another. */
 let pendingView: { id: number; tex: THREE.Texture; scale: number; white2: number } | null = null;
-function viewOf(m: Pkg.Map, id: number) {
-  const ang = m.layout === 'angular' && m.width <= 1024 ? m : m.resample('angular', 512);
-  const [scale, white2] = ang.reinhard(0.18); // the core's Reinhard 2002 statistics
-  pendingView = { id, tex: mapTexture(ang.rgb, ang.width, ang.height, floatLinear), scale, white2 };
+async function viewOf(m: Pkg.Map, id: number) {
+  if (m.layout === 'angular' && m.width <= 1024) {
+    const [scale, white2] = m.reinhard(0.18); // the core's Reinhard 2002 statistics
+    pendingView = { id, tex: mapTexture(m.rgb, m.width, m.height, floatLinear), scale, white2 };
+    return;
+  }
+  // Any other room is resampled to a 512² angular copy in a worker ("view"; 0.23 s of the page's
+  // thread for a 512×256 room on this VM when it ran here). setEnv waits for it, so its maps,
+  // computed after, are never shown in front of another room.
+  const rgb = m.rgb; // a fresh copy, transferred
+  const r = await runInWorker<{ rgb: Float32Array; width: number; scale: number; white2: number }>({ op: 'view', size: 512, layout: m.layout, width: m.width, height: m.height, rgb }, [rgb.buffer], undefined, 'view');
+  if (envSource.id !== id) return; // another room since
+  pendingView = { id, tex: mapTexture(r.rgb, r.width, r.width, floatLinear), scale: r.scale, white2: r.white2 };
 }
 function showView(id = pendingView?.id) {
   if (!pendingView || pendingView.id !== id) return;
@@ -594,6 +603,7 @@ async function compute(size = Number($<HTMLSelectElement>('size').value), quiet 
       status(
         quick ? `Lit by ${room} (a first look); sharpening…` : `Lit by ${room}`,
         `${quick ? `Quick maps; refining to ${size}²` : `${r.maps.count} maps ${n}² from ${source.file}`} in ${r.seconds.toFixed(2)} s on ${r.backend}: ${r.adapter}` +
+          (r.choice && !quick ? `\n${r.choice}` : '') +
           (r.skipped ? `\n(not used: ${r.skipped})` : '') +
           (lastCancelled ? `\n(cancelled: ${lastCancelled})` : '') +
           note +
@@ -755,7 +765,7 @@ async function importMaps(entries: Map<string, Uint8Array>, name: string) {
   otherEnv.hidden = false;
   otherEnv.text = otherEnv.value = `maps: ${name}`;
   $<HTMLSelectElement>('hdri').value = otherEnv.value;
-  viewOf(maps[sharpest], envSource.id);
+  await viewOf(maps[sharpest], envSource.id);
   setMaps(maps, exps, files, envSource);
   status(`${plural(maps.length, 'map')} imported from ${name}${meta.environment?.file ? ` (made from ${meta.environment.file})` : ''}${lastCancelled ? `\n(cancelled: ${lastCancelled})` : ''}`);
 }
@@ -2169,6 +2179,8 @@ const ready = (async () => {
   modelBox,
   compareZipWithCli,
   shadowProbe,
+  chooseAuto,
+  speeds: () => JSON.parse(JSON.stringify(speeds)),
   exportEngines: async () => btoa(Array.from(await exportEngines(), (c) => String.fromCharCode(c)).join('')),
   checkEngineFiles,
   loadAoLightmap: async (b64: string, name: string) => useAoLightmap(Uint8Array.from(atob(b64), (c) => c.charCodeAt(0)), name),

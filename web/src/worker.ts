@@ -1,7 +1,7 @@
 // The CPU work off the page's thread: the convolution (envlight-convolve: the fast method by
 // default, the exact one on request), the CLI's whole
 // capture pipeline (drift correction, exposure estimation), the Robertson calibration, the AO
-// bake and the lights' search and subtraction (issue 18) run here so the page stays responsive (and a job is cancelled by terminating its worker). Messages carry plain arrays and bytes; maps come back as EXR files + maps.json (what
+// bake, the lights' search and subtraction (issue 18) and a room's background copy run here so the page stays responsive (and a job is cancelled by terminating its worker). Messages carry plain arrays and bytes; maps come back as EXR files + maps.json (what
 // Export writes) and as RGB.
 import init, * as w from './pkg/envlight_wasm.js';
 
@@ -17,7 +17,10 @@ export type Job =
   | { op: 'merge-preview'; fill: boolean }
   // The lights of an environment (envlight_core::lights, as `envlight lights`) and, if any, every
   // map of a set with their part taken out (engine.rs without_sources; shininess < 0: irradiance).
-  | { op: 'lights'; env: MapData; maps: (MapData & { shininess: number })[] };
+  | { op: 'lights'; env: MapData; maps: (MapData & { shininess: number })[] }
+  // The background of a room that is not an angular map: a `size`² angular copy and the core's
+  // Reinhard 2002 statistics of it (scale, white²).
+  | ({ op: 'view'; size: number } & MapData);
 
 /** A map as plain data: interleaved linear RGB, `layout` ("angular", …), width × height. */
 export interface MapData {
@@ -95,6 +98,18 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
         post({ ok: true, json, rem, ms, removeMs: performance.now() - t1 }, rem.map((r) => r.buffer));
       } finally {
         l.free();
+      }
+    } else if (job.op === 'view') {
+      const m = new w.Map(job.layout, job.width, job.height, job.rgb);
+      let a: w.Map | null = null;
+      try {
+        a = m.resample('angular', job.size);
+        const [scale, white2] = a.reinhard(0.18);
+        const rgb = a.rgb;
+        post({ ok: true, rgb, width: a.width, scale, white2 }, [rgb.buffer]);
+      } finally {
+        a?.free();
+        m.free();
       }
     } else if (job.op === 'merge-begin') {
       merger?.free();

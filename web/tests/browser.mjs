@@ -724,7 +724,30 @@ try {
   await app.goto(`${base}/?size=32`);
   await fullMaps(app);
   const st = await app.evaluate(() => window.envlight.state());
-  check(st.result && !st.error, `opening the app computes maps: ${st.status}${st.error ? ' — error: ' + st.error : ''}`);
+  check(st.result && !st.error && /auto chose|nothing measured/.test(st.status), `opening the app computes maps: ${st.status}${st.error ? ' — error: ' + st.error : ''}`);
+  // auto's choice by predicted time (chooseAuto, pure) with made-up speeds: venice (131 072 input
+  // pixels) → 64², 4 maps = 1.7e9 pixel products. SwiftShader-like (WebGPU 2e8 products/s: 8.4 s;
+  // the fast method 4e-5 s a pixel: 5.2 s) → the CPU worker; a phone GPU (2e10/s: 0.08 s) → WebGPU;
+  // nothing measured → the fixed order; a failed WebGPU is left out; the CPU's exact method at its
+  // own measured rate (1e9/s: 1.7 s) beats WebGL2 at 2e8/s; no GPU works → the CPU alone.
+  const cases = await app.evaluate(() => {
+    const c = window.envlight.chooseAuto;
+    const P = 131072 * (Math.PI / 4) * 64 * 64 * 4;
+    return [
+      c(P, 131072, 'fast', { exact: { webgpu: 2e8 }, fastPerPixel: 4e-5, failed: {} }),
+      c(P, 131072, 'fast', { exact: { webgpu: 2e10 }, fastPerPixel: 4e-5, failed: {} }),
+      c(P, 131072, 'fast', { exact: {}, failed: {} }),
+      c(P, 131072, 'fast', { exact: { webgl2: 2e10 }, fastPerPixel: 4e-5, failed: { webgpu: 'no WebGPU' } }),
+      c(P, 131072, 'exact', { exact: { webgl2: 2e8, cpu: 1e9 }, fastPerPixel: 4e-5, failed: {} }),
+      c(P, 131072, 'fast', { exact: {}, fastPerPixel: 4e-5, failed: { webgpu: 'no WebGPU', webgl2: 'no float render targets' } }),
+    ];
+  });
+  const orders = cases.map((c) => c.order.join(' '));
+  const want = ['cpu webgpu webgl2', 'webgpu cpu webgl2', 'webgpu webgl2 cpu', 'webgl2 cpu', 'cpu webgl2 webgpu', 'cpu'];
+  check(orders.every((o, i) => o === want[i]) && /CPU worker/.test(cases[0].why.split(':')[0]) && Math.abs(cases[0].predicted.webgpu - 8.4) < 0.1 && Math.abs(cases[0].predicted.cpu - 5.24) < 0.01,
+    `auto by predicted time (made-up speeds): ${orders.map((o, i) => `[${o}]${o === want[i] ? '' : ` (want [${want[i]}])`}`).join(', ')}; "${cases[0].why}"`);
+  const sp = await app.evaluate(() => window.envlight.speeds());
+  console.log(`note speeds auto measured in this browser (SwiftShader): ${JSON.stringify(sp)}`);
   const pixel = () =>
     app.evaluate(async () => {
       await new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)));
@@ -1106,7 +1129,7 @@ try {
   await browser.close();
 }
 
-// A browser without WebGPU (no --enable-unsafe-webgpu): auto says why and uses WebGL2; forcing
+// A browser without WebGPU (no --enable-unsafe-webgpu): auto says why WebGPU is not used and which back end it chose; forcing
 // WebGPU shows a message; a file whose header claims 10⁹×10⁹ pixels is refused before allocation.
 const plain = await chromium.launch({ executablePath: chromiumPath, args: ['--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--disable-features=WebGPU'] });
 try {
@@ -1115,7 +1138,9 @@ try {
   await p.goto(`${base}/?size=16`);
   await settle();
   const a = await p.evaluate(() => window.envlight.state());
-  check(!a.error && /on webgl2/.test(a.status) && /not used: webgpu/i.test(a.status), `no WebGPU, auto: ${a.status.replace(/\n/g, ' ')}${a.error ? ' — error: ' + a.error : ''}`);
+  // auto picks WebGL2 or the CPU worker by their predicted times (close here at 16²): it must use the one it names.
+  const chose = a.status.match(/auto chose (WebGL2|the CPU worker)/)?.[1];
+  check(!a.error && ((chose === 'WebGL2' && /on webgl2/.test(a.status)) || (chose === 'the CPU worker' && /on cpu/.test(a.status))) && /not used: webgpu/i.test(a.status), `no WebGPU, auto: ${a.status.replace(/\n/g, ' ')}${a.error ? ' — error: ' + a.error : ''}`);
   await p.goto(`${base}/?size=16&backend=webgpu`);
   await settle();
   const b = await p.evaluate(() => window.envlight.state());
