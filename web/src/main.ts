@@ -1193,7 +1193,10 @@ function setScreen(s: 'home' | 'scan' | 'ar') {
   $('scanbar').hidden = s !== 'scan';
   $('scanui').hidden = s !== 'scan';
   $('toolbar').hidden = s === 'scan';
-  $('ar-exit').hidden = s !== 'ar';
+  // ✕ leaves the AR view, or the scan without processing it (its frames stay kept: Resume later).
+  $('ar-exit').hidden = s === 'home';
+  $('ar-exit').setAttribute('aria-label', s === 'scan' ? 'Leave the scan (its frames are kept)' : 'Leave the AR view');
+  $('ar-exit').title = $('ar-exit').getAttribute('aria-label')!;
   if (s !== 'home') showSamples(false);
   if (s === 'scan') showMaterial(false);
   resize();
@@ -1210,7 +1213,9 @@ function showMaterial(on: boolean) {
   frameModel();
 }
 
-async function stopScan(why: string) {
+/** Stops the scan: processed into the model's maps (`process`), or only put aside (✕: its frames
+ * stay in IndexedDB and the start screen offers Resume / Export / Discard). */
+async function stopScan(why: string, process = true) {
   if (!scanning) return;
   scanning = false;
   liveEnd();
@@ -1222,6 +1227,11 @@ async function stopScan(why: string) {
   scanCamera = null;
   showCamera(null);
   await updateLive().catch(() => {});
+  if (!process) {
+    status(`Scan put aside: ${plural(session?.frames.length ?? 0, 'frame')} kept (${(100 * coverage).toFixed(0)} % of the room)`);
+    await showKept();
+    return;
+  }
   status(`Scan stopped (${why}): ${plural(session?.frames.length ?? 0, 'frame')}, ${(100 * coverage).toFixed(1)} % covered; processing…`);
   await processScan();
 }
@@ -1697,7 +1707,7 @@ $('kept-discard').onclick = guard(async () => {
   status('The kept scan was discarded');
 });
 $('ar').onclick = guard(enterAr);
-$('ar-exit').onclick = guard(exitAr);
+$('ar-exit').onclick = guard(async () => (shown === 'scan' ? stopScan('left', false) : exitAr()));
 
 // ---------------------------------------------------------------------------------------------
 // Test hooks (Playwright).

@@ -367,6 +367,13 @@ async function uiTests() {
         });
         check(!sc.error && sc.covering.length === 0 && sc.status[0] >= 0 && sc.status[1] >= 0 && sc.status[2] <= viewport.width && sc.status[3] <= viewport.height,
           `${name} scan screen: over the camera's central half: ${sc.covering.length ? sc.covering.join(' ') : 'nothing'} (coverage text ${fmt(sc.coverage)}); status line ${fmt(sc.status)}${sc.error ? ' — error: ' + sc.error : ''}`);
+        // ✕ on the scan screen puts the scan aside without processing it: the start screen again,
+        // the camera off, the frames kept (Resume / Export / Discard).
+        await p.click('#ar-exit');
+        await until(p, () => (!window.envlight.state().scanning && window.envlight.state().kept) || window.envlight.state().error, null, 30000);
+        const left = await p.evaluate(() => ({ s: window.envlight.state(), actions: !document.getElementById('actions').hidden, camera: getComputedStyle(document.getElementById('camera')).display, exit: !document.getElementById('ar-exit').hidden }));
+        check(!left.s.error && /kept/.test(left.s.kept) && left.actions && left.camera === 'none' && !left.exit && /put aside/.test(left.s.line) && !left.s.job,
+          `${name}: ✕ on the scan screen leaves it without processing: "${left.s.line}"; the start screen offers "${left.s.kept}"; camera ${left.camera}`);
       }
       if (name === viewports[0][0]) {
         await slide(p, 'kd', 0);
