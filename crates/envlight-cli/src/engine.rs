@@ -23,6 +23,21 @@ pub enum FormatArg {
     Ktx2,
 }
 
+/// Texel format of the KTX2 files (`--ktx2-format`; `--half` is `f16`).
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum Ktx2FormatArg {
+    /// R32G32B32A32_SFLOAT: lossless for envlight's f32 maps (the default).
+    #[value(name = "f32", alias = "r32g32b32a32-sfloat")]
+    F32,
+    /// R16G16B16A16_SFLOAT (as --half): refused if a value exceeds 65504.
+    #[value(name = "f16", alias = "r16g16b16a16-sfloat")]
+    F16,
+    /// B10G11R11_UFLOAT_PACK32: 4 bytes per texel, unsigned floats with 6/6/5 mantissa bits;
+    /// values above 65024 (B: 64512) are clamped and NaN/Inf/negative ones set to 0, both counted.
+    #[value(name = "b10g11r11", alias = "b10g11r11-ufloat-pack32")]
+    B10G11R11,
+}
+
 /// SH probe conventions of `envlight export --sh`.
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
 pub enum ShArg {
@@ -61,16 +76,28 @@ pub struct ExportArgs {
     /// Half floats (R16G16B16A16_SFLOAT / half EXR); refused if a value exceeds 65504.
     #[arg(long)]
     half: bool,
+    /// KTX2 texel format (map folder → KTX2): f32 (default), f16 (= --half) or b10g11r11.
+    #[arg(long, value_enum)]
+    ktx2_format: Option<Ktx2FormatArg>,
     /// Replace an existing output folder.
     #[arg(long)]
     force: bool,
 }
 
-fn ktx_format(half: bool) -> Ktx2Format {
-    if half {
-        Ktx2Format::Rgba16F
-    } else {
-        Ktx2Format::Rgba32F
+/// The KTX2 texel format of `--half` / `--ktx2-format`.
+pub fn ktx_format(half: bool, arg: Option<Ktx2FormatArg>) -> Result<Ktx2Format> {
+    Ok(match (half, arg) {
+        (_, Some(Ktx2FormatArg::F16)) | (true, None) => Ktx2Format::Rgba16F,
+        (false, Some(Ktx2FormatArg::F32)) | (false, None) => Ktx2Format::Rgba32F,
+        (false, Some(Ktx2FormatArg::B10G11R11)) => Ktx2Format::B10G11R11UFloat,
+        (true, Some(f)) => bail!("--half means --ktx2-format f16, not {f:?}: give one of them"),
+    })
+}
+
+/// Says what a packed format could not hold (B10G11R11: clamped, NaN/Inf/negative → 0).
+fn warn_packing(what: &str, st: &ktx2::PackStats) {
+    if st.any() {
+        eprintln!("envlight: warning: {what}: {st}");
     }
 }
 
@@ -80,11 +107,13 @@ fn write_ktx(
     levels: &[EnvMap],
     format: Ktx2Format,
     levels_json: serde_json::Value,
-) -> Result<()> {
-    let bytes = ktx2::encode_envlight_cube(levels, format, &levels_json)
+) -> Result<ktx2::PackStats> {
+    let (bytes, st) = ktx2::encode_envlight_cube_counted(levels, format, &levels_json)
         .map_err(anyhow::Error::msg)
         .with_context(|| format!("{}", dir.path().join(name).display()))?;
-    dir.write(name, &bytes)
+    warn_packing(&format!("{name} ({})", format.name()), &st);
+    dir.write(name, &bytes)?;
+    Ok(st)
 }
 
 fn irradiance_cube(input: &EnvMap, size: usize, quiet: bool) -> Result<EnvMap> {
@@ -103,6 +132,10 @@ pub fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
         bail!("--irradiance-size must be between 1 and 4096");
     }
     let ktx = a.format == FormatArg::Ktx2;
+    if !ktx && a.ktx2_format.is_some() {
+        bail!("--ktx2-format is for --format ktx2 (EXR output: --half or not)");
+    }
+    let format = ktx_format(a.half, a.ktx2_format)?;
     if ktx && a.layout != crate::LayoutArg::Angular && a.layout != crate::LayoutArg::Cube {
         bail!("--format ktx2 always writes cube maps; drop --layout");
     }
@@ -113,8 +146,9 @@ pub fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
     let dir = outdir::OutDir::create(&a.out, a.force)?;
     let loaded = load(&a.input, a.in_layout)?;
     let input = &loaded.map;
-    let format = ktx_format(a.half);
     let mut files = Vec::new();
+    // Per KTX2 file, what its texel format could not hold.
+    let mut packing = serde_json::Map::new();
     let report;
     if let Some(list) = &a.ggx {
         let rough = ggx::parse_roughness_list(list).map_err(anyhow::Error::msg)?;
@@ -170,13 +204,14 @@ pub fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
             .collect();
         if ktx {
             let maps: Vec<EnvMap> = chain.levels.iter().map(|l| l.map.clone()).collect();
-            write_ktx(
+            let st = write_ktx(
                 &dir,
                 "specular_ggx.ktx2",
                 &maps,
                 format,
                 serde_json::json!(levels_json),
             )?;
+            packing.insert("specular_ggx.ktx2".into(), serde_json::to_value(st)?);
             files.push(serde_json::json!({"file": "specular_ggx.ktx2", "levels": levels_json}));
         } else {
             let precision = if a.half {
@@ -218,20 +253,22 @@ pub fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
             .enumerate()
             .map(|(k, s)| serde_json::json!({"level": k, "lobe": "phong", "shininess": s, "size": a.size >> k}))
             .collect();
-        write_ktx(
+        let st = write_ktx(
             &dir,
             "specular_phong.ktx2",
             &maps,
             format,
             serde_json::json!(levels_json),
         )?;
+        packing.insert("specular_phong.ktx2".into(), serde_json::to_value(st)?);
         files.push(serde_json::json!({"file": "specular_phong.ktx2", "levels": levels_json}));
         report = serde_json::json!(null);
     }
     if ktx {
         let irr = irradiance_cube(input, a.irradiance_size, a.quiet)?;
         let lj = serde_json::json!([{"level": 0, "lobe": "irradiance", "size": a.irradiance_size}]);
-        write_ktx(&dir, "irradiance.ktx2", &[irr], format, lj.clone())?;
+        let st = write_ktx(&dir, "irradiance.ktx2", &[irr], format, lj.clone())?;
+        packing.insert("irradiance.ktx2".into(), serde_json::to_value(st)?);
         files.push(serde_json::json!({"file": "irradiance.ktx2", "levels": lj}));
     }
     let manifest = serde_json::json!({
@@ -241,6 +278,8 @@ pub fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
         "texel_format": if ktx { format.name() } else if a.half { "f16" } else { "f32" },
         "frame": if ktx { FRAME_Y_UP } else { "z-up" },
         "files": files,
+        // Counts of values the texel format could not hold (non-zero only for B10G11R11).
+        "texel_packing": if ktx { serde_json::Value::Object(packing) } else { serde_json::Value::Null },
         "ggx_report": report,
     });
     dir.write(
@@ -259,8 +298,8 @@ pub fn cmd_export(a: ExportArgs) -> Result<()> {
         if a.format.is_some() {
             bail!("--sh writes its own folder: run export once with --format and once with --sh");
         }
-        if a.size.is_some() || a.half {
-            bail!("--size and --half are for KTX2/EXR output, not --sh");
+        if a.size.is_some() || a.half || a.ktx2_format.is_some() {
+            bail!("--size, --half and --ktx2-format are for KTX2/EXR output, not --sh");
         }
         if is_ktx || a.input.is_dir() {
             bail!(
@@ -285,6 +324,9 @@ pub fn cmd_export(a: ExportArgs) -> Result<()> {
 }
 
 fn export_exr(a: &ExportArgs) -> Result<()> {
+    if a.ktx2_format.is_some() {
+        bail!("--ktx2-format is for writing KTX2; the EXRs are f32 (or --half)");
+    }
     let bytes = std::fs::read(&a.input).with_context(|| format!("{}", a.input.display()))?;
     let cube = ktx2::decode_cube(&bytes)
         .map_err(anyhow::Error::msg)
@@ -336,9 +378,11 @@ fn export_ktx(a: &ExportArgs) -> Result<()> {
         .or(index.json["output"]["size"].as_u64().map(|s| s as usize))
         .unwrap_or(256);
     let refs: Vec<(f64, &EnvMap)> = spec.iter().map(|(s, m)| (*s, m)).collect();
-    let (phong, irr) = ktx2::encode_engine_set(irr.as_ref(), &refs, size, ktx_format(a.half))
+    let format = ktx_format(a.half, a.ktx2_format)?;
+    let ((phong, irr), st) = ktx2::encode_engine_set_counted(irr.as_ref(), &refs, size, format)
         .map_err(anyhow::Error::msg)
         .with_context(|| a.input.display().to_string())?;
+    warn_packing(&format!("{} ({})", a.input.display(), format.name()), &st);
     let dir = outdir::OutDir::create(&a.out, a.force)?;
     let mut files = Vec::new();
     for (name, bytes) in [("specular_phong.ktx2", phong), ("irradiance.ktx2", irr)] {

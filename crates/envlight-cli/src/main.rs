@@ -165,6 +165,10 @@ struct ConvolveArgs {
     /// Output container: exr (one map per lobe) or ktx2 (y-up cube maps, lobes as mip levels).
     #[arg(long, value_enum, default_value = "exr")]
     format: engine::FormatArg,
+    /// KTX2 texel format with --format ktx2: f32 (R32G32B32A32_SFLOAT, default), f16 (= --half) or
+    /// b10g11r11 (B10G11R11_UFLOAT_PACK32: values clamped to [0, 65024], counted).
+    #[arg(long, value_enum)]
+    ktx2_format: Option<engine::Ktx2FormatArg>,
     /// Face size of the irradiance cube written with --format ktx2.
     #[arg(long, default_value_t = 32)]
     irradiance_size: usize,

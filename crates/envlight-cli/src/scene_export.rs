@@ -73,6 +73,9 @@ pub struct ExportSceneArgs {
     /// Half-float KTX2 (R16G16B16A16_SFLOAT) instead of R32G32B32A32_SFLOAT.
     #[arg(long)]
     half: bool,
+    /// KTX2 texel format: f32 (default), f16 (= --half) or b10g11r11 (B10G11R11_UFLOAT_PACK32).
+    #[arg(long, value_enum)]
+    ktx2_format: Option<crate::engine::Ktx2FormatArg>,
     /// AO directions per point (overrides the scene).
     #[arg(long)]
     ao_samples: Option<usize>,
@@ -674,10 +677,15 @@ pub fn cmd_export_scene(a: ExportSceneArgs) -> Result<()> {
         .join(",");
     let size = a.size.to_string();
     let irr = a.irradiance_size.to_string();
+    // The sub-commands check --half against --ktx2-format; this names the format once for them.
+    let fmt = crate::engine::ktx_format(a.half, a.ktx2_format)?;
+    let fmt_arg = match fmt {
+        envlight_core::ktx2::Ktx2Format::Rgba32F => "f32",
+        envlight_core::ktx2::Ktx2Format::Rgba16F => "f16",
+        envlight_core::ktx2::Ktx2Format::B10G11R11UFloat => "b10g11r11",
+    };
     let mut common = vec!["--size", &size, "--irradiance-size", &irr, "--force"];
-    if a.half {
-        common.push("--half");
-    }
+    common.extend(["--ktx2-format", fmt_arg]);
     if a.quiet {
         common.push("--quiet");
     }
@@ -742,9 +750,7 @@ pub fn cmd_export_scene(a: ExportSceneArgs) -> Result<()> {
             let mut v: Vec<&str> = vec![
                 &mp, "--format", "ktx2", "--out", &kp, "--size", &size, "--force",
             ];
-            if a.half {
-                v.push("--half");
-            }
+            v.extend(["--ktx2-format", fmt_arg]);
             crate::engine::cmd_export(parse_sub::<crate::engine::ExportArgs>("export", &os(&v))?)?;
             for f in ["specular_phong.ktx2", "irradiance.ktx2"] {
                 if k.join(f).exists() {
