@@ -400,8 +400,8 @@ function setMaps(maps: Pkg.Map[], exponents: number[], files: [string, Uint8Arra
   const keep = lobe.value;
   lobe.innerHTML = '';
   // Words first (what a highlight looks like), the exponent after them for those who know it.
-  const shine = (e: number) => (e < 30 ? 'Soft' : e < 150 ? 'Medium' : e < 1000 ? 'Sharp' : 'Mirror-like');
-  for (let i = 1; i < maps.length; i++) lobe.add(new Option(`${shine(exponents[i])} highlight (s = ${exponents[i]})`, String(i)));
+  const shine = (e: number) => (e < 30 ? 'Soft' : e < 150 ? 'Medium' : e < 1000 ? 'Sharp' : 'Mirror');
+  for (let i = 1; i < maps.length; i++) lobe.add(new Option(`${shine(exponents[i])} (s = ${exponents[i]})`, String(i)));
   if ([...lobe.options].some((o) => o.value === keep)) lobe.value = keep;
   useLobe();
   showView(source.id);
@@ -1097,7 +1097,7 @@ async function startScan() {
   liveBegin();
   showCamera(cam.video);
   $('details').textContent = (`scanning: ${w}×${h} frames, response ${header.response === 'srgb' ? 'sRGB (bundled default)' : 'calibrated here'}, orientation from ${o.kind}, ${sweep ? `exposure sweep ${sweep.times.map((t) => (t * 1e3).toFixed(2)).join('/')} ms` : 'exposure unknown (this browser has no manual exposure): estimated when the scan stops'}, ${header.intrinsics.fx.toFixed(0)} px focal length from ${fov()}°`);
-  status('Scanning: turn slowly all around you, up and down; the circle fills in as you go');
+  status('Scanning: turn slowly all around you, up and down');
   $<HTMLButtonElement>('scan-stop').disabled = false;
   scanLoopDone = scanLoop(cam, o, sweep, w, h);
 }

@@ -263,9 +263,17 @@ async function uiTests() {
         })
         .filter(([, r]) => r < 4.5)
         .map(([n, r]) => `${n} ${r.toFixed(1)}:1`);
+      // Controls that lie over one another (one hides part of the other from a finger).
+      const boxes = controls.filter((e) => !e.closest('dialog')).map((e) => [name(e), e.getBoundingClientRect()]);
+      const overlapping = [];
+      for (let i = 0; i < boxes.length; i++)
+        for (let j = i + 1; j < boxes.length; j++) {
+          const [a, b] = [boxes[i][1], boxes[j][1]];
+          if (Math.min(a.right, b.right) - Math.max(a.left, b.left) > 0.5 && Math.min(a.bottom, b.bottom) - Math.max(a.top, b.top) > 0.5) overlapping.push(`${boxes[i][0]}/${boxes[j][0]}`);
+        }
       ['t', 'r', 'b', 'l'].forEach((k) => root.removeProperty(`--safe-${k}`));
       dispatchEvent(new Event('resize'));
-      return { small, outside, lowContrast, line: document.getElementById('status').textContent };
+      return { small, outside, lowContrast, overlapping, line: document.getElementById('status').textContent };
     }, safe);
   /** A notched phone's insets, [top, right, bottom, left] CSS px: portrait (iPhone 14: 47 at the top, the home bar 34) and landscape (the notch at the side). */
   const notch = (v) => (v.width > v.height ? [0, 47, 21, 47] : [47, 0, 34, 0]);
@@ -314,9 +322,9 @@ async function uiTests() {
         facts.push(['settings', await phoneFacts(p, notch(viewport))]);
         await p.click('#settings-close');
         const jargon = /²|\bs = \d|\.exr|\bAO\b|cpu|webgl|webgpu|maps/i;
-        const bad = facts.filter(([, f]) => f.small.length || f.outside.length || f.lowContrast.length);
+        const bad = facts.filter(([, f]) => f.small.length || f.outside.length || f.lowContrast.length || f.overlapping.length);
         check(!bad.length && !jargon.test(facts[0][1].line),
-          `${name} for a phone user (notch insets ${notch(viewport).join('/')} px): ${bad.length ? bad.map(([w, f]) => `${w}: under 44×44 ${JSON.stringify(f.small)}, outside the safe area ${JSON.stringify(f.outside)}, buttons below 4.5:1 ${JSON.stringify(f.lowContrast)}`).join('; ') : 'every control ≥ 44×44 CSS px, inside the safe area, buttons over the picture ≥ 4.5:1'} on ${facts.map(([w]) => w).join(', ')}; status line "${facts[0][1].line.replace(/\n/g, ' / ')}"${jargon.test(facts[0][1].line) ? ' has jargon' : ' in plain words'}`);
+          `${name} for a phone user (notch insets ${notch(viewport).join('/')} px): ${bad.length ? bad.map(([w, f]) => `${w}: under 44×44 ${JSON.stringify(f.small)}, outside the safe area ${JSON.stringify(f.outside)}, buttons below 4.5:1 ${JSON.stringify(f.lowContrast)}, overlapping ${JSON.stringify(f.overlapping)}`).join('; ') : 'every control ≥ 44×44 CSS px, inside the safe area, none over another, buttons over the picture ≥ 4.5:1'} on ${facts.map(([w]) => w).join(', ')}; status line "${facts[0][1].line.replace(/\n/g, ' / ')}"${jargon.test(facts[0][1].line) ? ' has jargon' : ' in plain words'}`);
       }
       if (name === viewports[0][0]) {
         // Negative control: the canvas laid out at twice the viewport (the old defect at dpr ≥ 2).
