@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Validates KTX2 files with two independent readers: Khronos libktx 4.0 (ktxTexture2_CreateFromMemory,
 # then every level/face image compared with the file's bytes) and npm ktx-parse 2.0 (header, DFD,
-# key/value entries). Not part of ./test.sh: the libktx build alone takes ~5 minutes.
+# key/value entries, DFD samples per format). Not part of ./test.sh: the libktx build alone takes
+# ~5 minutes; ktx2check.sh beside this runs Khronos' ktx2check validator, built in ~10 s.
 # Usage: scripts/ktx2-validate/run.sh FILE.ktx2 …
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"

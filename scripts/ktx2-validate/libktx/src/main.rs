@@ -15,7 +15,8 @@ fn main() {
                 let mut off: ktx_size_t = 0;
                 let rc = unsafe { ((*tx.vtbl).GetImageOffset.unwrap())(t as *mut ktxTexture, lvl, 0, f, &mut off) };
                 let n = ((tx.baseWidth >> lvl).max(1)) as usize;
-                let sz = n * n * if tx.vkFormat == 109 { 16 } else { 8 };
+                let texel = match tx.vkFormat { 109 => 16, 97 => 8, 122 => 4, v => { println!("{p}: vkFormat {v} unknown to this check"); ok = false; 0 } };
+                let sz = n * n * texel;
                 let lib = unsafe { std::slice::from_raw_parts(tx.pData.add(off as usize), sz) };
                 let lo = u64::from_le_bytes(b[80 + 24 * lvl as usize..88 + 24 * lvl as usize].try_into().unwrap()) as usize;
                 let file = &b[lo + f as usize * sz..lo + (f as usize + 1) * sz];
