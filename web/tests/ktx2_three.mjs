@@ -12,7 +12,10 @@
 // the faceCount === 6 branch), so a cube cannot come out of KTX2Loader.parse for these formats; the
 // test checks that, then builds the cube exactly as createRawTexture's cube branch does (the
 // container read by the loader's own ktx-parse `read`, each level split into 6 faces, a
-// CompressedCubeTexture in RGBA / HalfFloat).
+// CompressedCubeTexture in RGBA / HalfFloat). The same sphere from a B10G11R11_UFLOAT_PACK32 export
+// (`--ktx2-format b10g11r11`): KTX2Loader's own format tables map vkFormat 122 to RGBFormat /
+// UnsignedInt101111Type (WebGL2's R11F_G11F_B10F); three uploads those only as a CubeTexture of six
+// DataTextures (its CompressedCubeTexture path calls compressedTexImage2D for non-RGBA formats).
 //
 // Cases: (a) specular only (kd = 0): three's cube lookup vs envlight's — frame, face order, texel
 // orientation, level choice; (b) the full material with the SH probe for the diffuse: the difference
@@ -146,7 +149,7 @@ async function renderInThree(page, dir, opts) {
     canvas.width = W; canvas.height = H;
     const renderer = new THREE.WebGLRenderer({ canvas, antialias: false });
     renderer.toneMapping = THREE.NoToneMapping;
-    const stem = opts.cubeFrameThree ? 'scene_three' : 'scene';
+    const stem = opts.cubeFrameThree ? 'scene_three' : opts.b10 ? 'scene_b10' : 'scene';
     const env = await (await fetch(`${dir}/${stem}.env/maps.json`)).json();
     const ktxBuf = await fetchBuf(`${dir}/${stem}.env/specular_phong.ktx2`);
     // What three's own KTX2Loader makes of it.
@@ -159,10 +162,18 @@ async function renderInThree(page, dir, opts) {
     const lv = c.levels[level].levelData;
     const size = Math.max(1, c.pixelWidth >> level);
     const isHalf = c.vkFormat === 97; // VK_FORMAT_R16G16B16A16_SFLOAT
-    const data = isHalf ? new Uint16Array(lv.buffer, lv.byteOffset, lv.byteLength / 2) : new Float32Array(lv.buffer, lv.byteOffset, lv.byteLength / 4);
+    const isB10 = c.vkFormat === 122; // VK_FORMAT_B10G11R11_UFLOAT_PACK32: one u32 per texel
+    const data = isHalf ? new Uint16Array(lv.buffer, lv.byteOffset, lv.byteLength / 2) : isB10 ? new Uint32Array(lv.buffer.slice(lv.byteOffset, lv.byteOffset + lv.byteLength)) : new Float32Array(lv.buffer, lv.byteOffset, lv.byteLength / 4);
     const faceLength = data.length / 6;
-    const faces = [0, 1, 2, 3, 4, 5].map((f) => ({ mipmaps: [{ data: data.subarray(f * faceLength, (f + 1) * faceLength), width: size, height: size }], width: size, height: size }));
-    const cube = new THREE.CompressedCubeTexture(faces, THREE.RGBAFormat, isHalf ? THREE.HalfFloatType : THREE.FloatType);
+    let cube;
+    if (isB10) {
+      const faces = [0, 1, 2, 3, 4, 5].map((f) => new THREE.DataTexture(data.subarray(f * faceLength, (f + 1) * faceLength), size, size, THREE.RGBFormat, THREE.UnsignedInt101111Type));
+      cube = new THREE.CubeTexture(faces);
+      cube.format = THREE.RGBFormat; cube.type = THREE.UnsignedInt101111Type; cube.flipY = false;
+    } else {
+      const faces = [0, 1, 2, 3, 4, 5].map((f) => ({ mipmaps: [{ data: data.subarray(f * faceLength, (f + 1) * faceLength), width: size, height: size }], width: size, height: size }));
+      cube = new THREE.CompressedCubeTexture(faces, THREE.RGBAFormat, isHalf ? THREE.HalfFloatType : THREE.FloatType);
+    }
     cube.minFilter = THREE.LinearFilter; cube.magFilter = THREE.LinearFilter; cube.generateMipmaps = false;
     cube.colorSpace = THREE.LinearSRGBColorSpace;
     cube.needsUpdate = true;
@@ -226,7 +237,7 @@ try {
   page.on('console', (m) => { if (m.type() === 'error') console.log(`page: ${m.text()}`); });
   await page.goto(`${base}/`);
   for (const c of [
-    { name: 'specular only', kd: [0, 0, 0], ks: [1, 1, 1], s: 20, runs: [{}] },
+    { name: 'specular only', kd: [0, 0, 0], ks: [1, 1, 1], s: 20, runs: [{}, { b10: true }] },
     { name: 'kd + ks, SH diffuse', kd: [0.5, 0.45, 0.4], ks: [0.3, 0.3, 0.3], s: 60, runs: [{}, { threeFlip: true }, { cubeFrameThree: true }, { yaw: Math.PI / 2 }] },
     { name: 'box on a real table, AO lightmap', box: true, kd: [0.6, 0.55, 0.5], ks: [0.1, 0.1, 0.1], s: 20,
       camera: { position: [0.9, -2.0, 1.1], look_at: [0, 0, 0.2], vfov_deg: 30 }, runs: [{}, { noAo: true }] },
@@ -236,6 +247,9 @@ try {
     writeFileSync(join(dir, 'scene.json'), JSON.stringify(sceneJson(c)));
     execFileSync(envlight, ['render', join(dir, 'scene.json'), '--out', join(dir, 'ref.png'), '-q'], { stdio: 'pipe' });
     execFileSync(envlight, ['export-scene', join(dir, 'scene.json'), '--out', join(dir, 'scene.glb'), '--size', '64', '--ggx', 'gltf:2', '--irradiance-size', '8', '--half', '-q'], { stdio: 'pipe' });
+    if (c.runs.some((r) => r.b10)) {
+      execFileSync(envlight, ['export-scene', join(dir, 'scene.json'), '--out', join(dir, 'scene_b10.glb'), '--size', '64', '--ggx', 'gltf:2', '--irradiance-size', '8', '--ktx2-format', 'b10g11r11', '-q'], { stdio: 'pipe' });
+    }
     if (c.runs.some((r) => r.cubeFrameThree)) {
       execFileSync(envlight, ['export-scene', join(dir, 'scene.json'), '--out', join(dir, 'scene_three.glb'), '--size', '64', '--ggx', 'gltf:2', '--irradiance-size', '8', '--half', '--cube-frame', 'three', '-q'], { stdio: 'pipe' });
     }
@@ -255,14 +269,17 @@ try {
           }
           return Buffer.concat([Buffer.from(`P6 ${W} ${H} 255\n`), b]);
         };
-        const tag = `${run.threeFlip ? 'flip' : run.cubeFrameThree ? 'three' : run.yaw ? 'yaw' : run.noAo ? 'noao' : 'ok'}`;
+        const tag = `${run.threeFlip ? 'flip' : run.cubeFrameThree ? 'three' : run.yaw ? 'yaw' : run.noAo ? 'noao' : run.b10 ? 'b10' : 'ok'}`;
         writeFileSync(join(dir, `three_${tag}.ppm`), ppm(r.px));
         writeFileSync(join(dir, 'envlight.ppm'), ppm(exr.data));
       }
-      const label = `${c.name}${run.threeFlip ? ', three default (x mirrored)' : ''}${run.cubeFrameThree ? ', --cube-frame three, three default' : ''}${run.yaw ? ', env turned 90° (negative control)' : ''}${run.noAo ? ', without the occlusion texture (negative control)' : ''}`;
+      const label = `${c.name}${run.b10 ? ', B10G11R11_UFLOAT_PACK32 cube' : ''}${run.threeFlip ? ', three default (x mirrored)' : ''}${run.cubeFrameThree ? ', --cube-frame three, three default' : ''}${run.yaw ? ', env turned 90° (negative control)' : ''}${run.noAo ? ', without the occlusion texture (negative control)' : ''}`;
       results.push({ label, ...m, ms: Date.now() - t0 });
       console.log(`${label}: ${m.pixels} px, mean ${(100 * m.mean).toFixed(3)}%, p99 ${(100 * m.p99).toFixed(3)}%, max ${(100 * m.max).toFixed(3)}%, L1 ${(100 * m.l1).toFixed(3)}% (${Date.now() - t0} ms)`);
-      if (!run.threeFlip && !run.yaw && !run.noAo && !run.cubeFrameThree) {
+      if (run.b10) {
+        check(r.err === 0 && r.vkFormat === 122 && r.faceCount === 6, `${c.name}: ktx-parse reads a 6-face B10G11R11_UFLOAT_PACK32 KTX2 with ${r.levels} level(s); uploaded (RGBFormat / UnsignedInt101111Type) without GL error`);
+      }
+      if (!run.threeFlip && !run.yaw && !run.noAo && !run.cubeFrameThree && !run.b10) {
         check(r.gl.startsWith('WebGL 2') && r.err === 0, `${c.name}: ${r.gl}, no GL error`);
         check(r.vkFormat === 97 && r.faceCount === 6, `${c.name}: ktx-parse reads a 6-face R16G16B16A16_SFLOAT KTX2 with ${r.levels} level(s)`);
         check(!r.loaderInfo.isCube, `${c.name}: three r${THREE.REVISION} KTX2Loader makes a ${r.loaderInfo.type} ${r.loaderInfo.width}×${r.loaderInfo.height}, not a cube, of an uncompressed cube KTX2 (known limitation; the test builds the cube as its createRawTexture does)`);
@@ -278,7 +295,7 @@ try {
         if (!c.box) check(m.pixels === maskCount && m.pixels > 0.3 * W * H * Math.PI / 4 * 0.5, `${c.name}: ${m.pixels} sphere pixels compared`);
         else check(m.pixels > 0.1 * W * H, `${c.name}: ${m.pixels} box pixels compared`);
       }
-      c[run.threeFlip ? 'flip' : run.cubeFrameThree ? 'three' : run.yaw ? 'yaw' : run.noAo ? 'noao' : 'ok'] = m;
+      c[run.threeFlip ? 'flip' : run.cubeFrameThree ? 'three' : run.yaw ? 'yaw' : run.noAo ? 'noao' : run.b10 ? 'b10' : 'ok'] = m;
     }
     // Thresholds.
     if (c.box) {
@@ -297,6 +314,10 @@ try {
       // weights are fixed point. Measured: mean 0.36 %, p99 2.0 %, max 5.9 %. A frame, face or
       // orientation error is O(10 %) on average (the mirrored and turned runs: 15 %).
       check(c.ok.mean < 0.01 && c.ok.p99 < 0.04, `${c.name}: three.js = envlight (mean ${(100 * c.ok.mean).toFixed(2)}% < 1%, p99 ${(100 * c.ok.p99).toFixed(2)}% < 4%)`);
+      // B10G11R11: the same texels rounded to 7 (R, G) / 6 (B) significant bits, ≤ 2⁻⁷ / 2⁻⁶
+      // relative (luminance: ≤ 0.93·2⁻⁷ + 0.07·2⁻⁶ = 0.78 %, about a quarter of that on average),
+      // on top of the f16 run's sampling error: the mean may grow by at most 0.5 % over it.
+      check(c.b10.mean < 0.01 && c.b10.p99 < 0.04 && c.b10.mean < c.ok.mean + 0.005, `${c.name}: three.js with the B10G11R11 cube = envlight (mean ${(100 * c.b10.mean).toFixed(2)}% < 1% and < f16's ${(100 * c.ok.mean).toFixed(2)}% + 0.5%, p99 ${(100 * c.b10.p99).toFixed(2)}% < 4%)`);
     } else {
       // Diffuse from the order-2 SH probe: its error is the SH truncation of Ed (venice: 2.44 %
       // mean, 18.9 % max over all normals, README), at most that share of Lo, plus the specular
