@@ -5,7 +5,7 @@ use crate::LayoutArg;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use envlight_core::io::{write_atomic, write_map, ExrPrecision};
-use envlight_core::lights::{extract, Extraction, LightOptions};
+use envlight_core::lights::{extract, match_lights, Extraction, Light, LightOptions, Matching};
 use std::path::{Path, PathBuf};
 
 #[derive(Args)]
@@ -34,6 +34,16 @@ pub struct LightsArgs {
     /// At most this many lights.
     #[arg(long, default_value_t = 8)]
     max_lights: usize,
+    /// Passes of the 3×3 smoothing of the luminance the regions are grown on (0 = raw pixels).
+    #[arg(long, default_value_t = 2)]
+    smoothing: usize,
+    /// Ground truth to compare with: a map (its lights found with the same options) or a
+    /// lights.json; prints the one-to-one matching (greedy by power) and adds it to the JSON.
+    #[arg(long)]
+    reference: Option<PathBuf>,
+    /// --reference: a found light farther than this (degrees) from a truth light is not its match.
+    #[arg(long, default_value_t = 5.0)]
+    match_angle: f64,
     /// Overwrite existing outputs.
     #[arg(long)]
     force: bool,
@@ -106,8 +116,15 @@ pub fn cmd_lights(a: LightsArgs) -> Result<()> {
         contrast: a.contrast,
         min_share: a.min_share,
         max_lights: a.max_lights,
+        smoothing: a.smoothing,
         ..Default::default()
     };
+    if !(a.match_angle > 0.0 && a.match_angle <= 180.0) {
+        bail!(
+            "--match-angle must be in (0, 180] degrees (got {})",
+            a.match_angle
+        );
+    }
     let ex = extract(&map, saturated.as_deref(), &opts)
         .with_context(|| format!("{}", a.input.display()))?;
     if ex.report.energy_relative_error > 1e-4 {
@@ -117,7 +134,20 @@ pub fn cmd_lights(a: LightsArgs) -> Result<()> {
             ex.report.energy_relative_error
         );
     }
-    let json = lights_json(&a.input, &ex);
+    let reference = match &a.reference {
+        None => None,
+        Some(p) => {
+            let truth = reference_lights(p, a.in_layout, &opts)?;
+            let m = match_lights(&truth, &ex.lights, a.match_angle);
+            Some((p, truth, m))
+        }
+    };
+    let mut json = lights_json(&a.input, &ex);
+    if let Some((p, truth, m)) = &reference {
+        json["reference"] = serde_json::json!({
+            "path": p.display().to_string(), "lights": truth, "matching": m,
+        });
+    }
     write_map(&rem_path, &ex.remainder, ExrPrecision::F32, a.force)?;
     write_atomic(
         &a.out,
@@ -125,6 +155,10 @@ pub fn cmd_lights(a: LightsArgs) -> Result<()> {
         a.force,
     )?;
     print_lights(&ex);
+    if let Some((p, truth, m)) = &reference {
+        println!("matched to {} ({} light(s)):", p.display(), truth.len());
+        print_matching(truth, &ex.lights, m);
+    }
     if cov_path.is_none() {
         println!("no coverage map: whether a light is clipped (a lower bound) is unknown");
     }
@@ -170,5 +204,80 @@ pub fn print_lights(ex: &Extraction) {
         ex.report.energy_map[1],
         ex.report.energy_map[2],
         ex.report.energy_relative_error
+    );
+}
+
+/// The reference's lights: read from a lights.json, or found in a map with `opts`.
+fn reference_lights(
+    p: &Path,
+    layout: Option<LayoutArg>,
+    opts: &LightOptions,
+) -> Result<Vec<Light>> {
+    if p.extension().and_then(|e| e.to_str()) == Some("json") {
+        let text = std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?;
+        let v: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("{}", p.display()))?;
+        let lights = v
+            .get("lights")
+            .with_context(|| format!("{}: no \"lights\" (is it a lights.json?)", p.display()))?;
+        return serde_json::from_value(lights.clone())
+            .with_context(|| format!("{}: \"lights\"", p.display()));
+    }
+    let map = crate::load(p, layout)?.map;
+    Ok(extract(&map, None, opts)
+        .with_context(|| format!("{}", p.display()))?
+        .lights)
+}
+
+/// The matching as a table: each truth light, its match (angle, power ratio) or "unmatched", then
+/// the found lights nothing matched.
+pub fn print_matching(truth: &[Light], found: &[Light], m: &Matching) {
+    let ea = |d: [f64; 3]| {
+        (
+            d[2].clamp(-1.0, 1.0).asin().to_degrees(),
+            d[1].atan2(d[0]).to_degrees(),
+        )
+    };
+    println!("| truth # | elevation, azimuth | share | found # | angle | power found/truth | found share |");
+    println!("|---|---|---|---|---|---|---|");
+    for p in &m.pairs {
+        let t = &truth[p.truth];
+        let (e, z) = ea(t.direction);
+        match (p.found, p.angle_deg, p.power_ratio) {
+            (Some(f), Some(a), Some(r)) => println!(
+                "| {} | {e:.2}°, {z:.2}° | {:.1} % | {} | {a:.3}° | {:+.1} % | {:.1} % |",
+                p.truth + 1,
+                100.0 * t.share,
+                f + 1,
+                100.0 * (r - 1.0),
+                100.0 * found[f].share
+            ),
+            _ => println!(
+                "| {} | {e:.2}°, {z:.2}° | {:.1} % | unmatched (none within {}°) | — | — | — |",
+                p.truth + 1,
+                100.0 * t.share,
+                m.max_angle_deg
+            ),
+        }
+    }
+    for &f in &m.unmatched_found {
+        let (e, z) = ea(found[f].direction);
+        println!(
+            "| — | found {} unmatched: {e:.2}°, {z:.2}° | — | {} | — | — | {:.1} % |",
+            f + 1,
+            f + 1,
+            100.0 * found[f].share
+        );
+    }
+    let worst = m
+        .pairs
+        .iter()
+        .filter_map(|p| p.angle_deg)
+        .fold(0.0f64, f64::max);
+    println!(
+        "{} of {} truth light(s) matched, worst angle {worst:.3}°; {} found light(s) unmatched",
+        m.pairs.iter().filter(|p| p.found.is_some()).count(),
+        m.pairs.len(),
+        m.unmatched_found.len()
     );
 }

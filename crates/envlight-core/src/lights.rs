@@ -4,17 +4,27 @@
 //!
 //! A light is a connected region of pixels far above its surroundings:
 //!
-//! 1. seeds are taken in order of falling luminance Y among pixels not yet assigned; a seed must be at
-//!    least `contrast` × the map's solid-angle weighted median luminance;
-//! 2. the region is every pixel 8-connected to the seed (on the sphere: equirect wraps, cube faces
-//!    join) with Y ≥ max(`relative_threshold` · Y_seed, `contrast` · median) — by default 1 % of the
+//! 1. regions are grown on a smoothed luminance Ys: `smoothing` passes of the Ω-weighted mean over
+//!    each pixel and its 8 neighbours on the sphere (default 2, a 5×5 tent). Why: a capture's map is
+//!    the scene seen through the frames' footprints and orientation residuals (about a pixel of
+//!    blur), and thresholding the raw pixels made the region depend on it: hall's windows are grids of
+//!    bright panes parted by 1-pixel mullions (0 in the HDRI, filled by the blur in its scan), so
+//!    the HDRI's window split into several lights where the scan's was one (the third window's
+//!    direction moved 0.64°, and merged clerestory panes took the place of windows 6–8). Smoothed
+//!    at a scale above the capture's blur, both give the same regions (all of hall's windows within
+//!    0.13°); power, centroid, peak and ring still come from the unsmoothed pixels;
+//! 2. seeds are taken in order of falling Ys among pixels not yet assigned; a seed must be at least
+//!    `contrast` × the map's solid-angle weighted median luminance (of the raw Y);
+//! 3. the region is every pixel 8-connected to the seed (on the sphere: equirect wraps, cube faces
+//!    join) with Ys ≥ max(`relative_threshold` · Ys_seed, `contrast` · median) — by default 1 % of the
 //!    peak, which keeps a sun's glow with the sun but stops at the sky;
-//! 3. its surroundings are the Ω-weighted mean radiance of the ring of pixels touching the region; a
-//!    region whose peak is below `contrast` × that ring is not a light (a smooth bright part of a sky);
-//! 4. in the remainder each region pixel keeps min(L, ring) per channel; the light is the excess
+//! 4. its surroundings are the Ω-weighted mean radiance of the ring of pixels touching the region; a
+//!    region whose raw peak is below `contrast` × that ring is not a light (a smooth bright part of
+//!    a sky);
+//! 5. in the remainder each region pixel keeps min(L, ring) per channel; the light is the excess
 //!    L − min(L, ring), so **remainder + lights carries exactly the map's energy** (per channel, the
 //!    same f32 values summed in f64);
-//! 5. stopping rule: a candidate is kept only if it carries at least `min_share` of the irradiance of a
+//! 6. stopping rule: a candidate is kept only if it carries at least `min_share` of the irradiance of a
 //!    surface facing it, share = ∫_light L cos dω / ∫_sphere L max(0, cos) dω — a light below that
 //!    cannot darken its own shadow by more than `min_share`; at most `max_lights` are kept, the
 //!    largest shares first.
@@ -45,6 +55,9 @@ pub struct LightOptions {
     pub max_lights: usize,
     /// Regions larger than this (sr) are not lights (a bright half-sky is not a shadow caster).
     pub max_solid_angle: f64,
+    /// Passes of the 3×3 (Ω-weighted, on the sphere) mean applied to the luminance the regions are
+    /// grown on (0 = the raw pixels, as before; module docs, step 1).
+    pub smoothing: usize,
 }
 
 impl Default for LightOptions {
@@ -55,6 +68,7 @@ impl Default for LightOptions {
             min_share: 0.05,
             max_lights: 8,
             max_solid_angle: 1.0,
+            smoothing: 2,
         }
     }
 }
@@ -229,6 +243,30 @@ fn weighted_median(y: &[f64], omega: &[f64]) -> f64 {
     0.0
 }
 
+/// `passes` of the Ω-weighted mean of `y` over each pixel and its sphere neighbours (`neighbours`).
+fn smoothed(s: MapShape, y: &[f64], omega: &[f64], passes: usize) -> Vec<f64> {
+    let mut cur = y.to_vec();
+    let mut nb = Vec::with_capacity(12);
+    for _ in 0..passes {
+        let next = (0..cur.len())
+            .map(|k| {
+                if omega[k] <= 0.0 {
+                    return cur[k];
+                }
+                neighbours(s, k % s.width, k / s.width, &mut nb);
+                let (mut a, mut w) = (cur[k] * omega[k], omega[k]);
+                for &m in &nb {
+                    a += cur[m] * omega[m];
+                    w += omega[m];
+                }
+                a / w
+            })
+            .collect();
+        cur = next;
+    }
+    cur
+}
+
 /// Finds the map's dominant lights and the remainder. `saturated` (one flag per pixel, e.g. the
 /// capture's coverage B channel > ½) marks values that are lower bounds. The map should be sanitised
 /// (no NaN/Inf/negative: [`EnvMap::sanitize`]); any left are treated as 0.
@@ -281,9 +319,10 @@ pub fn extract(
     let y: Vec<f64> = px.iter().map(|&p| luminance(p) as f64).collect();
     let median = weighted_median(&y, &omega);
     let floor = o.contrast * median;
+    let ys = smoothed(s, &y, &omega, o.smoothing);
 
     let mut order: Vec<usize> = (0..n).filter(|&k| omega[k] > 0.0).collect();
-    order.sort_by(|&a, &b| y[b].total_cmp(&y[a]));
+    order.sort_by(|&a, &b| ys[b].total_cmp(&ys[a]));
     // Region id + 1 of every examined pixel (candidates and rejected regions); 0 = free.
     let mut owner = vec![0u32; n];
     let mut in_light = vec![false; n];
@@ -295,7 +334,7 @@ pub fn extract(
         if owner[seed] != 0 {
             continue;
         }
-        if y[seed] <= floor || y[seed] <= 0.0 {
+        if ys[seed] <= floor || ys[seed] <= 0.0 {
             stop = format!(
                 "no further pixel is above {} × the median luminance ({:.4e})",
                 o.contrast, median
@@ -306,21 +345,22 @@ pub fn extract(
             stop = "64 candidate regions examined".into();
             break;
         }
-        let thr = (o.relative_threshold * y[seed]).max(floor);
+        let thr = (o.relative_threshold * ys[seed]).max(floor);
         // Flood fill.
         regions += 1;
         let id = regions;
         let mut region = vec![seed];
         owner[seed] = id;
         let mut q = 0;
-        let mut area = 0.0;
+        let (mut area, mut peak) = (0.0, 0.0f64);
         while q < region.len() {
             let k = region[q];
             q += 1;
             area += omega[k];
+            peak = peak.max(y[k]);
             neighbours(s, k % s.width, k / s.width, &mut nb);
             for &m in &nb {
-                if owner[m] == 0 && omega[m] > 0.0 && y[m] >= thr {
+                if owner[m] == 0 && omega[m] > 0.0 && ys[m] >= thr {
                     owner[m] = id;
                     region.push(m);
                 }
@@ -348,7 +388,7 @@ pub fn extract(
             fill = fill.map(|v| v / wsum);
         }
         let y_ring = luminance(fill.map(|v| v as f32)) as f64;
-        if y[seed] < o.contrast * y_ring || area > o.max_solid_angle {
+        if peak < o.contrast * y_ring || area > o.max_solid_angle {
             continue; // not a light: its pixels stay taken so they seed nothing
         }
         for &k in &region {
@@ -496,6 +536,76 @@ pub fn extract(
             options: *o,
         },
     })
+}
+
+/// A ground-truth light and the found light matched to it ([`match_lights`]).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct LightMatch {
+    /// Index into the truth's lights.
+    pub truth: usize,
+    /// Index into the found lights; `None` = no found light within the angle limit was left.
+    pub found: Option<usize>,
+    /// Angle between the two directions, degrees.
+    pub angle_deg: Option<f64>,
+    /// Found luminance power / the truth's.
+    pub power_ratio: Option<f64>,
+}
+
+/// One-to-one matching of found lights to ground-truth lights.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Matching {
+    /// One entry per truth light, in the truth's order.
+    pub pairs: Vec<LightMatch>,
+    /// Found lights matched to no truth light (indices).
+    pub unmatched_found: Vec<usize>,
+    /// The angle limit used, degrees.
+    pub max_angle_deg: f64,
+}
+
+/// Matches `found` to `truth` one to one, greedily by power: the truth's lights in order of falling
+/// luminance power each take the nearest found light not yet taken, if it is within
+/// `max_angle_deg`. Why greedy by power rather than a least-total-angle assignment: the strongest
+/// light's shadow is the one that shows, so it must not give up its match to improve weaker ones.
+/// Nearest-per-truth matching (what was reported before) let several truth lights claim the same
+/// found light and hid the ones the capture missed.
+pub fn match_lights(truth: &[Light], found: &[Light], max_angle_deg: f64) -> Matching {
+    let mut order: Vec<usize> = (0..truth.len()).collect();
+    order.sort_by(|&a, &b| {
+        truth[b]
+            .luminance_power
+            .total_cmp(&truth[a].luminance_power)
+    });
+    let mut taken = vec![false; found.len()];
+    let mut pairs: Vec<LightMatch> = (0..truth.len())
+        .map(|t| LightMatch {
+            truth: t,
+            found: None,
+            angle_deg: None,
+            power_ratio: None,
+        })
+        .collect();
+    for &t in &order {
+        let best = (0..found.len())
+            .filter(|&f| !taken[f])
+            .map(|f| {
+                let c = truth[t].dir().dot(found[f].dir()).clamp(-1.0, 1.0);
+                (f, c.acos().to_degrees())
+            })
+            .filter(|&(_, a)| a <= max_angle_deg)
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((f, a)) = best {
+            taken[f] = true;
+            pairs[t].found = Some(f);
+            pairs[t].angle_deg = Some(a);
+            pairs[t].power_ratio =
+                Some(found[f].luminance_power / truth[t].luminance_power.max(1e-300));
+        }
+    }
+    Matching {
+        pairs,
+        unmatched_found: (0..found.len()).filter(|&f| !taken[f]).collect(),
+        max_angle_deg,
+    }
 }
 
 /// Rec.709 luminance in f64.
@@ -755,6 +865,105 @@ mod tests {
         let ex = extract(&map, Some(&none), &LightOptions::default()).unwrap();
         assert_eq!(ex.lights[0].clipped, Some(false));
         assert!(extract(&map, Some(&none[1..]), &LightOptions::default()).is_err());
+    }
+
+    /// A `cols`×`rows` grid of 3×3-pixel panes of radiance `l` parted by 1-pixel mullions of 0
+    /// (hall's windows: DWAB ringing clamped to 0 between panes), drawn into an equirect sky.
+    fn pane_window(s: MapShape, i0: usize, j0: usize, cols: usize, rows: usize, l: f32) -> EnvMap {
+        let mut map = EnvMap::from_fn(s, sky);
+        for j in j0..j0 + 4 * rows - 1 {
+            for i in i0..i0 + 4 * cols - 1 {
+                let pane = (i - i0) % 4 != 3 && (j - j0) % 4 != 3;
+                map.data_mut()[j * s.width + i] = if pane { [l, l, l * 0.9] } else { [0.0; 3] };
+            }
+        }
+        map
+    }
+
+    /// The 3×3 Ω-weighted mean of the radiance on the sphere (energy kept to ~1e-3): about the blur
+    /// a capture's splatting and orientation residuals leave.
+    fn blurred(map: &EnvMap) -> EnvMap {
+        let s = map.shape();
+        let om = s.solid_angles();
+        let mut nb = Vec::new();
+        let data = (0..s.pixel_count())
+            .map(|k| {
+                neighbours(s, k % s.width, k / s.width, &mut nb);
+                let (mut a, mut w) = ([0.0f64; 3], 0.0);
+                for &m in nb.iter().chain([k].iter()) {
+                    for (ac, &v) in a.iter_mut().zip(&map.data()[m]) {
+                        *ac += v as f64 * om[m];
+                    }
+                    w += om[m];
+                }
+                a.map(|v| (v / w) as f32)
+            })
+            .collect();
+        EnvMap::from_data(s, data).unwrap()
+    }
+
+    #[test]
+    fn a_window_of_panes_is_one_light_and_its_blurred_capture_agrees() {
+        // 4×3 panes of 60 at 1.4°/pixel (a 21°×15° window) on the sky gradient.
+        let s = MapShape::equirect(128);
+        let sharp = pane_window(s, 40, 40, 4, 3, 60.0);
+        let soft = blurred(&sharp);
+        let o = LightOptions::default();
+        let (a, b) = (
+            extract(&sharp, None, &o).unwrap(),
+            extract(&soft, None, &o).unwrap(),
+        );
+        assert_eq!(a.lights.len(), 1, "{}", a.report.stop);
+        assert_eq!(b.lights.len(), 1, "{}", b.report.stop);
+        let ang = a.lights[0].dir().dot(b.lights[0].dir()).acos().to_degrees();
+        let pr = b.lights[0].luminance_power / a.lights[0].luminance_power;
+        eprintln!("pane window: sharp vs blurred {ang:.4}°, power ratio {pr:.4}");
+        assert!(ang < 0.1, "{ang}°");
+        assert!((pr - 1.0).abs() < 0.01, "{pr}");
+        // Grown on the raw pixels (the old rule) the sharp window falls apart into its panes.
+        let raw = LightOptions {
+            smoothing: 0,
+            min_share: 0.0,
+            max_lights: 64,
+            ..o
+        };
+        assert!(extract(&sharp, None, &raw).unwrap().lights.len() >= 6);
+    }
+
+    #[test]
+    fn matching_is_one_to_one_and_by_power() {
+        let light = |el: f64, az: f64, p: f64| Light {
+            direction: dir(el, az).to_array(),
+            solid_angle: 1e-3,
+            cone_half_angle_deg: 1.0,
+            region_solid_angle: 1e-3,
+            pixel_count: 1,
+            power: [p; 3],
+            luminance_power: p,
+            radiance: [p; 3],
+            colour: [1.0; 3],
+            peak_luminance: p,
+            surroundings: [0.0; 3],
+            share: 0.1,
+            saturated_pixels: 0,
+            clipped: None,
+            pixels: vec![],
+        };
+        // Two truth lights 2° apart, one found light between them, nearer the weaker one; a found
+        // light far from everything.
+        let truth = [light(30.0, 0.0, 1.0), light(30.0, 2.0, 3.0)];
+        let found = [light(30.0, 0.8, 2.9), light(-20.0, 90.0, 1.0)];
+        let m = match_lights(&truth, &found, 5.0);
+        // The stronger truth light (index 1) takes it although it is farther; the weaker is unmatched.
+        assert_eq!(m.pairs[1].found, Some(0));
+        assert!((m.pairs[1].angle_deg.unwrap() - 1.04).abs() < 0.02);
+        assert!((m.pairs[1].power_ratio.unwrap() - 2.9 / 3.0).abs() < 1e-12);
+        assert_eq!(m.pairs[0].found, None);
+        assert_eq!(m.unmatched_found, vec![1]);
+        assert_eq!(
+            match_lights(&truth, &found, 0.5).unmatched_found,
+            vec![0, 1]
+        );
     }
 
     #[test]
