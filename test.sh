@@ -20,6 +20,9 @@ lap clippy
 echo "== cargo test --workspace --release"
 cargo test --workspace --release
 lap "cargo test --release (build + run)"
+echo "== Khronos ktx2check on every KTX2 variant envlight writes (scripts/ktx2-validate/ktx2check.sh)"
+bash scripts/ktx2-validate/ktx2check.sh
+lap "ktx2check (KTX2 validation)"
 echo "== fuzzing: every parser 5 s under libFuzzer (scripts/fuzz.sh; a crash, panic, OOM or timeout fails)"
 bash scripts/fuzz.sh "${ENVLIGHT_FUZZ_SECONDS:-5}"
 lap "fuzzing (build + run)"
