@@ -177,6 +177,60 @@ pub fn direct_light(
     (diff, full)
 }
 
+/// [`direct_light`] for a real proxy's two occluder sets at once: (D_real, full_real, D_all), the
+/// same sums as `direct_light(.., real)` and `direct_light(.., all)` bit for bit, with half the
+/// shadow rays where the proxy is lit. Each sample is first traced against every occluder; only a
+/// blocked one is traced again against the real ones (a ray nothing blocks is not blocked by the
+/// real part either), where two passes traced every sample twice.
+#[allow(clippy::too_many_arguments)]
+pub fn direct_light_real(
+    world: &World,
+    lights: &DirectLights,
+    g: LightGroup,
+    m: Material,
+    p: Vec3,
+    ng: Vec3,
+    n: Vec3,
+    r: Vec3,
+) -> ([f32; 3], [f32; 3], [f32; 3]) {
+    let (mut d_real, mut f_real, mut d_all) = ([0.0f32; 3], [0.0f32; 3], [0.0f32; 3]);
+    let total = lights.samples.len();
+    if total == 0 {
+        return (d_real, f_real, d_all);
+    }
+    let groups = g.groups.clamp(1, total);
+    let gi = g.group % groups;
+    let scale = groups as f32;
+    let o = p + ng * world.epsilon();
+    let s = m.shininess as f32;
+    let norm = (s + 1.0) / (2.0 * std::f32::consts::PI);
+    let real = |k: u32| world.instances[k as usize].real;
+    for ls in lights.samples.iter().skip(gi).step_by(groups) {
+        let w = ls.dir;
+        let c = n.dot(w);
+        if c <= 0.0 || w.dot(ng) <= 0.0 {
+            continue;
+        }
+        let lit_all = !world.accel.occluded(o, w, 0.0, f32::INFINITY);
+        let lit_real = lit_all || !world.accel.occluded_by(o, w, 0.0, f32::INFINITY, &real);
+        if !lit_real {
+            continue;
+        }
+        let cr = r.dot(w);
+        let spec = if cr > 0.0 { norm * cr.powf(s) } else { 0.0 };
+        let cd = c / std::f32::consts::PI;
+        for k in 0..3 {
+            let e = ls.power[k] * scale;
+            d_real[k] += cd * e;
+            f_real[k] += (m.kd[k] * cd + m.ks[k] * spec) * e;
+            if lit_all {
+                d_all[k] += cd * e;
+            }
+        }
+    }
+    (d_real, f_real, d_all)
+}
+
 /// Radiance leaving the hit `h` of a ray along `w` back towards its origin, as the map renderer
 /// shades it (kd·AO·Ed + ks·Es of `lighting`) plus each light as one unshadowed point: one bounce
 /// of what a mirror ray sees, cheap (two lookups and one term per light).
@@ -260,13 +314,12 @@ pub fn trace_primary_lit(
             let k = ao.shadow(inst, sp.uv);
             return (base.map(|c| c * k), false);
         };
-        let real = |k: u32| world.instances[k as usize].real;
         let (a_all, a_real) = (
             ao.real_ao(inst, sp.uv) * ao.shadow(inst, sp.uv),
             ao.real_ao(inst, sp.uv),
         );
-        let (d_real, f_real) = direct_light(world, dl, g, i.material, sp.p, sp.ng, sp.ns, r, &real);
-        let (d_all, _) = direct_light(world, dl, g, i.material, sp.p, sp.ng, sp.ns, r, &|_| true);
+        let (d_real, f_real, d_all) =
+            direct_light_real(world, dl, g, i.material, sp.p, sp.ng, sp.ns, r);
         let ed = lighting.irradiance(sp.ns);
         let k: [f32; 3] = [0, 1, 2].map(|c| {
             let den = a_real * ed[c] + d_real[c];

@@ -386,3 +386,96 @@ fn a_glossy_floor_mirrors_a_black_box_as_the_path_tracer_does() {
     assert!(rule.data.iter().filter(|p| p[1] < 0.5).count() >= 4);
     assert!(e_rule < 0.5 * e_plain, "{e_rule} vs {e_plain}");
 }
+
+/// The real proxy's one-pass shadow sums (`direct_light_real`: each sample traced against every
+/// occluder, again against the real ones only where blocked) equal the two-pass sums
+/// (`direct_light` with the real occluders, then with all) bit for bit, on a box's floor under a
+/// 4° sun (lit, penumbra and umbra points); prints both times (A/B in the same run).
+#[test]
+fn one_pass_real_proxy_shadows_equal_the_two_pass_sums() {
+    use envlight_render::render::{direct_light, direct_light_real, LightGroup};
+    let sun = dir(50.0, 0.0);
+    let env = sun_map(MapShape::equirect(64), 0.5, sun, 4f64.to_radians(), 300.0);
+    let ex = extract(&env, None, &LightOptions::default()).unwrap();
+    let dl = DirectLights::from_lights(env.shape(), &ex.lights, &ex.excess, 64);
+    let m = Material {
+        kd: [0.8, 0.7, 0.6],
+        ks: [0.2; 3],
+        shininess: 20.0,
+    };
+    let cube = Mesh::cuboid(Vec3::new(0.6, 0.6, 1.0), false, 1)
+        .transformed(&glam::Affine3A::from_translation(Vec3::new(0.0, 0.0, 0.5)));
+    // A real wall beside the box, so that the real-only pass has something to find too.
+    let wall = Mesh::cuboid(Vec3::new(0.1, 2.0, 0.8), false, 1)
+        .transformed(&glam::Affine3A::from_translation(Vec3::new(-1.2, 0.0, 0.4)));
+    let inst = |name: &str, mesh, real| Instance {
+        name: name.into(),
+        mesh,
+        material: m,
+        real,
+        lobe: 0,
+    };
+    let world = World::new(vec![
+        inst("floor", Mesh::plane(6.0, 6.0, 8), true),
+        inst("box", cube, false),
+        inst("wall", wall, true),
+    ]);
+    let (world, dl) = (&world, &dl);
+    let real = move |k: u32| world.instances[k as usize].real;
+    let real = &real;
+    let (ng, n) = (Vec3::Z, Vec3::Z);
+    let r = Vec3::new(0.3, 0.0, 0.95).normalize();
+    let pts: Vec<Vec3> = (0..40)
+        .flat_map(|j| {
+            (0..40).map(move |i| Vec3::new(-2.0 + 0.1 * i as f32, -2.0 + 0.1 * j as f32, 0.0))
+        })
+        .collect();
+    let (mut differ, mut shadowed, mut real_shadowed) = (0, 0, 0);
+    let t = std::time::Instant::now();
+    let two: Vec<_> = pts
+        .iter()
+        .flat_map(|&p| {
+            (0..4).map(move |gi| {
+                let g = LightGroup {
+                    group: gi,
+                    groups: 4,
+                };
+                let (dr, fr) = direct_light(world, dl, g, m, p, ng, n, r, real);
+                let (da, _) = direct_light(world, dl, g, m, p, ng, n, r, &|_| true);
+                (dr, fr, da)
+            })
+        })
+        .collect();
+    let t_two = t.elapsed();
+    let t = std::time::Instant::now();
+    let one: Vec<_> = pts
+        .iter()
+        .flat_map(|&p| {
+            (0..4).map(move |gi| {
+                let g = LightGroup {
+                    group: gi,
+                    groups: 4,
+                };
+                direct_light_real(world, dl, g, m, p, ng, n, r)
+            })
+        })
+        .collect();
+    let t_one = t.elapsed();
+    for (a, b) in two.iter().zip(&one) {
+        differ += (a != b) as usize;
+        shadowed += (a.2[1] < a.0[1]) as usize;
+        real_shadowed += (a.0[1] == 0.0) as usize;
+    }
+    eprintln!(
+        "{} points × 4 groups: two passes {:.1} ms, one pass {:.1} ms; {shadowed} shadowed by the box, {real_shadowed} dark by a real occluder",
+        pts.len(),
+        t_two.as_secs_f64() * 1e3,
+        t_one.as_secs_f64() * 1e3
+    );
+    // Both kinds of occlusion occur, so both branches are exercised.
+    assert!(
+        shadowed > 50 && real_shadowed > 20,
+        "{shadowed} {real_shadowed}"
+    );
+    assert_eq!(differ, 0);
+}
