@@ -184,14 +184,38 @@ impl ConvolveOptions {
 /// The quadrature nodes of `map` as every back end sees them: one node per valid pixel (k×k with
 /// supersampling) in spatially coherent chunks of about `chunk` nodes.
 pub fn input_nodes(map: &EnvMap, supersample: usize, chunk: usize) -> InputNodes {
-    let ishape = map.shape();
-    let omega: Vec<f64> = par_map(ishape.height, |j| {
-        (0..ishape.width)
-            .map(|i| ishape.solid_angle(i, j))
-            .collect::<Vec<_>>()
-    })
-    .concat();
-    InputNodes::new(map, supersample, chunk, &omega)
+    InputNodes::new(map, supersample, chunk, &solid_angles(map.shape()))
+}
+
+/// Every pixel's exact solid angle ([`MapShape::solid_angle`]), row-major. The angular map's
+/// region integrals (0.5 s of one thread at 1024²) are computed for one eighth of the pixels: the
+/// disc and its density are symmetric under u → −u, v → −v and (u, v) → (−v, −u), which map
+/// pixel squares onto pixel squares ((i, j) → (W−1−i, j), (i, W−1−j), (j, i)).
+pub fn solid_angles(shape: MapShape) -> Vec<f64> {
+    let (w, h) = (shape.width, shape.height);
+    if shape.layout != envlight_core::Layout::Angular || w != h {
+        return par_map(h, |j| {
+            (0..w).map(|i| shape.solid_angle(i, j)).collect::<Vec<_>>()
+        })
+        .concat();
+    }
+    let half = w.div_ceil(2);
+    // Rows j < half, columns j ≤ i < half: the canonical pixel of each symmetry class.
+    let tri: Vec<Vec<f64>> = par_map(half, |j| {
+        (j..half).map(|i| shape.solid_angle(i, j)).collect()
+    });
+    let canon = |i: usize, j: usize| {
+        let (a, b) = (i.min(w - 1 - i), j.min(w - 1 - j));
+        let (a, b) = (a.max(b), a.min(b));
+        tri[b][a - b]
+    };
+    let mut out = Vec::with_capacity(w * h);
+    for j in 0..h {
+        for i in 0..w {
+            out.push(canon(i, j));
+        }
+    }
+    out
 }
 
 /// The white-furnace quadrature check of [`convolve`] for nodes built by another back end.
@@ -665,4 +689,38 @@ fn quadrature_check(
             LobeQuadrature { lobe, max_error, half_width_deg: hw, warning }
         })
         .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn symmetric_solid_angles_equal_each_pixels_integral() {
+        // Odd and even sizes (the centre row/column is its own mirror); cube and equirect take the
+        // direct path.
+        for shape in [
+            MapShape::angular(37),
+            MapShape::angular(64),
+            MapShape::equirect(16),
+            MapShape::cube(6),
+        ] {
+            let all = solid_angles(shape);
+            assert_eq!(all.len(), shape.width * shape.height);
+            // Against a typical pixel's solid angle: the mirrored square's boundary pieces round
+            // differently, worst on sliver pixels at the rim (4.5e-16 sr on a 1.3e-7 sr sliver
+            // seen, 1e-12 of a typical pixel); a wrong mirror is off by ≥ 1e-4 of one.
+            let typical = 4.0 * std::f64::consts::PI / all.len() as f64;
+            for j in 0..shape.height {
+                for i in 0..shape.width {
+                    let want = shape.solid_angle(i, j);
+                    let got = all[j * shape.width + i];
+                    assert!(
+                        (got - want).abs() <= 1e-9 * typical,
+                        "{shape:?} ({i}, {j}): {got} vs {want}"
+                    );
+                }
+            }
+        }
+    }
 }

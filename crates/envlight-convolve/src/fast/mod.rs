@@ -35,6 +35,27 @@ use serde::Serialize;
 use std::f64::consts::PI;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+/// Runs `f(i, chunk)` over the `chunk`-sized pieces of `v`, in parallel with rayon when enabled.
+pub(crate) fn par_chunks_mut<T: Send>(
+    v: &mut [T],
+    chunk: usize,
+    f: impl Fn(usize, &mut [T]) + Sync + Send,
+) {
+    #[cfg(feature = "parallel")]
+    {
+        use rayon::prelude::*;
+        v.par_chunks_mut(chunk.max(1))
+            .enumerate()
+            .for_each(|(i, c)| f(i, c));
+    }
+    #[cfg(not(feature = "parallel"))]
+    {
+        v.chunks_mut(chunk.max(1))
+            .enumerate()
+            .for_each(|(i, c)| f(i, c));
+    }
+}
+
 pub(crate) fn par_map_vec<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync + Send) -> Vec<T> {
     crate::par_map(n, f)
 }
@@ -171,13 +192,7 @@ pub(crate) fn stage(
     }
     let lobes = crate::lobes_of(&opts.shininess);
     let shape = map.shape();
-    // The rows in parallel, as `input_nodes` does (the exact region integrals took 0.3 s at 1024²).
-    let omega: Vec<f64> = par_map_vec(shape.height, |j| {
-        (0..shape.width)
-            .map(|i| shape.solid_angle(i, j))
-            .collect::<Vec<_>>()
-    })
-    .concat();
+    let omega = crate::solid_angles(shape);
     let std_nodes = crate::nodes::InputNodes::new(map, opts.supersample, 16, &omega);
     let n_in = std_nodes.len() as f64;
     let n_out = out.valid as f64;
@@ -192,15 +207,12 @@ pub(crate) fn stage(
     let s_avg = (s_ch[0] + s_ch[1] + s_ch[2]) / 3.0;
     // Lower estimate of each map's pixel mean: Σ_o E_o/N ≥ min_o 1/(N Ω_o) · Σ_o E_o Ω_o ≈ … · S/(4π)·4π.
     let oshape = opts.output;
-    // In parallel: each angular pixel's solid angle is a region integral (0.2 s serial at 1024²).
-    let omega_max = par_map_vec(out.valid.div_ceil(4096), |b| {
-        out.pixels[b * 4096..((b + 1) * 4096).min(out.valid)]
-            .iter()
-            .map(|&p| oshape.solid_angle(p % oshape.width, p / oshape.width))
-            .fold(0.0f64, f64::max)
-    })
-    .into_iter()
-    .fold(0.0f64, f64::max);
+    let omega_out = crate::solid_angles(oshape);
+    let omega_max = out.pixels[..out.valid]
+        .iter()
+        .map(|&p| omega_out[p])
+        .fold(0.0f64, f64::max);
+    drop(omega_out);
     let rho_min = if omega_max > 0.0 {
         1.0 / (n_out * omega_max)
     } else {

@@ -222,14 +222,6 @@ impl Grid {
     }
 }
 
-/// A stencil of one direction on the grid: `rows[i]` = (ring, column shift of the fold), `cols[k]`.
-struct Stencil {
-    rows: [(usize, usize); 12],
-    wr: [f64; 12],
-    c0: usize,
-    wc: [f64; 12],
-}
-
 /// (θ, φ ∈ [0, 2π)) of a unit direction, as the stencils want them.
 pub fn angles(d: DVec3) -> (f64, f64) {
     let theta = (d.x * d.x + d.y * d.y).sqrt().atan2(d.z);
@@ -240,103 +232,137 @@ pub fn angles(d: DVec3) -> (f64, f64) {
     (theta, phi)
 }
 
-fn stencil(g: &Grid, p: usize, d: DVec3) -> Stencil {
-    stencil_at(g, p, angles(d))
-}
-
-fn stencil_at(g: &Grid, p: usize, (theta, phi): (f64, f64)) -> Stencil {
-    let h = g.h();
-    let half = (p / 2) as i64;
-    let ut = theta / h - 0.5;
-    let bt = ut.floor();
-    let ft = ut - bt;
-    let up = phi / h;
-    let bp = up.floor();
-    let fp = up - bp;
-    let mut wt = [0.0; 12];
-    let mut wp = [0.0; 12];
-    lagrange_into(p, ft, &mut wt);
-    lagrange_into(p, fp, &mut wp);
-    let mut s = Stencil {
-        rows: [(0, 0); 12],
-        wr: [0.0; 12],
-        c0: 0,
-        wc: [0.0; 12],
-    };
-    let nt = g.nt as i64;
-    for (i, off) in (-half + 1..=half).enumerate() {
-        let q = bt as i64 + off;
-        // The torus folds onto the sphere: (−θ, φ) ≡ (θ, φ+π) and (π+ε, φ) ≡ (π−ε, φ+π).
-        let (q, shift) = if q < 0 {
-            (-1 - q, g.np / 2)
-        } else if q >= nt {
-            (2 * nt - 1 - q, g.np / 2)
-        } else {
-            (q, 0)
-        };
-        s.rows[i] = (q as usize, shift);
-        s.wr[i] = wt[i];
-        s.wc[i] = wp[i];
-    }
-    s.c0 = (bp as i64 - half + 1).rem_euclid(g.np as i64) as usize;
-    s
-}
-
 /// Spreads weighted values (v_j per channel at ω_j) onto the grid: the transpose of interpolation.
-/// Returns the grid values `[ring][column][channel]`. Deterministic for any thread count (each ring
-/// band sums its nodes in input order).
-pub fn spread(g: &Grid, p: usize, dirs: &[DVec3], values: &[[f64; 3]]) -> Vec<[f64; 3]> {
-    let stencils: Vec<Stencil> = super::par_map_vec(dirs.len(), |j| stencil(g, p, dirs[j]));
-    // Rings touched by each node, as the range of its stencil's first row before folding.
+/// Returns the grid values row by row, each row as three channel rows of `np` values
+/// (`[ring][channel][column]`, see [`row`]), so that a stencil row is `p` contiguous values (it
+/// vectorises) and every ring band is one contiguous slice written in place. Deterministic for any
+/// thread count (each band sums its nodes in input order).
+pub fn spread(g: &Grid, p: usize, dirs: &[DVec3], values: &[[f64; 3]]) -> Vec<f64> {
+    // 16 bytes per node; the stencils themselves are rebuilt per visit (a stored stencil was
+    // 392 bytes per node, 320 MB at 1024², and reading it back cost more than building it).
+    let ang: Vec<(f64, f64)> = super::par_map_vec(dirs.len(), |j| angles(dirs[j]));
     let bands = 64.min(g.nt);
     let per = g.nt.div_ceil(bands);
-    let mut by_band: Vec<Vec<usize>> = vec![Vec::new(); bands];
-    for (j, s) in stencils.iter().enumerate() {
+    // Bands each node's folded stencil rows touch, by a counting sort (stable: input order).
+    let band_set = |(theta, _): (f64, f64)| {
+        let (bt, _) = base_frac(theta / g.h() - 0.5);
         let mut seen = [usize::MAX; 12];
-        for (k, &(q, _)) in s.rows[..p].iter().enumerate() {
-            let b = q / per;
-            if !seen[..k].contains(&b) {
-                by_band[b].push(j);
+        let mut n = 0;
+        for off in -((p / 2) as i64) + 1..=(p / 2) as i64 {
+            let b = fold(g, bt + off).0 / per;
+            if !seen[..n].contains(&b) {
+                seen[n] = b;
+                n += 1;
             }
-            seen[k] = b;
+        }
+        (seen, n)
+    };
+    let mut count = vec![0usize; bands + 1];
+    let sets: Vec<([usize; 12], usize)> = super::par_map_vec(ang.len(), |j| band_set(ang[j]));
+    for (set, n) in &sets {
+        for &b in &set[..*n] {
+            count[b + 1] += 1;
         }
     }
-    let parts = super::par_map_vec(bands, |b| {
+    for b in 0..bands {
+        count[b + 1] += count[b];
+    }
+    let mut order = vec![0u32; count[bands]];
+    let mut fill = count.clone();
+    for (j, (set, n)) in sets.iter().enumerate() {
+        for &b in &set[..*n] {
+            order[fill[b]] = j as u32;
+            fill[b] += 1;
+        }
+    }
+    drop(sets);
+    let np = g.np;
+    let mut grid = vec![0.0f64; g.nt * 3 * np];
+    super::par_chunks_mut(&mut grid, per * 3 * np, |b, out| {
         let q0 = b * per;
-        let q1 = ((b + 1) * per).min(g.nt);
-        let mut out = vec![[0.0f64; 3]; (q1.saturating_sub(q0)) * g.np];
-        for &j in &by_band[b] {
-            let s = &stencils[j];
+        let q1 = q0 + out.len() / (3 * np);
+        let mut wt = [0.0; 12];
+        let mut wp = [0.0; 12];
+        for &j in &order[count[b]..count[b + 1]] {
+            let j = j as usize;
+            let st = stencil_weights(g, p, ang[j], &mut wt, &mut wp);
             let v = values[j];
             for i in 0..p {
-                let (q, shift) = s.rows[i];
+                let (q, shift) = st.rows[i];
                 if q < q0 || q >= q1 {
                     continue;
                 }
-                let row = &mut out[(q - q0) * g.np..(q - q0 + 1) * g.np];
-                let wv = [0, 1, 2].map(|c| s.wr[i] * v[c]);
-                // One modulo per row, not per tap (an integer division per tap was most of the
-                // spreading's time).
-                let start = (s.c0 + shift) % g.np;
-                if start + p <= g.np {
-                    for (o, &wc) in row[start..start + p].iter_mut().zip(&s.wc[..p]) {
-                        for c in 0..3 {
-                            o[c] += wc * wv[c];
-                        }
+                let start = (st.c0 + shift) % np;
+                // The stencil's columns, split where they wrap around the ring.
+                let n1 = p.min(np - start);
+                for c in 0..3 {
+                    let a = wt[i] * v[c];
+                    let r = &mut out[((q - q0) * 3 + c) * np..][..np];
+                    for (o, &w) in r[start..start + n1].iter_mut().zip(&wp[..n1]) {
+                        *o += a * w;
                     }
-                } else {
-                    for k in 0..p {
-                        let o = &mut row[(start + k) % g.np];
-                        for c in 0..3 {
-                            o[c] += s.wc[k] * wv[c];
-                        }
+                    for (o, &w) in r[..p - n1].iter_mut().zip(&wp[n1..p]) {
+                        *o += a * w;
                     }
                 }
             }
         }
-        out
     });
-    parts.concat()
+    grid
+}
+
+/// Channel `c` of ring `q` of a grid from [`spread`] (`np` columns).
+pub fn row(vals: &[f64], np: usize, q: usize, c: usize) -> &[f64] {
+    &vals[(q * 3 + c) * np..][..np]
+}
+
+/// ⌊u⌋ and u − ⌊u⌋.
+fn base_frac(u: f64) -> (i64, f64) {
+    let b = u.floor();
+    (b as i64, u - b)
+}
+
+/// The torus folds onto the sphere: (−θ, φ) ≡ (θ, φ+π) and (π+ε, φ) ≡ (π−ε, φ+π). Ring q of the
+/// unfolded θ axis as (ring, column shift).
+fn fold(g: &Grid, q: i64) -> (usize, usize) {
+    let nt = g.nt as i64;
+    if q < 0 {
+        ((-1 - q) as usize, g.np / 2)
+    } else if q >= nt {
+        ((2 * nt - 1 - q) as usize, g.np / 2)
+    } else {
+        (q as usize, 0)
+    }
+}
+
+/// Rows and first column of the stencil at (θ, φ); the weights go to `wt` (rows) and `wp`
+/// (columns).
+struct StencilRows {
+    rows: [(usize, usize); 12],
+    c0: usize,
+}
+
+fn stencil_weights(
+    g: &Grid,
+    p: usize,
+    (theta, phi): (f64, f64),
+    wt: &mut [f64; 12],
+    wp: &mut [f64; 12],
+) -> StencilRows {
+    let h = g.h();
+    let half = (p / 2) as i64;
+    let (bt, ft) = base_frac(theta / h - 0.5);
+    let (bp, fp) = base_frac(phi / h);
+    lagrange_into(p, ft, wt);
+    lagrange_into(p, fp, wp);
+    let mut s = StencilRows {
+        rows: [(0, 0); 12],
+        c0: (bp - half + 1).rem_euclid(g.np as i64) as usize,
+    };
+    for (i, off) in (-half + 1..=half).enumerate() {
+        s.rows[i] = fold(g, bt + off);
+    }
+    s
 }
 
 /// Recursion coefficients of the orthonormal associated Legendre functions up to degree `l_max`.
@@ -423,7 +449,7 @@ pub fn coef_len(l_max: usize) -> usize {
 }
 
 /// Analysis on the grid: c_lm = Σ_q V_q Y*_lm(ω_q), for l ≤ l_max, m ≥ 0.
-pub fn analyse(g: &Grid, vals: &[[f64; 3]], leg: &Legendre) -> Vec<[Complex64; 3]> {
+pub fn analyse(g: &Grid, vals: &[f64], leg: &Legendre) -> Vec<[Complex64; 3]> {
     let l_max = leg.l_max;
     // Rings in a fixed number of bands, each summing into one coefficient vector (one per ring
     // allocated and summed ~10⁹ bytes at 1024²), with one FFT plan per band; the bands are fixed,
@@ -438,11 +464,8 @@ pub fn analyse(g: &Grid, vals: &[[f64; 3]], leg: &Legendre) -> Vec<[Complex64; 3
         let mut out = vec![[Complex64::new(0.0, 0.0); 3]; coef_len(l_max)];
         let mut buf = Vec::with_capacity(l_max + 1);
         for q in b * per..((b + 1) * per).min(g.nt) {
-            let row = &vals[q * g.np..(q + 1) * g.np];
             for (c, sp) in spec.iter_mut().enumerate() {
-                for (x, v) in input.iter_mut().zip(row) {
-                    *x = v[c];
-                }
+                input.copy_from_slice(row(vals, g.np, q, c));
                 fft.process(&mut input, sp).expect("FFT sizes");
             }
             leg.each_m(g.theta(q), &mut buf, |m, p| {
@@ -531,7 +554,9 @@ pub fn synthesise(
 /// Interpolates the grid values at the direction with [`angles`] `tp` (computed once per output
 /// direction and shared by every lobe of a run).
 pub fn interpolate_at(g: &Grid, p: usize, vals: &[[f64; 3]], tp: (f64, f64)) -> [f64; 3] {
-    let s = stencil_at(g, p, tp);
+    let mut wt = [0.0; 12];
+    let mut wc = [0.0; 12];
+    let s = stencil_weights(g, p, tp, &mut wt, &mut wc);
     let mut acc = [0.0f64; 3];
     for i in 0..p {
         let (q, shift) = s.rows[i];
@@ -541,19 +566,19 @@ pub fn interpolate_at(g: &Grid, p: usize, vals: &[[f64; 3]], tp: (f64, f64)) -> 
         if start + p <= g.np {
             for (k, v) in row[start..start + p].iter().enumerate() {
                 for c in 0..3 {
-                    r[c] += s.wc[k] * v[c];
+                    r[c] += wc[k] * v[c];
                 }
             }
         } else {
             for k in 0..p {
                 let v = row[(start + k) % g.np];
                 for c in 0..3 {
-                    r[c] += s.wc[k] * v[c];
+                    r[c] += wc[k] * v[c];
                 }
             }
         }
         for c in 0..3 {
-            acc[c] += s.wr[i] * r[c];
+            acc[c] += wt[i] * r[c];
         }
     }
     acc

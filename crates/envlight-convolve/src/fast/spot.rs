@@ -22,6 +22,104 @@ fn splitmix(state: &mut u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// Pixels per group of the narrow lobes' pass (a multiple of every kernel's lane count).
+const GROUP: usize = 16;
+
+/// c^n by repeated squaring, inline: the same multiplications in the same order as compiler-rt's
+/// `__powidf2` (what `f64::powi` calls), without the call per pair.
+#[inline(always)]
+fn powi(mut b: f64, mut n: u32) -> f64 {
+    let mut r = 1.0;
+    loop {
+        if n & 1 == 1 {
+            r *= b;
+        }
+        n >>= 1;
+        if n == 0 {
+            return r;
+        }
+        b *= b;
+    }
+}
+
+/// Adds nodes `range`'s narrow-lobe terms at r to `acc`. `REAL`: some exponent is not an integer
+/// (exp(s·ln c)); without it no logarithm is evaluated at all (LLVM speculated `ln` out of a
+/// branch on a run-time flag: 12 % of the whole job's time).
+#[inline(always)]
+fn narrow_sums<const REAL: bool>(
+    nodes: &crate::nodes::InputNodes,
+    range: std::ops::Range<usize>,
+    r: glam::DVec3,
+    c_all: f64,
+    pow: &[(f64, Option<u32>)],
+    c_min: &[f64],
+    acc: &mut [[f64; 3]],
+) {
+    // Eight nodes at a time: the powers' squaring chains are independent across nodes, so they
+    // overlap (one node at a time was bound by the chain's latency).
+    const B: usize = 8;
+    let mut j0 = range.start;
+    while j0 < range.end {
+        let n = B.min(range.end - j0);
+        let mut c = [0.0f64; B];
+        let mut any = false;
+        for k in 0..n {
+            c[k] = r.dot(nodes.dirs[j0 + k]);
+            any |= c[k] > c_all;
+        }
+        if any {
+            for ((a, &(e, ip)), &cm) in acc.iter_mut().zip(pow).zip(c_min) {
+                let mut p = [0.0f64; B];
+                for k in 0..n {
+                    let ck = if c[k] > cm { c[k] } else { 0.0 };
+                    p[k] = match ip {
+                        Some(m) => powi(ck, m),
+                        None if REAL && ck > 0.0 => (e * ck.ln()).exp(),
+                        None => 0.0,
+                    };
+                }
+                for k in 0..n {
+                    if p[k] == 0.0 {
+                        continue;
+                    }
+                    let pw = p[k] * nodes.weights[j0 + k];
+                    let l = nodes.radiance[j0 + k];
+                    for ch in 0..3 {
+                        a[ch] += pw * l[ch] as f64;
+                    }
+                }
+            }
+        }
+        j0 += n;
+    }
+}
+
+/// Reorders `slots` by recursive bisection of their directions (along the axis of widest extent,
+/// ties by slot), so that each run of `unit` slots is a compact patch of the sphere.
+fn spatial_order(slots: &mut [usize], dirs: &[glam::DVec3], unit: usize) {
+    if slots.len() <= unit {
+        return;
+    }
+    let (mut lo, mut hi) = (glam::DVec3::INFINITY, glam::DVec3::NEG_INFINITY);
+    for &s in slots.iter() {
+        lo = lo.min(dirs[s]);
+        hi = hi.max(dirs[s]);
+    }
+    let e = hi - lo;
+    let ax = if e.x >= e.y && e.x >= e.z {
+        0
+    } else if e.y >= e.z {
+        1
+    } else {
+        2
+    };
+    slots.sort_by(|&a, &b| dirs[a][ax].total_cmp(&dirs[b][ax]).then(a.cmp(&b)));
+    let mid = ((slots.len() / 2).div_ceil(unit) * unit).min(slots.len() - 1);
+    let (a, b) = slots.split_at_mut(mid);
+    spatial_order(a, dirs, unit);
+    spatial_order(b, dirs, unit);
+}
+
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn spot_check(
     nodes: &crate::nodes::InputNodes,
@@ -45,6 +143,9 @@ pub(crate) fn spot_check(
         chosen.into_iter().collect()
     };
     slots.sort_unstable();
+    // Spatially coherent groups: with the pixels in slot order, 16 consecutive ones spanned the
+    // whole sphere, so neither the kernel's chunk cull nor the narrow lobes' cut skipped anything.
+    spatial_order(&mut slots, &out.dirs, GROUP);
     let dirs: Vec<_> = slots.iter().map(|&s| out.dirs[s]).collect();
     let blocks = OutputBlocks::from_dirs(slots.clone(), dirs, isa.lanes());
     let soa = crate::soa(nodes, false);
@@ -75,55 +176,41 @@ pub(crate) fn spot_check(
         let theta_all = c_all.acos();
         // c^s by repeated squaring where s is an integer (relative error ≈ 2·log₂s·ε, and no
         // logarithm or exponential per pair), else exp(s·ln c).
-        let pow: Vec<(f64, Option<i32>)> = narrow
+        let pow: Vec<(f64, Option<u32>)> = narrow
             .iter()
             .map(|&k| {
                 let e = lobes[k].exponent();
-                (e, (e.fract() == 0.0 && e < 1e9).then_some(e as i32))
+                (e, (e.fract() == 0.0 && e < 1e9).then_some(e as u32))
             })
             .collect();
-        // Groups of pixels share each pass over the nodes: one pass per pixel was memory-bound
-        // (24 bytes per node read 256 times, 3 s at 1024²).
-        const GROUP: usize = 16;
+        // Groups of nearby pixels share each pass over the nodes (one pass per pixel was
+        // memory-bound: 24 bytes per node read 256 times); within a group each pixel skips the
+        // chunks beyond its own cut.
+        let any_real = pow.iter().any(|p| p.1.is_none());
         let groups = par_map_vec(slots.len().div_ceil(GROUP), |g| {
             let rs: Vec<_> = slots[g * GROUP..((g + 1) * GROUP).min(slots.len())]
                 .iter()
                 .map(|&s| out.dirs[s])
                 .collect();
             let mut acc = vec![vec![[0.0f64; 3]; narrow.len()]; rs.len()];
+            let mut active = Vec::with_capacity(rs.len());
             for ch in &nodes.chunks {
-                // A chunk whose cone lies farther than θ_all from every pixel of the group holds
-                // only nodes with c < c_all (the test is conservative: cone margins included).
+                // A chunk whose cone lies farther than θ_all from the pixel holds only nodes with
+                // c < c_all (conservative: cone margins included).
                 let reach = ch.half_angle + theta_all;
-                if reach < PI && rs.iter().all(|r| r.dot(ch.axis) < reach.cos() - 1e-12) {
-                    continue;
-                }
-                for j in ch.start..ch.end {
-                    let d = nodes.dirs[j];
-                    for (r, a) in rs.iter().zip(acc.iter_mut()) {
-                        let c = r.dot(d);
-                        if c <= c_all {
-                            continue;
-                        }
-                        let l = nodes.radiance[j];
-                        let w = nodes.weights[j];
-                        let lc = if pow.iter().any(|p| p.1.is_none()) {
-                            c.ln()
-                        } else {
-                            0.0
-                        };
-                        for ((a, &(e, ip)), &cm) in a.iter_mut().zip(&pow).zip(&c_min) {
-                            if c <= cm {
-                                continue;
-                            }
-                            let p = match ip {
-                                Some(i) => c.powi(i),
-                                None => (e * lc).exp(),
-                            } * w;
-                            for ch in 0..3 {
-                                a[ch] += p * l[ch] as f64;
-                            }
-                        }
+                let cos_reach = if reach >= PI {
+                    -2.0
+                } else {
+                    reach.cos() - 1e-12
+                };
+                active.clear();
+                active.extend((0..rs.len()).filter(|&i| rs[i].dot(ch.axis) >= cos_reach));
+                for &i in &active {
+                    let range = ch.start..ch.end;
+                    if any_real {
+                        narrow_sums::<true>(nodes, range, rs[i], c_all, &pow, &c_min, &mut acc[i]);
+                    } else {
+                        narrow_sums::<false>(nodes, range, rs[i], c_all, &pow, &c_min, &mut acc[i]);
                     }
                 }
             }
