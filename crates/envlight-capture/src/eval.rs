@@ -125,6 +125,28 @@ pub fn light_near(map: &EnvMap, around: DVec3, cone_deg: f64) -> (DVec3, f64) {
 /// Irradiance maps of both (angular, `size`²) via the exact convolution; (median, max) relative
 /// difference over all output pixels, after `scale` is applied to `rec`.
 pub fn irradiance_errors(rec: &EnvMap, gt: &EnvMap, size: usize, scale: f64) -> (f64, f64) {
+    let r = irradiance_report(rec, gt, size, scale);
+    (r.median, r.max)
+}
+
+/// The irradiance comparison in three normalisations, and where the worst normal is.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct IrradianceErrors {
+    /// |Δ| / E_gt per output pixel (luminance): median and max.
+    pub median: f64,
+    pub max: f64,
+    /// Issue 13's metric: max of |Δ| / (E_gt + 0.01 · mean E_gt).
+    pub max_issue13: f64,
+    /// max |Δ| / mean E_gt: the error on the map's scale (large relative errors where E_gt is
+    /// small weigh little here).
+    pub max_of_mean: f64,
+    /// The normal with the largest relative error, and E_gt there over the map's mean.
+    pub worst_normal: [f64; 3],
+    pub worst_over_mean: f64,
+}
+
+/// See [`IrradianceErrors`]; `scale` is applied to `rec` first.
+pub fn irradiance_report(rec: &EnvMap, gt: &EnvMap, size: usize, scale: f64) -> IrradianceErrors {
     use envlight_convolve::{convolve, ConvolveOptions};
     let opts = ConvolveOptions {
         quadrature_probes: 0,
@@ -139,7 +161,7 @@ pub fn irradiance_errors(rec: &EnvMap, gt: &EnvMap, size: usize, scale: f64) -> 
     };
     let (a, b) = (run(rec), run(gt));
     let s = a.shape();
-    let mut e = Vec::new();
+    let mut v = Vec::new();
     for j in 0..s.height {
         for i in 0..s.width {
             if !s.is_valid(i, j) {
@@ -150,11 +172,26 @@ pub fn irradiance_errors(rec: &EnvMap, gt: &EnvMap, size: usize, scale: f64) -> 
                 scale * luminance(a.data()[k]) as f64,
                 luminance(b.data()[k]) as f64,
             );
-            e.push((x - y).abs() / y.max(1e-12));
+            v.push((x, y, s.pixel_dir(i, j)));
         }
     }
-    let max = e.iter().copied().fold(0.0, f64::max);
-    (crate::median(&mut e).unwrap_or(f64::NAN), max)
+    let mean = v.iter().map(|t| t.1).sum::<f64>() / v.len().max(1) as f64;
+    let mut out = IrradianceErrors::default();
+    let mut e = Vec::with_capacity(v.len());
+    for &(x, y, n) in &v {
+        let d = (x - y).abs();
+        let rel = d / y.max(1e-12);
+        if rel > out.max {
+            out.max = rel;
+            out.worst_normal = n.to_array();
+            out.worst_over_mean = y / mean.max(1e-300);
+        }
+        out.max_issue13 = out.max_issue13.max(d / (y.abs() + 0.01 * mean).max(1e-300));
+        out.max_of_mean = out.max_of_mean.max(d / mean.max(1e-300));
+        e.push(rel);
+    }
+    out.median = crate::median(&mut e).unwrap_or(f64::NAN);
+    out
 }
 
 #[derive(Clone, Debug, Default, Serialize)]

@@ -1,12 +1,15 @@
 //! Projection and HDR merge (paper §3.1; Robertson et al. 2003): every camera pixel is linearised
-//! with the inverse response, divided by its vignetting, and splatted into the map pixel its ray
-//! hits, accumulating per channel
+//! with the inverse response and divided by its vignetting; the pixels of one frame whose rays hit
+//! one map pixel (its footprint) are averaged, x̄ = mean f⁻¹(z)/V, and each footprint is one
+//! observation, accumulated per channel as
 //!
-//! `num = Σ w(z)·t'·f⁻¹(z)`, `den = Σ w(z)·t'²` with `t' = t·g·V` (exposure × gain × vignetting),
+//! `num = Σ W·t·x̄`, `den = Σ W·t²`, with W = n² / Σ 1/w(z) over the footprint's n pixels
 //!
+//! (t = exposure × gain; W is the inverse variance of the mean when Robertson's w is each pixel's),
 //! so the radiance is `E = num / den` (units: f⁻¹ units per second; scene radiance when the response
-//! is photometrically scaled). Saturated levels carry no weight; they only raise a lower bound, used
-//! where a direction was saturated in every frame. Frames stream through one at a time.
+//! is photometrically scaled). Saturated levels carry no weight; they only raise a lower bound (the
+//! footprint's mean with its clipped pixels at their clipped value), used where a direction was
+//! saturated in every frame. Frames stream through one at a time.
 //!
 //! GPU-friendly layout: three RGBA f32 planes the size of the map (`num.rgb` + observation count,
 //! `den.rgb` + Σw, `sat.rgb` lower bound + saturated count) — each one a float render target with
@@ -50,7 +53,7 @@ pub struct Projector {
     pub camera: Camera,
     rays: Vec<[f32; 3]>,
     vig: Vec<f32>,
-    /// w(z) per channel, f⁻¹(255) per channel.
+    /// 1/w(z) per channel, f⁻¹(255) per channel.
     b: [[f32; 256]; 3],
     top: [f32; 3],
     response: Response,
@@ -59,7 +62,9 @@ pub struct Projector {
 impl Projector {
     pub fn new(camera: Camera, response: &Response) -> Projector {
         let (rays, vig) = camera.ray_table();
-        let row: [f32; 256] = std::array::from_fn(|z| weight(z as u8));
+        // 1/w per level (the splat sums reciprocals: see `splat`); the floor keeps saturated
+        // levels finite, their channel is left out of the frame anyway.
+        let row: [f32; 256] = std::array::from_fn(|z| 1.0 / weight(z as u8).max(1e-4));
         let b = [row; 3];
         let top = [
             response.inv(0, 255),
@@ -201,7 +206,7 @@ pub struct Accumulator {
     frames: usize,
 }
 
-/// One frame's footprint sums per map pixel (Σ f⁻¹(z)/V per channel + count, Σ w per channel +
+/// One frame's footprint sums per map pixel (Σ f⁻¹(z)/V per channel + count, Σ 1/w per channel +
 /// saturated-channel bits), and the pixels it touched.
 struct Scratch {
     x: Vec<[f32; 4]>,
@@ -274,14 +279,22 @@ fn splat(planes: &mut Planes, scr: &mut Scratch, proj: &Projector, ix: Indexer, 
         let inv_n = 1.0 / x[3];
         let mut wsum = 0.0;
         for c in 0..3 {
+            // The footprint mean's weight is its inverse variance, n²/Σ(1/w) (w as each pixel's
+            // inverse variance), not Σw: Σw grows when a small bright light lands in the
+            // footprint, so frames whose registration put a lamp's core there outweighed those
+            // that did not, and lamps on a map-pixel border came out up to 6× too bright.
+            let wc = x[3] * x[3] / ww[c];
             if bits & (1 << c) != 0 {
+                // A lower bound of the footprint's mean (its saturated pixels count at their
+                // clipped value): f⁻¹(255)/t bounds only the brightest pixel, and a lamp smaller
+                // than the footprint then came out up to 16× too bright.
                 let s = &mut planes.sat[k];
-                s[c] = s[c].max(proj.top[c] / t);
+                s[c] = s[c].max(x[c] * inv_n / t);
                 continue;
             }
-            num[c] += ww[c] * t * x[c] * inv_n;
-            den[c] += ww[c] * t * t;
-            wsum += ww[c];
+            num[c] += wc * t * x[c] * inv_n;
+            den[c] += wc * t * t;
+            wsum += wc;
         }
         if bits != 0 {
             planes.sat[k][3] += 1.0;

@@ -65,6 +65,41 @@ pub struct SelfCalReport {
     /// Observations rejected for local contrast (misregistration risk) and for saturation.
     pub rejected_texture: usize,
     pub rejected_saturated: usize,
+    /// Fraction of the frames within 1 EV of the median exposure, and log₂ of the longest over
+    /// the shortest exposure. Robertson ties levels together only through one direction seen at
+    /// different exposures: a scan whose auto-exposure hardly moved (a dark room pins it at the
+    /// camera's longest exposure) sees each radiance at about one level.
+    pub frames_near_median_exposure: f64,
+    pub exposure_stops: f64,
+}
+
+/// Warn when more than this fraction of a scan's frames lie within 1 EV of its median exposure.
+pub const MAX_FRAMES_AT_ONE_EXPOSURE: f64 = 0.75;
+
+impl SelfCalReport {
+    /// A warning, with what to do, when the scan's exposures hardly vary (see the fields).
+    pub fn exposure_warning(&self) -> Option<String> {
+        (self.frames_near_median_exposure > MAX_FRAMES_AT_ONE_EXPOSURE).then(|| format!(
+            "{:.0} % of the frames were taken within 1 EV of one exposure (all of them span {:.1} stops): auto-exposure hardly moved (a dark scene pins it at the camera's longest exposure), so most radiances are seen at about one level and only the sweep's frames tie the levels together; levels between the scene's dark and bright parts are extrapolated — calibrate a bracket of a scene with varied brightness (`envlight calibrate`) and pass it with --response",
+            100.0 * self.frames_near_median_exposure,
+            self.exposure_stops
+        ))
+    }
+}
+
+/// (fraction of the exposures within 1 EV of their median, log₂ longest / shortest).
+fn exposure_spread(exposures: &[Option<f64>]) -> (f64, f64) {
+    let mut l: Vec<f64> = exposures.iter().flatten().map(|t| t.log2()).collect();
+    let Some(m) = crate::median(&mut l) else {
+        return (0.0, 0.0);
+    };
+    let near = l.iter().filter(|x| (*x - m).abs() <= 1.0).count() as f64 / l.len() as f64;
+    let (lo, hi) = l
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    (near, hi - lo)
 }
 
 /// One frame's kept observations (direction, t·V, rgb) and its counts rejected for texture and
@@ -206,11 +241,14 @@ pub fn scan_observations(
         let m = v.len().min(opts.max_per_direction);
         obs.push_group((0..m).map(|q| v[q * v.len() / m]));
     }
+    let (near, stops) = exposure_spread(exposures);
     let report = SelfCalReport {
         directions: obs.groups(),
         observations: obs.len(),
         rejected_texture: tex,
         rejected_saturated: sat,
+        frames_near_median_exposure: near,
+        exposure_stops: stops,
     };
     Ok((obs, report))
 }
@@ -251,6 +289,30 @@ pub fn calibrate_from_scan(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Like Blender studio's scan (79 % of 130 frames within 1 EV, at the camera's longest
+    /// exposure): 100 of 130 within 1 EV of the median 8 (4.5 is 0.83 EV below it).
+    #[test]
+    fn a_scan_at_one_exposure_warns() {
+        let mut t: Vec<Option<f64>> = vec![Some(8.0); 80];
+        t.extend(vec![Some(4.5); 20]);
+        t.extend((0..30).map(|k| Some(2f64.powi(-(k % 6)))));
+        let (near, stops) = exposure_spread(&t);
+        assert!((near - 100.0 / 130.0).abs() < 1e-9, "{near}");
+        assert!((stops - 8.0).abs() < 1e-9, "{stops}");
+        let r = |near| SelfCalReport {
+            directions: 0,
+            observations: 0,
+            rejected_texture: 0,
+            rejected_saturated: 0,
+            frames_near_median_exposure: near,
+            exposure_stops: stops,
+        };
+        assert!(r(near).exposure_warning().is_some());
+        // A scan whose exposures follow the room (venice: 0.43) does not warn.
+        assert!(r(0.43).exposure_warning().is_none());
+        assert_eq!(exposure_spread(&[None, None]), (0.0, 0.0));
+    }
 
     #[test]
     fn fibonacci_lattice_is_near_uniform() {

@@ -4,7 +4,10 @@
 //! at several pitches that covers the sphere, a pinhole camera with radial distortion and
 //! vignetting, auto-exposure that follows the scene's log-average with a first-order lag, an
 //! adaptive exposure sweep (while the view still clips, the next frames of a 5-frame cycle are
-//! taken 4, 8, 12 and 16 EV darker — what our app does where manual exposure exists),
+//! taken 4, 8 and 12 EV darker and then at the camera's shortest exposure, 16 EV darker or more —
+//! what our app does
+//! where manual exposure exists; clipping is judged on every pixel, as the app sees its frame's
+//! histogram, so a lamp a few pixels wide counts),
 //! a non-linear response per channel, shot and read noise, 8-bit quantisation, and an orientation
 //! track from a gyro with a random-walk bias (a few degrees of drift over the scan), white noise and
 //! a constant camera-to-IMU calibration error. Everything is seeded.
@@ -48,13 +51,23 @@ pub struct SimConfig {
     /// Electrons per unit of sensor exposure (shot noise) and read noise in exposure units.
     pub electrons_per_unit: f64,
     pub read_noise: f64,
+    /// Shortest exposure at base gain. The default 10⁻⁴ is a phone's 1/10000 s at ISO 50 when
+    /// `max_exposure_s × max_gain` = 8 is its 1/8 s at ISO 3200 (16.3 EV between them).
     pub min_exposure_s: f64,
     pub max_exposure_s: f64,
     pub max_gain: f64,
     pub seed: u64,
+    /// The sweep's last rung is `min_exposure_s` where that is darker than its EV: the phone's
+    /// shortest exposure unclips most lamps.
+    #[serde(default = "yes")]
+    pub sweep_to_min: bool,
     /// Where the static bracket is aimed.
     #[serde(default)]
     pub bracket_view: BracketView,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// Where the user points the phone for the static bracket.
@@ -106,10 +119,11 @@ impl Default for SimConfig {
             sweep_ev: vec![-4.0, -8.0, -12.0, -16.0],
             electrons_per_unit: 3000.0,
             read_noise: 0.002,
-            min_exposure_s: 2e-5,
+            min_exposure_s: 1e-4,
             max_exposure_s: 1.0,
             max_gain: 8.0,
             seed: 1,
+            sweep_to_min: true,
             bracket_view: BracketView::Brightest,
         }
     }
@@ -251,7 +265,6 @@ struct Meter {
     log_avg: f64,
     /// Standard deviation of ln Y over the view (its contrast).
     log_sd: f64,
-    saturated: f64,
 }
 
 fn meter(
@@ -260,15 +273,11 @@ fn meter(
     rays: &[[f32; 3]],
     vig: &[f32],
     q: DQuat,
-    t_ae: f64,
     step: usize,
 ) -> Meter {
     let rot = glam::Mat3::from_quat(q.as_quat());
     let (w, h) = (cam.width as usize, cam.height as usize);
-    let (mut sum, mut sum2, mut n, mut sat) = (0.0, 0.0, 0.0, 0.0);
-    let x_sat = (0..3)
-        .map(|c| TrueResponse::default().x_sat(c))
-        .fold(f64::INFINITY, f64::min);
+    let (mut sum, mut sum2, mut n) = (0.0, 0.0, 0.0);
     for j in (step / 2..h).step_by(step) {
         for i in (step / 2..w).step_by(step) {
             let p = j * w + i;
@@ -277,16 +286,29 @@ fn meter(
             sum += (y + 1e-4).ln();
             sum2 += (y + 1e-4).ln().powi(2);
             n += 1.0;
-            if l.iter().any(|&v| v as f64 * vig[p] as f64 * t_ae > x_sat) {
-                sat += 1.0;
-            }
         }
     }
     Meter {
         log_avg: (sum / n).exp(),
         log_sd: (sum2 / n - (sum / n) * (sum / n)).max(0.0).sqrt(),
-        saturated: sat / n,
     }
+}
+
+/// The largest sensor exposure per unit time over every pixel of the view, relative to
+/// saturation: max over pixels and channels of L·V / X_sat (noise-free). The view clips at
+/// exposure t when this × t > 1. Every pixel, not a subsample: a lamp a few pixels wide clips a
+/// frame as surely as a window does (a subsampled meter missed interior's lamps entirely).
+fn clip_peak(gt: &EnvMap, rays: &[[f32; 3]], vig: &[f32], resp: &TrueResponse, q: DQuat) -> f64 {
+    let rot = glam::Mat3::from_quat(q.as_quat());
+    let inv_sat: [f64; 3] = std::array::from_fn(|c| 1.0 / resp.x_sat(c));
+    let mut peak = 0.0f64;
+    for (ray, &v) in rays.iter().zip(vig) {
+        let l = radiance(gt, rot * Vec3::from_array(*ray));
+        for c in 0..3 {
+            peak = peak.max(l[c] as f64 * v as f64 * inv_sat[c]);
+        }
+    }
+    peak
 }
 
 /// Render one frame's 8-bit values (true orientation and intrinsics, exposure t·g, noise seeded).
@@ -402,9 +424,28 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
     let (t_min, t_max) = (cfg.min_exposure_s, cfg.max_exposure_s * cfg.max_gain);
     let mut log_t = f64::NAN;
     let mut exposures = Vec::with_capacity(frames_n);
-    let cycle = cfg.sweep_ev.len() + 1;
+    // Whether each frame's view clips, per exposure (full resolution; only needed for the sweep).
+    let peak_of = |k: usize| clip_peak(gt, &rays, &vig, &resp, q_true[k]);
+    let peaks: Vec<f64> = if cfg.sweep_ev.is_empty() {
+        Vec::new()
+    } else {
+        #[cfg(feature = "parallel")]
+        {
+            use rayon::prelude::*;
+            (0..frames_n).into_par_iter().map(peak_of).collect()
+        }
+        #[cfg(not(feature = "parallel"))]
+        (0..frames_n).map(peak_of).collect()
+    };
+    // The sweep's rung: 0 is auto-exposure, r ≥ 1 is `sweep_ev[r − 1]` (the last one at the
+    // camera's shortest exposure with `sweep_to_min`). While the frame just taken clips, the next
+    // goes one rung darker; once one does not, the next is auto-exposure again (no frames are
+    // spent on rungs the view does not need: at a low frame rate every direction is seen by few
+    // frames).
+    let rungs = cfg.sweep_ev.len();
+    let mut rung = 0usize;
     for (k, &q) in q_true.iter().enumerate() {
-        let m0 = meter(gt, &cam, &rays, &vig, q, 1.0, 8);
+        let m0 = meter(gt, &cam, &rays, &vig, q, 8);
         let target = (0.6 / m0.log_avg).clamp(t_min, t_max).ln();
         log_t = if log_t.is_nan() {
             target
@@ -412,24 +453,19 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
             log_t + alpha * (target - log_t)
         };
         let t_ae = log_t.exp();
-        // Bracket down only while the view still clips (what the app sees in its last frame).
-        let slot = k % cycle;
-        let ev = if slot == 0 {
-            0.0
-        } else {
-            let prev_ev = if slot == 1 {
-                0.0
-            } else {
-                cfg.sweep_ev[slot - 2]
-            };
-            let t_prev = (t_ae * 2f64.powf(prev_ev)).clamp(t_min, t_max);
-            if meter(gt, &cam, &rays, &vig, q, t_prev, 3).saturated > 0.0 {
-                cfg.sweep_ev[slot - 1]
-            } else {
-                0.0
-            }
+        let ev = match rung {
+            0 => 0.0,
+            r if cfg.sweep_to_min && r == rungs => cfg.sweep_ev[r - 1].min((t_min / t_ae).log2()),
+            r => cfg.sweep_ev[r - 1],
         };
-        exposures.push((t_ae * 2f64.powf(ev)).clamp(t_min, t_max));
+        let t = (t_ae * 2f64.powf(ev)).clamp(t_min, t_max);
+        exposures.push(t);
+        let clips = rungs > 0 && peaks[k] * t > 1.0;
+        rung = if clips && rung < rungs && t > t_min {
+            rung + 1
+        } else {
+            0
+        };
     }
     let split = |e: f64| -> (f64, f64) {
         if e <= cfg.max_exposure_s {
@@ -494,7 +530,7 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
             let yaw = DQuat::from_rotation_z((30.0 * (k % 12) as f64).to_radians());
             let pitch = DQuat::from_rotation_x((-30.0 * ((k / 12) as f64 - 1.0)).to_radians());
             let q = (yaw * base * pitch).normalize();
-            (q, meter(gt, &cam, &rays, &vig, q, 1.0, 8))
+            (q, meter(gt, &cam, &rays, &vig, q, 8))
         })
         .max_by(|a, b| match cfg.bracket_view {
             BracketView::Brightest => a.1.log_avg.total_cmp(&b.1.log_avg),

@@ -6,7 +6,8 @@ use crate::{LayoutArg, CANCEL};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use envlight_capture::eval::{
-    brightest_light, irradiance_errors, light_near, map_errors, orientation_errors,
+    brightest_light, irradiance_errors, irradiance_report, light_near, map_errors,
+    orientation_errors,
 };
 use envlight_capture::folder::{write_scan, CaptureFolder, FrameFormat};
 use envlight_capture::pipeline::{capture, CaptureOptions, CaptureOutput};
@@ -500,6 +501,12 @@ fn print_self_calibration(
         if sc.calibration.response.converged { "converged" } else { "NOT converged" }
     );
     print_coverage(&sc.calibration);
+    if let Some(w) = r.exposure_warning() {
+        eprintln!(
+            "envlight: warning: {}: self-calibration: {w}",
+            manifest_path.display()
+        );
+    }
     let warnings = sc.calibration.warnings();
     for w in &warnings {
         eprintln!(
@@ -602,6 +609,11 @@ pub struct EvalRow {
     pub p90_rel: f64,
     pub irr_median: f64,
     pub irr_max: f64,
+    /// max |Δ| / mean irradiance (the error on the map's scale), and the normal of the largest
+    /// relative error with the true irradiance there over the mean.
+    pub irr_max_of_mean: f64,
+    pub irr_worst: glam::DVec3,
+    pub irr_worst_over_mean: f64,
     pub light_deg: f64,
     pub light_energy: f64,
     pub orient_median: f64,
@@ -662,7 +674,7 @@ pub fn evaluate(
         } else if let Some(sc) = &out.self_calibration {
             (
                 Some(sc.calibration.response.error_vs(&true_resp, 32, 224)),
-                sc.calibration.warnings().len(),
+                sc.calibration.warnings().len() + sc.report.exposure_warning().is_some() as usize,
                 format!("{label}user: response from the scan"),
             )
         } else {
@@ -673,15 +685,18 @@ pub fn evaluate(
             )
         };
         let me = map_errors(&out.map, &gt_out, &out.coverage, false);
-        let (im, ix) = irradiance_errors(&out.map, &gt_out, 32, me.scale);
+        let irr = irradiance_report(&out.map, &gt_out, 32, me.scale);
         let (l, e) = light_near(&out.map, gt_light, 5.0);
         let oe = orientation_errors(&out.rotations, &truth);
         rows.push(EvalRow {
             mode,
             median_rel: me.median_rel,
             p90_rel: me.p90_rel,
-            irr_median: im,
-            irr_max: ix,
+            irr_median: irr.median,
+            irr_max: irr.max,
+            irr_max_of_mean: irr.max_of_mean,
+            irr_worst: glam::DVec3::from_array(irr.worst_normal),
+            irr_worst_over_mean: irr.worst_over_mean,
             light_deg: l.angle_between(gt_light).to_degrees(),
             light_energy: e * me.scale / gt_energy,
             orient_median: oe.median_deg,
@@ -719,8 +734,9 @@ pub fn cmd_eval(a: EvalArgs) -> Result<()> {
     );
     println!("User workflow: drift correction, response from the {}; the true-response row is the reference. Errors on covered pixels (relative luminance), no scale fitted; light = the ground truth's brightest light (5° cone); response error vs the true curve over levels 32…224.", match a.response { EvalResponse::Scan => "scan's overlaps", EvalResponse::Bracket => "static bracket" });
     println!();
-    println!("| map | mode | median rel. | p90 rel. | irradiance median | irradiance max | light Δ° | light energy | response error median / max (warnings) | orientation median° (gauge-free) |");
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("Irradiance max: relative |Δ|/E per normal; beside it max |Δ|/mean E, and the worst normal with E there / mean E (a large relative error where E is small weighs little).");
+    println!("| map | mode | median rel. | p90 rel. | irradiance median | irradiance max | irradiance max / mean (worst n, E/mean) | light Δ° | light energy | response error median / max (warnings) | orientation median° (gauge-free) |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     for p in &inputs {
         let gt = crate::load(p, None)?.map;
         let name = p
@@ -737,12 +753,17 @@ pub fn cmd_eval(a: EvalArgs) -> Result<()> {
             let scan = simulate_with_bar(&gt, &c, a.quiet, "simulating")?;
             for r in evaluate(&scan, &gt, a.size, a.response, label)? {
                 println!(
-                    "| {name} | {} | {:.2} % | {:.2} % | {:.2} % | {:.2} % | {:.3} | {:.3} | {} | {:.3} ({:.3}) |",
+                    "| {name} | {} | {:.2} % | {:.2} % | {:.2} % | {:.2} % | {:.2} % (({:.2}, {:.2}, {:.2}), {:.2}) | {:.3} | {:.3} | {} | {:.3} ({:.3}) |",
                     r.mode,
                     100.0 * r.median_rel,
                     100.0 * r.p90_rel,
                     100.0 * r.irr_median,
                     100.0 * r.irr_max,
+                    100.0 * r.irr_max_of_mean,
+                    r.irr_worst.x,
+                    r.irr_worst.y,
+                    r.irr_worst.z,
+                    r.irr_worst_over_mean,
                     r.light_deg,
                     r.light_energy,
                     match r.response_error {
