@@ -7,6 +7,7 @@ use envlight_capture::simulate::{simulate, SimConfig};
 use envlight_core::envmap::luminance;
 use envlight_core::{Frame, MapShape};
 
+#[allow(clippy::needless_range_loop)]
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let path = std::path::Path::new(&args[1]);
