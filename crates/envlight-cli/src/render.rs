@@ -605,6 +605,7 @@ pub fn cmd_render(a: RenderArgs) -> Result<()> {
             };
             let bg = ls.background()?;
             let t = Instant::now();
+            let mut t_lights = None;
             let lit = if a.lights && a.method == MethodArg::Ours {
                 let env = ls.env.as_ref().with_context(|| {
                     format!(
@@ -630,6 +631,7 @@ pub fn cmd_render(a: RenderArgs) -> Result<()> {
                         ),
                     }
                 }
+                t_lights = Some(t.elapsed().as_secs_f64());
                 r
             } else {
                 if a.lights {
@@ -654,10 +656,18 @@ pub fn cmd_render(a: RenderArgs) -> Result<()> {
             (
                 img,
                 format!(
-                    "{}×{} spp, render {:.2} s, AO {:.2} s",
+                    "{}×{} spp, render {:.2} s{}, AO {:.2} s",
                     rs.aa,
                     rs.aa,
                     t.elapsed().as_secs_f64(),
+                    match t_lights {
+                        // The lights' extraction and remainder maps, apart from the shading.
+                        Some(l) => format!(
+                            " (lights: extraction + remainder maps {l:.2} s, shading {:.2} s)",
+                            t.elapsed().as_secs_f64() - l
+                        ),
+                        None => String::new(),
+                    },
                     ao.seconds
                 ),
             )

@@ -106,12 +106,25 @@ impl DirectLights {
             let px = &l.pixels;
             let w = shape.width;
             if px.len() <= max_samples {
-                // k×k points per pixel, k = ⌈√(max / pixels)⌉ (≤ 4× max in all).
-                let k = (max_samples as f64 / px.len().max(1) as f64)
+                // k×k points per pixel, k = ⌈√(max / pixels)⌉ (≤ 4× max in all), counting only
+                // the pixels with ≥ 1 % of the brightest one's excess power: the region's rim
+                // (grown on a smoothed luminance) and mullions carry ~0 and get one point each,
+                // pixels with no excess none (each pixel's power stays whole either way).
+                let pw: Vec<f64> = px
+                    .iter()
+                    .map(|&p| luminance(excess[p]) as f64 * shape.solid_angle(p % w, p / w))
+                    .collect();
+                let top = pw.iter().cloned().fold(0.0, f64::max);
+                let major = pw.iter().filter(|&&v| v >= 0.01 * top).count();
+                let k = (max_samples as f64 / major.max(1) as f64)
                     .sqrt()
                     .ceil()
                     .max(1.0) as usize;
-                for &p in px {
+                for (&p, &pp) in px.iter().zip(&pw) {
+                    if excess[p].iter().all(|&e| e <= 0.0) {
+                        continue;
+                    }
+                    let k = if pp >= 0.01 * top { k } else { 1 };
                     let (i, j) = (p % w, p / w);
                     let omega = shape.solid_angle(i, j);
                     let mut pts = Vec::with_capacity(k * k);

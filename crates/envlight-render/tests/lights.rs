@@ -71,6 +71,7 @@ fn light_samples_carry_the_lights_power() {
             .normalize()
             .as_dvec3()
             .dot(ex.lights[0].dir())
+            .clamp(-1.0, 1.0)
             .acos();
         // Exact for footprint points; four stratified pixels of a 4.6° disc: within half its radius.
         let tol = if max >= 256 {
