@@ -138,3 +138,53 @@ fn bad_input_and_options_are_errors() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("relative threshold"));
     assert!(!out.exists());
 }
+
+/// `--reference`: the sky against itself (as a map, then as the lights.json just written) matches
+/// its one light at 0° and power ratio 1; a reference that is not a map or a lights.json is an
+/// error naming it.
+#[test]
+fn reference_matching_of_the_sky_against_itself() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = fixture("hdri/sky.exr");
+    let a = dir.path().join("a.json");
+    let o = run(&[
+        input.as_os_str(),
+        "--out".as_ref(),
+        a.as_os_str(),
+        "--reference".as_ref(),
+        input.as_os_str(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("1 of 1 truth light(s) matched"), "{stdout}");
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&a).unwrap()).unwrap();
+    let p = &j["reference"]["matching"]["pairs"][0];
+    assert_eq!(p["found"], 0);
+    assert!(p["angle_deg"].as_f64().unwrap() < 1e-6, "{p}");
+    assert!(
+        (p["power_ratio"].as_f64().unwrap() - 1.0).abs() < 1e-12,
+        "{p}"
+    );
+    let b = dir.path().join("b.json");
+    let o = run(&[
+        input.as_os_str(),
+        "--out".as_ref(),
+        b.as_os_str(),
+        "--reference".as_ref(),
+        a.as_os_str(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("1 of 1 truth light(s) matched"));
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, "{\"x\": 1}").unwrap();
+    let c = dir.path().join("c.json");
+    let o = run(&[
+        input.as_os_str(),
+        "--out".as_ref(),
+        c.as_os_str(),
+        "--reference".as_ref(),
+        bad.as_os_str(),
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("bad.json"));
+}
