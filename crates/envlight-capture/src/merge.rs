@@ -91,6 +91,11 @@ impl Projector {
         (&self.response, self.top)
     }
 
+    /// 1/w(z) per level, the reciprocal weights a footprint sums (the GPU merge uploads the same).
+    pub fn inverse_weights(&self) -> &[f32; 256] {
+        &self.b[0]
+    }
+
     /// Camera ray (camera frame) and vignetting of pixel `p`.
     #[inline]
     pub fn ray(&self, p: usize) -> ([f32; 3], f32) {

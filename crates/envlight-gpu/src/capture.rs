@@ -11,7 +11,6 @@
 use crate::context::GpuContext;
 use crate::GpuError;
 use envlight_capture::merge::{FrameRef, Projector};
-use envlight_capture::response::weight;
 use envlight_capture::Accumulator;
 use envlight_core::{Layout, MapShape};
 use glam::{DVec3, Mat3};
@@ -93,13 +92,14 @@ impl<C: Deref<Target = GpuContext>> GpuMerge<C> {
             .zip(vig)
             .map(|(r, &v)| [r[0], r[1], r[2], 1.0 / v])
             .collect();
+        let inv_w = proj.inverse_weights();
         let resp: Vec<[f32; 4]> = (0..=255u8)
             .map(|z| {
                 [
                     response.inv(0, z),
                     response.inv(1, z),
                     response.inv(2, z),
-                    weight(z),
+                    inv_w[z as usize],
                 ]
             })
             .collect();

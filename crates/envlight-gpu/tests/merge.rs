@@ -17,6 +17,22 @@ use std::path::Path;
 
 #[test]
 fn gpu_merge_matches_cpu_merge_on_a_simulated_scan() {
+    compare(SimConfig::default(), false);
+}
+
+/// Plain auto-exposure (no sweep): hall's windows clip in every frame, so the pixels holding only
+/// lower bounds (the footprint's mean with its clipped pixels at their clipped value) are compared.
+#[test]
+fn gpu_merge_matches_cpu_merge_where_lights_clip_in_every_frame() {
+    let cfg = SimConfig {
+        sweep_ev: Vec::new(),
+        sweep_to_min: false,
+        ..Default::default()
+    };
+    compare(cfg, true);
+}
+
+fn compare(base: SimConfig, saturated: bool) {
     let Some(ctx) = context() else { return };
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/hdri/hall.exr");
     let gt = read_map(&p, &ReadOptions::default()).expect("fixture").map;
@@ -32,7 +48,7 @@ fn gpu_merge_matches_cpu_merge_on_a_simulated_scan() {
         duration_s: 26.0,
         fps: 4.0,
         drift_deg: 0.0,
-        ..Default::default()
+        ..base
     };
     let scan = simulate(&gt, &cfg, &|_, _| {});
     let response = scan.truth.response.inverse();
@@ -64,6 +80,12 @@ fn gpu_merge_matches_cpu_merge_on_a_simulated_scan() {
     assert!((cst.covered_pixels as i64 - gst.covered_pixels as i64).abs() <= tol);
     assert!((cst.saturated_only as i64 - gst.saturated_only as i64).abs() <= tol);
     assert!(cst.coverage > 0.5, "the scan covers most of the map");
+    if saturated {
+        assert!(
+            cst.saturated_only > 20,
+            "lights clip in every frame: {cst:?}"
+        );
+    }
     // Pixels whose footprints hold the same camera pixels (same observation count) must agree to
     // 1e-3 (on lavapipe they are bit-identical); where a camera pixel's ray sat within rounding of
     // a map-pixel edge and the two back ends put it on different sides, the pixel holds a

@@ -5,8 +5,9 @@
 // and folds the footprint into the planes as one observation with the CPU's rules: a footprint
 // cut by the frame's border is left out; a channel saturated anywhere in it only raises the lower
 // bound. Each invocation alone owns its pixel, so there are no atomics and no blending.
-//   num = (Σ w·t·x̄ per channel, observations)   den = (Σ w·t² per channel, Σ w)
-//   sat = (lower bound f⁻¹(255)/t per channel, saturated observations)
+//   num = (Σ W·t·x̄ per channel, observations)   den = (Σ W·t² per channel, Σ W)
+//   sat = (lower bound x̄/t per channel, saturated observations)
+// with W = n² / Σ 1/w(z) over the footprint's n pixels (the inverse variance of its mean).
 
 struct Frame {
     rot: mat3x3<f32>, // camera → world
@@ -18,7 +19,7 @@ struct Frame {
     k2: f32,
     t: f32, // effective exposure t·g, seconds
     px_per_rad: f32,
-    top: vec4<f32>, // f⁻¹(255) per channel
+    top: vec4<f32>, // f⁻¹(255) per channel (unused since the lower bound is the footprint mean; kept for the layout)
     cam_w: u32,
     cam_h: u32,
     map_w: u32,
@@ -31,7 +32,7 @@ struct Frame {
 
 @group(0) @binding(0) var<uniform> fr: Frame;
 @group(0) @binding(1) var<storage, read> rays: array<vec4<f32>>; // camera ray, w = 1/vignetting
-@group(0) @binding(2) var<storage, read> resp: array<vec4<f32>>; // [z] = (f⁻¹ r, g, b, w(z))
+@group(0) @binding(2) var<storage, read> resp: array<vec4<f32>>; // [z] = (f⁻¹ r, g, b, the CPU merge's 1/w(z))
 @group(0) @binding(3) var<storage, read> pix: array<vec4<f32>>; // map pixel direction, w = footprint radius (< 0: invalid)
 @group(0) @binding(4) var<storage, read> rgb: array<u32>; // the frame's bytes, packed
 @group(0) @binding(5) var<storage, read_write> num: array<vec4<f32>>;
@@ -163,11 +164,12 @@ fn merge(@builtin(global_invocation_id) gid: vec3<u32>) {
     var s = sat[k];
     let inv_n = 1.0 / x.w;
     let m = vec3<bool>((bits & 1u) != 0u, (bits & 2u) != 0u, (bits & 4u) != 0u);
-    s = vec4<f32>(select(s.xyz, max(s.xyz, fr.top.xyz / t), m), s.w + select(0.0, 1.0, bits != 0u));
-    let used = select(ww, vec3<f32>(0.0), m);
+    s = vec4<f32>(select(s.xyz, max(s.xyz, x.xyz * inv_n / t), m), s.w + select(0.0, 1.0, bits != 0u));
+    let wc = x.w * x.w / ww;
+    let used = select(wc, vec3<f32>(0.0), m);
     let wsum = (used.x + used.y) + used.z;
-    n = vec4<f32>(select(n.xyz + ww * t * x.xyz * inv_n, n.xyz, m), n.w + x.w);
-    dd = vec4<f32>(select(dd.xyz + ww * t * t, dd.xyz, m), dd.w + wsum);
+    n = vec4<f32>(select(n.xyz + wc * t * x.xyz * inv_n, n.xyz, m), n.w + x.w);
+    dd = vec4<f32>(select(dd.xyz + wc * t * t, dd.xyz, m), dd.w + wsum);
     num[k] = n;
     den[k] = dd;
     sat[k] = s;
