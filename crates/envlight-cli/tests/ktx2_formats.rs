@@ -212,8 +212,7 @@ fn ggx_chain_in_b10g11r11_and_what_it_cannot_hold() {
     let above: usize = h32
         .levels
         .iter()
-        .enumerate()
-        .map(|(_, m)| {
+        .map(|m| {
             m.data()
                 .iter()
                 .map(|p| {
