@@ -143,6 +143,15 @@ pub fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
         .supersample
         .parse()
         .with_context(|| format!("--supersample '{}' must be a number here", a.supersample))?;
+    // The engine files are computed by the exact method on the CPU (the fast method serves Phong
+    // lobes in the EXR path only; GGX has no fast form yet): say so rather than ignore the flags.
+    if matches!(
+        a.method,
+        Some(crate::MethodArg::Fast) | Some(crate::MethodArg::Reference)
+    ) || a.device.backend == crate::gpu::BackendArg::Gpu
+    {
+        eprintln!("envlight: note: --ggx / --format ktx2 maps are computed by the exact method on the CPU; --method and --backend apply to the EXR maps only");
+    }
     let dir = outdir::OutDir::create(&a.out, a.force)?;
     let loaded = load(&a.input, a.in_layout)?;
     let input = &loaded.map;
@@ -276,6 +285,7 @@ pub fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
         "input": crate::input_json(&a.input, &loaded),
         "format": if ktx { "ktx2" } else { "exr" },
         "texel_format": if ktx { format.name() } else if a.half { "f16" } else { "f32" },
+        "method": "exact",
         "frame": if ktx { FRAME_Y_UP } else { "z-up" },
         "files": files,
         // Counts of values the texel format could not hold (non-zero only for B10G11R11).
