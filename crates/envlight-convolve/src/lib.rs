@@ -313,15 +313,39 @@ fn secs(t: envlight_core::clock::Stopwatch) -> f64 {
     t.seconds()
 }
 
+/// Progress as callers see it: worker threads report `fetch_add` counts in whatever order they get
+/// scheduled, so a stale (3, 7) could arrive after (7, 7). Calls are serialised and only forwarded
+/// when `done` grows (or a new stage starts with another total), so the last call of a stage is
+/// (total, total).
+struct Monotonic<'a> {
+    inner: &'a (dyn Fn(usize, usize) + Sync),
+    last: std::sync::Mutex<(usize, usize)>,
+}
+
+impl Monotonic<'_> {
+    fn report(&self, done: usize, total: usize) {
+        let mut last = self.last.lock().unwrap_or_else(|e| e.into_inner());
+        if total != last.1 || done > last.0 {
+            *last = (done, total);
+            (self.inner)(done, total);
+        }
+    }
+}
+
 /// Convolves `map` into irradiance and specular maps. `progress(done, total)` is called as output
-/// tiles finish (from worker threads); setting `cancel` stops the work and returns
-/// [`ConvolveError::Cancelled`].
+/// tiles finish (serialised, `done` increasing within a stage, each stage ending at (total,
+/// total)); setting `cancel` stops the work and returns [`ConvolveError::Cancelled`].
 pub fn convolve(
     map: &EnvMap,
     opts: &ConvolveOptions,
     progress: &(dyn Fn(usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<Convolved, ConvolveError> {
+    let mono = Monotonic {
+        inner: progress,
+        last: std::sync::Mutex::new((0, 0)),
+    };
+    let progress: &(dyn Fn(usize, usize) + Sync) = &|d, t| mono.report(d, t);
     validate(opts)?;
     let t0 = now();
     let isa = opts.isa.unwrap_or_else(Isa::detect);
@@ -694,6 +718,58 @@ fn quadrature_check(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn progress_is_serialised_increasing_and_ends_each_stage_at_its_total() {
+        // Stale counts are dropped, a new total starts a stage; the callback sees them in order.
+        let calls = std::sync::Mutex::new(Vec::new());
+        let record = |d: usize, t: usize| calls.lock().unwrap().push((d, t));
+        let mono = Monotonic {
+            inner: &record,
+            last: std::sync::Mutex::new((0, 0)),
+        };
+        for (d, t) in [
+            (1, 7),
+            (2, 7),
+            (7, 7),
+            (3, 7),
+            (5, 7),
+            (1, 4),
+            (4, 4),
+            (2, 4),
+        ] {
+            mono.report(d, t);
+        }
+        assert_eq!(
+            calls.into_inner().unwrap(),
+            vec![(1, 7), (2, 7), (7, 7), (1, 4), (4, 4)]
+        );
+        // Through `convolve` with several threads: within a stage `done` grows, the last is the total.
+        let map = EnvMap::from_data(
+            MapShape::angular(24),
+            (0..24 * 24).map(|k| [k as f32 % 7.0, 1.0, 0.5]).collect(),
+        )
+        .expect("shape");
+        for method in [Method::Exact, Method::Fast] {
+            let seen = std::sync::Mutex::new(Vec::new());
+            let mut opts = ConvolveOptions::new(MapShape::angular(16), vec![5.0]);
+            opts.method = method;
+            convolve(
+                &map,
+                &opts,
+                &|d, t| seen.lock().unwrap().push((d, t)),
+                &AtomicBool::new(false),
+            )
+            .expect("convolve");
+            let seen = seen.into_inner().unwrap();
+            assert!(!seen.is_empty());
+            for w in seen.windows(2) {
+                assert!(w[1].1 != w[0].1 || w[1].0 > w[0].0, "{method:?}: {seen:?}");
+            }
+            let (d, t) = *seen.last().unwrap();
+            assert_eq!(d, t, "{method:?}: {seen:?}");
+        }
+    }
 
     #[test]
     fn symmetric_solid_angles_equal_each_pixels_integral() {
