@@ -2,31 +2,9 @@
 // the longest main-thread task and the lights' timings (state().lights). A/B tool, not a test:
 //   node tests/lights_thread.mjs      (after a build; serves web/dist with web/serve.sh)
 import { chromium } from 'playwright-core';
-import { createServer } from 'node:http';
-import { spawn } from 'node:child_process';
-import { join, resolve } from 'node:path';
+import { startServe } from './serve.mjs';
 
-const web = resolve(import.meta.dirname, '..');
-const port = await new Promise((r) => {
-  const s = createServer().listen(0, '127.0.0.1', () => {
-    const p = s.address().port;
-    s.close(() => r(p));
-  });
-});
-const preview = spawn('bash', [join(web, 'serve.sh'), String(port), '127.0.0.1'], { stdio: 'ignore', detached: true });
-process.on('exit', () => {
-  try {
-    process.kill(-preview.pid);
-  } catch {}
-});
-const base = `http://127.0.0.1:${port}`;
-for (let i = 0; ; i++) {
-  try {
-    if ((await fetch(`${base}/`)).ok) break;
-  } catch {}
-  if (i > 300) throw new Error('serve.sh did not start');
-  await new Promise((r) => setTimeout(r, 100));
-}
+const base = await startServe();
 const browser = await chromium.launch({ executablePath: process.env.CHROMIUM ?? '/usr/bin/chromium', args: ['--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--ignore-gpu-blocklist'] });
 const p = await browser.newPage({ viewport: { width: 390, height: 844 } });
 await p.goto(`${base}/?size=${process.env.SIZE ?? 64}&backend=cpu`);

@@ -2,9 +2,8 @@
 //   node tests/review.mjs [TAG]     → test-output/review/TAG_*.png (after a build; serves web/dist)
 // 390×844 @3 with touch, the real server (web/serve.sh), the fake camera, injected sensors.
 import { chromium } from 'playwright-core';
-import { createServer } from 'node:http';
 import { mkdir } from 'node:fs/promises';
-import { spawn } from 'node:child_process';
+import { startServe } from './serve.mjs';
 import { join, resolve } from 'node:path';
 import { writeRoomY4m } from './fakecam.mjs';
 
@@ -14,26 +13,7 @@ const out = join(web, 'test-output/review');
 await mkdir(out, { recursive: true });
 const room = join(out, 'room.y4m');
 await writeRoomY4m(room);
-const port = await new Promise((r) => {
-  const s = createServer().listen(0, '127.0.0.1', () => {
-    const p = s.address().port;
-    s.close(() => r(p));
-  });
-});
-const preview = spawn('bash', [join(web, 'serve.sh'), String(port), '127.0.0.1'], { stdio: 'ignore', detached: true });
-process.on('exit', () => {
-  try {
-    process.kill(-preview.pid);
-  } catch {}
-});
-const base = `http://127.0.0.1:${port}`;
-for (let i = 0; ; i++) {
-  try {
-    if ((await fetch(`${base}/`)).ok) break;
-  } catch {}
-  if (i > 300) throw new Error('serve.sh did not start');
-  await new Promise((r) => setTimeout(r, 100));
-}
+const base = await startServe();
 const browser = await chromium.launch({
   executablePath: process.env.CHROMIUM ?? '/usr/bin/chromium',
   args: ['--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--enable-unsafe-webgpu', '--ignore-gpu-blocklist', '--use-fake-device-for-media-stream', `--use-file-for-fake-video-capture=${room}`],
