@@ -228,12 +228,28 @@ pub struct LoadedScene {
     pub scene: SceneFile,
     pub world: World,
     pub env: Option<EnvMap>,
-    pub maps: ReflectionMaps,
+    /// The maps from `environment.maps`; with only `environment.map` they are convolved on first
+    /// use ([`LoadedScene::maps`]): the MIP baseline, the path tracer and `--lights` (which
+    /// convolves the remainder) do not need them.
+    maps: Option<ReflectionMaps>,
     pub photo: Option<(usize, usize, Vec<[f32; 3]>)>,
     pub reports: Vec<(String, MeshReport)>,
 }
 
 impl LoadedScene {
+    /// The environment's maps for the world's shininess values, convolving them on first use.
+    pub fn maps(&mut self, quiet: bool) -> Result<&ReflectionMaps> {
+        if self.maps.is_none() {
+            let env = self
+                .env
+                .as_ref()
+                .expect("SceneFile::load requires environment.map or environment.maps");
+            let size = self.scene.environment.size.unwrap_or(64);
+            self.maps = Some(maps_for(env, &self.world.shininess, size, quiet)?);
+        }
+        Ok(self.maps.as_ref().expect("set above"))
+    }
+
     pub fn background(&self) -> Result<Background<'_>> {
         match (&self.photo, &self.env) {
             (Some((w, h, d)), _) => Ok(Background::Photo {
@@ -250,7 +266,7 @@ impl LoadedScene {
     }
 }
 
-pub fn load_scene(path: &Path, quiet: bool) -> Result<LoadedScene> {
+pub fn load_scene(path: &Path) -> Result<LoadedScene> {
     let scene = SceneFile::load(path)?;
     let placed = scene.instances()?;
     let mut reports = Vec::new();
@@ -295,8 +311,8 @@ pub fn load_scene(path: &Path, quiet: bool) -> Result<LoadedScene> {
         None => None,
     };
     let maps = match (&e.maps, &env) {
-        (Some(dir), _) => read_maps_dir(&scene.resolve(dir), &world.shininess)?,
-        (None, Some(env)) => maps_for(env, &world.shininess, e.size.unwrap_or(64), quiet)?,
+        (Some(dir), _) => Some(read_maps_dir(&scene.resolve(dir), &world.shininess)?),
+        (None, Some(_)) => None,
         (None, None) => unreachable!("validated"),
     };
     let photo = match &scene.background.photo {
@@ -566,7 +582,7 @@ pub fn cmd_render(a: RenderArgs) -> Result<()> {
         crate::outdir::check_file_target(p, a.force)?;
     }
     let t0 = Instant::now();
-    let ls = load_scene(&a.scene, a.quiet)?;
+    let mut ls = load_scene(&a.scene)?;
     let cam = ls
         .scene
         .camera()
@@ -603,7 +619,10 @@ pub fn cmd_render(a: RenderArgs) -> Result<()> {
                 aa: a.aa.unwrap_or(ls.scene.render.aa),
                 seed: ls.scene.render.seed,
             };
-            let bg = ls.background()?;
+            if !a.lights && a.method == MethodArg::Ours {
+                // Convolved before the timer, as when the maps come from a folder.
+                ls.maps(a.quiet)?;
+            }
             let t = Instant::now();
             let mut t_lights = None;
             let lit = if a.lights && a.method == MethodArg::Ours {
@@ -639,10 +658,16 @@ pub fn cmd_render(a: RenderArgs) -> Result<()> {
                 }
                 None
             };
+            if lit.is_none() && a.method == MethodArg::Ours {
+                // --lights found none: the map's own maps.
+                ls.maps(a.quiet)?;
+            }
+            let bg = ls.background()?;
             let img = if let Some((maps, dl, _)) = &lit {
                 render_image_lit(&ls.world, &cam, maps, dl, &ao, &bg, &rs, a.quiet)?
             } else if a.method == MethodArg::Ours {
-                render_image(&ls.world, &cam, &ls.maps, &ao, &bg, &rs, a.quiet)?
+                let maps = ls.maps.as_ref().expect("made above");
+                render_image(&ls.world, &cam, maps, &ao, &bg, &rs, a.quiet)?
             } else {
                 let env = ls.env.as_ref().with_context(|| {
                     format!(
