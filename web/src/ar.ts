@@ -113,6 +113,8 @@ export class LightRig {
   turn = 0;
   /** The sun-direction marker (an arrow from the model's base towards the strongest light). */
   readonly arrow = new THREE.ArrowHelper(new THREE.Vector3(0, 1, 0), new THREE.Vector3(), 1, 0xffd166, 0.18, 0.09);
+  /** The model's bounding sphere (world) the arrow was last placed against (the page fits it to the screen's free band). */
+  arrowAt = { center: new THREE.Vector3(), radius: 0 };
   constructor() {
     this.caster.matrixAutoUpdate = false;
     this.scene.add(this.caster);
@@ -153,6 +155,7 @@ export class LightRig {
     this.arrow.position.copy(mesh.parent ? mesh.parent.worldToLocal(start) : start);
     this.arrow.setDirection(this.dir(0));
     this.arrow.setLength((0.8 * sphere.radius) / scale, (0.25 * sphere.radius) / scale, (0.12 * sphere.radius) / scale);
+    this.arrowAt = { center: sphere.center.clone(), radius: sphere.radius };
     if (key === this.key) return;
     this.key = key;
     this.caster.geometry = mesh.geometry;

@@ -4,11 +4,33 @@ import type * as Pkg from './pkg/envlight_wasm.js';
 export type Wasm = typeof Pkg;
 let loading: Promise<Wasm> | null = null;
 
-export function wasm(): Promise<Wasm> {
+/** The package's bytes, with `progress(bytes so far, total or 0 if unknown)` as they arrive; still
+ * compiled as it streams (a counting stream in a Response served as application/wasm). */
+async function fetchWasm(progress: (done: number, total: number) => void): Promise<Response> {
+  const r = await fetch(new URL('./pkg/envlight_wasm_bg.wasm', import.meta.url));
+  if (!r.ok || !r.body) return r;
+  // With a Content-Encoding the length is the compressed one: the total is unknown then.
+  const total = r.headers.get('Content-Encoding') ? 0 : Number(r.headers.get('Content-Length')) || 0;
+  let done = 0;
+  const reader = r.body.getReader();
+  const body = new ReadableStream<Uint8Array>({
+    async pull(c) {
+      const { done: end, value } = await reader.read();
+      if (end) return c.close();
+      done += value.byteLength;
+      progress(done, total);
+      c.enqueue(value);
+    },
+  });
+  return new Response(body, { status: r.status, headers: { 'Content-Type': 'application/wasm' } });
+}
+
+/** The wasm package (fetched, compiled and started once); `progress` sees its download. */
+export function wasm(progress?: (done: number, total: number) => void): Promise<Wasm> {
   if (!loading) {
     loading = (async () => {
       const m = await import('./pkg/envlight_wasm.js');
-      await m.default();
+      await m.default(progress ? { module_or_path: fetchWasm(progress) } : undefined);
       return m as unknown as Wasm;
     })();
   }
@@ -85,22 +107,31 @@ export function chooseAuto(products: number, inputPixels: number, method: 'fast'
  * method (→ 16²) and the first GPU that opens (a warm-up at 8², then → 32² with `maps` lobes, so
  * device and shader start-up are not counted). Each probe is a fraction of a second on a phone,
  * ≈ 1 s on SwiftShader; a failed GPU is remembered with its error. */
-async function probe(map: Pkg.Map, shininess: number[], method: 'fast' | 'exact', signal?: AbortSignal) {
+async function probe(map: Pkg.Map, shininess: number[], method: 'fast' | 'exact', signal?: AbortSignal, progress: (done: number, total: number) => void = () => {}) {
   const needCpu = method === 'fast' ? speeds.fastPerPixel === undefined : speeds.exact.cpu === undefined;
   const needGpu = !(['webgpu', 'webgl2'] as const).some((g) => speeds.exact[g] && !speeds.failed[g]) && !(speeds.failed.webgpu && speeds.failed.webgl2);
   if (!needCpu && !needGpu) return;
   const small = map.resample('angular', 128);
+  // Progress: the mean of the two probes' fractions (one not needed counts as done).
+  const frac = { cpu: needCpu ? 0 : 1, gpu: needGpu ? 0 : 1 };
+  const report = () => progress(Math.round(500 * (frac.cpu + frac.gpu)), 1000);
+  report();
   // Both at once: the CPU worker and the GPU are separate (on SwiftShader they share the cores,
   // which slows both alike, so their ratio, what the choice uses, holds).
   const cpu = async () => {
-    if (needCpu) await convolve(small, method === 'fast' ? 16 : 32, shininess, 'cpu', () => {}, 'auto', signal, method, 'convolve');
+    if (needCpu) await convolve(small, method === 'fast' ? 16 : 32, shininess, 'cpu', (d, t) => ((frac.cpu = d / t), report()), 'auto', signal, method, 'convolve');
+    frac.cpu = 1;
+    report();
   };
   const gpu = async () => {
     for (const g of ['webgpu', 'webgl2'] as const) {
       if (!needGpu || speeds.failed[g]) continue;
       try {
+        // The warm-up (device, shaders) as the first fifth: it is most of a first probe's time.
         await convolve(small.resample('angular', 16), 8, shininess.slice(0, 1), g, () => {}, 'auto', signal);
-        await convolve(small, 32, shininess, g, () => {}, 'auto', signal);
+        frac.gpu = 0.2;
+        report();
+        await convolve(small, 32, shininess, g, (d, t) => ((frac.gpu = 0.2 + (0.8 * d) / t), report()), 'auto', signal);
         break;
       } catch (e) {
         if (e instanceof Cancelled || signal?.aborted) throw e;
@@ -111,6 +142,8 @@ async function probe(map: Pkg.Map, shininess: number[], method: 'fast' | 'exact'
   // Both settled before `small` is freed (one may still be reading it when the other fails).
   const done = await Promise.allSettled([cpu(), gpu()]);
   small.free();
+  frac.cpu = frac.gpu = 1;
+  report();
   for (const d of done) if (d.status === 'rejected') throw d.reason;
 }
 
@@ -171,7 +204,7 @@ export function cancelWorker(name: string) {
 
 /** Starts worker `name` now (it compiles its wasm package at once) so its first job need not wait. */
 export function warmWorker(name: string) {
-  startWorker(name);
+  runInWorker({ op: 'warm' }, [], undefined, name).catch(() => {});
 }
 
 export function runInWorker<T>(job: import('./worker').Job, transfer: Transferable[] = [], progress?: (p: any) => void, name = 'main'): Promise<T> {
@@ -258,7 +291,7 @@ export async function convolve(
   size: number,
   shininess: number[],
   backend: Backend,
-  progress: (done: number, total: number) => void = () => {},
+  progress: (done: number, total: number, stage?: 'probe') => void = () => {},
   variant = 'auto',
   signal?: AbortSignal,
   method: 'fast' | 'exact' = 'fast',
@@ -279,7 +312,8 @@ export async function convolve(
   let order: Backend[] = [backend];
   let choice = '';
   if (backend === 'auto') {
-    await probe(map, shininess, method, signal);
+    // auto's probes report as stage 'probe' (the page says what it is doing, not "0 %").
+    await probe(map, shininess, method, signal, (d, t) => progress(d, t, 'probe'));
     const c = chooseAuto(products, inputPixels, method, speeds);
     order = c.order;
     choice = c.why;
@@ -330,7 +364,7 @@ export async function convolve(
       signal?.addEventListener('abort', stop, { once: true });
       let maps: Pkg.Maps;
       try {
-        maps = (await dev.convolve(map, 'angular', size, new Float64Array(shininess), variant, progress, token.handle())) as Pkg.Maps;
+        maps = (await dev.convolve(map, 'angular', size, new Float64Array(shininess), variant, (d: number, t: number) => progress(d, t), token.handle())) as Pkg.Maps;
       } finally {
         signal?.removeEventListener('abort', stop);
         token.free();

@@ -8,7 +8,7 @@ import { PLYLoader } from 'three/examples/jsm/loaders/PLYLoader.js';
 import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
 import { mergeGeometries } from 'three/examples/jsm/utils/BufferGeometryUtils.js';
 import { zipSync, unzipSync, gunzipSync } from 'fflate';
-import { wasm, type Wasm, gpu, convolve, chooseAuto, speeds, runInWorker, cancelWorker, warmWorker, dropDevices, Cancelled, memoryNeeded, memoryBudget, type Backend, type Result, type MapsLike } from './envlight';
+import { wasm, gpu, convolve, chooseAuto, speeds, runInWorker, cancelWorker, warmWorker, dropDevices, Cancelled, memoryNeeded, memoryBudget, validPixels, type Backend, type Result, type MapsLike } from './envlight';
 import { paperMaterial, backgroundMaterial, mapTexture, lighting } from './material';
 import { ScanSession, type MergedLike, openCamera, openOrientation, exposureSweep, intrinsicsFromFov, guidance, cameraFromDevice, qrot, injected, type Camera, type Orientation, type Q } from './scan';
 import { store, type StoredFrame, type StoredHeader } from './store';
@@ -41,9 +41,33 @@ function status(s: string, detail = s) {
 /** An error toast (dismissible); a busy status ("…") under it is cleared, it no longer holds. */
 function fail(s: string) {
   invalidate();
+  if (s) splashDone(); // the message, not a load that no longer goes on
   $('error').textContent = s;
   $('toast').hidden = !s;
   if (s && /…$/.test($('status').textContent ?? '')) status(current ? `Lit by ${roomName(current.source.file)}` : 'Ready');
+}
+/** The first screen's load steps (index.html's #splash, painted before this script ran): step
+ * `step` is running, `frac` of it done (the bar weighs the steps by their usual share of the
+ * wait), `note` its line's text. Hidden for good once the model is lit (or on an error). */
+const SPLASH = { app: [0, 0.05], engine: [0.05, 0.55], room: [0.6, 0.15], lit: [0.75, 0.25] } as const;
+function splash(step: keyof typeof SPLASH, frac = 0, note?: string) {
+  const box = $('splash');
+  if (box.hidden) return;
+  let seen = false;
+  for (const li of $('splash-steps').querySelectorAll<HTMLLIElement>('li')) {
+    const here = li.dataset.step === step;
+    li.classList.toggle('now', here);
+    li.classList.toggle('done', !seen && !here);
+    seen ||= here;
+    if (here && note) li.textContent = note;
+  }
+  const [at, share] = SPLASH[step];
+  $<HTMLProgressElement>('splash-progress').value = at + share * Math.min(Math.max(frac, 0), 1);
+}
+function splashDone() {
+  if ($('splash').hidden) return;
+  $('splash').hidden = true;
+  frameModel();
 }
 const params = new URLSearchParams(location.search);
 const plural = (n: number, one: string, many = `${one}s`) => `${n} ${n === 1 ? one : many}`;
@@ -202,6 +226,58 @@ addEventListener('resize', resize);
 /** The scan screen's model preview: a square of at most 128 CSS px and 30 % of either side. */
 const previewSize = () => Math.round(Math.min(128, 0.3 * innerWidth, 0.3 * innerHeight));
 
+/** The band of the screen (CSS px, [top, bottom]) between the status line at its tallest (two
+ * lines and a bar, 58 px) and the dock: where the model and its overlays go, never over text. */
+function freeBand(W = innerWidth, H = innerHeight, docked = [...$('dock').children].filter((e) => (e as HTMLElement).offsetParent !== null)): [number, number] {
+  const sl = $('statusline').getBoundingClientRect();
+  const top = Math.min(Math.max(sl.bottom, sl.top + 58) + 8, H / 3);
+  const bottom = Math.max(Math.min(H, ...docked.map((e) => e.getBoundingClientRect().top)) - 8, top + H / 4);
+  return [top, bottom];
+}
+
+/** The sun arrow's points on screen (CSS px): its start, its tip and the rim of its head. */
+function arrowPoints(start: THREE.Vector3, dir: THREE.Vector3, len: number, head: number, width: number): [number, number][] {
+  const r = canvas.getBoundingClientRect();
+  const side = new THREE.Vector3().crossVectors(dir, camera.getWorldDirection(new THREE.Vector3())).normalize().multiplyScalar(width / 2);
+  const tip = start.clone().addScaledVector(dir, len);
+  const base = start.clone().addScaledVector(dir, Math.max(len - head, 0));
+  return [start, tip, base.clone().add(side), base.clone().sub(side)].map((v) => {
+    const p = v.clone().project(camera);
+    return [r.left + ((p.x + 1) / 2) * r.width, r.top + ((1 - p.y) / 2) * r.height];
+  });
+}
+
+/** Keeps the sun arrow (placed by the rig just outside the model, towards the light) inside the
+ * free band, clear of the status line and the dock: its start slides back towards the model's
+ * centre (the arrow then comes out of the model) and it shortens, until every point of it is in
+ * the band; if none fits it is hidden. */
+function fitArrow() {
+  const a = rig.arrow;
+  if (!a.visible || shown === 'scan' || mode === 'xr') return;
+  const [top, bottom] = freeBand();
+  const W = innerWidth;
+  const ok = (pts: [number, number][]) => pts.every(([x, y]) => x >= 4 && x <= W - 4 && y >= top && y <= bottom);
+  const { center, radius } = rig.arrowAt;
+  const dir = rig.dir(0);
+  const scale = group.getWorldScale(new THREE.Vector3()).x;
+  const fit = (s: number, k: number) => ok(arrowPoints(center.clone().addScaledVector(dir, s * radius), dir, 0.8 * k * radius, 0.25 * k * radius, 0.12 * k * radius));
+  if (fit(1.05, 1)) return;
+  // Largest start distance (1.05 → 0 radii) and length (1 → 0.4) that fit, coarse to fine.
+  let best: [number, number] | null = null;
+  for (const k of [1, 0.8, 0.6, 0.4]) {
+    for (let s = 1.05; s >= 0 && !best; s -= 0.15) if (fit(s, k)) best = [s, k];
+    if (best) break;
+  }
+  if (!best) {
+    a.visible = false;
+    return;
+  }
+  const [s, k] = best;
+  const start = center.clone().addScaledVector(dir, s * radius);
+  a.position.copy(group.worldToLocal(start));
+  a.setLength((0.8 * k * radius) / scale, (0.25 * k * radius) / scale, (0.12 * k * radius) / scale);
+}
+
 /** In the viewer, the model is framed in the part of the screen the status line (at its tallest)
  * and the dock leave free: the projection is shifted (setViewOffset) to that band's centre and the camera
  * backs off until the model's bounding sphere fits it. */
@@ -218,9 +294,7 @@ function frameModel() {
   const docked = [...$('dock').children].filter((e) => (e as HTMLElement).offsetParent !== null);
   // The status line's tallest (two lines and a progress bar, 58 px) is kept free, so the model
   // does not move as jobs come and go or the text wraps.
-  const sl = $('statusline').getBoundingClientRect();
-  const top = preview ? 0 : Math.min(Math.max(sl.bottom, sl.top + 58) + 8, H / 3);
-  const bottom = preview ? H : Math.max(Math.min(H, ...docked.map((e) => e.getBoundingClientRect().top)) - 8, top + H / 4);
+  const [top, bottom] = preview ? [0, H] : freeBand(W, H, docked);
   const free = bottom - top;
   camera.setViewOffset(W, H, 0, H / 2 - (top + bottom) / 2, W, H);
   const box = new THREE.Box3().setFromObject(mesh);
@@ -269,11 +343,11 @@ let current: { maps: Pkg.Map[]; exponents: number[]; size: number; source: typeo
 /** Sets the environment (background and tone-mapping statistics); `bytes` are what its hash
  * names (the file as read). Picks it in the Environment menu: a bundled HDRI by name, anything
  * else under its own entry, so choosing an HDRI again always loads it. */
-async function setEnv(m: Pkg.Map, name: string, bytes?: Uint8Array) {
+async function setEnv(m: Pkg.Map, name: string, bytes?: Uint8Array, hash = true) {
   const w = await wasm();
   env = m;
   envName = name;
-  envSource = { id: envSource.id + 1, file: name, sha256: w.sha256(bytes ?? m.toExr(false)) };
+  envSource = { id: envSource.id + 1, file: name, sha256: hash ? w.sha256(bytes ?? m.toExr(false)) : '' };
   const bundled = HDRIS.find((h) => `${h}.exr` === name);
   const menu = $<HTMLSelectElement>('hdri');
   otherEnv.hidden = !!bundled;
@@ -344,7 +418,8 @@ function showView(id = pendingView?.id) {
 async function loadEnv(bytes: Uint8Array, name: string) {
   const w = await wasm();
   const m = w.readMap(bytes, name);
-  if (m.note) status(m.note);
+  // The reader's note (non-finite or negative values cleared) is for Settings → Details, not the status line.
+  if (m.note) $('details').textContent = m.note;
   await setEnv(m, name, bytes);
 }
 
@@ -394,6 +469,7 @@ function setMaps(maps: Pkg.Map[], exponents: number[], files: [string, Uint8Arra
   invalidate();
   timing.firstLit ||= performance.now();
   litOnce();
+  splashDone();
   if (!quick) timing.fullMaps ||= performance.now();
   mapFiles = files;
   const lobe = $<HTMLSelectElement>('lobe');
@@ -420,7 +496,7 @@ function parseShininess(): number[] {
 }
 
 /** The maps as files, maps.json naming the environment they came from. */
-async function mapsFrom(r: MapsLike, source: typeof envSource) {
+async function mapsFrom(r: MapsLike, source: typeof envSource, withFiles = true) {
   const w = await wasm();
   const maps: Pkg.Map[] = [];
   const exps: number[] = [];
@@ -429,10 +505,11 @@ async function mapsFrom(r: MapsLike, source: typeof envSource) {
     const m = r.map(i);
     maps.push(m);
     exps.push(r.exponent(i));
-    files.push([r.fileName(i), m.toExr(false)]);
+    if (withFiles) files.push([r.fileName(i), m.toExr(false)]);
   }
-  const json = w.tagMapsJson(r.mapsJson(), source.file, source.sha256);
-  files.push(['maps.json', new TextEncoder().encode(json)]);
+  // Untagged when the room has no digest (a scan's live maps: never written as files).
+  const json = source.sha256 ? w.tagMapsJson(r.mapsJson(), source.file, source.sha256) : r.mapsJson();
+  if (withFiles) files.push(['maps.json', new TextEncoder().encode(json)]);
   // The lobes the quadrature check flags (a lobe narrower than the map's pixels aliases).
   const aliased = (JSON.parse(json).lobes as { lobe: { shininess?: number }; warning?: string | null }[]).filter((l) => l.warning).map((l) => l.lobe?.shininess);
   return { maps, exps, files, aliased };
@@ -456,6 +533,8 @@ interface Job {
   /** The last progress shown (fraction, null = not yet) and its line, to show again when the
    * job it was hidden behind ends. */
   frac: number | null;
+  /** What the bar measures now (its estimate starts again when that changes: the probes, the quick maps, the full maps). */
+  stage: string;
   line: string;
   /** The line with the technical names (Settings → Details). */
   detail: string;
@@ -495,7 +574,7 @@ function beginJob(what: string, onCancel: () => void = () => {}, kind: JobKind =
   old?.abort.abort();
   const cancelled = old?.what ?? '';
   if (kind === 'maps') lastCancelled = cancelled; // what the maps' status lines name
-  const j: Job = { id: ++jobs, kind, what, say, abort: new AbortController(), t0: performance.now(), frac: null, line: '', detail: '', cancelled };
+  const j: Job = { id: ++jobs, kind, what, say, abort: new AbortController(), t0: performance.now(), frac: null, stage: say, line: '', detail: '', cancelled };
   j.abort.signal.addEventListener('abort', onCancel, { once: true });
   setSlot(kind, j);
   j.line = `${say}…`;
@@ -507,6 +586,10 @@ function beginJob(what: string, onCancel: () => void = () => {}, kind: JobKind =
 /** Progress of `j`: the bar, and an estimate from the rate so far (on the status line if `j` is the job it shows). */
 function jobProgress(j: Job, done: number, total: number, label = j.what, say = j.say) {
   if (slot(j.kind) !== j || total <= 0) return;
+  if (say !== j.stage) {
+    j.stage = say;
+    j.t0 = performance.now(); // the estimate is of this stage, from its own start
+  }
   const f = Math.min(done / total, 1);
   const el = (performance.now() - j.t0) / 1e3;
   const left = f > 0 && el > 0.5 ? (el * (1 - f)) / f : NaN;
@@ -553,9 +636,8 @@ function cancelJob(j = shownJob()) {
  * (one core, 3 lobes + irradiance, from a map of the same size: 64² exact 0.02 s, fast 0.19 s;
  * 128² exact 0.31 s, fast 2.6 s; 256² exact ≈ 5 s, fast 1.2 s). Below 1e9 products the exact
  * method is both exact and cheaper. */
-function cheaperMethod(input: Pkg.Map, n: number, maps: number): 'exact' | 'fast' {
-  const valid = (w: number, h: number, layout: string) => (layout === 'angular' ? (Math.PI / 4) * w * h : w * h);
-  return valid(input.width, input.height, input.layout) * valid(n, n, 'angular') * maps <= 1e9 ? 'exact' : 'fast';
+function cheaperMethod(inputPixels: number, n: number, maps: number): 'exact' | 'fast' {
+  return inputPixels * validPixels('angular', n, n) * maps <= 1e9 ? 'exact' : 'fast';
 }
 
 /** Maps ladder: a quick 32² set from a 128² copy of the room on the CPU worker (lit in about a
@@ -593,7 +675,10 @@ async function compute(size = Number($<HTMLSelectElement>('size').value), quiet 
       jobProgress(j, 0, 1, label, say);
       // The quick set always on the CPU worker (the cheaper method): a GPU's start-up (device,
       // shaders) costs more than these few thousand pixels.
-      const r = await convolve(map, n, shininess, quick ? 'cpu' : backend, (d, t) => jobProgress(j, d, t, label, say), 'auto', j.abort.signal, quick ? cheaperMethod(map, n, shininess.length + 1) : method());
+      // auto first measures this device (once a session): said as such, not as "0 %" of the maps.
+      const onProgress = (d: number, t: number, stage?: 'probe') =>
+        stage === 'probe' ? jobProgress(j, d, t, `${label}: measuring this device's back ends first (auto, once)`, `${say}: first testing this device's speed (once)`) : (quick && splash('lit', d / t), jobProgress(j, d, t, label, say));
+      const r = await convolve(map, n, shininess, quick ? 'cpu' : backend, onProgress, 'auto', j.abort.signal, quick ? cheaperMethod(validPixels(map.layout, map.width, map.height), n, shininess.length + 1) : method());
       if (j.abort.signal.aborted || envSource.id !== source.id) return; // a newer job or room: drop it
       result = r;
       const { maps, exps, files, aliased } = await mapsFrom(r.maps, source);
@@ -877,75 +962,52 @@ const live = {
   stages: { queued: 0, preview: 0, convolve: 0, apply: 0 },
   /** The last snapshot of the merge (the live view draws it when it is recent). */
   snap: null as { m: MergedLike; at: number; gen: number } | null,
+  /** auto's measurements this scan: a refresh's wall time (s) by size, smoothed, and the last one. */
+  cost: new Map<number, number>(),
+  last: null as { n: number; seconds: number; convolve: number } | null,
+  /** The size of every refresh applied this generation (the tests print them). */
+  sizes: [] as number[],
 };
+/** The live maps' refresh budget (s, a refresh's whole wall time: snapshot, convolution, applying):
+ * a frame merged just after a refresh took its snapshot waits for that one and the next, so every
+ * frame's maps are on the model within about twice this — the issue's 2 s. */
+const LIVE_BUDGET = 0.9;
+/** The live maps' tolerance (the fast method's): 1e-2 of the metric (|Δ| / (|exact| + 1 % of the
+ * mean)), for a preview replaced within seconds by the next, and the final maps at 1e-4 after Stop
+ * (a 256² → 256² set, 3 lobes + irradiance, in node here: 0.78 s at 1e-2, 1.07 s at 1e-4). */
+const LIVE_TOLERANCE = 1e-2;
+/** The sizes auto tries, largest first (the scan's own map size is added on top). */
+const LIVE_LADDER = [192, 160, 128, 96, 64, 48, 32];
+/** The cheaper CPU method's relative cost of an n² set from an n² map with `maps` maps (only
+ * ratios are used: the worker's measured times scale by it): the exact sums at ~5e8 pixel products
+ * a second, the fast method ~0.1 s + 2e-5 s per valid input pixel (wasm in node on this VM,
+ * 160²–256²; its cost is not monotone below 160², where the exact sums are cheaper anyway). */
+function liveModel(n: number, maps: number): number {
+  const px = (Math.PI / 4) * n * n;
+  return px * px * maps <= 1e9 ? (px * px * maps) / 5e8 : 0.1 + 2e-5 * px * (maps / 4);
+}
 /** The live maps' size (Settings → Scan, ?livesize=): "full" is the scan's map size (input and
- * output); a smaller size resamples the scan so far to it first (the cost is input × output). */
+ * output); a smaller size resamples the scan so far to it first (the cost is input × output);
+ * "auto" (the default) the largest size whose predicted refresh fits LIVE_BUDGET: measured
+ * refreshes at that size (smoothed), else the last refresh with its convolution scaled by
+ * liveModel; nothing measured yet: 32². */
 function liveSize(s: ScanSession): number {
   const v = $<HTMLSelectElement>('live-size').value;
-  return v === 'full' ? s.header.mapSize : Math.min(Number(v) || 32, s.header.mapSize);
-}
-
-/** The merge `m` at n² with its holes filled: the map and its coverage mask resampled to n² (their
- * ratio averages the covered part), then uncovered pixels filled by 8-neighbour dilation, pass by
- * pass, as the merge's own fill does. With `small` (the filled map at a smaller size) given, the
- * full-size map keeps its covered pixels and takes the small one's values in its holes (the
- * background shown behind the model). */
-function filledAt(w: Wasm, m: MergedLike, n: number, small?: Pkg.Map): Pkg.Map {
-  const N = m.map.width;
-  const cov = m.coverage.rgb;
-  if (small) {
-    const rgb = m.map.rgb;
-    const up = small.resample('angular', N).rgb;
-    for (let k = 0; k < N * N; k++) if (!(cov[3 * k + 1] > 0)) for (let c = 0; c < 3; c++) rgb[3 * k + c] = up[3 * k + c];
-    return new w.Map('angular', N, N, rgb);
-  }
-  const mask = new Float32Array(N * N * 3);
-  for (let k = 0; k < N * N; k++) if (cov[3 * k + 1] > 0) mask[3 * k] = mask[3 * k + 1] = mask[3 * k + 2] = 1;
-  const a = n === N ? m.map.rgb : m.map.resample('angular', n).rgb;
-  const f = n === N ? mask : new w.Map('angular', N, N, mask).resample('angular', n).rgb;
-  const rgb = new Float32Array(n * n * 3);
-  const known = new Uint8Array(n * n);
-  const inside = (i: number, j: number) => {
-    const u = (2 * (i + 0.5)) / n - 1;
-    const v = (2 * (j + 0.5)) / n - 1;
-    return u * u + v * v <= 1;
-  };
-  for (let k = 0; k < n * n; k++) {
-    if (f[3 * k + 1] > 1e-3) {
-      for (let c = 0; c < 3; c++) rgb[3 * k + c] = a[3 * k + c] / f[3 * k + 1];
-      known[k] = 1;
-    }
-  }
-  for (let pass = 0; pass < 2 * n; pass++) {
-    const add: [number, number, number, number][] = [];
-    for (let j = 0; j < n; j++) {
-      for (let i = 0; i < n; i++) {
-        const k = j * n + i;
-        if (known[k] || !inside(i, j)) continue;
-        let r = 0, g = 0, b = 0, c = 0;
-        for (let dj = -1; dj <= 1; dj++) {
-          for (let di = -1; di <= 1; di++) {
-            const ii = i + di;
-            const jj = j + dj;
-            if ((di || dj) && ii >= 0 && jj >= 0 && ii < n && jj < n && known[jj * n + ii]) {
-              const q = 3 * (jj * n + ii);
-              r += rgb[q];
-              g += rgb[q + 1];
-              b += rgb[q + 2];
-              c++;
-            }
-          }
-        }
-        if (c) add.push([k, r / c, g / c, b / c]);
-      }
-    }
-    if (!add.length) break;
-    for (const [k, r, g, b] of add) {
-      rgb.set([r, g, b], 3 * k);
-      known[k] = 1;
-    }
-  }
-  return new w.Map('angular', n, n, rgb);
+  const N = s.header.mapSize;
+  if (v === 'full') return N;
+  if (v !== 'auto') return Math.min(Number(v) || 32, N);
+  const last = live.last;
+  if (!last) return Math.min(32, N);
+  const maps = parseShininess().length + 1;
+  const ladder = [N, ...LIVE_LADDER.filter((n) => n < N)];
+  // The rest of a refresh (the merge's snapshot, the worker's round trip, filling holes,
+  // applying) is taken as fixed; only the convolution scales.
+  const predict = (n: number) => live.cost.get(n) ?? last.seconds - last.convolve + (last.convolve * liveModel(n, maps)) / liveModel(last.n, maps);
+  // Up one predicted-to-fit size at a time above the largest measured to fit (a misprediction
+  // costs one slow refresh, not a run of them).
+  const fits = ladder.filter((n) => predict(n) <= LIVE_BUDGET);
+  const proven = Math.max(0, ...[...live.cost].filter(([, t]) => t <= LIVE_BUDGET).map(([n]) => n));
+  return fits.filter((n) => n > proven).at(-1) ?? fits.find((n) => n <= proven) ?? ladder.at(-1)!;
 }
 
 /** Starts the "live" worker and runs a tiny convolution there (its wasm compiled and the fast
@@ -965,6 +1027,9 @@ function liveBegin() {
   liveEnd();
   live.applied = session?.merged ?? 0;
   live.delays = [];
+  live.sizes = [];
+  live.cost = new Map();
+  live.last = null;
   live.refreshes = live.dropped = 0;
   live.note = '';
   if (!session) return;
@@ -1005,19 +1070,31 @@ async function liveRefresh() {
     if (gen !== live.gen) return;
     live.snap = { m, at: t1, gen };
     const w = await wasm();
-    const input = small ? filledAt(w, m, n) : m.map;
-    const full = small ? filledAt(w, m, s.header.mapSize, input) : m.map;
     const shininess = parseShininess();
-    const r = await convolve(input, n, shininess, 'cpu', () => {}, 'auto', undefined, cheaperMethod(input, n, shininess.length + 1), 'live');
+    const N = s.header.mapSize;
+    // The holes filled, the resampling and the convolution all in the "live" worker: the page's
+    // thread only uploads the results (it also draws the camera, the preview and takes frames).
+    const [rgb, cov] = [m.map.rgb, m.coverage.rgb]; // fresh copies, transferred
+    const r = await runInWorker<{ maps: import('./worker').ConvolvedMap[]; mapsJson: string; full: Float32Array; seconds: number; convolveSeconds: number }>(
+      { op: 'live', width: N, rgb, coverage: cov, size: n, filled: !small, shininess, method: cheaperMethod(validPixels('angular', n, n), n, shininess.length + 1), tolerance: LIVE_TOLERANCE },
+      [rgb.buffer, cov.buffer],
+      undefined,
+      'live',
+    );
+    const full = new w.Map('angular', N, N, r.full);
+    const out = r.maps;
+    const result: MapsLike = { count: out.length, map: (i) => new w.Map(out[i].layout, out[i].width, out[i].height, out[i].rgb), exponent: (i) => out[i].exponent, fileName: (i) => out[i].file, mapsJson: () => r.mapsJson };
     const t2 = performance.now();
     // Stale (the scan stopped or started again), or a job a person started: dropped.
     if (gen !== live.gen || !scanning || job) {
       live.dropped++;
       return;
     }
-    await setEnv(full, 'the scan so far');
+    // No digest of the room nor EXR files for these (Export is not on the scan screen; the final
+    // maps after Stop have both): an EXR encode and a SHA-256 less on the page's thread a refresh.
+    await setEnv(full, 'the scan so far', undefined, false);
     const source = envSource;
-    const { maps, exps, files } = await mapsFrom(r.maps, source);
+    const { maps, exps, files } = await mapsFrom(result, source, false);
     if (gen !== live.gen || envSource.id !== source.id) {
       live.dropped++;
       return;
@@ -1030,6 +1107,11 @@ async function liveRefresh() {
     live.refreshes++;
     live.seconds = r.seconds;
     live.size = n;
+    live.sizes.push(n);
+    const wall = (now - t0) / 1e3;
+    const had = live.cost.get(n);
+    live.cost.set(n, had === undefined ? wall : 0.5 * (had + wall));
+    live.last = { n, seconds: wall, convolve: r.convolveSeconds };
     live.note = `Model lit by ${plural(frames, 'frame')}`;
   } catch (e) {
     if (!(e instanceof Cancelled) && gen === live.gen) live.note = `Live maps failed: ${(e as Error).message ?? e}`;
@@ -1188,6 +1270,7 @@ function showCamera(v: HTMLVideoElement | null) {
 
 function setScreen(s: 'home' | 'scan' | 'ar') {
   shown = s;
+  if (s !== 'home') splashDone();
   $('actions').hidden = s !== 'home';
   if (s !== 'home') $('kept').hidden = true;
   $('scanbar').hidden = s !== 'scan';
@@ -1450,6 +1533,7 @@ const loop = (t: number, frame?: XRFrame) => {
   redraw = Math.max(0, redraw - 1);
   drawnAt = now;
   rig.update(renderer, mesh, true);
+  fitArrow();
   renderer.render(scene, camera);
 };
 renderer.setAnimationLoop(loop);
@@ -1519,7 +1603,23 @@ $('photo').onclick = guard(async () => {
   if (nav.canShare?.({ files: [file] }) && !params.has('test')) await nav.share({ files: [file], title: 'envlight' }).catch(() => {});
   else download(new Uint8Array(await blob.arrayBuffer()), 'envlight-photo.png', 'image/png');
 });
-$('ar-export').onclick = guard(exportMaps);
+// The toolbar's Export: a sheet that says what each export is for (the developer's maps zip last).
+const exportsSheet = $<HTMLDialogElement>('exports');
+$('ar-export').onclick = () => {
+  $('x-capture').hidden = !session?.frames.length;
+  $<HTMLButtonElement>('x-room').disabled = !env;
+  exportsSheet.showModal();
+};
+$('exports-close').onclick = () => exportsSheet.close();
+exportsSheet.addEventListener('click', (e) => {
+  const r = exportsSheet.getBoundingClientRect();
+  if (e.target === exportsSheet && (e.clientX < r.left || e.clientX > r.right || e.clientY < r.top || e.clientY > r.bottom)) exportsSheet.close();
+});
+const fromSheet = (f: () => unknown) => guard(() => (exportsSheet.close(), f()));
+$('x-engines').onclick = fromSheet(exportEngines);
+$('x-room').onclick = fromSheet(() => exportEnv('exr'));
+$('x-capture').onclick = fromSheet(exportCapture);
+$('x-maps').onclick = fromSheet(exportMaps);
 $('export').onclick = guard(exportMaps);
 $('export-engines').onclick = guard(exportEngines);
 $('export-exr').onclick = guard(() => exportEnv('exr'));
@@ -1912,6 +2012,25 @@ async function benchShading(o: { frames: number }) {
   return { oursMs: Math.min(ours, ours2), standardMs: theirs, width: canvas.width, height: canvas.height, triangles: mesh.geometry.index ? mesh.geometry.index.count / 3 : 0 };
 }
 
+/** The sun arrow as drawn (after two frames), in CSS px: its points' box [x0, y0, x1, y1] (start,
+ * tip, the rim of its head), and the free band it must stay in; null when it is not shown. */
+async function arrowBox() {
+  invalidate();
+  await new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)));
+  const a = rig.arrow;
+  if (!a.visible || !group.visible) return null;
+  a.updateWorldMatrix(true, true);
+  const start = a.getWorldPosition(new THREE.Vector3());
+  const tip = a.cone.getWorldPosition(new THREE.Vector3());
+  const s = a.getWorldScale(new THREE.Vector3()).x;
+  const pts = arrowPoints(start, tip.clone().sub(start).normalize(), tip.distanceTo(start), a.cone.scale.y * s, a.cone.scale.x * s);
+  const xs = pts.map((p) => p[0]);
+  const ys = pts.map((p) => p[1]);
+  const sl = $('statusline').getBoundingClientRect();
+  const dock = Math.min(innerHeight, ...[...$('dock').children].filter((e) => (e as HTMLElement).offsetParent !== null).map((e) => e.getBoundingClientRect().top));
+  return { box: [Math.min(...xs), Math.min(...ys), Math.max(...xs), Math.max(...ys)], status: [sl.left, sl.top, sl.right, sl.bottom], dock, length: tip.distanceTo(start) / s };
+}
+
 /** Loses the WebGL context (WEBGL_lose_context) and, after `ms`, restores it. */
 function loseContext(ms: number) {
   const ext = gl.getExtension('WEBGL_lose_context');
@@ -2148,17 +2267,23 @@ if (params.has('model')) $<HTMLSelectElement>('model').value = params.get('model
 
 resize();
 const ready = (async () => {
-  status('Loading…');
+  status('Opening envlight…');
   // The CPU worker compiles its wasm while the page does its own.
   warmWorker('convolve'); // the quick maps run there
-  await wasm();
+  const mb = (b: number) => (b / 1e6).toFixed(1);
+  splash('engine', 0, 'Loading the lighting engine (once)');
+  await wasm((d, t) => splash('engine', t ? d / t : 0, `Loading the lighting engine (once): ${mb(d)}${t ? ` of ${mb(t)}` : ''} MB`));
+  splash('engine', 1, 'Starting the lighting engine');
   timing.wasm = performance.now();
+  splash('room');
   const name = $<HTMLSelectElement>('model').value;
   await useModel(name, undefined, false);
   timing.model = performance.now();
+  splash('room', 0.4);
   await loadBundled('venice');
   timing.room = performance.now();
   await showKept();
+  splash('lit');
   if (!params.has('test')) {
     const maps = compute().catch((e) => fail(String(e?.message ?? e)));
     // AO once the first maps are on the model: the bake holds the main thread for about a second.
@@ -2166,6 +2291,7 @@ const ready = (async () => {
     await bakeModel(name);
     await maps;
   } else {
+    splashDone();
     await bakeModel(name);
     status('Ready (test mode)');
   }
@@ -2189,6 +2315,7 @@ const ready = (async () => {
   modelBox,
   compareZipWithCli,
   shadowProbe,
+  arrowBox,
   chooseAuto,
   speeds: () => JSON.parse(JSON.stringify(speeds)),
   exportEngines: async () => btoa(Array.from(await exportEngines(), (c) => String.fromCharCode(c)).join('')),
@@ -2211,7 +2338,7 @@ const ready = (async () => {
     environment: { ...envSource },
     job: (job ?? aoJob)?.what ?? '',
     aoJob: aoJob?.what ?? '',
-    live: { gen: live.gen, refreshes: live.refreshes, dropped: live.dropped, applied: live.applied, delays: live.delays, seconds: live.seconds, size: live.size, running: live.running, pending: live.pending, stages: live.stages },
+    live: { gen: live.gen, refreshes: live.refreshes, dropped: live.dropped, applied: live.applied, delays: live.delays, seconds: live.seconds, size: live.size, sizes: live.sizes, cost: Object.fromEntries(live.cost), running: live.running, pending: live.pending, stages: live.stages },
     ao: aoFor === mesh.geometry ? { note: aoNote, sum: (mesh.geometry.getAttribute('aoVertex').array as Float32Array).reduce((a, v) => a + v, 0), floor: floor?.uuid ?? '' } : null,
     timing,
     lights: found.maps && found.maps === current?.maps ? { count: found.list.length, stop: found.stop, directions: found.list.map((l) => l.direction), ms: found.ms, removeMs: found.removeMs, maps: found.rem.length } : null,

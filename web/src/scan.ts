@@ -262,8 +262,23 @@ function tables(n: number) {
   return tableCache.get(n)!;
 }
 
-/** 8-bit RGB → PNG bytes (lossless: a 2D canvas keeps opaque pixels exactly). */
+/** 8-bit RGB → PNG bytes (lossless: a 2D canvas keeps opaque pixels exactly), in the "png"
+ * worker (Chrome encodes an OffscreenCanvas's PNG on the calling thread: ~0.15 s of the page's
+ * thread a 640×360 frame here, the largest part of a scan's main-thread time); on the page where
+ * a worker has no OffscreenCanvas. */
 export async function encodePng(rgb: Uint8Array, w: number, h: number): Promise<Uint8Array> {
+  if (pngInWorker) {
+    try {
+      const copy = rgb.slice(); // the caller keeps its frame
+      return (await runInWorker<{ png: Uint8Array }>({ op: 'png', rgb: copy, width: w, height: h }, [copy.buffer], undefined, 'png')).png;
+    } catch {
+      pngInWorker = false;
+    }
+  }
+  return encodePngHere(rgb, w, h);
+}
+let pngInWorker = typeof Worker !== 'undefined';
+async function encodePngHere(rgb: Uint8Array, w: number, h: number): Promise<Uint8Array> {
   const c = new OffscreenCanvas(w, h);
   const g = c.getContext('2d')!;
   const img = g.createImageData(w, h);

@@ -18,6 +18,14 @@ export type Job =
   // The lights of an environment (envlight_core::lights, as `envlight lights`) and, if any, every
   // map of a set with their part taken out (engine.rs without_sources; shininess < 0: irradiance).
   | { op: 'lights'; env: MapData; maps: (MapData & { shininess: number })[] }
+  // A scan's live maps: the merge so far (N², its coverage) with its holes filled at `size`² (or
+  // `filled`: the merge's own fill, size = N), convolved; and the N² map with its holes filled
+  // (the background): all of it off the page's thread.
+  | { op: 'live'; width: number; rgb: Float32Array; coverage: Float32Array; size: number; filled: boolean; shininess: number[]; method: 'fast' | 'exact'; tolerance: number }
+  // Nothing: the worker's wasm package compiled (warmWorker).
+  | { op: 'warm' }
+  // 8-bit RGB → PNG bytes (a scan's frames, stored and exported): no wasm needed.
+  | { op: 'png'; rgb: Uint8Array; width: number; height: number }
   // The background of a room that is not an angular map: a `size`² angular copy and the core's
   // Reinhard 2002 statistics of it (scale, white²).
   | ({ op: 'view'; size: number } & MapData);
@@ -52,17 +60,139 @@ function progressEvery(post: (m: object) => void) {
   };
 }
 
+/** The merge `map` (coverage `cov`) at n² with its holes filled: the map and its coverage mask resampled to n² (their
+ * ratio averages the covered part), then uncovered pixels filled by 8-neighbour dilation, pass by
+ * pass, as the merge's own fill does. With `small` (the filled map at a smaller size) given, the
+ * full-size map keeps its covered pixels and takes the small one's values in its holes (the
+ * background shown behind the model). */
+function filledAt(map: w.Map, cov: Float32Array, n: number, small?: w.Map): w.Map {
+  const N = map.width;
+  if (small) {
+    const rgb = map.rgb;
+    const big = small.resample('angular', N);
+    const up = big.rgb;
+    big.free();
+    for (let k = 0; k < N * N; k++) if (!(cov[3 * k + 1] > 0)) for (let c = 0; c < 3; c++) rgb[3 * k + c] = up[3 * k + c];
+    return new w.Map('angular', N, N, rgb);
+  }
+  const mask = new Float32Array(N * N * 3);
+  for (let k = 0; k < N * N; k++) if (cov[3 * k + 1] > 0) mask[3 * k] = mask[3 * k + 1] = mask[3 * k + 2] = 1;
+  // The intermediate maps freed at once (wasm memory, not left to the GC over a long scan).
+  const at = (m: w.Map) => {
+    const r = m.resample('angular', n);
+    const v = r.rgb;
+    r.free();
+    return v;
+  };
+  const a = n === N ? map.rgb : at(map);
+  let f: Float32Array = mask;
+  if (n !== N) {
+    const mm = new w.Map('angular', N, N, mask);
+    f = at(mm);
+    mm.free();
+  }
+  const rgb = new Float32Array(n * n * 3);
+  const known = new Uint8Array(n * n);
+  const inside = (i: number, j: number) => {
+    const u = (2 * (i + 0.5)) / n - 1;
+    const v = (2 * (j + 0.5)) / n - 1;
+    return u * u + v * v <= 1;
+  };
+  for (let k = 0; k < n * n; k++) {
+    if (f[3 * k + 1] > 1e-3) {
+      for (let c = 0; c < 3; c++) rgb[3 * k + c] = a[3 * k + c] / f[3 * k + 1];
+      known[k] = 1;
+    }
+  }
+  for (let pass = 0; pass < 2 * n; pass++) {
+    const add: [number, number, number, number][] = [];
+    for (let j = 0; j < n; j++) {
+      for (let i = 0; i < n; i++) {
+        const k = j * n + i;
+        if (known[k] || !inside(i, j)) continue;
+        let r = 0, g = 0, b = 0, c = 0;
+        for (let dj = -1; dj <= 1; dj++) {
+          for (let di = -1; di <= 1; di++) {
+            const ii = i + di;
+            const jj = j + dj;
+            if ((di || dj) && ii >= 0 && jj >= 0 && ii < n && jj < n && known[jj * n + ii]) {
+              const q = 3 * (jj * n + ii);
+              r += rgb[q];
+              g += rgb[q + 1];
+              b += rgb[q + 2];
+              c++;
+            }
+          }
+        }
+        if (c) add.push([k, r / c, g / c, b / c]);
+      }
+    }
+    if (!add.length) break;
+    for (const [k, r, g, b] of add) {
+      rgb.set([r, g, b], 3 * k);
+      known[k] = 1;
+    }
+  }
+  return new w.Map('angular', n, n, rgb);
+}
+
+
 let merger: w.Merger | null = null;
 let mergeScan: w.Scan | null = null;
 
-const ready = init();
+// The wasm package is compiled on a worker's first job (warmWorker sends 'warm' at once); the
+// PNG worker never needs it and never loads it.
+let ready: Promise<unknown> | null = null;
 
 self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
   const { id, job } = e.data;
   const post = (m: object, transfer: Transferable[] = []) => (self as unknown as Worker).postMessage({ id, ...m }, transfer);
   try {
-    await ready;
-    if (job.op === 'convolve') {
+    if (job.op !== 'png') await (ready ??= init());
+    if (job.op === 'warm') {
+      post({ ok: true });
+    } else if (job.op === 'png') {
+      const c = new OffscreenCanvas(job.width, job.height);
+      const g = c.getContext('2d')!;
+      const img = g.createImageData(job.width, job.height);
+      for (let i = 0, j = 0; i < job.rgb.length; i += 3, j += 4) {
+        img.data[j] = job.rgb[i];
+        img.data[j + 1] = job.rgb[i + 1];
+        img.data[j + 2] = job.rgb[i + 2];
+        img.data[j + 3] = 255;
+      }
+      g.putImageData(img, 0, 0);
+      const png = new Uint8Array(await (await c.convertToBlob({ type: 'image/png' })).arrayBuffer());
+      post({ ok: true, png }, [png.buffer]);
+    } else if (job.op === 'live') {
+      const N = job.width;
+      const map = new w.Map('angular', N, N, job.rgb);
+      const t0 = performance.now();
+      let input: w.Map | null = null;
+      let full: w.Map | null = null;
+      let r: w.Maps | null = null;
+      let convolveSeconds = 0;
+      try {
+        input = job.filled ? map : filledAt(map, job.coverage, job.size);
+        full = job.filled ? map : filledAt(map, job.coverage, N, input);
+        const fullRgb = full.rgb;
+        const t1 = performance.now();
+        r = w.convolveCpu(input, 'angular', job.size, new Float64Array(job.shininess), null, job.method, job.tolerance);
+        convolveSeconds = (performance.now() - t1) / 1e3;
+        const maps: ConvolvedMap[] = [];
+        for (let i = 0; i < r.count; i++) {
+          const m = r.map(i);
+          maps.push({ file: r.fileName(i), exponent: r.exponent(i), layout: m.layout, width: m.width, height: m.height, rgb: m.rgb });
+          m.free();
+        }
+        post({ ok: true, maps, mapsJson: r.mapsJson(), full: fullRgb, seconds: (performance.now() - t0) / 1e3, convolveSeconds }, [...maps.map((m) => m.rgb.buffer), fullRgb.buffer]);
+      } finally {
+        r?.free();
+        if (full && full !== map) full.free();
+        if (input && input !== map) input.free();
+        map.free();
+      }
+    } else if (job.op === 'convolve') {
       const map = new w.Map(job.layout, job.width, job.height, job.rgb);
       const t0 = performance.now();
       let r: w.Maps;

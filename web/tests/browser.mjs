@@ -180,6 +180,30 @@ async function dismiss(p) {
 }
 /** Maps of the chosen size (not the quick first set) or an error. */
 const fullMaps = (p, ms = 180000) => until(p, () => (window.envlight?.state().maps && !window.envlight.state().maps.quick && !window.envlight.state().job && !window.envlight.state().lightsPending) || window.envlight?.state().error, null, ms);
+/** An init script: records the first screen's splash (its running step, bar and visibility) from
+ * the parsed page on, every 20 ms until it is hidden, into window.__splash. */
+function splashRecorder() {
+  const seen = (window.__splash = []);
+  const poll = () => {
+    const s = document.getElementById('splash');
+    if (s) {
+      const now = s.querySelector('li.now')?.textContent ?? '';
+      const v = document.getElementById('splash-progress')?.value ?? -1;
+      const vis = !s.hidden && s.getClientRects().length > 0;
+      const last = seen.at(-1);
+      if (!last || last.now !== now || last.v !== v || last.vis !== vis) seen.push({ t: performance.now(), now, v, vis });
+    }
+    if (s && !s.hidden) setTimeout(poll, 20);
+  };
+  document.addEventListener('readystatechange', poll, { once: true });
+}
+/** The maps zip through the toolbar's Export sheet (its developer entry; the sheet closes). */
+async function exportMapsZip(p) {
+  await p.click('#ar-export');
+  await p.waitForSelector('#exports[open]');
+  const [dl] = await Promise.all([p.waitForEvent('download'), p.click('#x-maps')]);
+  return dl;
+}
 /** The phone-first interface and the one-job rule (ONLY=ui runs just these). */
 async function uiTests() {
   // ---- The phone-first interface at phone and desktop viewports.
@@ -237,7 +261,7 @@ async function uiTests() {
       const shown = (e) => e.getClientRects().length > 0 && getComputedStyle(e).visibility !== 'hidden';
       const name = (e) => e.id || e.dataset.preset || e.dataset.hdri || e.textContent.trim().slice(0, 24) || e.tagName;
       const dialog = document.getElementById('settings');
-      const controls = [...document.querySelectorAll('button, select, input, .file')].filter((e) => shown(e) && !(e.tagName === 'INPUT' && e.closest('.file')) && (!e.closest('dialog') || dialog.open));
+      const controls = [...document.querySelectorAll('button, select, input, .file')].filter((e) => shown(e) && !(e.tagName === 'INPUT' && e.closest('.file')) && (!e.closest('dialog') || e.closest('dialog').open));
       const small = controls
         .map((e) => [e, (e.type === 'checkbox' || e.type === 'radio') && e.closest('label') ? e.closest('label') : e])
         .map(([e, t]) => [name(e), Math.round(t.getBoundingClientRect().width), Math.round(t.getBoundingClientRect().height)])
@@ -292,12 +316,24 @@ async function uiTests() {
   const firstLit = [];
   for (const [name, viewport, dpr, mobile] of viewports) {
     const ctx = await browser.newContext({ viewport, deviceScaleFactor: dpr, isMobile: mobile, hasTouch: mobile, permissions: ['camera'] });
+    // The first screen (first viewport only): the splash's steps as they change, from the parsed page on.
+    if (name === viewports[0][0]) await ctx.addInitScript(splashRecorder);
     const p = await ctx.newPage();
     p.on('pageerror', (e) => logs.push(`${name} pageerror: ${e.message}`));
     try {
       await p.goto(`${base}/?sensors=inject&size=16&backend=cpu`);
       await fullMaps(p);
       const s0 = await p.evaluate(() => window.envlight.state());
+      if (name === viewports[0][0]) {
+        // The paint bound: a cold browser's first frame here came 1.7–1.8 s after navigation at load 7–8
+        // whatever the page (its markup parsed by 0.17 s), a warm one's 0.26–0.53 s; 2.5 s leaves margin.
+        const sp = await p.evaluate(() => ({ seen: window.__splash, fcp: performance.getEntriesByName('first-contentful-paint')[0]?.startTime ?? NaN, dcl: performance.getEntriesByType('navigation')[0]?.domContentLoadedEventEnd ?? NaN, title: document.getElementById('splash-title')?.textContent, hidden: document.getElementById('splash')?.hidden }));
+        const seen = sp.seen ?? [];
+        const steps = [...new Set(seen.filter((x) => x.vis).map((x) => x.now.replace(/: [\d.]+( of [\d.]+)? MB$/, '')))];
+        const rising = seen.every((x, i) => i === 0 || x.v >= seen[i - 1].v - 1e-9);
+        check(seen[0]?.vis && /Starting the app/.test(seen[0].now) && sp.title === 'envlight' && steps.length >= 4 && rising && sp.hidden && sp.fcp <= 2500,
+          `${name} first screen: first contentful paint ${sp.fcp.toFixed(0)} ms after navigation (≤ 2500 asserted; the page parsed at ${sp.dcl.toFixed(0)} ms) with the app's title "${sp.title}", what it does and the load's steps: ${steps.map((t) => `"${t}"`).join(' → ')} (bar ${seen.map((x) => x.v.toFixed(2)).filter((v, i, a) => v !== a[i - 1]).join(' → ')}, never going back: ${rising}); hidden once the model is lit (${(s0.timing.firstLit / 1e3).toFixed(1)} s): ${sp.hidden}`);
+      }
       firstLit.push(`${name} ${(s0.timing.firstLit / 1e3).toFixed(1)} s`);
       await p.waitForTimeout(200);
       const home = await layout(p);
@@ -321,6 +357,14 @@ async function uiTests() {
         await p.waitForSelector('#settings[open]');
         facts.push(['settings', await phoneFacts(p, notch(viewport))]);
         await p.click('#settings-close');
+        // The toolbar's Export: a sheet of choices in plain words (what each file is for).
+        await p.click('#ar-export');
+        await p.waitForSelector('#exports[open]');
+        facts.push(['export sheet', await phoneFacts(p, notch(viewport))]);
+        const sheet = await p.evaluate(() => [...document.querySelectorAll('#exports .choices button')].filter((b) => !b.hidden).map((b) => b.textContent));
+        await p.click('#exports-close');
+        check(sheet.some((t) => /game engine/.test(t) && /KTX2/.test(t)) && sheet.some((t) => /HDR image/.test(t)) && sheet.some((t) => /^For developers/.test(t) && /maps\.json/.test(t)) && !(await p.evaluate(() => document.getElementById('exports').open)),
+          `${name}: the toolbar's Export opens a sheet that says what each export is for: ${sheet.map((t) => `"${t.slice(0, 40)}…"`).join(', ')}; ✕ closes it`);
         const jargon = /²|\bs = \d|\.exr|\bAO\b|cpu|webgl|webgpu|maps/i;
         const bad = facts.filter(([, f]) => f.small.length || f.outside.length || f.lowContrast.length || f.overlapping.length);
         check(!bad.length && !jargon.test(facts[0][1].line),
@@ -415,7 +459,7 @@ async function uiTests() {
     });
     await fullMaps(race);
     const landed = performance.now();
-    const [dl] = await Promise.all([race.waitForEvent('download'), race.click('#ar-export')]);
+    const dl = await exportMapsZip(race);
     const exported = await readFile(await dl.path());
     const cmp = await race.evaluate((o) => window.envlight.compareZipWithCli(o), { zip: exported.toString('base64'), cli: `${fx}/test-output/cli_hall32` });
     await race.waitForTimeout(Math.max(0, 5000 - (performance.now() - landed))); // the cancelled 128² job must not land afterwards
@@ -473,7 +517,7 @@ const previewLayout = (p) =>
  * (256² from 256²), which do not meet 2 s on this VM: measured and printed. */
 async function liveTests() {
   // The printed-only sizes (~50 s) run with ENVLIGHT_WEB_FULL=1 (or LIVE_SIZE=64 / full).
-  const sizes = process.env.LIVE_SIZE ? [[process.env.LIVE_SIZE, 14, process.env.LIVE_SIZE === '32']] : [['32', 14, true], ...(process.env.ENVLIGHT_WEB_FULL ? [['64', 14, false], ['full', 24, false]] : [])];
+  const sizes = process.env.LIVE_SIZE ? [[process.env.LIVE_SIZE, 14, ['32', 'auto'].includes(process.env.LIVE_SIZE)]] : [['auto', 14, true], ...(process.env.ENVLIGHT_WEB_FULL ? [['32', 14, true], ['64', 14, false], ['full', 24, false]] : [])];
   for (const [livesize, seconds, assert] of sizes) {
     const ctx = await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 2, isMobile: true, hasTouch: true, permissions: ['camera'] });
     const p = await ctx.newPage();
@@ -482,15 +526,23 @@ async function liveTests() {
     try {
       await p.goto(`${base}/?test&sensors=inject&livesize=${livesize}${process.env.LIVE_QS ?? ''}`);
       await p.evaluate(() => window.envlight.ready);
+      // The page's longest task while scanning (the live maps must never block it).
+      await p.evaluate(() => {
+        window.__long = [];
+        new PerformanceObserver((l) => window.__long.push(...l.getEntries().map((e) => e.duration))).observe({ type: 'longtask' });
+      });
       await turn(p);
       await p.click('#scan-start');
       await until(p, () => window.envlight.state().scanning || window.envlight.state().error, null, 30000);
       await p.waitForTimeout(seconds * 1000);
       const st = await p.evaluate(() => window.envlight.state());
+      const longest = await p.evaluate(() => Math.max(0, ...window.__long));
       const lay = await previewLayout(p);
       await p.screenshot({ path: join(out, `live_${livesize}.png`) }); // the scan screen, for a look
       const d = delaySummary(st.live.delays);
-      const what = `live maps (${livesize === 'full' ? `the scan's full map size: ${st.live.size}² maps from the 256² scan map` : `${st.live.size}² maps from the 256² scan map resampled to ${st.live.size}²`}), ${seconds} s of scanning, ${st.frames} frames merged: ${st.live.refreshes} refreshes (${st.live.seconds.toFixed(2)} s in the worker the last), ${st.live.dropped} dropped (the last by stage: waiting for the merge queue ${st.live.stages.queued.toFixed(0)} ms, snapshot ${st.live.stages.preview.toFixed(0)} ms, convolution ${st.live.stages.convolve.toFixed(0)} ms, applying ${st.live.stages.apply.toFixed(0)} ms); delay from a frame's merge to the maps holding it on the model: ${d.text}`;
+      const sizesSeen = st.live.sizes.reduce((a, n) => (a.at(-1)?.[0] === n ? (a.at(-1)[1]++, a) : [...a, [n, 1]]), []).map(([n, k]) => `${n}²×${k}`).join(' → ');
+      const full = st.live.sizes.filter((n) => n === 256).length;
+      const what = `live maps (${livesize === 'auto' ? `auto: sizes by refresh ${sizesSeen} (${full} of ${st.live.sizes.length} at the scan's full 256²; measured refresh walls ${Object.entries(st.live.cost).map(([n, t]) => `${n}² ${t.toFixed(2)} s`).join(', ')})` : livesize === 'full' ? `the scan's full map size: ${st.live.size}² maps from the 256² scan map` : `${st.live.size}² maps from the 256² scan map resampled to ${st.live.size}²`}), ${seconds} s of scanning, ${st.frames} frames merged: ${st.live.refreshes} refreshes (${st.live.seconds.toFixed(2)} s in the worker the last), ${st.live.dropped} dropped, the page's longest task ${longest.toFixed(0)} ms (the last by stage: waiting for the merge queue ${st.live.stages.queued.toFixed(0)} ms, snapshot ${st.live.stages.preview.toFixed(0)} ms, convolution ${st.live.stages.convolve.toFixed(0)} ms, applying ${st.live.stages.apply.toFixed(0)} ms); delay from a frame's merge to the maps holding it on the model: ${d.text}`;
       if (process.env.LIVE_DEBUG) console.log(st.live.delays.map((v) => Math.round(v)).join(' '));
       if (assert) {
         check(!st.error && st.live.refreshes >= 3 && d.n >= 5 && d.max <= LIVE_MAX_MS && st.maps?.file === 'the scan so far' && lay.onTop && lay.inside && !lay.central && lay.camera === 'block',
@@ -578,10 +630,16 @@ async function shadowTests() {
     await p.click('#samples button[data-hdri=sky]');
     await until(p, () => (window.envlight.state().maps?.file === 'sky.exr' && !window.envlight.state().maps.quick && !window.envlight.state().job && window.envlight.state().lights) || window.envlight.state().error, null, 120000);
     const longest = await p.evaluate(() => Math.max(0, ...window.__long));
+    // The sun arrow stays out of the status line and the dock (the text areas), on the start screen and in AR.
+    const arrowOk = (a) => a && a.box[1] >= a.status[3] && a.box[3] <= a.dock && a.box[0] >= 0 && a.box[2] <= 390;
+    const arrowHome = await p.evaluate(() => window.envlight.arrowBox());
     await p.click('#ar');
     await until(p, () => window.envlight.state().mode === 'ar' || window.envlight.state().error, null, 30000);
     await cameraShown(p);
     const st = await p.evaluate(() => window.envlight.state());
+    const arrowAr = await p.evaluate(() => window.envlight.arrowBox());
+    const fa = (a) => (a ? `box ${a.box.map(Math.round).join(',')} (length ${a.length.toFixed(2)}) vs the status line's bottom ${Math.round(a.status[3])} and the dock's top ${Math.round(a.dock)}` : 'not shown');
+    check(arrowOk(arrowHome) && arrowOk(arrowAr), `the sun arrow clear of the text areas: start screen ${fa(arrowHome)}; AR ${fa(arrowAr)}`);
     // Away from the sun on the floor, from envlight's direction (z up) by the test itself: three.js
     // (x, y, z) = envlight (x, z, −y), so the horizontal away vector is (−d_x, 0, d_y); turned 90°
     // about +y: (x, y, z) → (z, y, −x).
@@ -635,7 +693,7 @@ async function engineTests(shared) {
     });
     const zipPath = join(out, 'engines.zip');
     await dl.saveAs(zipPath);
-    const [mdl] = await Promise.all([p.waitForEvent('download'), p.click('#ar-export')]);
+    const mdl = await exportMapsZip(p);
     const maps = unzipSync(new Uint8Array(await readFile(await mdl.path())));
     const mapsDir = join(out, 'engine_maps');
     await rm(mapsDir, { recursive: true, force: true });
@@ -785,8 +843,8 @@ try {
   const dark = await pixel();
   check(dark[0] + dark[1] + dark[2] < lit[0] + lit[1] + lit[2], `kd = 0 darkens the diffuse teapot (pixel ${lit} → ${dark})`);
   await app.screenshot({ path: join(out, 'replay.png') });
-  // Export from the toolbar.
-  const [download] = await Promise.all([app.waitForEvent('download'), app.click('#ar-export')]);
+  // Export from the toolbar (its sheet's developer entry).
+  const download = await exportMapsZip(app);
   const zip = await readFile(await download.path());
   await writeFile(join(out, 'envlight-maps.zip'), zip);
   const names = ['maps.json', 'irradiance.exr', 'specular_s10.exr', 'specular_s60.exr', 'specular_s300.exr'];

@@ -37,7 +37,10 @@ const small = () =>
       .filter(([, w, h]) => w < 44 || h < 44),
   );
 const t0 = Date.now();
-await p.goto(`${base}/?sensors=inject`);
+await p.goto(`${base}/?sensors=inject`, { waitUntil: 'commit' });
+await p.waitForTimeout(700);
+await shot('first_paint');
+await p.waitForLoadState('load');
 await p.waitForTimeout(300);
 await shot('first_open');
 await p.waitForFunction(() => window.envlight?.state().maps, null, { timeout: 120000 });
@@ -55,6 +58,11 @@ await p.waitForTimeout(400);
 await shot('sky_computing');
 await p.waitForFunction(() => window.envlight.state().maps?.file === 'sky.exr' && !window.envlight.state().maps.quick && !window.envlight.state().job, null, { timeout: 300000 });
 await shot('sky_done');
+await p.tap('#ar-export');
+await p.waitForTimeout(300);
+await shot('export_sheet');
+console.log('small controls, export sheet:', JSON.stringify(await small()));
+await p.tap('#exports-close');
 await p.tap('#material-open');
 await shot('material');
 console.log('small controls, material:', JSON.stringify(await small()));
