@@ -1061,11 +1061,9 @@ async function liveRefresh() {
   try {
     const t0 = performance.now();
     const n = liveSize(s);
-    // Smaller than the scan's map: the snapshot without holes filled (the merge's fill is a
-    // dilation over every pixel of the full map, the dearest part of a snapshot) and the holes
-    // filled at the live size instead; at the full size, the merge's own fill.
-    const small = n < s.header.mapSize;
-    const { m, frames, started } = await s.previewCounted(!small);
+    // The snapshot without its holes filled (the merge's fill is a dilation over every pixel of
+    // the full map on the page's thread, the dearest part of a snapshot): the worker fills them.
+    const { m, frames, started } = await s.previewCounted(false);
     const t1 = performance.now();
     if (gen !== live.gen) return;
     live.snap = { m, at: t1, gen };
@@ -1076,7 +1074,7 @@ async function liveRefresh() {
     // thread only uploads the results (it also draws the camera, the preview and takes frames).
     const [rgb, cov] = [m.map.rgb, m.coverage.rgb]; // fresh copies, transferred
     const r = await runInWorker<{ maps: import('./worker').ConvolvedMap[]; mapsJson: string; full: Float32Array; seconds: number; convolveSeconds: number }>(
-      { op: 'live', width: N, rgb, coverage: cov, size: n, filled: !small, shininess, method: cheaperMethod(validPixels('angular', n, n), n, shininess.length + 1), tolerance: LIVE_TOLERANCE },
+      { op: 'live', width: N, rgb, coverage: cov, size: n, shininess, method: cheaperMethod(validPixels('angular', n, n), n, shininess.length + 1), tolerance: LIVE_TOLERANCE },
       [rgb.buffer, cov.buffer],
       undefined,
       'live',

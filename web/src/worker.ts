@@ -18,10 +18,10 @@ export type Job =
   // The lights of an environment (envlight_core::lights, as `envlight lights`) and, if any, every
   // map of a set with their part taken out (engine.rs without_sources; shininess < 0: irradiance).
   | { op: 'lights'; env: MapData; maps: (MapData & { shininess: number })[] }
-  // A scan's live maps: the merge so far (N², its coverage) with its holes filled at `size`² (or
-  // `filled`: the merge's own fill, size = N), convolved; and the N² map with its holes filled
-  // (the background): all of it off the page's thread.
-  | { op: 'live'; width: number; rgb: Float32Array; coverage: Float32Array; size: number; filled: boolean; shininess: number[]; method: 'fast' | 'exact'; tolerance: number }
+  // A scan's live maps: the merge so far (N², its coverage, holes not filled) with its holes
+  // filled at `size`², convolved; and the N² map with its holes filled (the background): all of
+  // it off the page's thread (the merge's own fill ran on it: a 2.2 s task at 256² here).
+  | { op: 'live'; width: number; rgb: Float32Array; coverage: Float32Array; size: number; shininess: number[]; method: 'fast' | 'exact'; tolerance: number }
   // Nothing: the worker's wasm package compiled (warmWorker).
   | { op: 'warm' }
   // 8-bit RGB → PNG bytes (a scan's frames, stored and exported): no wasm needed.
@@ -173,8 +173,8 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
       let r: w.Maps | null = null;
       let convolveSeconds = 0;
       try {
-        input = job.filled ? map : filledAt(map, job.coverage, job.size);
-        full = job.filled ? map : filledAt(map, job.coverage, N, input);
+        input = filledAt(map, job.coverage, job.size);
+        full = job.size === N ? input : filledAt(map, job.coverage, N, input);
         const fullRgb = full.rgb;
         const t1 = performance.now();
         r = w.convolveCpu(input, 'angular', job.size, new Float64Array(job.shininess), null, job.method, job.tolerance);
@@ -188,7 +188,7 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
         post({ ok: true, maps, mapsJson: r.mapsJson(), full: fullRgb, seconds: (performance.now() - t0) / 1e3, convolveSeconds }, [...maps.map((m) => m.rgb.buffer), fullRgb.buffer]);
       } finally {
         r?.free();
-        if (full && full !== map) full.free();
+        if (full && full !== input) full.free();
         if (input && input !== map) input.free();
         map.free();
       }
