@@ -970,8 +970,9 @@ const live = {
 };
 /** The live maps' refresh budget (s, a refresh's whole wall time: snapshot, convolution, applying):
  * a frame merged just after a refresh took its snapshot waits for that one and the next, so every
- * frame's maps are on the model within about twice this — the issue's 2 s. */
-const LIVE_BUDGET = 0.9;
+ * frame's maps are on the model within about twice this — the issue's 2 s, less a margin for
+ * refreshes slower than the last (at 0.9 s a 64² scan reached a 2.00 s delay here, load 6–8). */
+const LIVE_BUDGET = 0.75;
 /** The live maps' tolerance (the fast method's): 1e-2 of the metric (|Δ| / (|exact| + 1 % of the
  * mean)), for a preview replaced within seconds by the next, and the final maps at 1e-4 after Stop
  * (a 256² → 256² set, 3 lobes + irradiance, in node here: 0.78 s at 1e-2, 1.07 s at 1e-4). */
@@ -1003,9 +1004,13 @@ function liveSize(s: ScanSession): number {
   // The rest of a refresh (the merge's snapshot, the worker's round trip, filling holes,
   // applying) is taken as fixed; only the convolution scales.
   const predict = (n: number) => live.cost.get(n) ?? last.seconds - last.convolve + (last.convolve * liveModel(n, maps)) / liveModel(last.n, maps);
+  // A size not measured yet must fit with a margin (×1.5; ×2.5 across a change of method, where
+  // liveModel is roughest): a refresh slower than predicted delays its frames past 2 s.
+  const method = (n: number) => cheaperMethod(validPixels('angular', n, n), n, maps);
+  const margin = (n: number) => (live.cost.has(n) ? 1 : method(n) === method(last.n) ? 1.5 : 2.5);
   // Up one predicted-to-fit size at a time above the largest measured to fit (a misprediction
   // costs one slow refresh, not a run of them).
-  const fits = ladder.filter((n) => predict(n) <= LIVE_BUDGET);
+  const fits = ladder.filter((n) => predict(n) * margin(n) <= LIVE_BUDGET);
   const proven = Math.max(0, ...[...live.cost].filter(([, t]) => t <= LIVE_BUDGET).map(([n]) => n));
   return fits.filter((n) => n > proven).at(-1) ?? fits.find((n) => n <= proven) ?? ladder.at(-1)!;
 }
@@ -1108,7 +1113,8 @@ async function liveRefresh() {
     live.sizes.push(n);
     const wall = (now - t0) / 1e3;
     const had = live.cost.get(n);
-    live.cost.set(n, had === undefined ? wall : 0.5 * (had + wall));
+    // Smoothed, but one refresh over the budget rules its size out at once.
+    live.cost.set(n, had === undefined || wall > LIVE_BUDGET ? wall : 0.5 * (had + wall));
     live.last = { n, seconds: wall, convolve: r.convolveSeconds };
     live.note = `Model lit by ${plural(frames, 'frame')}`;
   } catch (e) {

@@ -161,15 +161,17 @@ try {
   // 128² copy of the room) and the maps of the chosen size, from navigation.
   if (!process.env.ONLY || process.env.ONLY === 'open') {
   console.log('\nOpening the app (venice, shininess 10, 60, 300; a 390×844 phone viewport at scale 3, drawn at 2×)');
-  console.log('| map size | back end | first lit model (s) | full-size maps (s) |');
-  console.log('|---|---|---|---|');
+  console.log('| map size | back end | first paint (s) | first lit model (s) | full-size maps (s) |');
+  console.log('|---|---|---|---|---|');
   for (const [size, backend] of [[64, 'auto'], [64, 'cpu'], [128, 'auto']]) {
     const ctx = await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 3, isMobile: true, hasTouch: true });
     const p = await ctx.newPage();
     await p.goto(`http://127.0.0.1:${server.address().port}/?size=${size}&backend=${backend}`);
     await p.waitForFunction(() => (window.envlight?.state().maps && !window.envlight.state().maps.quick && !window.envlight.state().job) || window.envlight?.state().error, null, { timeout: 900000 });
     const st = await p.evaluate(() => window.envlight.state());
-    console.log(`| ${size}² | ${st.error ? `error: ${st.error}` : st.status.match(/on (\w+)/)?.[1] ?? backend} | ${(st.timing.firstLit / 1e3).toFixed(2)} | ${(st.timing.fullMaps / 1e3).toFixed(2)} |`);
+    // The first paint: the first screen (what the app does, the load's steps), from index.html's own markup.
+    const fcp = await p.evaluate(() => performance.getEntriesByName('first-contentful-paint')[0]?.startTime ?? NaN);
+    console.log(`| ${size}² | ${st.error ? `error: ${st.error}` : st.status.match(/on (\w+)/)?.[1] ?? backend} | ${(fcp / 1e3).toFixed(2)} | ${(st.timing.firstLit / 1e3).toFixed(2)} | ${(st.timing.fullMaps / 1e3).toFixed(2)} |`);
     await ctx.close();
   }
   }
