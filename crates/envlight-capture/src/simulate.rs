@@ -7,7 +7,9 @@
 //! taken 4, 8 and 12 EV darker and then at the camera's shortest exposure, 16 EV darker or more —
 //! what our app does
 //! where manual exposure exists; clipping is judged on every pixel, as the app sees its frame's
-//! histogram, so a lamp a few pixels wide counts),
+//! histogram, so a lamp a few pixels wide counts; between rungs the frames cycle through 0, +2, 0,
+//! −2 EV around auto-exposure, so every direction is seen at several exposures and the scan
+//! calibrates its own response even where the room has one brightness),
 //! a non-linear response per channel, shot and read noise, 8-bit quantisation, and an orientation
 //! track from a gyro with a random-walk bias (a few degrees of drift over the scan), white noise and
 //! a constant camera-to-IMU calibration error. Everything is seeded.
@@ -64,6 +66,16 @@ pub struct SimConfig {
     /// Where the static bracket is aimed.
     #[serde(default)]
     pub bracket_view: BracketView,
+    /// EV offsets from auto-exposure that frames not on a sweep rung cycle through (only with the
+    /// sweep, i.e. where the app sets the exposure): a scene of one brightness seen at one
+    /// exposure links no response levels, so self-calibration needs each direction at several
+    /// exposures. Empty: auto-exposure between the sweep's rungs.
+    #[serde(default = "calibration_cycle")]
+    pub cycle_ev: Vec<f64>,
+}
+
+fn calibration_cycle() -> Vec<f64> {
+    vec![0.0, 2.0, 0.0, -2.0]
 }
 
 fn yes() -> bool {
@@ -125,6 +137,7 @@ impl Default for SimConfig {
             seed: 1,
             sweep_to_min: true,
             bracket_view: BracketView::Brightest,
+            cycle_ev: calibration_cycle(),
         }
     }
 }
@@ -443,7 +456,9 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
     // spent on rungs the view does not need: at a low frame rate every direction is seen by few
     // frames).
     let rungs = cfg.sweep_ev.len();
+    let cycle: &[f64] = if rungs > 0 { &cfg.cycle_ev } else { &[] };
     let mut rung = 0usize;
+    let mut cycled = 0usize;
     for (k, &q) in q_true.iter().enumerate() {
         let m0 = meter(gt, &cam, &rays, &vig, q, 8);
         let target = (0.6 / m0.log_avg).clamp(t_min, t_max).ln();
@@ -454,7 +469,11 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
         };
         let t_ae = log_t.exp();
         let ev = match rung {
-            0 => 0.0,
+            0 if cycle.is_empty() => 0.0,
+            0 => {
+                cycled += 1;
+                cycle[(cycled - 1) % cycle.len()]
+            }
             r if cfg.sweep_to_min && r == rungs => cfg.sweep_ev[r - 1].min((t_min / t_ae).log2()),
             r => cfg.sweep_ev[r - 1],
         };
