@@ -60,6 +60,67 @@ function progressEvery(post: (m: object) => void) {
   };
 }
 
+/** Fills the unknown pixels inside the disc pass by pass: each pass gives every unknown pixel
+ * next to a known one the mean of its known 8-neighbours (those known before the pass). Over the
+ * frontier only (the pixels filled by the last pass' unknown neighbours): a scan of every pixel
+ * per pass cost ~n³ at 256² early in a scan, where the holes are wide. */
+function dilate(rgb: Float32Array, known: Uint8Array, n: number, inside: (i: number, j: number) => boolean) {
+  const around = (k: number, f: (q: number) => void) => {
+    const i = k % n;
+    const j = (k - i) / n;
+    for (let dj = -1; dj <= 1; dj++) {
+      for (let di = -1; di <= 1; di++) {
+        const ii = i + di;
+        const jj = j + dj;
+        if ((di || dj) && ii >= 0 && jj >= 0 && ii < n && jj < n) f(jj * n + ii);
+      }
+    }
+  };
+  const queued = new Uint8Array(n * n);
+  const open = (q: number) => !known[q] && !queued[q] && inside(q % n, (q - (q % n)) / n);
+  let front: number[] = [];
+  for (let k = 0; k < n * n; k++) {
+    if (!known[k]) continue;
+    around(k, (q) => {
+      if (open(q)) {
+        queued[q] = 1;
+        front.push(q);
+      }
+    });
+  }
+  front.sort((x, y) => x - y);
+  for (let pass = 0; pass < 2 * n && front.length; pass++) {
+    const vals = new Float32Array(3 * front.length);
+    front.forEach((k, t) => {
+      let r = 0, g = 0, b = 0, c = 0;
+      around(k, (q) => {
+        if (!known[q]) return;
+        r += rgb[3 * q];
+        g += rgb[3 * q + 1];
+        b += rgb[3 * q + 2];
+        c++;
+      });
+      vals[3 * t] = r / c;
+      vals[3 * t + 1] = g / c;
+      vals[3 * t + 2] = b / c;
+    });
+    front.forEach((k, t) => {
+      rgb.set(vals.subarray(3 * t, 3 * t + 3), 3 * k);
+      known[k] = 1;
+    });
+    const next: number[] = [];
+    for (const k of front) {
+      around(k, (q) => {
+        if (open(q)) {
+          queued[q] = 1;
+          next.push(q);
+        }
+      });
+    }
+    front = next;
+  }
+}
+
 /** The merge `map` (coverage `cov`) at n² with its holes filled: the map and its coverage mask resampled to n² (their
  * ratio averages the covered part), then uncovered pixels filled by 8-neighbour dilation, pass by
  * pass, as the merge's own fill does. With `small` (the filled map at a smaller size) given, the
@@ -104,35 +165,7 @@ function filledAt(map: w.Map, cov: Float32Array, n: number, small?: w.Map): w.Ma
       known[k] = 1;
     }
   }
-  for (let pass = 0; pass < 2 * n; pass++) {
-    const add: [number, number, number, number][] = [];
-    for (let j = 0; j < n; j++) {
-      for (let i = 0; i < n; i++) {
-        const k = j * n + i;
-        if (known[k] || !inside(i, j)) continue;
-        let r = 0, g = 0, b = 0, c = 0;
-        for (let dj = -1; dj <= 1; dj++) {
-          for (let di = -1; di <= 1; di++) {
-            const ii = i + di;
-            const jj = j + dj;
-            if ((di || dj) && ii >= 0 && jj >= 0 && ii < n && jj < n && known[jj * n + ii]) {
-              const q = 3 * (jj * n + ii);
-              r += rgb[q];
-              g += rgb[q + 1];
-              b += rgb[q + 2];
-              c++;
-            }
-          }
-        }
-        if (c) add.push([k, r / c, g / c, b / c]);
-      }
-    }
-    if (!add.length) break;
-    for (const [k, r, g, b] of add) {
-      rgb.set([r, g, b], 3 * k);
-      known[k] = 1;
-    }
-  }
+  dilate(rgb, known, n, inside);
   return new w.Map('angular', n, n, rgb);
 }
 
