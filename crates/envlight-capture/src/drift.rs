@@ -4,7 +4,9 @@
 //!    `max_key_gap_s`), skipping badly exposed frames (exposure-sweep frames are mostly black).
 //! 2. **Features**: FAST-9 corners (imageproc), one per 16-px cell for an even spread, described by
 //!    BRIEF-256 with a fixed, seeded pattern; bearings are unit rays of the calibrated camera.
-//! 3. **Matching** between key frames whose optical axes are close: guided by the IMU's relative
+//! 3. **Matching** between key frames whose predicted views overlap (at least `min_overlap` of a
+//!    grid of rays of one lands inside the other; neighbouring sweeps overlap only in strips near
+//!    the image edges, which an optical-axis distance misses): guided by the IMU's relative
 //!    rotation (search radius grows with the time between the frames, i.e. with possible drift),
 //!    Hamming distance with Lowe's ratio test.
 //! 4. **RANSAC over bearing vectors**: a pure rotation maps bearings b = M a; two pairs determine M
@@ -24,8 +26,8 @@
 //!    (inverse normal matrix) gives each key frame's confidence.
 //! 7. **Guard** (cross-validation): the edges are split into up to 10 folds; each fold is solved
 //!    without its edges and their matches are scored (robust cost) under that solution and under
-//!    the gyro's orientations. If the corrected total is not lower, every frame keeps the gyro's
-//!    orientation; otherwise a key frame keeps the gyro's when its own held-out matches are
+//!    the gyro's orientations. Unless the correction predicts them better by `guard_z` standard
+//!    errors of the mean per-edge difference, every frame keeps the gyro's orientation; otherwise a key frame keeps the gyro's when its own held-out matches are
 //!    predicted worse by more than `guard_margin` per held-out edge.
 //! 8. Every frame gets the world-side correction `C = R_est R_imu⁻¹` interpolated (slerp, by
 //!    timestamp) between its key frames — drift grows smoothly, so this is accurate. The report
@@ -80,13 +82,19 @@ pub struct DriftOptions {
     /// by more than this per held-out edge touching it (≈ the χ²₃ mean: a per-frame difference
     /// below it is noise of the test, not evidence).
     pub guard_margin: f64,
+    /// The correction is taken at all only when it predicts the held-out edges better than the
+    /// gyro by this many standard errors of the mean per-edge difference (one-sided; 2 ≈ 98 %).
+    pub guard_z: f64,
     /// Systematic error of a pair's rotation (shared by its matches), degrees: the start value,
     /// re-estimated from the data when `estimate_pair_sigma`, never below `pair_sigma_min_deg`.
     pub pair_sigma_deg: f64,
     pub estimate_pair_sigma: bool,
     pub pair_sigma_min_deg: f64,
-    /// Key-frame pairs per key frame (closest optical axes first).
+    /// Key-frame pairs per key frame (largest predicted overlap first).
     pub max_pairs: usize,
+    /// A key-frame pair is tried when at least this fraction of one view falls inside the other
+    /// under the predicted rotation.
+    pub min_overlap: f64,
     pub seed: u64,
 }
 
@@ -111,10 +119,12 @@ impl Default for DriftOptions {
             cauchy: 2.5,
             guard: true,
             guard_margin: 3.0,
+            guard_z: 2.0,
             pair_sigma_deg: 0.3,
             estimate_pair_sigma: true,
             pair_sigma_min_deg: 0.02,
             max_pairs: 10,
+            min_overlap: 0.05,
             seed: 7,
         }
     }
@@ -808,15 +818,34 @@ pub fn correct(
         .rots;
     // Stage 2: loop closures and neighbouring sweeps (overlapping views, closest axes first),
     // predicted by the stage-1 track, whose error grows only with the matching noise.
+    // Every pair whose predicted views overlap, not only close optical axes: neighbouring
+    // sweeps overlap in strips near the image edges, and those pairs tie the rows together.
+    let grid: Vec<DVec3> = (0..12)
+        .flat_map(|y| (0..16).map(move |x| (x, y)))
+        .map(|(x, y)| {
+            cam.unproject(
+                (x as f64 + 0.5) * cam.width as f64 / 16.0,
+                (y as f64 + 0.5) * cam.height as f64 / 12.0,
+            )
+        })
+        .collect();
+    let overlap = |a: usize, b: usize| -> f64 {
+        let m = DMat3::from_quat(rots[b].inverse() * rots[a]);
+        grid.iter()
+            .filter(|r| cam.project(m * **r).is_some())
+            .count() as f64
+            / grid.len() as f64
+    };
     let axis = |k: usize| rots[k] * DVec3::Z;
     let fov = cam.half_angle();
     let mut loops = Vec::new();
     for b in 1..nk {
         let mut near: Vec<(f64, usize)> = (0..b.saturating_sub(2))
-            .map(|a| (axis(a).angle_between(axis(b)), a))
-            .filter(|&(ang, _)| ang < 0.9 * fov)
+            .filter(|&a| axis(a).angle_between(axis(b)) < 2.0 * fov)
+            .map(|a| (overlap(a, b), a))
+            .filter(|&(o, _)| o >= opt.min_overlap)
             .collect();
-        near.sort_by(|x, y| x.0.total_cmp(&y.0));
+        near.sort_by(|x, y| y.0.total_cmp(&x.0));
         loops.extend(near.iter().take(opt.max_pairs).map(|&(_, a)| (a, b)));
     }
     report.pairs_tried = seq.len() + loops.len();
@@ -887,8 +916,8 @@ pub fn correct(
     let rots = sol.rots;
     // Guard: cross-validation over the edges. Each of F folds (edge index mod F) is solved without
     // its edges, and their matches are scored (robust cost) under that solution and under the
-    // gyro's orientations. All key frames fall back to the gyro when the total held-out cost of
-    // the correction is not lower; otherwise a key frame falls back when the held-out matches that
+    // gyro's orientations. All key frames fall back to the gyro when the correction does not
+    // predict them significantly better (below); otherwise a key frame falls back when the held-out matches that
     // touch it are predicted worse than by the gyro by more than `guard_margin` per edge.
     let ne = pairs.len();
     let folds = ne.min(10);
@@ -931,7 +960,25 @@ pub fn correct(
         inliers[p.a] += p.xa.len();
         inliers[p.b] += p.xa.len();
     }
-    let global_ok = !opt.guard || report.heldout_cost_corrected <= report.heldout_cost_gyro;
+    // The global test is a paired one over the held-out edges: the correction must predict them
+    // better by more than `guard_z` standard errors of the mean difference (with one edge: not
+    // worse). A mere tie means vision and gyro agree within the noise of the test, and the gyro's
+    // track (smooth, unbiased by parallax) is kept: on the Durlach panorama started from Hugin's
+    // orientations the totals were 27.8 vs 28.2, and taking the correction moved them 0.58°.
+    let diffs: Vec<f64> = scored
+        .iter()
+        .flatten()
+        .map(|&(_, cc, cg)| cc - cg)
+        .collect();
+    let nd = diffs.len() as f64;
+    let mean = diffs.iter().sum::<f64>() / nd.max(1.0);
+    let sd = (diffs.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (nd - 1.0).max(1.0)).sqrt();
+    let global_ok = !opt.guard
+        || if diffs.len() >= 2 {
+            mean + opt.guard_z * sd / nd.sqrt() < 0.0
+        } else {
+            report.heldout_cost_corrected <= report.heldout_cost_gyro
+        };
     // Key frames that set the correction track: (time, correction, σ, source).
     let mut track: Vec<(f64, DQuat, f64, &str, usize)> = Vec::new();
     let mut key_of = vec![usize::MAX; n];

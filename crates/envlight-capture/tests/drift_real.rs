@@ -139,6 +139,10 @@ fn max(v: &[f64]) -> f64 {
     v.iter().copied().fold(0.0, f64::max)
 }
 
+fn envf(k: &str, d: f64) -> f64 {
+    std::env::var(k).ok().map_or(d, |v| v.parse().unwrap())
+}
+
 fn run(p: &Pano, m: &Manifest) -> Vec<DQuat> {
     let cam = envlight_capture::Camera::new(m.image_size[0], m.image_size[1], m.intrinsics);
     let (q, rep) = correct(
@@ -152,6 +156,12 @@ fn run(p: &Pano, m: &Manifest) -> Vec<DQuat> {
             pair_sigma_deg: std::env::var("DRIFT_SYS")
                 .ok()
                 .map_or(0.3, |v| v.parse().unwrap()),
+            feature_width: envf("DRIFT_FW", 320.0) as u32,
+            min_overlap: envf("DRIFT_OVERLAP", 0.05),
+            max_pairs: envf("DRIFT_MAXPAIRS", 10.0) as usize,
+            min_inliers: envf("DRIFT_MININL", 15.0) as usize,
+            ratio: envf("DRIFT_RATIO", 0.8) as f32,
+            guard_z: envf("DRIFT_GUARD_Z", 2.0),
             ..DriftOptions::default()
         },
         &|| false,
@@ -199,13 +209,19 @@ fn durlach_drift_is_corrected_and_hugin_is_kept() {
         median(&moved),
         max(&moved)
     );
+    let gf =
+        |q: &[DQuat]| envlight_capture::eval::orientation_errors(q, &p.hugin).median_gauge_free_deg;
+    let (bg, ag, mg) = (gf(&drifted), gf(&fixed), gf(&kept));
+    eprintln!(
+        "gauge-free medians: drifted {bg:.3}° → corrected {ag:.3}°; from Hugin moved {mg:.3}°"
+    );
     eprintln!("per frame before {before:.2?}\nafter {after:.2?}\nmoved {moved:.2?}");
     let (b, a, amax, m) = (median(&before), median(&after), max(&after), median(&moved));
-    // The target is 0.3° median; measured 0.54° (max 1.73°) at the defaults — reported as
-    // a shortfall, the bound here is what the method reaches (with a little slack), not 0.3°.
+    // The target, 0.3° median (measured 0.234° as it comes, 0.225° gauge-free): the
+    // margin is 28 %; the old candidate pairs (close optical axes only) gave 0.54°.
     assert!(
-        a <= 0.65 && a <= 0.35 * b,
-        "corrected {a}° median (gyro {b}°)"
+        a <= 0.3 && ag <= 0.3 && a <= 0.35 * b,
+        "corrected {a}° median ({ag}° gauge-free; gyro {b}°), max {amax}°"
     );
     assert!(
         amax <= max(&before),
