@@ -612,3 +612,44 @@ pub fn simulate(gt: &EnvMap, cfg: &SimConfig, progress: &(dyn Fn(usize, usize) +
         },
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use envlight_core::MapShape;
+
+    /// A room of one brightness: auto-exposure settles on one time, so only the app's cycle gives
+    /// the scan exposures 4× apart (self-calibration links levels through them); plain auto-exposure
+    /// stays within its settling lag.
+    #[test]
+    fn frames_between_sweep_rungs_cycle_through_the_calibration_offsets() {
+        let gt = EnvMap::constant(MapShape::angular(32), [0.3; 3]);
+        let cfg = SimConfig {
+            width: 48,
+            height: 36,
+            duration_s: 4.0,
+            fps: 4.0,
+            ..SimConfig::default()
+        };
+        let spread = |cfg: &SimConfig| {
+            let scan = simulate(&gt, cfg, &|_, _| {});
+            let e: Vec<f64> = scan
+                .manifest
+                .frames
+                .iter()
+                .skip(4)
+                .map(|f| f.exposure().expect("the simulator records exposures"))
+                .collect();
+            let (lo, hi) = e
+                .iter()
+                .fold((f64::MAX, 0.0f64), |(a, b), &t| (a.min(t), b.max(t)));
+            (hi / lo).log2()
+        };
+        let with = spread(&cfg);
+        assert!((with - 4.0).abs() < 0.2, "cycle spread {with} EV");
+        let mut plain = cfg.clone();
+        plain.cycle_ev.clear();
+        let without = spread(&plain);
+        assert!(without < 0.2, "auto-exposure alone spread {without} EV");
+    }
+}
