@@ -422,20 +422,32 @@ pub(crate) fn stage(
             let coef = sh::analyse(&grid_in, &spread, &leg);
             drop(spread);
             let h_in = PI / grid_in.nt as f64;
-            let angles = par_map_vec(out.valid, |o| sh::angles(out.dirs[o]));
+            // Outputs in bands of θ swept in φ: consecutive stencils then share grid rows and
+            // columns in cache for every lobe's grid (in slot order they missed on most rows).
+            let mut order: Vec<u32> = (0..out.valid as u32).collect();
+            let angles0 = par_map_vec(out.valid, |o| sh::angles(out.dirs[o]));
+            order.sort_unstable_by(|&a, &b| {
+                let (ta, pa) = angles0[a as usize];
+                let (tb, pb) = angles0[b as usize];
+                let band = |t: f64| (t * (256.0 / PI)) as u32;
+                band(ta)
+                    .cmp(&band(tb))
+                    .then(pa.total_cmp(&pb))
+                    .then(a.cmp(&b))
+            });
+            let angles: Vec<(f64, f64)> = order.iter().map(|&o| angles0[o as usize]).collect();
+            drop(angles0);
             for h in &harm {
                 if cancel.load(Ordering::Relaxed) {
                     return Err(ConvolveError::Cancelled);
                 }
                 let (gout, p_out, _) = plan_synthesis(h, n_out);
                 let vals = sh::synthesise(&gout, &coef, l_all, &h.lambda, h.l);
-                let res = par_map_vec(out.valid, |o| {
-                    sh::interpolate_at(&gout, p_out, &vals, angles[o])
-                });
+                let res = sh::interpolate(&gout, p_out, &vals, &angles, isa);
                 drop(vals);
                 let norm = lobes[h.k].norm();
-                for (slot, v) in res.iter().enumerate() {
-                    sums[slot][h.k] = v.map(|x| x / norm);
+                for (&slot, v) in order.iter().zip(&res) {
+                    sums[slot as usize][h.k] = v.map(|x| x / norm);
                 }
                 let trunc = s_max * h.tails[h.l];
                 let e_in = sh::interp(p_in).error(h_in * h.l as f64) * h.a * s_max;

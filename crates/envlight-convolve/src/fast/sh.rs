@@ -23,6 +23,7 @@
 // Channel loops index several arrays in step.
 #![allow(clippy::needless_range_loop)]
 
+use crate::kernel::Isa;
 use envlight_core::Lobe;
 use glam::DVec3;
 use realfft::num_complex::Complex64;
@@ -148,21 +149,33 @@ fn lagrange_weights(nodes: &[f64], u: f64) -> Vec<f64> {
 /// Lagrange basis of the nodes −p/2+1..=p/2 at u, without allocation: ℓ_i(u) = Π_{k≠i}(u − x_k) /
 /// Π_{k≠i}(x_i − x_k), numerators from prefix and suffix products.
 fn lagrange_into(p: usize, u: f64, w: &mut [f64; 12]) {
+    match p {
+        6 => lagrange_fixed::<6>(u, w),
+        8 => lagrange_fixed::<8>(u, w),
+        10 => lagrange_fixed::<10>(u, w),
+        12 => lagrange_fixed::<12>(u, w),
+        _ => panic!("stencil {p} is not one of {STENCILS:?}"),
+    }
+}
+
+/// [`lagrange_into`] for a stencil size known at compile time (the denominators fold to constants).
+#[inline(always)]
+fn lagrange_fixed<const P: usize>(u: f64, w: &mut [f64; 12]) {
     // k! for k < 12: Π_{k≠i} (x_i − x_k) = (−1)^(p−1−i) · i! · (p−1−i)!
     const FACT: [f64; 12] = [
         1.0, 1.0, 2.0, 6.0, 24.0, 120.0, 720.0, 5040.0, 40320.0, 362880.0, 3628800.0, 39916800.0,
     ];
-    let half = (p / 2) as f64;
+    let half = (P / 2) as f64;
     let x = |i: usize| i as f64 - half + 1.0;
     let mut pre = [1.0f64; 13];
-    for i in 0..p {
+    for i in 0..P {
         pre[i + 1] = pre[i] * (u - x(i));
     }
     let mut suf = 1.0f64;
-    for i in (0..p).rev() {
-        let den = FACT[i] * FACT[p - 1 - i];
-        let sign = if (p - 1 - i) % 2 == 1 { -1.0 } else { 1.0 };
-        w[i] = sign * pre[i] * suf / den;
+    for i in (0..P).rev() {
+        // A constant per i once P is known: a multiplication instead of a division per weight.
+        let inv = if (P - 1 - i) % 2 == 1 { -1.0 } else { 1.0 } / (FACT[i] * FACT[P - 1 - i]);
+        w[i] = pre[i] * suf * inv;
         suf *= u - x(i);
     }
 }
@@ -285,7 +298,12 @@ pub fn spread(g: &Grid, p: usize, dirs: &[DVec3], values: &[[f64; 3]]) -> Vec<f6
         let mut wp = [0.0; 12];
         for &j in &order[count[b]..count[b + 1]] {
             let j = j as usize;
-            let st = stencil_weights(g, p, ang[j], &mut wt, &mut wp);
+            let st = match p {
+                6 => stencil_weights::<6>(g, ang[j], &mut wt, &mut wp),
+                8 => stencil_weights::<8>(g, ang[j], &mut wt, &mut wp),
+                10 => stencil_weights::<10>(g, ang[j], &mut wt, &mut wp),
+                _ => stencil_weights::<12>(g, ang[j], &mut wt, &mut wp),
+            };
             let v = values[j];
             for i in 0..p {
                 let (q, shift) = st.rows[i];
@@ -342,19 +360,19 @@ struct StencilRows {
     c0: usize,
 }
 
-fn stencil_weights(
+#[inline(always)]
+fn stencil_weights<const P: usize>(
     g: &Grid,
-    p: usize,
     (theta, phi): (f64, f64),
     wt: &mut [f64; 12],
     wp: &mut [f64; 12],
 ) -> StencilRows {
     let h = g.h();
-    let half = (p / 2) as i64;
+    let half = (P / 2) as i64;
     let (bt, ft) = base_frac(theta / h - 0.5);
     let (bp, fp) = base_frac(phi / h);
-    lagrange_into(p, ft, wt);
-    lagrange_into(p, fp, wp);
+    lagrange_fixed::<P>(ft, wt);
+    lagrange_fixed::<P>(fp, wp);
     let mut s = StencilRows {
         rows: [(0, 0); 12],
         c0: (bp - half + 1).rem_euclid(g.np as i64) as usize,
@@ -493,27 +511,41 @@ pub fn analyse(g: &Grid, vals: &[f64], leg: &Legendre) -> Vec<[Complex64; 3]> {
     c
 }
 
-/// Synthesis of Σ_{l≤lk} λ_l c_lm Y_lm on the grid `g` (values `[ring][column][channel]`).
+/// Columns appended to every synthesis row, repeating its first ones, so that a stencil row is one
+/// contiguous run wherever it starts (no wrap-around test per tap).
+pub const PAD: usize = 12;
+
+/// Grid values from [`synthesise`]: `[ring][column][channel]`, rows of `np + PAD` columns.
+pub struct GridValues {
+    /// The values.
+    pub vals: Vec<f64>,
+    /// Columns per row (`np + PAD`).
+    pub stride: usize,
+}
+
+/// Synthesis of Σ_{l≤lk} λ_l c_lm Y_lm on the grid `g`.
 pub fn synthesise(
     g: &Grid,
     c: &[[Complex64; 3]],
     c_lmax: usize,
     lambda: &[f64],
     lk: usize,
-) -> Vec<[f64; 3]> {
+) -> GridValues {
     let leg = Legendre::new(lk);
+    let stride = g.np + PAD;
     // Rings in bands with one FFT plan each (a plan per ring recomputed its twiddles every ring).
     let bands = 64.min(g.nt);
     let per = g.nt.div_ceil(bands);
-    let parts = super::par_map_vec(bands, |b| {
+    let mut vals = vec![0.0f64; g.nt * stride * 3];
+    super::par_chunks_mut(&mut vals, per * stride * 3, |b, out| {
         let mut planner = RealFftPlanner::<f64>::new();
         let ifft = planner.plan_fft_inverse(g.np);
         let mut spec = [0, 1, 2].map(|_| ifft.make_input_vec());
         let mut buf = Vec::with_capacity(lk + 1);
         let mut x = ifft.make_output_vec();
-        let (q0, q1) = (b * per, ((b + 1) * per).min(g.nt));
-        let mut out = vec![[0.0f64; 3]; q1.saturating_sub(q0) * g.np];
-        for q in q0..q1 {
+        let q0 = b * per;
+        for (r, row) in out.chunks_exact_mut(stride * 3).enumerate() {
+            let q = q0 + r;
             // The inverse FFT uses its input as scratch: clear it for every ring.
             for sp in spec.iter_mut() {
                 sp.fill(Complex64::new(0.0, 0.0));
@@ -532,7 +564,6 @@ pub fn synthesise(
                     spec[ch][m] = acc[ch];
                 }
             });
-            let row = &mut out[(q - q0) * g.np..(q - q0 + 1) * g.np];
             for (ch, sp) in spec.iter_mut().enumerate() {
                 sp[0].im = 0.0;
                 if let Some(last) = sp.last_mut() {
@@ -541,45 +572,258 @@ pub fn synthesise(
                 // realfft's inverse is Σ_k X_k e^{+ikφ_n} over the full Hermitian spectrum, i.e.
                 // X_0 + 2 Re Σ_{m>0} X_m e^{imφ_n}: the real synthesis of the m ≥ 0 coefficients.
                 ifft.process(sp, &mut x).expect("FFT sizes");
-                for (o, v) in row.iter_mut().zip(&x) {
+                for (o, v) in row.chunks_exact_mut(3).zip(x.iter().chain(&x[..PAD])) {
                     o[ch] = *v;
                 }
             }
         }
-        out
     });
-    parts.concat()
+    GridValues { vals, stride }
 }
 
-/// Interpolates the grid values at the direction with [`angles`] `tp` (computed once per output
-/// direction and shared by every lobe of a run).
-pub fn interpolate_at(g: &Grid, p: usize, vals: &[[f64; 3]], tp: (f64, f64)) -> [f64; 3] {
-    let mut wt = [0.0; 12];
-    let mut wc = [0.0; 12];
-    let s = stencil_weights(g, p, tp, &mut wt, &mut wc);
-    let mut acc = [0.0f64; 3];
-    for i in 0..p {
-        let (q, shift) = s.rows[i];
-        let row = &vals[q * g.np..(q + 1) * g.np];
-        let mut r = [0.0f64; 3];
-        let start = (s.c0 + shift) % g.np;
-        if start + p <= g.np {
-            for (k, v) in row[start..start + p].iter().enumerate() {
-                for c in 0..3 {
-                    r[c] += wc[k] * v[c];
-                }
-            }
-        } else {
-            for k in 0..p {
-                let v = row[(start + k) % g.np];
-                for c in 0..3 {
-                    r[c] += wc[k] * v[c];
-                }
-            }
+/// Interpolates the grid values at the directions with [`angles`] `tp` (computed once per output
+/// direction and shared by every lobe of a run), in parallel.
+pub fn interpolate(
+    g: &Grid,
+    p: usize,
+    v: &GridValues,
+    tp: &[(f64, f64)],
+    isa: Isa,
+) -> Vec<[f64; 3]> {
+    const CHUNK: usize = 2048;
+    let mut out = vec![[0.0f64; 3]; tp.len()];
+    super::par_chunks_mut(&mut out, CHUNK, |i, o| {
+        let a = &tp[i * CHUNK..][..o.len()];
+        #[cfg(target_arch = "x86_64")]
+        if isa != Isa::Portable && isa.supported() {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            return unsafe { interpolate_avx2(g, p, v, a, o) };
         }
-        for c in 0..3 {
-            acc[c] += wt[i] * r[c];
+        let _ = isa;
+        interpolate_p(g, p, v, a, o)
+    });
+    out
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn interpolate_avx2(
+    g: &Grid,
+    p: usize,
+    v: &GridValues,
+    tp: &[(f64, f64)],
+    out: &mut [[f64; 3]],
+) {
+    // SAFETY: the caller's CPU has AVX2.
+    unsafe {
+        match p {
+            6 => interpolate_fixed_avx2::<6>(g, v, tp, out),
+            8 => interpolate_fixed_avx2::<8>(g, v, tp, out),
+            10 => interpolate_fixed_avx2::<10>(g, v, tp, out),
+            12 => interpolate_fixed_avx2::<12>(g, v, tp, out),
+            _ => panic!("stencil {p} is not one of {STENCILS:?}"),
         }
     }
-    acc
+}
+
+/// [`interpolate_fixed`] with the row sums in 256-bit registers (LLVM packed them into 128-bit
+/// halves and spilled them): the same multiplications and additions in the same order, so the same
+/// values bit for bit.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn interpolate_fixed_avx2<const P: usize>(
+    g: &Grid,
+    v: &GridValues,
+    tp: &[(f64, f64)],
+    out: &mut [[f64; 3]],
+) {
+    use std::arch::x86_64::*;
+    let np = g.np;
+    let mut wt = [0.0; 12];
+    let mut wc = [0.0; 12];
+    let n4 = (3 * P).div_ceil(4);
+    for (o, &a) in out.iter_mut().zip(tp) {
+        let s = stencil_weights::<P>(g, a, &mut wt, &mut wc);
+        let mut acc = [_mm256_setzero_pd(); 9];
+        for i in 0..P {
+            let (q, shift) = s.rows[i];
+            let mut start = s.c0 + shift;
+            if start >= np {
+                start -= np;
+            }
+            let seg = &v.vals[(q * v.stride + start) * 3..][..4 * n4];
+            let w = _mm256_set1_pd(wt[i]);
+            for (k, a) in acc[..n4].iter_mut().enumerate() {
+                // SAFETY: k·4 + 4 ≤ seg.len() (sliced above with bounds checks).
+                let x = unsafe { _mm256_loadu_pd(seg.as_ptr().add(4 * k)) };
+                *a = _mm256_add_pd(*a, _mm256_mul_pd(w, x));
+            }
+        }
+        let mut flat = [0.0f64; 36];
+        for (k, a) in acc[..n4].iter().enumerate() {
+            // SAFETY: 4·k + 4 ≤ 36.
+            unsafe { _mm256_storeu_pd(flat.as_mut_ptr().add(4 * k), *a) };
+        }
+        let mut r = [0.0f64; 3];
+        for k in 0..P {
+            for c in 0..3 {
+                r[c] += wc[k] * flat[3 * k + c];
+            }
+        }
+        *o = r;
+    }
+}
+
+#[inline(always)]
+fn interpolate_p(g: &Grid, p: usize, v: &GridValues, tp: &[(f64, f64)], out: &mut [[f64; 3]]) {
+    match p {
+        6 => interpolate_fixed::<6>(g, v, tp, out),
+        8 => interpolate_fixed::<8>(g, v, tp, out),
+        10 => interpolate_fixed::<10>(g, v, tp, out),
+        12 => interpolate_fixed::<12>(g, v, tp, out),
+        _ => panic!("stencil {p} is not one of {STENCILS:?}"),
+    }
+}
+
+/// The tensor stencil as p row sums of one contiguous run of 3p values (channels interleaved, no
+/// wrap-around thanks to [`PAD`]) and one weighted sum of the columns: the same interpolant as
+/// Σ_i wt_i Σ_k wc_k v_ik, in an order that vectorises. No fused multiply-adds: the sums do not
+/// depend on the instruction set.
+#[inline(always)]
+fn interpolate_fixed<const P: usize>(
+    g: &Grid,
+    v: &GridValues,
+    tp: &[(f64, f64)],
+    out: &mut [[f64; 3]],
+) {
+    let np = g.np;
+    let mut wt = [0.0; 12];
+    let mut wc = [0.0; 12];
+    for (o, &a) in out.iter_mut().zip(tp) {
+        let s = stencil_weights::<P>(g, a, &mut wt, &mut wc);
+        // 3p values in runs of 4 (one 256-bit vector each); the few values past 3p are read (the
+        // padding keeps them inside the row) and never used.
+        let n4 = (3 * P).div_ceil(4);
+        let mut acc = [[0.0f64; 4]; 9];
+        for i in 0..P {
+            let (q, shift) = s.rows[i];
+            let mut start = s.c0 + shift;
+            if start >= np {
+                start -= np;
+            }
+            let seg = &v.vals[(q * v.stride + start) * 3..][..4 * n4];
+            let w = wt[i];
+            for (a, x) in acc[..n4].iter_mut().zip(seg.chunks_exact(4)) {
+                let x: &[f64; 4] = x.try_into().expect("runs of 4");
+                for l in 0..4 {
+                    a[l] += w * x[l];
+                }
+            }
+        }
+        let acc = acc.as_flattened();
+        let mut r = [0.0f64; 3];
+        for k in 0..P {
+            for c in 0..3 {
+                r[c] += wc[k] * acc[3 * k + c];
+            }
+        }
+        *o = r;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Σ_{l≤lk} λ_l c_lm Y_lm(θ, φ) summed term by term (m ≥ 0 folded as in [`synthesise`]), and a
+    /// bound of its sup norm: Σ w_m |λ_l c_lm| √((2l+1)/4π) ≥ |f| (|P̄_l^m| ≤ √((2l+1)/4π)).
+    fn direct(c: &[[Complex64; 3]], lk: usize, lambda: &[f64], (t, f): (f64, f64)) -> [f64; 3] {
+        let leg = Legendre::new(lk);
+        let mut buf = Vec::new();
+        let mut r = [0.0f64; 3];
+        leg.each_m(t, &mut buf, |m, p| {
+            let e = Complex64::from_polar(1.0, m as f64 * f);
+            for ch in 0..3 {
+                let x: Complex64 = p
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &pv)| c[coef_index(lk, m + k, m)][ch] * (pv * lambda[m + k]))
+                    .sum();
+                r[ch] += if m == 0 { x.re } else { 2.0 * (x * e).re };
+            }
+        });
+        r
+    }
+
+    #[test]
+    fn interpolation_matches_the_band_limited_function_within_its_bound() {
+        // Random coefficients to l = 24 on a grid with h·L ≈ 0.6: every stencil's interpolant at
+        // points near both poles, across φ = 0 and inside, against the function summed directly,
+        // within the a-priori bound (1 + Λ)·π_p/p!·(hL)^p·‖f‖ — an off-by-one column, a wrong pole
+        // fold or a stale pad is O(hL·‖f‖) off. The x86 path must equal the portable one bit for bit.
+        let lk = 24;
+        let mut state = 7u64;
+        let mut rnd = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let c: Vec<[Complex64; 3]> = (0..coef_len(lk))
+            .map(|_| [0, 1, 2].map(|_| Complex64::new(rnd(), rnd())))
+            .collect();
+        let lambda = vec![1.0; lk + 1];
+        let mut sup_ch = [0.0f64; 3];
+        for m in 0..=lk {
+            for l in m..=lk {
+                let w = if m == 0 { 1.0 } else { 2.0 };
+                let y = ((2 * l + 1) as f64 / (4.0 * PI)).sqrt();
+                for ch in 0..3 {
+                    sup_ch[ch] += w * c[coef_index(lk, l, m)][ch].norm() * lambda[l] * y;
+                }
+            }
+        }
+        let sup = sup_ch.iter().cloned().fold(0.0, f64::max);
+        let g = Grid::for_band(lk, 0.6);
+        let v = synthesise(&g, &c, lk, &lambda, lk);
+        let h = PI / g.nt as f64;
+        let pts: Vec<(f64, f64)> = (0..200)
+            .map(|i| {
+                let u = (rnd() + 0.5, rnd() + 0.5);
+                match i % 4 {
+                    0 => (u.0 * 2.0 * h, u.1 * 2.0 * PI),
+                    1 => (PI - u.0 * 2.0 * h, u.1 * 2.0 * PI),
+                    2 => (u.0 * PI, (2.0 * PI - h * u.1).rem_euclid(2.0 * PI)),
+                    _ => (u.0 * PI, u.1 * 2.0 * PI),
+                }
+            })
+            .collect();
+        for p in STENCILS {
+            let bound = interp(p).error(h * lk as f64) * sup;
+            let portable = interpolate(&g, p, &v, &pts, Isa::Portable);
+            let native = interpolate(&g, p, &v, &pts, Isa::detect());
+            assert_eq!(
+                portable, native,
+                "stencil {p}: the instruction sets disagree"
+            );
+            let worst = pts
+                .iter()
+                .zip(&portable)
+                .map(|(&a, got)| {
+                    let want = direct(&c, lk, &lambda, a);
+                    (0..3)
+                        .map(|ch| (got[ch] - want[ch]).abs())
+                        .fold(0.0, f64::max)
+                })
+                .fold(0.0, f64::max);
+            assert!(
+                worst <= bound,
+                "stencil {p}: {worst:.3e} > bound {bound:.3e}"
+            );
+            assert!(
+                bound < 1e-3 * sup,
+                "stencil {p}: the bound {bound:.1e} is too loose to test"
+            );
+        }
+    }
 }

@@ -153,7 +153,14 @@ pub(crate) fn spot_check(
     let narrow: Vec<usize> = (0..lobes.len())
         .filter(|&k| lobes[k].exponent() > F64_SHININESS)
         .collect();
-    let wide: Vec<usize> = (1..lobes.len()).filter(|k| !narrow.contains(k)).collect();
+    // Phong s = 1 has the irradiance's kernel max(0, r·ω) (the sums are unnormalised): the
+    // irradiance column of the same exact pass serves it.
+    let like_irradiance: Vec<usize> = (1..lobes.len())
+        .filter(|&k| lobes[k].exponent() == 1.0)
+        .collect();
+    let wide: Vec<usize> = (1..lobes.len())
+        .filter(|k| !narrow.contains(k) && !like_irradiance.contains(k))
+        .collect();
     let wide_sh: Vec<f64> = wide.iter().map(|&k| shininess[k - 1]).collect();
     let (wide_sums, _) =
         crate::exact_sums(nodes, &soa, &blocks, &wide_sh, isa, &|_, _| {}, cancel)?;
@@ -162,6 +169,9 @@ pub(crate) fn spot_check(
         e[0] = w[0];
         for (p, &k) in wide.iter().enumerate() {
             e[k] = w[p + 1];
+        }
+        for &k in &like_irradiance {
+            e[k] = w[0];
         }
     }
     // Narrow lobes: the f64 sum over every node (the f32 kernel rounds the cosine too coarsely).
