@@ -68,6 +68,14 @@ pub struct Tree {
 
 const LEAF_NODES: usize = 16;
 
+/// The block walk stops at cells of at most this many nodes and classifies their nodes one by one
+/// ([`leaf_pass`]): the band summed lane by lane no longer depends on the cell size, so cells
+/// larger than the tree's leaves shorten the walk (measured: 64 beats 16 and 256).
+const WALK_LEAF_NODES: usize = 64;
+
+/// Most lanes of any [`Isa`] (the classifier's chunk width).
+const MAX_LANES: usize = 16;
+
 impl Tree {
     /// Builds the tree of `map`'s nodes with k×k supersampling.
     pub fn new(map: &EnvMap, supersample: usize, omega: &[f64]) -> Tree {
@@ -112,6 +120,17 @@ impl Tree {
             t.soa.r.push((l[0] as f64 * w) as f32);
             t.soa.g.push((l[1] as f64 * w) as f32);
             t.soa.b.push((l[2] as f64 * w) as f32);
+        }
+        // Zero padding, so the leaf classifier reads whole chunks of `MAX_LANES` at any start.
+        for v in [
+            &mut t.soa.x,
+            &mut t.soa.y,
+            &mut t.soa.z,
+            &mut t.soa.r,
+            &mut t.soa.g,
+            &mut t.soa.b,
+        ] {
+            v.extend([0.0; MAX_LANES]);
         }
         t.flatten();
         t
@@ -319,6 +338,317 @@ fn walk(
     }
 }
 
+/// One block's straddling leaves, as the leaf pass reads them.
+struct LeafJob<'a> {
+    nodes: &'a SoaNodes,
+    /// Merged node ranges of the leaves the block's horizon band may cross.
+    ranges: &'a [(usize, usize)],
+    /// Block cone axis (f32) and the classifier's threshold: sin(half-angle) + [`NODE_MARGIN`].
+    axis: [f32; 3],
+    thr: f32,
+    ox: &'a [f32],
+    oy: &'a [f32],
+    oz: &'a [f32],
+}
+
+/// What the leaf pass adds: the moments of the nodes in front of the whole block, and per lane
+/// (`[channel · lanes + lane]`) the exact sums of the band nodes.
+struct LeafOut {
+    m0: [f64; 3],
+    m1: [[f64; 3]; 3],
+    m2: [[f64; 6]; 3],
+    irr: Vec<f64>,
+    s0: Vec<f64>,
+    s2: Vec<f64>,
+    /// Scratch: band node indices, the first `n_band` valid.
+    band: Vec<u32>,
+    n_band: usize,
+}
+
+/// A node with block_axis·ω > sin(h) + this is in front of every lane, < −(sin(h) + this) behind
+/// every lane: the same margin as the cell tests (see [`walk`]), far above the f32 rounding of the
+/// test and of the kernel's cosines, so the split agrees with the kernel's own max(0, c) and c > 0.
+const NODE_MARGIN: f32 = 1e-5;
+
+#[inline(always)]
+fn fmadd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FMA {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
+/// The leaf pass of one block (`L` lanes): each node of the straddling leaves is classified against
+/// the block cone, `L` nodes at a time. In front: its v, v ω, v ωωᵀ go to the block's moments (f32
+/// within a range of ≤ [`MAX_RANGE`] nodes, then f64), O(1) per node instead of O(L). Behind:
+/// dropped. Only the band within the block's own half-angle of its horizon is summed lane by lane,
+/// with the exact method's f32 cosine (same operations, so the same max(0, c) and c > 0). Why: the
+/// band is then ±h_block wide instead of ±(h_block + h_leaf).
+#[inline(always)]
+fn leaf_pass<const L: usize, const S0: bool, const S2: bool, const FMA: bool>(
+    job: &LeafJob,
+    out: &mut LeafOut,
+) {
+    let n = job.nodes;
+    let [ax, ay, az] = job.axis;
+    let thr = job.thr;
+    // Sized up front: a reallocation (a call) inside the loop would keep the accumulators in memory.
+    let total: usize = job.ranges.iter().map(|&(s, e)| e - s).sum();
+    if out.band.len() < total + L {
+        out.band.resize(total + L, 0);
+    }
+    let band = &mut out.band[..];
+    let mut k = 0;
+    // f32 within ≤ MAX_RANGE nodes per lane, then f64 lane by lane, then across lanes at the end.
+    let mut a1 = [[[0.0f32; L]; 3]; 3];
+    let mut a0 = [[0.0f32; L]; 3];
+    let mut a2 = [[[0.0f32; L]; 6]; 3];
+    let mut d1 = [[[0.0f64; L]; 3]; 3];
+    let mut d0 = [[0.0f64; L]; 3];
+    let mut d2 = [[[0.0f64; L]; 6]; 3];
+    let mut since_flush = 0;
+    let lane_f: [f32; L] = std::array::from_fn(|i| i as f32);
+    for &(s, e) in job.ranges {
+        // Whole chunks of L (the arrays are padded); lanes past `e` are masked off.
+        let m = (e - s).div_ceil(L) * L;
+        let (x, y, z) = (&n.x[s..s + m], &n.y[s..s + m], &n.z[s..s + m]);
+        let (r, g, b) = (&n.r[s..s + m], &n.g[s..s + m], &n.b[s..s + m]);
+        let chunks = x
+            .chunks_exact(L)
+            .zip(y.chunks_exact(L))
+            .zip(z.chunks_exact(L))
+            .zip(
+                r.chunks_exact(L)
+                    .zip(g.chunks_exact(L))
+                    .zip(b.chunks_exact(L)),
+            );
+        for (c, (((xs, ys), zs), ((rs, gs), bs))) in chunks.enumerate() {
+            let j0 = s + c * L;
+            let cnt = (e - j0) as f32;
+            since_flush += 1;
+            if since_flush * L > MAX_RANGE {
+                since_flush = 1;
+                flush::<L, S0, S2>(&mut a0, &mut a1, &mut a2, &mut d0, &mut d1, &mut d2);
+            }
+            let mut bits = 0u32;
+            for i in 0..L {
+                let d = fmadd::<FMA>(ax, xs[i], fmadd::<FMA>(ay, ys[i], az * zs[i]));
+                let ok = lane_f[i] < cnt;
+                let front = ok && d > thr;
+                bits |= ((ok && d <= thr && d >= -thr) as u32) << i;
+                let v = [rs[i], gs[i], bs[i]].map(|v| if front { v } else { 0.0 });
+                for ch in 0..3 {
+                    a1[ch][0][i] = fmadd::<FMA>(v[ch], xs[i], a1[ch][0][i]);
+                    a1[ch][1][i] = fmadd::<FMA>(v[ch], ys[i], a1[ch][1][i]);
+                    a1[ch][2][i] = fmadd::<FMA>(v[ch], zs[i], a1[ch][2][i]);
+                    if S0 {
+                        a0[ch][i] += v[ch];
+                    }
+                    if S2 {
+                        let (vx, vy) = (v[ch] * xs[i], v[ch] * ys[i]);
+                        a2[ch][0][i] = fmadd::<FMA>(vx, xs[i], a2[ch][0][i]);
+                        a2[ch][1][i] = fmadd::<FMA>(vy, ys[i], a2[ch][1][i]);
+                        a2[ch][2][i] = fmadd::<FMA>(v[ch] * zs[i], zs[i], a2[ch][2][i]);
+                        a2[ch][3][i] = fmadd::<FMA>(vx, ys[i], a2[ch][3][i]);
+                        a2[ch][4][i] = fmadd::<FMA>(vx, zs[i], a2[ch][4][i]);
+                        a2[ch][5][i] = fmadd::<FMA>(vy, zs[i], a2[ch][5][i]);
+                    }
+                }
+            }
+            // Branch-free compaction: every lane is written, the count advances on band lanes
+            // (a bit-scan loop mispredicts; the buffer has L spare slots).
+            for i in 0..L {
+                band[k] = (j0 + i) as u32;
+                k += (bits >> i) as usize & 1;
+            }
+        }
+    }
+    flush::<L, S0, S2>(&mut a0, &mut a1, &mut a2, &mut d0, &mut d1, &mut d2);
+    for ch in 0..3 {
+        for c in 0..3 {
+            out.m1[ch][c] += d1[ch][c].iter().sum::<f64>();
+        }
+        if S0 {
+            out.m0[ch] += d0[ch].iter().sum::<f64>();
+        }
+        if S2 {
+            for c in 0..6 {
+                out.m2[ch][c] += d2[ch][c].iter().sum::<f64>();
+            }
+        }
+    }
+    out.n_band = k;
+    // The band, lane by lane: two nodes per step into separate accumulators (as the kernel).
+    let band = &out.band[..k];
+    let len = n.x.len();
+    // Band indices increase (sorted, disjoint ranges), so the last bounds them all.
+    debug_assert!(band.windows(2).all(|w| w[0] < w[1]));
+    assert!(
+        [&n.y, &n.z, &n.r, &n.g, &n.b]
+            .iter()
+            .all(|v| v.len() == len)
+            && band.last().is_none_or(|&j| (j as usize) < len),
+        "band index out of range"
+    );
+    let ox: [f32; L] = job.ox.try_into().expect("lane count");
+    let oy: [f32; L] = job.oy.try_into().expect("lane count");
+    let oz: [f32; L] = job.oz.try_into().expect("lane count");
+    let mut irr64 = [[0.0f64; L]; 3];
+    let mut s064 = [[0.0f64; L]; 3];
+    let mut s264 = [[0.0f64; L]; 3];
+    // One node into one set of accumulators.
+    #[inline(always)]
+    fn one<const L: usize, const S0: bool, const S2: bool, const FMA: bool>(
+        n: &SoaNodes,
+        j: usize,
+        o: (&[f32; L], &[f32; L], &[f32; L]),
+        irr: &mut [[f32; L]; 3],
+        s0: &mut [[f32; L]; 3],
+        s2: &mut [[f32; L]; 3],
+    ) {
+        // SAFETY: every band index is below the arrays' common length (asserted above).
+        let (wx, wy, wz, v) = unsafe {
+            (
+                *n.x.get_unchecked(j),
+                *n.y.get_unchecked(j),
+                *n.z.get_unchecked(j),
+                [
+                    *n.r.get_unchecked(j),
+                    *n.g.get_unchecked(j),
+                    *n.b.get_unchecked(j),
+                ],
+            )
+        };
+        for l in 0..L {
+            let c = fmadd::<FMA>(o.0[l], wx, fmadd::<FMA>(o.1[l], wy, o.2[l] * wz));
+            let pos = c > 0.0;
+            let cp = if pos { c } else { 0.0 };
+            for ch in 0..3 {
+                irr[ch][l] = fmadd::<FMA>(cp, v[ch], irr[ch][l]);
+                if S0 {
+                    s0[ch][l] += if pos { v[ch] } else { 0.0 };
+                }
+                if S2 {
+                    s2[ch][l] = fmadd::<FMA>(cp * cp, v[ch], s2[ch][l]);
+                }
+            }
+        }
+    }
+    for chunk in band.chunks(MAX_RANGE) {
+        let (mut ia, mut ib) = ([[0.0f32; L]; 3], [[0.0f32; L]; 3]);
+        let (mut za, mut zb) = ([[0.0f32; L]; 3], [[0.0f32; L]; 3]);
+        let (mut qa, mut qb) = ([[0.0f32; L]; 3], [[0.0f32; L]; 3]);
+        let o = (&ox, &oy, &oz);
+        let mut it = chunk.chunks_exact(2);
+        for p in &mut it {
+            one::<L, S0, S2, FMA>(n, p[0] as usize, o, &mut ia, &mut za, &mut qa);
+            one::<L, S0, S2, FMA>(n, p[1] as usize, o, &mut ib, &mut zb, &mut qb);
+        }
+        if let [j] = it.remainder() {
+            one::<L, S0, S2, FMA>(n, *j as usize, o, &mut ib, &mut zb, &mut qb);
+        }
+        for ch in 0..3 {
+            for l in 0..L {
+                irr64[ch][l] += ia[ch][l] as f64 + ib[ch][l] as f64;
+                if S0 {
+                    s064[ch][l] += za[ch][l] as f64 + zb[ch][l] as f64;
+                }
+                if S2 {
+                    s264[ch][l] += qa[ch][l] as f64 + qb[ch][l] as f64;
+                }
+            }
+        }
+    }
+    for ch in 0..3 {
+        for l in 0..L {
+            out.irr[ch * L + l] = irr64[ch][l];
+            out.s0[ch * L + l] = s064[ch][l];
+            out.s2[ch * L + l] = s264[ch][l];
+        }
+    }
+}
+
+/// Adds the f32 lane accumulators of [`leaf_pass`] into its f64 ones and clears them.
+#[inline(always)]
+#[allow(clippy::type_complexity)]
+fn flush<const L: usize, const S0: bool, const S2: bool>(
+    a0: &mut [[f32; L]; 3],
+    a1: &mut [[[f32; L]; 3]; 3],
+    a2: &mut [[[f32; L]; 6]; 3],
+    d0: &mut [[f64; L]; 3],
+    d1: &mut [[[f64; L]; 3]; 3],
+    d2: &mut [[[f64; L]; 6]; 3],
+) {
+    for ch in 0..3 {
+        for l in 0..L {
+            for c in 0..3 {
+                d1[ch][c][l] += a1[ch][c][l] as f64;
+                a1[ch][c][l] = 0.0;
+            }
+            if S0 {
+                d0[ch][l] += a0[ch][l] as f64;
+                a0[ch][l] = 0.0;
+            }
+            if S2 {
+                for c in 0..6 {
+                    d2[ch][c][l] += a2[ch][c][l] as f64;
+                    a2[ch][c][l] = 0.0;
+                }
+            }
+        }
+    }
+}
+
+macro_rules! dispatch_leaf {
+    ($lanes:literal, $fma:literal, $s0:expr, $s2:expr, $job:expr, $out:expr) => {
+        match ($s0, $s2) {
+            (false, false) => leaf_pass::<$lanes, false, false, $fma>($job, $out),
+            (true, false) => leaf_pass::<$lanes, true, false, $fma>($job, $out),
+            (false, true) => leaf_pass::<$lanes, false, true, $fma>($job, $out),
+            (true, true) => leaf_pass::<$lanes, true, true, $fma>($job, $out),
+        }
+    };
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+unsafe fn leaf_pass_avx512(s0: bool, s2: bool, job: &LeafJob, out: &mut LeafOut) {
+    dispatch_leaf!(16, true, s0, s2, job, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn leaf_pass_avx2(s0: bool, s2: bool, job: &LeafJob, out: &mut LeafOut) {
+    dispatch_leaf!(8, true, s0, s2, job, out)
+}
+
+fn leaf_pass_portable(s0: bool, s2: bool, job: &LeafJob, out: &mut LeafOut) {
+    #[cfg(target_arch = "wasm32")]
+    dispatch_leaf!(4, false, s0, s2, job, out);
+    #[cfg(not(target_arch = "wasm32"))]
+    dispatch_leaf!(8, false, s0, s2, job, out)
+}
+
+/// Runs [`leaf_pass`] with `isa`'s lanes (`job.ox.len()` must be `isa.lanes()`).
+fn run_leaf_pass(isa: Isa, s0: bool, s2: bool, job: &LeafJob, out: &mut LeafOut) {
+    assert!(
+        isa.supported(),
+        "{} is not supported on this CPU",
+        isa.name()
+    );
+    assert_eq!(job.ox.len(), isa.lanes(), "lane count");
+    match isa {
+        // SAFETY: the CPU supports the target features (checked just above).
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { leaf_pass_avx512(s0, s2, job, out) },
+        // SAFETY: as above.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { leaf_pass_avx2(s0, s2, job, out) },
+        _ => leaf_pass_portable(s0, s2, job, out),
+    }
+}
+
 /// Sums of the tree lobes at every output slot of `out`. `need_s0`/`need_s2` add those lobes.
 #[allow(clippy::too_many_arguments)]
 pub fn sums(
@@ -327,6 +657,25 @@ pub fn sums(
     need_s0: bool,
     need_s2: bool,
     isa: Isa,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<TreeSums, crate::ConvolveError> {
+    // wasm32: LLVM leaves the node classifier scalar there, which costs more than the 4-lane
+    // kernel it saves, so the browser keeps the leaf-by-leaf kernel (hand-written simd128).
+    let split = !cfg!(target_arch = "wasm32");
+    sums_with(tree, out, need_s0, need_s2, isa, split, progress, cancel)
+}
+
+/// [`sums`]; `split`: classify the nodes of straddling cells (≤ [`WALK_LEAF_NODES`]) against the
+/// block cone ([`leaf_pass`]), else sum whole leaves lane by lane with the exact method's kernel.
+#[allow(clippy::too_many_arguments)]
+fn sums_with(
+    tree: &Tree,
+    out: &OutputBlocks,
+    need_s0: bool,
+    need_s2: bool,
+    isa: Isa,
+    split: bool,
     progress: &(dyn Fn(usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<TreeSums, crate::ConvolveError> {
@@ -370,6 +719,16 @@ pub fn sums(
         let mut leaves: Vec<(usize, usize)> = Vec::new();
         let mut ranges: Vec<(usize, usize)> = Vec::new();
         let (mut ox, mut oy, mut oz) = (vec![0f32; lanes], vec![0f32; lanes], vec![0f32; lanes]);
+        let mut lo = LeafOut {
+            m0: [0.0; 3],
+            m1: [[0.0; 3]; 3],
+            m2: [[0.0; 6]; 3],
+            irr: vec![0.0; 3 * lanes],
+            s0: vec![0.0; 3 * lanes],
+            s2: vec![0.0; 3 * lanes],
+            band: Vec::new(),
+            n_band: 0,
+        };
         let b_end = ((t + 1) * 8).min(nblocks);
         // The tile's cells: what is decided for the cone of all its blocks is shared by them (the
         // upper levels), the rest (`frontier`) is refined per block.
@@ -406,7 +765,8 @@ pub fn sums(
                 &out.blocks[b],
                 |ci| acc(ci, &mut m0, &mut m1, &mut m2),
                 |_, c| {
-                    let leaf = c.nchild == 0;
+                    let leaf =
+                        c.nchild == 0 || (split && (c.end - c.start) as usize <= WALK_LEAF_NODES);
                     if leaf {
                         leaves.push((c.start as usize, c.end as usize));
                     }
@@ -415,47 +775,78 @@ pub fn sums(
             );
             leaves.sort_unstable();
             ranges.clear();
-            let mut visited = 0;
             for &(s, e) in &leaves {
-                visited += e - s;
                 match ranges.last_mut() {
                     Some((rs, re)) if *re == s && e - *rs <= MAX_RANGE => *re = e,
                     _ => ranges.push((s, e)),
                 }
             }
-            direct.fetch_add(visited * lanes, Ordering::Relaxed);
             for l in 0..lanes {
                 let d = out.dirs[b * lanes + l];
                 ox[l] = d.x as f32;
                 oy[l] = d.y as f32;
                 oz[l] = d.z as f32;
             }
-            let mut bo = BlockOut {
-                irr: vec![0.0; 3 * lanes],
-                spec: vec![0.0; 3 * lanes * shin.len()],
+            let cone = &out.blocks[b];
+            let a = cone.axis.as_vec3();
+            lo.m0 = m0;
+            lo.m1 = m1;
+            lo.m2 = m2;
+            let job = LeafJob {
+                nodes: &tree.soa,
+                ranges: &ranges,
+                axis: [a.x, a.y, a.z],
+                // sin is increasing only up to π/2: beyond, nothing is in front or behind.
+                thr: if cone.half_angle < std::f64::consts::FRAC_PI_2 - 1e-4 {
+                    cone.half_angle.sin() as f32 + NODE_MARGIN
+                } else {
+                    2.0
+                },
+                ox: &ox,
+                oy: &oy,
+                oz: &oz,
             };
-            if !ranges.is_empty() {
-                let job = BlockJob {
-                    ox: &ox,
-                    oy: &oy,
-                    oz: &oz,
-                    shininess: &shin,
-                    ranges: &ranges,
-                    nodes: &tree.soa,
-                    accurate: false,
+            if split {
+                run_leaf_pass(isa, need_s0, need_s2, &job, &mut lo);
+            } else {
+                let mut bo = BlockOut {
+                    irr: vec![0.0; 3 * lanes],
+                    spec: vec![0.0; 3 * lanes * shin.len()],
                 };
-                isa.run(&job, &mut bo);
+                if !ranges.is_empty() {
+                    let job = BlockJob {
+                        ox: &ox,
+                        oy: &oy,
+                        oz: &oz,
+                        shininess: &shin,
+                        ranges: &ranges,
+                        nodes: &tree.soa,
+                        accurate: false,
+                    };
+                    isa.run(&job, &mut bo);
+                }
+                lo.irr.copy_from_slice(&bo.irr);
+                let mut k = 0;
+                if need_s0 {
+                    lo.s0.copy_from_slice(&bo.spec[..3 * lanes]);
+                    k += 1;
+                }
+                if need_s2 {
+                    lo.s2
+                        .copy_from_slice(&bo.spec[3 * k * lanes..3 * (k + 1) * lanes]);
+                }
+                lo.n_band = ranges.iter().map(|&(s, e)| e - s).sum();
             }
+            direct.fetch_add(lo.n_band * lanes, Ordering::Relaxed);
+            let (m0, m1, m2) = (lo.m0, lo.m1, lo.m2);
             for l in 0..lanes {
                 let r = out.dirs[b * lanes + l];
                 let mut s = [[0.0f64; 3]; 3];
                 for ch in 0..3 {
                     let m = &m1[ch];
-                    s[0][ch] = bo.irr[ch * lanes + l] + r.x * m[0] + r.y * m[1] + r.z * m[2];
-                    let mut k = 0;
+                    s[0][ch] = lo.irr[ch * lanes + l] + r.x * m[0] + r.y * m[1] + r.z * m[2];
                     if need_s0 {
-                        s[1][ch] = bo.spec[(k * 3 + ch) * lanes + l] + m0[ch];
-                        k += 1;
+                        s[1][ch] = lo.s0[ch * lanes + l] + m0[ch];
                     }
                     if need_s2 {
                         let m = &m2[ch];
@@ -463,7 +854,7 @@ pub fn sums(
                             + r.y * r.y * m[1]
                             + r.z * r.z * m[2]
                             + 2.0 * (r.x * r.y * m[3] + r.x * r.z * m[4] + r.y * r.z * m[5]);
-                        s[2][ch] = bo.spec[(k * 3 + ch) * lanes + l] + q;
+                        s[2][ch] = lo.s2[ch * lanes + l] + q;
                     }
                 }
                 res.push(s);
@@ -578,4 +969,115 @@ pub fn cap_sums_f64(
     let sums: Vec<Vec<[f64; 3]>> = res.into_iter().flatten().collect();
     let per_output = visited.load(Ordering::Relaxed) as f64 / out.valid.max(1) as f64;
     Ok((sums, per_output))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use envlight_core::MapShape;
+
+    /// Irradiance, s = 0 and s = 2 of every output slot of `out`, in f64 from the tree's own nodes.
+    fn reference(tree: &Tree, out: &OutputBlocks) -> Vec<[[f64; 3]; 3]> {
+        let n = &tree.nodes;
+        out.dirs[..out.valid]
+            .iter()
+            .map(|&r| {
+                let mut s = [[0.0f64; 3]; 3];
+                for j in 0..n.len() {
+                    let c = r.dot(n.dirs[j]);
+                    if c > 0.0 {
+                        for ch in 0..3 {
+                            let v = n.radiance[j][ch] as f64 * n.weights[j];
+                            s[0][ch] += v * c;
+                            s[1][ch] += v;
+                            s[2][ch] += v * c * c;
+                        }
+                    }
+                }
+                s
+            })
+            .collect()
+    }
+
+    #[test]
+    fn tree_equals_point_sums_with_bright_nodes_at_horizons_and_band_edges() {
+        // Bright pixels (1e4 on 1e-3) where the split is decided: the input pixel nearest each
+        // output's horizon, and for each block the pixels nearest a·ω = ±sin(h), the edge between
+        // "moments" and "lane by lane". A wrong side costs a whole bright node (s = 0) or v·|a·ω|.
+        let (ish, osh) = (MapShape::angular(64), MapShape::angular(24));
+        let mut map = EnvMap::constant(ish, [1e-3, 2e-3, 5e-4]);
+        let px: Vec<(usize, DVec3)> = (0..ish.pixel_count())
+            .filter(|&p| ish.is_valid(p % ish.width, p / ish.width))
+            .map(|p| (p, ish.pixel_dir(p % ish.width, p / ish.width)))
+            .collect();
+        let nearest = |f: &dyn Fn(DVec3) -> f64| {
+            px.iter()
+                .min_by(|a, b| f(a.1).total_cmp(&f(b.1)))
+                .expect("pixels")
+                .0
+        };
+        let isas: Vec<Isa> = [Isa::Avx512, Isa::Avx2, Isa::Portable]
+            .into_iter()
+            .filter(|i| i.supported())
+            .collect();
+        for isa in &isas {
+            let out = OutputBlocks::new(osh, isa.lanes());
+            for (o, &r) in out.dirs[..out.valid].iter().enumerate().step_by(5) {
+                map.data_mut()[nearest(&|d| d.dot(r).abs())] = [1e4, 5e3, 2e3];
+                let cone = &out.blocks[o / out.lanes];
+                let sh = cone.half_angle.sin();
+                for sign in [-1.0, 1.0] {
+                    let p = nearest(&|d| (d.dot(cone.axis) - sign * sh).abs());
+                    map.data_mut()[p] = [3e3, 1e4, 1e3];
+                }
+            }
+        }
+        let omega = crate::solid_angles(ish);
+        let tree = Tree::new(&map, 1, &omega);
+        let never = AtomicBool::new(false);
+        for isa in isas {
+            let out = OutputBlocks::new(osh, isa.lanes());
+            let want = reference(&tree, &out);
+            let mean: Vec<f64> = (0..3)
+                .map(|k| want.iter().map(|s| s[k].iter().sum::<f64>()).sum::<f64>())
+                .map(|t| t / (3 * want.len()) as f64)
+                .collect();
+            for (s0, s2, split) in [
+                (false, false, true),
+                (true, true, true),
+                (true, false, true),
+                (false, true, true),
+                (false, false, false),
+                (true, true, false),
+            ] {
+                let got =
+                    sums_with(&tree, &out, s0, s2, isa, split, &|_, _| {}, &never).expect("sums");
+                let mut worst = 0.0f64;
+                for (g, w) in got.sums.iter().zip(&want) {
+                    for k in [Some(0), s0.then_some(1), s2.then_some(2)]
+                        .into_iter()
+                        .flatten()
+                    {
+                        for ch in 0..3 {
+                            let e = (g[k][ch] - w[k][ch]).abs() / (w[k][ch].abs() + 0.01 * mean[k]);
+                            worst = worst.max(e);
+                        }
+                    }
+                }
+                // f32 nodes and sums: ~1e-7 relative per term; a misplaced bright node is ≥ 1e-3.
+                assert!(
+                    worst < 1e-5,
+                    "{} {split}: s0 {s0} s2 {s2}: {worst:e}",
+                    isa.name()
+                );
+                // Coarse outputs (4×4 blocks of a 24² map): the band is wide, but not everything.
+                assert!(
+                    got.direct_nodes_per_output < 0.7 * tree.len() as f64,
+                    "{} of {}",
+                    got.direct_nodes_per_output,
+                    tree.len()
+                );
+            }
+        }
+    }
 }
