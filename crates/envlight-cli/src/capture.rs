@@ -157,7 +157,7 @@ pub fn simulate_scan(a: SimulateArgs) -> Result<()> {
         other => bail!("--frames: expected jpeg or png, got {other:?}"),
     };
     let cfg = a.sim.config()?;
-    let dir = OutDir::create(&a.out, a.force)?;
+    let dir = OutDir::create(&a.out, a.force, &crate::outdir::SIMULATED_SCAN)?;
     let gt = crate::load(&a.input, a.in_layout)?.map;
     let scan = simulate_with_bar(&gt, &cfg, a.quiet, "rendering frames")?;
     let pb = bar(a.quiet, "writing frames");

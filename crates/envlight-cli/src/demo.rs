@@ -46,7 +46,7 @@ fn default_out() -> PathBuf {
 pub fn run(a: DemoArgs) -> Result<()> {
     let size = if a.size == 0 { 128 } else { a.size };
     let target = a.out.clone().unwrap_or_else(default_out);
-    let dir = OutDir::create(&target, a.force)?;
+    let dir = OutDir::create(&target, a.force, &crate::outdir::DEMO)?;
     let name = Path::new("embedded:fixtures/hdri/venice.exr");
     let loaded = read_map_bytes(DEFAULT_HDRI, name, &ReadOptions::default())?;
     println!(

@@ -152,7 +152,7 @@ pub fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
     {
         eprintln!("envlight: note: --ggx / --format ktx2 maps are computed by the exact method on the CPU; --method and --backend apply to the EXR maps only");
     }
-    let dir = outdir::OutDir::create(&a.out, a.force)?;
+    let dir = outdir::OutDir::create(&a.out, a.force, &outdir::MAPS)?;
     let loaded = load(&a.input, a.in_layout)?;
     let input = &loaded.map;
     let mut files = Vec::new();
@@ -341,7 +341,7 @@ fn export_exr(a: &ExportArgs) -> Result<()> {
     let cube = ktx2::decode_cube(&bytes)
         .map_err(anyhow::Error::msg)
         .with_context(|| format!("{}", a.input.display()))?;
-    let dir = outdir::OutDir::create(&a.out, a.force)?;
+    let dir = outdir::OutDir::create(&a.out, a.force, &outdir::MAPS)?;
     let precision = if a.half {
         ExrPrecision::F16
     } else {
@@ -393,7 +393,7 @@ fn export_ktx(a: &ExportArgs) -> Result<()> {
         .map_err(anyhow::Error::msg)
         .with_context(|| a.input.display().to_string())?;
     warn_packing(&format!("{} ({})", a.input.display(), format.name()), &st);
-    let dir = outdir::OutDir::create(&a.out, a.force)?;
+    let dir = outdir::OutDir::create(&a.out, a.force, &outdir::KTX2)?;
     let mut files = Vec::new();
     for (name, bytes) in [("specular_phong.ktx2", phong), ("irradiance.ktx2", irr)] {
         if let Some(b) = bytes {
@@ -441,7 +441,7 @@ fn export_sh(a: &ExportArgs, kind: ShArg) -> Result<()> {
     }
     let window =
         sh::Window::parse(&a.sh_window).map_err(|e| anyhow::anyhow!("--sh-window: {e}"))?;
-    let dir = outdir::OutDir::create(&a.out, a.force)?;
+    let dir = outdir::OutDir::create(&a.out, a.force, &outdir::MAPS)?;
     let loaded = load(&a.input, None)?;
     let nodes = sh::map_nodes(&loaded.map);
     let to_engine = sh::engine_y_up();

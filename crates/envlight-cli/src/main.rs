@@ -357,7 +357,7 @@ fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
         bail!("--size must be between 1 and 8192");
     }
     let shape = MapShape::with_size(a.layout.into(), a.size);
-    let dir = outdir::OutDir::create(&a.out, a.force)?;
+    let dir = outdir::OutDir::create(&a.out, a.force, &outdir::MAPS)?;
     let loaded = load(&a.input, a.in_layout)?;
     let supersample = parse_supersample(&a.supersample, loaded.map.shape(), &shininess)?;
     let mut opts = ConvolveOptions::new(shape, shininess);

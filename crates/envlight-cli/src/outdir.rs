@@ -9,6 +9,66 @@
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
 
+/// The kind of folder a command writes. `--force` replaces an existing folder only when it holds
+/// one of `index` and no index file of another kind: a mistyped `--out` must not wipe a scan (its
+/// frames) or another command's output.
+pub struct Kind {
+    /// What the folder is, for messages.
+    pub name: &'static str,
+    /// Files one of which this command's output always has.
+    pub index: &'static [&'static str],
+    /// Other index files its output also has (they do not make a folder this kind).
+    pub also: &'static [&'static str],
+}
+
+/// Maps with `maps.json` (convolve, export, export-scene's environment).
+pub const MAPS: Kind = Kind {
+    name: "maps folder",
+    index: &["maps.json"],
+    also: &["irradiance.ktx2"],
+};
+/// `export --format ktx2`.
+pub const KTX2: Kind = Kind {
+    name: "KTX2 export",
+    index: &["specular_phong.ktx2", "irradiance.ktx2"],
+    also: &[],
+};
+/// `demo` (it also writes a maps.json).
+pub const DEMO: Kind = Kind {
+    name: "demo folder",
+    index: &["demo.json"],
+    also: &["maps.json", "irradiance.ktx2"],
+};
+/// `simulate-scan` (a capture.json with its truth).
+pub const SIMULATED_SCAN: Kind = Kind {
+    name: "simulated scan",
+    index: &["truth.json"],
+    also: &["capture.json"],
+};
+/// `bake-ao`.
+pub const AO: Kind = Kind {
+    name: "AO bake",
+    index: &["ao.json"],
+    also: &[],
+};
+/// `compare`.
+pub const COMPARE: Kind = Kind {
+    name: "comparison",
+    index: &["compare.json"],
+    also: &[],
+};
+
+/// Index files by what they mean: a folder holding one outside a kind's `index` is not that kind.
+const INDEX_FILES: [(&str, &str); 7] = [
+    ("capture.json", "a capture (camera frames)"),
+    ("truth.json", "a simulated scan"),
+    ("maps.json", "a maps folder"),
+    ("demo.json", "a demo folder"),
+    ("ao.json", "an AO bake"),
+    ("compare.json", "a comparison"),
+    ("irradiance.ktx2", "a KTX2 export"),
+];
+
 /// A folder being written.
 pub struct OutDir {
     target: PathBuf,
@@ -99,7 +159,7 @@ fn sibling(target: &Path, tag: &str) -> PathBuf {
 
 impl OutDir {
     /// Checks the target up front (before any expensive work) and creates the temporary folder.
-    pub fn create(target: &Path, force: bool) -> Result<OutDir> {
+    pub fn create(target: &Path, force: bool, kind: &Kind) -> Result<OutDir> {
         if target.exists() {
             if !force {
                 bail!(
@@ -107,20 +167,34 @@ impl OutDir {
                     target.display()
                 );
             }
-            let ours = target.join("maps.json").is_file()
-                || target.join("demo.json").is_file()
-                || target.join("truth.json").is_file()
-                || target.join("ao.json").is_file()
-                || target.join("compare.json").is_file();
             let empty = target
                 .read_dir()
                 .map(|mut d| d.next().is_none())
                 .unwrap_or(false);
-            if !target.is_dir() || !(ours || empty) {
+            if !target.is_dir() {
                 bail!(
-                    "{}: exists and is not an envlight output folder; refusing to replace it even with --force",
+                    "{}: exists and is not a folder; refusing to replace it even with --force",
                     target.display()
                 );
+            }
+            if !empty {
+                let foreign = INDEX_FILES.iter().find(|(f, _)| {
+                    !kind.index.contains(f) && !kind.also.contains(f) && target.join(f).is_file()
+                });
+                if let Some((f, what)) = foreign {
+                    bail!(
+                        "{}: holds {what} ({f}), not a {}; refusing to replace it even with --force (choose another output folder)",
+                        target.display(),
+                        kind.name
+                    );
+                }
+                if !kind.index.iter().any(|f| target.join(f).is_file()) {
+                    bail!(
+                        "{}: exists and is not an envlight {}; refusing to replace it even with --force",
+                        target.display(),
+                        kind.name
+                    );
+                }
             }
         }
         if let Some(parent) = target.parent().filter(|p| !p.as_os_str().is_empty()) {

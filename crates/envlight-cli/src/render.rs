@@ -401,7 +401,7 @@ fn ao_settings(
 }
 
 pub fn cmd_bake(a: BakeArgs) -> Result<()> {
-    let dir = OutDir::create(&a.out, a.force)?;
+    let dir = OutDir::create(&a.out, a.force, &crate::outdir::AO)?;
     let scene = SceneFile::load(&a.scene)?;
     let world = World::new(scene.instances()?.into_iter().map(|(i, _)| i).collect());
     let s = ao_settings(scene.ao, a.samples, a.seed, a.lightmap_size, a.max_distance);
@@ -870,7 +870,7 @@ pub fn cmd_compare(a: CompareArgs) -> Result<()> {
     if specs.is_empty() {
         bail!("--hdri lists no maps");
     }
-    let dir = OutDir::create(&a.out, a.force)?;
+    let dir = OutDir::create(&a.out, a.force, &crate::outdir::COMPARE)?;
     let hdris = specs
         .iter()
         .map(|s| load_hdri(s))

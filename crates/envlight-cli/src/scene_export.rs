@@ -644,7 +644,7 @@ pub fn cmd_export_scene(a: ExportSceneArgs) -> Result<()> {
     }
     check_file_target(&a.out, a.force)?;
     let env_target = env_dir_for(&a.out);
-    let dir = OutDir::create(&env_target, a.force)?;
+    let dir = OutDir::create(&env_target, a.force, &crate::outdir::MAPS)?;
     let scene = SceneFile::load(&a.scene)?;
     let instances: Vec<Instance> = scene.instances()?.into_iter().map(|(i, _)| i).collect();
     let world = World::new(instances);
