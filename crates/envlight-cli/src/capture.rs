@@ -11,7 +11,7 @@ use envlight_capture::eval::{
 };
 use envlight_capture::folder::{write_scan, CaptureFolder, FrameFormat};
 use envlight_capture::pipeline::{capture, CaptureOptions, CaptureOutput};
-use envlight_capture::response::{calibrate, BracketImage};
+use envlight_capture::response::{calibrate, BracketImage, CalibrationWarning};
 use envlight_capture::simulate::{simulate, Scan, SimConfig};
 use envlight_capture::CaptureError;
 use envlight_core::io::{write_map, ExrPrecision};
@@ -424,6 +424,39 @@ pub fn cmd_capture(a: CaptureArgs) -> Result<()> {
             .unwrap_or_default();
         a.out.with_file_name(format!("{stem}.response.json"))
     };
+    // Which response the merge uses, for the summary line and the orientations JSON.
+    let (response_used, response_json) = if from_scan {
+        (
+            format!(
+                "calibrated from the scan's overlaps ({})",
+                resp_path.display()
+            ),
+            serde_json::json!({"source": "scan", "file": resp_path.display().to_string()}),
+        )
+    } else if let Some(p) = a.response.as_deref() {
+        (
+            format!("{p} (--response, {})", given.method),
+            serde_json::json!({"source": "file", "file": p, "method": given.method}),
+        )
+    } else {
+        let name = &folder.manifest.response;
+        if name == "srgb" || name == "linear" {
+            (
+                format!("built-in \"{name}\" (capture.json)"),
+                serde_json::json!({"source": "builtin", "name": name}),
+            )
+        } else {
+            let f = a.input.join(name);
+            (
+                format!(
+                    "{} (capture.json's response, {})",
+                    f.display(),
+                    given.method
+                ),
+                serde_json::json!({"source": "manifest", "file": f.display().to_string(), "method": given.method}),
+            )
+        }
+    };
     if from_scan && resp_path.exists() && !a.force {
         bail!(
             "{}: already exists (pass --force to replace it)",
@@ -438,6 +471,13 @@ pub fn cmd_capture(a: CaptureArgs) -> Result<()> {
         a.quiet,
     )?;
     print_capture_report(&out, folder.manifest.frames.len());
+    if out.stats.holes > out.stats.filled {
+        println!(
+            "holes: {} pixels no frame saw are black in {}; pass --fill to fill them from their neighbours (the coverage map marks them)",
+            out.stats.holes - out.stats.filled,
+            a.out.display()
+        );
+    }
     if let Some(sc) = &out.self_calibration {
         print_self_calibration(sc, &given, &a.input.join("capture.json"));
     }
@@ -465,6 +505,14 @@ pub fn cmd_capture(a: CaptureArgs) -> Result<()> {
     write_map(&a.out, &out.map, ExrPrecision::F32, a.force)?;
     write_map(&cov_path, &out.coverage, ExrPrecision::F32, a.force)?;
     let orient = envlight_capture::orientations::to_json(&folder.manifest, &out);
+    // The response used goes into the same JSON (a top-level key older readers ignore).
+    let orient = match serde_json::from_str::<serde_json::Value>(&orient) {
+        Ok(serde_json::Value::Object(mut o)) => {
+            o.insert("response".into(), response_json);
+            serde_json::to_string_pretty(&o)?
+        }
+        _ => orient,
+    };
     envlight_core::io::write_atomic(&orient_path, orient.as_bytes(), a.force)?;
     if let Some(sc) = &out.self_calibration {
         let json = sc.calibration.response.to_json();
@@ -475,7 +523,7 @@ pub fn cmd_capture(a: CaptureArgs) -> Result<()> {
         );
     }
     println!(
-        "{}: map written; {}: coverage; {}: orientations",
+        "{}: map written; {}: coverage; {}: orientations; response: {response_used}",
         a.out.display(),
         cov_path.display(),
         orient_path.display()
@@ -510,8 +558,9 @@ fn print_self_calibration(
     let warnings = sc.calibration.warnings();
     for w in &warnings {
         eprintln!(
-            "envlight: warning: {}: self-calibration: {w}",
-            manifest_path.display()
+            "envlight: warning: {}: self-calibration: {}",
+            manifest_path.display(),
+            scan_advice(w)
         );
     }
     if !warnings.is_empty() {
@@ -534,6 +583,72 @@ fn print_self_calibration(
                 manifest_path.display(),
                 100.0 * med
             );
+        }
+    }
+}
+
+/// A calibration warning with what helps a scan: `calibrate`'s own wording advises its
+/// --samples and bracket exposures, which a scan has neither of. Observations of a level come from
+/// directions seen flat in several frames at different exposures: more frames per direction (a
+/// slower scan: twice the frames of the hall scan gave 1.7× the observations) help levels seen
+/// rarely; levels never seen need darker or brighter parts of the room in view.
+pub fn scan_advice(w: &CalibrationWarning) -> String {
+    use envlight_capture::response::{CHECK_LEVELS, MAX_LEVEL_REL_SE, MIN_LEVEL_SAMPLES};
+    const CH: [&str; 3] = ["R", "G", "B"];
+    let (lo, hi) = CHECK_LEVELS;
+    let se = 100.0 * MAX_LEVEL_REL_SE;
+    match w {
+        CalibrationWarning::NarrowExposures { stops } => format!(
+            "the scan's exposures span only {stops:.1} stops: levels are tied together only where one direction is seen at different exposures; turn between the brightest and the darkest parts of the room during the scan so that auto-exposure moves, or pass a calibrated response with --response FILE"
+        ),
+        CalibrationWarning::Range { channel, seen: None, .. } => format!(
+            "channel {}: no level is constrained by the scan's overlaps (≥ {MIN_LEVEL_SAMPLES} observations, standard error ≤ {se:.0} %); the curve is a guess: pass a calibrated response with --response FILE (`envlight calibrate` on a bracket)",
+            CH[*channel]
+        ),
+        CalibrationWarning::Range { channel, seen: Some((a, b)), below, above } => {
+            let mut t = format!(
+                "channel {}: the scan constrains only levels {a}–{b} (≥ {MIN_LEVEL_SAMPLES} observations, standard error ≤ {se:.0} % each); the curve is extrapolated",
+                CH[*channel]
+            );
+            let seen = |n: u64, from: u8, to: u8| {
+                let levels = (to - from) as u64 + 1;
+                match n {
+                    0 => " (never observed):".to_string(),
+                    n if n >= levels => format!(
+                        " ({n} observations over levels {from}–{to}): scan more slowly (more frames see each direction) or"
+                    ),
+                    n => format!(" ({n} observations over levels {from}–{to}):"),
+                }
+            };
+            if *a > lo {
+                t += &format!(
+                    " below {a}{} include darker parts of the room (corners, shadows) in views that also hold bright ones",
+                    seen(*below, lo, *a - 1)
+                );
+            }
+            if *a > lo && *b < hi {
+                t.push(';');
+            }
+            if *b < hi {
+                t += &format!(
+                    " above {b}{} include the brightest parts (lamps, windows) and turn onto them from darker views",
+                    seen(*above, *b + 1, hi)
+                );
+            }
+            t
+        }
+        CalibrationWarning::Sparse { channel, weak, of, ranges } => {
+            let list: Vec<String> = ranges
+                .iter()
+                .take(6)
+                .map(|(a, b)| if a == b { format!("{a}") } else { format!("{a}–{b}") })
+                .collect();
+            format!(
+                "channel {}: {weak} of {of} levels in {lo}…{hi} are poorly constrained (< {MIN_LEVEL_SAMPLES} observations or standard error > {se:.0} %): levels {}{}; scan more slowly so that each direction is seen in more frames, at several exposures",
+                CH[*channel],
+                list.join(", "),
+                if ranges.len() > 6 { ", …" } else { "" }
+            )
         }
     }
 }

@@ -73,6 +73,10 @@ pub struct ExportArgs {
     /// Face size of level 0 (default: the maps' size); later levels halve it.
     #[arg(long)]
     size: Option<usize>,
+    /// Face size of irradiance.ktx2 (map folder → KTX2; irradiance is low-frequency, as in
+    /// `convolve --format ktx2` and `export-scene`).
+    #[arg(long, default_value_t = 32)]
+    irradiance_size: usize,
     /// Half floats (R16G16B16A16_SFLOAT / half EXR); refused if a value exceeds 65504.
     #[arg(long)]
     half: bool,
@@ -202,7 +206,7 @@ pub fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
         let chain = chain?;
         for l in &chain.report.levels {
             if let Some(w) = &l.warning {
-                eprintln!("envlight: warning: {w}");
+                crate::warn_once(w);
             }
         }
         let levels_json: Vec<_> = chain
@@ -297,7 +301,9 @@ pub fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
         serde_json::to_string_pretty(&manifest)?.as_bytes(),
     )?;
     let path = dir.commit()?;
-    println!("{}: {} files", path.display(), files.len() + 1);
+    if !crate::nested() {
+        println!("{}: {} files", path.display(), files.len() + 1);
+    }
     Ok(())
 }
 
@@ -347,19 +353,22 @@ fn export_exr(a: &ExportArgs) -> Result<()> {
     } else {
         ExrPrecision::F32
     };
+    let levels: Option<serde_json::Value> = cube
+        .value("envlight:levels")
+        .and_then(|v| serde_json::from_str(v).ok());
+    let names = level_names(levels.as_ref(), cube.levels.len());
     let mut files = Vec::new();
-    for (k, m) in cube.levels.iter().enumerate() {
-        let name = format!("level{k}.exr");
+    for (m, name) in cube.levels.iter().zip(&names) {
         let b = encode_exr(m, precision).map_err(anyhow::Error::msg)?;
-        dir.write(&name, &b)?;
-        files.push(name);
+        dir.write(name, &b)?;
+        files.push(name.clone());
     }
     let manifest = serde_json::json!({
         "source": a.input.display().to_string(),
         "texel_format": cube.format.name(),
         "layout": "cube (GL/Vulkan face order, vertical strip)",
         "frame": cube.value("envlight:frame"),
-        "levels": cube.value("envlight:levels").and_then(|v| serde_json::from_str::<serde_json::Value>(v).ok()),
+        "levels": levels,
         "files": files,
     });
     dir.write(
@@ -367,7 +376,189 @@ fn export_exr(a: &ExportArgs) -> Result<()> {
         serde_json::to_string_pretty(&manifest)?.as_bytes(),
     )?;
     let p = dir.commit()?;
-    println!("{}: {} levels", p.display(), cube.levels.len());
+    println!(
+        "{}: {} levels ({})",
+        p.display(),
+        cube.levels.len(),
+        files.join(", ")
+    );
+    Ok(())
+}
+
+/// File names of a KTX2's levels as `convolve` names its maps (irradiance.exr,
+/// specular_s<S>.exr, ggx_r<R>.exr), from the `envlight:levels` entry; `level<k>.exr` where a
+/// level is not described (or two would share a name).
+pub fn level_names(levels: Option<&serde_json::Value>, n: usize) -> Vec<String> {
+    let fmt = envlight_core::lobe::fmt_shininess;
+    let mut names: Vec<String> = Vec::with_capacity(n);
+    for k in 0..n {
+        let l = levels
+            .and_then(|v| v.as_array())
+            .and_then(|a| a.iter().find(|l| l["level"].as_u64() == Some(k as u64)));
+        let name = l.and_then(|l| match l["lobe"].as_str()? {
+            "irradiance" => Some("irradiance.exr".to_string()),
+            "phong" => Some(format!("specular_s{}.exr", fmt(l["shininess"].as_f64()?))),
+            "ggx" => Some(format!("ggx_r{}.exr", fmt(l["roughness"].as_f64()?))),
+            _ => None,
+        });
+        let name = name
+            .filter(|x| !names.contains(x))
+            .unwrap_or_else(|| format!("level{k}.exr"));
+        names.push(name);
+    }
+    names
+}
+
+/// Whether `path` is a KTX2 file (by its identifier, else its extension).
+pub fn is_ktx2(path: &std::path::Path) -> bool {
+    use std::io::Read;
+    let mut head = [0u8; 12];
+    match std::fs::File::open(path).and_then(|mut f| f.read_exact(&mut head)) {
+        Ok(()) => head == ktx2::IDENTIFIER,
+        Err(_) => path.extension().and_then(|e| e.to_str()) == Some("ktx2"),
+    }
+}
+
+/// `envlight info FILE.ktx2`: texel format, faces, levels with their lobes and sizes (from the
+/// file's `envlight:levels`), the frame, per-level range, and what the maps.json beside it says.
+pub fn info_ktx2(path: &std::path::Path, json: bool) -> Result<()> {
+    let bytes = std::fs::read(path).with_context(|| format!("{}", path.display()))?;
+    let cube = ktx2::decode_cube(&bytes)
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("{}", path.display()))?;
+    let levels_kv: Option<serde_json::Value> = cube
+        .value("envlight:levels")
+        .and_then(|v| serde_json::from_str(v).ok());
+    let names = level_names(levels_kv.as_ref(), cube.levels.len());
+    // The maps.json beside the file (convolve --format ktx2 / export-scene list it under "files").
+    let index = path
+        .parent()
+        .map(|d| d.join("maps.json"))
+        .filter(|p| p.is_file());
+    let file_name = path.file_name().map(|n| n.to_string_lossy().into_owned());
+    let index_entry = index.as_ref().and_then(|p| {
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p).ok()?).ok()?;
+        let files = &v["files"];
+        let entry = files
+            .as_array()
+            .and_then(|a| {
+                a.iter()
+                    .find(|f| f["file"].as_str() == file_name.as_deref())
+                    .cloned()
+            })
+            .or_else(|| {
+                // export-scene: {"irradiance": "irradiance.ktx2", …}
+                files.as_object().and_then(|o| {
+                    o.iter()
+                        .find(|(_, f)| f.as_str() == file_name.as_deref())
+                        .map(|(k, _)| serde_json::json!({"role": k}))
+                })
+            });
+        Some((p.clone(), v, entry))
+    });
+    let per_level: Vec<serde_json::Value> = cube
+        .levels
+        .iter()
+        .enumerate()
+        .map(|(k, m)| {
+            let st = m.stats();
+            let desc = levels_kv
+                .as_ref()
+                .and_then(|v| v.as_array())
+                .and_then(|a| a.iter().find(|l| l["level"].as_u64() == Some(k as u64)))
+                .cloned();
+            serde_json::json!({"level": k, "face_size": m.shape().width, "lobe": desc,
+                "as_exr": names[k], "min": st.min, "max": st.max, "mean": st.mean})
+        })
+        .collect();
+    if json {
+        let v = serde_json::json!({
+            "file": path.display().to_string(), "container": "ktx2",
+            "texel_format": cube.format.name(), "vk_format": cube.format.vk_format(),
+            "faces": 6, "levels": per_level, "frame": cube.value("envlight:frame"),
+            "key_values": cube.key_values.iter().map(|(k, v)| (k.clone(), String::from_utf8_lossy(v).into_owned())).collect::<std::collections::BTreeMap<_, _>>(),
+            "maps_json": index_entry.as_ref().map(|(p, v, e)| serde_json::json!({
+                "path": p.display().to_string(), "entry": e, "input": v["input"]["path"],
+                "texel_packing": file_name.as_deref().map(|f| v["texel_packing"][f].clone()),
+            })),
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    let size0 = cube.levels.first().map_or(0, |m| m.shape().width);
+    println!("file:        {}", path.display());
+    println!(
+        "format:      KTX2 cube map, {} (VkFormat {}), 6 faces, {} mip level{}, level 0 {size0}×{size0} per face",
+        cube.format.name(),
+        cube.format.vk_format(),
+        cube.levels.len(),
+        if cube.levels.len() == 1 { "" } else { "s" }
+    );
+    if let Some(f) = cube.value("envlight:frame") {
+        println!("frame:       {f}");
+    }
+    for (k, l) in per_level.iter().enumerate() {
+        let what = match &l["lobe"] {
+            serde_json::Value::Null => "(not described by envlight:levels)".to_string(),
+            d => match d["lobe"].as_str() {
+                Some("phong") => format!(
+                    "Phong s = {}",
+                    envlight_core::lobe::fmt_shininess(d["shininess"].as_f64().unwrap_or(f64::NAN))
+                ),
+                Some("ggx") => format!(
+                    "GGX roughness {}",
+                    envlight_core::lobe::fmt_shininess(d["roughness"].as_f64().unwrap_or(f64::NAN))
+                ),
+                Some("irradiance") => "irradiance".to_string(),
+                _ => d.to_string(),
+            },
+        };
+        let n = l["face_size"].as_u64().unwrap_or(0);
+        let mean = &l["mean"];
+        println!(
+            "level {k}:     {n}×{n} per face, {what}; mean {:.4e} {:.4e} {:.4e}; as EXR: {}",
+            mean[0].as_f64().unwrap_or(0.0),
+            mean[1].as_f64().unwrap_or(0.0),
+            mean[2].as_f64().unwrap_or(0.0),
+            names[k]
+        );
+    }
+    for (k, v) in &cube.key_values {
+        if k != "envlight:frame" && k != "envlight:levels" {
+            println!("key/value:   {k} = {}", String::from_utf8_lossy(v));
+        }
+    }
+    match &index_entry {
+        Some((p, v, e)) => {
+            let mut line = format!("maps.json:   {}", p.display());
+            if let Some(i) = v["input"]["path"].as_str() {
+                line += &format!(", made from {i}");
+            }
+            match e {
+                Some(e) if e.get("role").is_some() => {
+                    line += &format!(", listed as {}", e["role"]);
+                }
+                Some(_) => line += ", lists this file",
+                None => line += ", does not list this file",
+            }
+            if let Some(f) = v["texel_format"].as_str() {
+                line += &format!(", texel format {f}");
+            }
+            if let Some(pk) = file_name.as_deref().map(|f| &v["texel_packing"][f]) {
+                let changed = |x: &serde_json::Value| x.as_u64().is_some_and(|n| n > 0);
+                let inv = &pk["invalid"];
+                if changed(&pk["clamped"])
+                    || changed(&inv["nan"])
+                    || changed(&inv["inf"])
+                    || changed(&inv["negative"])
+                {
+                    line += &format!(", packing {pk}");
+                }
+            }
+            println!("{line}");
+        }
+        None => println!("maps.json:   none beside the file"),
+    }
     Ok(())
 }
 
@@ -387,12 +578,27 @@ fn export_ktx(a: &ExportArgs) -> Result<()> {
         .size
         .or(index.json["output"]["size"].as_u64().map(|s| s as usize))
         .unwrap_or(256);
+    if !(1..=4096).contains(&a.irradiance_size) {
+        bail!("--irradiance-size must be between 1 and 4096");
+    }
     let refs: Vec<(f64, &EnvMap)> = spec.iter().map(|(s, m)| (*s, m)).collect();
     let format = ktx_format(a.half, a.ktx2_format)?;
-    let ((phong, irr), st) = ktx2::encode_engine_set_counted(irr.as_ref(), &refs, size, format)
+    // Two calls: the irradiance cube has its own (small) face size, the Phong chain `size`.
+    let ((phong, _), st) = ktx2::encode_engine_set_counted(None, &refs, size, format)
         .map_err(anyhow::Error::msg)
         .with_context(|| a.input.display().to_string())?;
-    warn_packing(&format!("{} ({})", a.input.display(), format.name()), &st);
+    warn_packing(
+        &format!("{} specular ({})", a.input.display(), format.name()),
+        &st,
+    );
+    let ((_, irr), st) =
+        ktx2::encode_engine_set_counted(irr.as_ref(), &[], a.irradiance_size, format)
+            .map_err(anyhow::Error::msg)
+            .with_context(|| a.input.display().to_string())?;
+    warn_packing(
+        &format!("{} irradiance ({})", a.input.display(), format.name()),
+        &st,
+    );
     let dir = outdir::OutDir::create(&a.out, a.force, &outdir::KTX2)?;
     let mut files = Vec::new();
     for (name, bytes) in [("specular_phong.ktx2", phong), ("irradiance.ktx2", irr)] {
@@ -402,7 +608,9 @@ fn export_ktx(a: &ExportArgs) -> Result<()> {
         }
     }
     let p = dir.commit()?;
-    println!("{}: {}", p.display(), files.join(", "));
+    if !crate::nested() {
+        println!("{}: {}", p.display(), files.join(", "));
+    }
     Ok(())
 }
 
@@ -523,6 +731,9 @@ fn export_sh(a: &ExportArgs, kind: ShArg) -> Result<()> {
         serde_json::to_string_pretty(&manifest)?.as_bytes(),
     )?;
     let p = dir.commit()?;
+    if crate::nested() {
+        return Ok(());
+    }
     println!(
         "{}: {file} (order {order}, window {}); SH vs exact irradiance at {SH_CHECK_NORMALS} normals: max {:.3}%, mean {:.3}%",
         p.display(),

@@ -24,6 +24,60 @@ use std::sync::atomic::{AtomicBool, Ordering};
 /// Set by Ctrl-C; long work polls it and stops without leaving output behind.
 pub static CANCEL: AtomicBool = AtomicBool::new(false);
 
+/// Set while a command runs another one as a step (export-scene → convolve/export): the step's
+/// summary line names its scratch folder, so only the outer command prints one.
+pub static NESTED: AtomicBool = AtomicBool::new(false);
+
+/// Whether the running command is a step of another one ([`NESTED`]).
+pub fn nested() -> bool {
+    NESTED.load(Ordering::Relaxed)
+}
+
+/// Prints `envlight: warning: MSG` once per command run: steps that load or convolve the same
+/// map again (export-scene, render) must not repeat it.
+pub fn warn_once(msg: &str) {
+    static SEEN: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
+    let mut seen = SEEN.lock().unwrap_or_else(|e| e.into_inner());
+    if !seen.iter().any(|m| m == msg) {
+        seen.push(msg.to_string());
+        eprintln!("envlight: warning: {msg}");
+    }
+}
+
+/// One counted line for the invalid values a read replaced (only the kinds present), once per file.
+pub fn note_invalid(path: &Path, st: &envlight_core::SanitizeStats) {
+    if st.total() == 0 {
+        return;
+    }
+    let parts: Vec<String> = [(st.nan, "NaN"), (st.inf, "±Inf"), (st.negative, "negative")]
+        .iter()
+        .filter(|(n, _)| *n > 0)
+        .map(|(n, what)| format!("{n} {what}"))
+        .collect();
+    warn_once(&format!(
+        "{}: {} channel values set to 0",
+        path.display(),
+        parts.join(", ")
+    ));
+}
+
+/// The error and its causes as one line, each cause once: a cause already quoted by the message
+/// above it ("x.exr: No such file (os error 2)" over "No such file (os error 2)") is left out.
+fn error_line(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain() {
+        let c = cause.to_string();
+        if line.contains(&c) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&c);
+    }
+    line
+}
+
 #[derive(Parser)]
 #[command(
     name = "envlight",
@@ -136,9 +190,8 @@ struct ConvolveArgs {
     /// enough for the narrowest lobe.
     #[arg(long, default_value = "1")]
     supersample: String,
-    /// Implementation: fast (the exact sums to --tolerance, proven per lobe and spot-checked; the
-    /// default), exact (the paper's sum, the oracle; stays the default with --backend gpu, where
-    /// fast also runs) or reference (f64).
+    /// Implementation: fast (the exact sums to --tolerance, proven per lobe and spot-checked), exact
+    /// (the paper's sum, the oracle) or reference (f64). [default: fast; exact with --backend gpu]
     #[arg(long, value_enum)]
     method: Option<MethodArg>,
     /// --method fast: largest |fast − exact| / (|exact| + 0.01·mean|exact|) per output value.
@@ -268,7 +321,7 @@ fn main() {
             eprintln!("envlight: cancelled");
             std::process::exit(130);
         }
-        eprintln!("envlight: error: {e:#}");
+        eprintln!("envlight: error: {}", error_line(&e));
         std::process::exit(1);
     }
 }
@@ -281,11 +334,9 @@ pub fn load(path: &Path, in_layout: Option<LayoutArg>) -> Result<Loaded> {
     };
     let loaded = read_map(path, &opts)?;
     for w in &loaded.warnings {
-        eprintln!("envlight: warning: {w}");
+        warn_once(w);
     }
-    if loaded.invalid.total() > 0 {
-        eprintln!("envlight: {}: {}", path.display(), loaded.invalid);
-    }
+    note_invalid(path, &loaded.invalid);
     Ok(loaded)
 }
 
@@ -393,7 +444,7 @@ fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
     let (out, gpu_report) = gpu::convolve(&device, &a.device, &loaded.map, &opts, a.quiet)?;
     for q in &out.report.quadrature {
         if let Some(w) = &q.warning {
-            eprintln!("envlight: warning: {w}");
+            warn_once(w);
         }
     }
     let precision = if a.half {
@@ -518,6 +569,12 @@ fn cmd_convert(a: ConvertArgs) -> Result<()> {
 }
 
 fn cmd_info(a: InfoArgs) -> Result<()> {
+    if engine::is_ktx2(&a.input) {
+        if a.in_layout.is_some() {
+            bail!("--in-layout is for maps; a KTX2 file is always a cube map");
+        }
+        return engine::info_ktx2(&a.input, a.json);
+    }
     let loaded = load(&a.input, a.in_layout)?;
     let st = loaded.map.stats();
     let s = loaded.map.shape();

@@ -175,17 +175,62 @@ pub fn maps_for(
 ) -> Result<ReflectionMaps> {
     let opts = ConvolveOptions::new(MapShape::cube(size), shininess.to_vec());
     let out = crate::run_convolution(env, &opts, quiet)?;
+    let mut warned = false;
     for q in &out.report.quadrature {
         if let Some(w) = &q.warning {
-            eprintln!("envlight: warning: {w}");
+            crate::warn_once(w);
+            warned = true;
         }
+    }
+    if warned {
+        // The advice names convolve's flag; here the maps are made without one.
+        crate::warn_once(&format!(
+            "the maps above are convolved here without supersampling: to follow that advice, run `envlight convolve MAP --shininess {} --supersample N --out MAPS` and give MAPS as the scene's environment.maps (keep environment.map for the background), or use a larger map",
+            shininess
+                .iter()
+                .map(|&s| envlight_core::lobe::fmt_shininess(s))
+                .collect::<Vec<_>>()
+                .join(",")
+        ));
     }
     Ok(out.maps)
 }
 
-/// Reads a folder written by `envlight convolve` and returns the maps for `shininess`.
+/// Reads a folder written by `envlight convolve` and returns the maps for `shininess`, checking
+/// first that its maps.json offers them all (the error lists what it does offer).
 fn read_maps_dir(dir: &Path, shininess: &[f64]) -> Result<ReflectionMaps> {
     let index = crate::outdir::read_index(dir)?;
+    let offered: Vec<f64> = index.phong().map(|(s, _)| s).collect();
+    let missing: Vec<f64> = shininess
+        .iter()
+        .copied()
+        .filter(|s| !offered.contains(s))
+        .collect();
+    if !missing.is_empty() {
+        let fmt = |v: &[f64]| {
+            v.iter()
+                .map(|&s| envlight_core::lobe::fmt_shininess(s))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let all: Vec<f64> = shininess.iter().chain(&offered).copied().collect();
+        bail!(
+            "{}: the scene's materials need shininess {}; its maps.json offers irradiance and shininess {} (missing: {}); convolve with --shininess {}",
+            dir.display(),
+            fmt(shininess),
+            if offered.is_empty() { "none".to_string() } else { fmt(&offered) },
+            fmt(&missing),
+            {
+                let mut v = all;
+                v.sort_by(f64::total_cmp);
+                v.dedup();
+                v.iter()
+                    .map(|&s| envlight_core::lobe::fmt_shininess(s))
+                    .collect::<Vec<_>>()
+                    .join(",")
+            }
+        );
+    }
     let mut irradiance = None;
     let mut spec: Vec<LobeMap> = Vec::new();
     for l in &index.lobes {
@@ -208,19 +253,21 @@ fn read_maps_dir(dir: &Path, shininess: &[f64]) -> Result<ReflectionMaps> {
         irradiance,
         specular: spec,
     };
-    select_lobes(&all, shininess).with_context(|| {
-        let have: Vec<String> = all
-            .specular
-            .iter()
-            .map(|m| envlight_core::lobe::fmt_shininess(m.lobe.exponent()))
-            .collect();
-        format!(
-            "{}: the scene's materials need shininess {:?}, the folder has {:?}; convolve with --shininess including them",
-            dir.display(),
-            shininess,
-            have
-        )
-    })
+    select_lobes(&all, shininess)
+        .with_context(|| format!("{}: maps.json lists a lobe twice", dir.display()))
+}
+
+/// The sharpest map of a convolve folder (highest shininess; the irradiance if there is no Phong
+/// map) and its file name: what the web app shows behind the objects of imported maps.
+fn sharpest_map(dir: &Path) -> Result<(EnvMap, String)> {
+    let index = crate::outdir::read_index(dir)?;
+    let file = index
+        .phong()
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, f)| f.to_string())
+        .unwrap_or_else(|| index.irradiance_file().to_string());
+    let map = crate::load(&dir.join(&file), None)?.map;
+    Ok((map, file))
 }
 
 /// A scene with everything the renderers need.
@@ -233,6 +280,8 @@ pub struct LoadedScene {
     /// convolves the remainder) do not need them.
     maps: Option<ReflectionMaps>,
     pub photo: Option<(usize, usize, Vec<[f32; 3]>)>,
+    /// Without a photo or a radiance map: the sharpest map of `environment.maps` and its path.
+    bg_map: Option<(EnvMap, PathBuf)>,
     pub reports: Vec<(String, MeshReport)>,
 }
 
@@ -258,6 +307,15 @@ impl LoadedScene {
                 data: d,
             }),
             (None, Some(e)) => Ok(Background::Environment(e)),
+            (None, None) if self.bg_map.is_some() => {
+                let (m, p) = self.bg_map.as_ref().expect("checked");
+                eprintln!(
+                    "envlight: note: {}: no background photo or environment.map; the background is the sharpest reflection map, {} (blurred: add environment.map for the sharp view, or background.photo)",
+                    self.scene.path.display(),
+                    p.display()
+                );
+                Ok(Background::Environment(m))
+            }
             (None, None) => bail!(
                 "{}: no background photo and no environment map to show behind the objects; add background.photo or environment.map",
                 self.scene.path.display()
@@ -303,9 +361,10 @@ pub fn load_scene(path: &Path) -> Result<LoadedScene> {
             };
             let p = scene.resolve(p);
             let l = envlight_core::io::read_map(&p, &opts)?;
-            if l.invalid.total() > 0 {
-                eprintln!("envlight: {}: {}", p.display(), l.invalid);
+            for w in &l.warnings {
+                crate::warn_once(w);
             }
+            crate::note_invalid(&p, &l.invalid);
             Some(l.map)
         }
         None => None,
@@ -319,12 +378,18 @@ pub fn load_scene(path: &Path) -> Result<LoadedScene> {
         Some(p) => {
             let p = scene.resolve(p);
             let (w, h, d, st) = envlight_core::io::read_image(&p, &Default::default())?;
-            if st.total() > 0 {
-                eprintln!("envlight: {}: {st}", p.display());
-            }
+            crate::note_invalid(&p, &st);
             Some((w, h, d))
         }
         None => None,
+    };
+    let bg_map = match (&photo, &env, &e.maps) {
+        (None, None, Some(dir)) => {
+            let dir = scene.resolve(dir);
+            let (m, f) = sharpest_map(&dir)?;
+            Some((m, dir.join(f)))
+        }
+        _ => None,
     };
     Ok(LoadedScene {
         scene,
@@ -332,6 +397,7 @@ pub fn load_scene(path: &Path) -> Result<LoadedScene> {
         env,
         maps,
         photo,
+        bg_map,
         reports,
     })
 }

@@ -70,6 +70,10 @@ pub struct ExportSceneArgs {
     /// Face size of irradiance.ktx2.
     #[arg(long, default_value_t = 32)]
     irradiance_size: usize,
+    /// Nodes per input pixel side of the convolutions (as `convolve --supersample`): what the
+    /// aliasing warning of a small or sharp map asks for.
+    #[arg(long, default_value_t = 1)]
+    supersample: usize,
     /// Half-float KTX2 (R16G16B16A16_SFLOAT) instead of R32G32B32A32_SFLOAT.
     #[arg(long)]
     half: bool,
@@ -675,8 +679,12 @@ pub fn cmd_export_scene(a: ExportSceneArgs) -> Result<()> {
         .map(|&s| envlight_core::lobe::fmt_shininess(s))
         .collect::<Vec<_>>()
         .join(",");
+    if !(1..=64).contains(&a.supersample) {
+        anyhow::bail!("--supersample must be between 1 and 64");
+    }
     let size = a.size.to_string();
     let irr = a.irradiance_size.to_string();
+    let supersample = a.supersample.to_string();
     // The sub-commands check --half against --ktx2-format; this names the format once for them.
     let fmt = crate::engine::ktx_format(a.half, a.ktx2_format)?;
     let fmt_arg = match fmt {
@@ -685,6 +693,8 @@ pub fn cmd_export_scene(a: ExportSceneArgs) -> Result<()> {
         envlight_core::ktx2::Ktx2Format::B10G11R11UFloat => "b10g11r11",
     };
     let mut common = vec!["--size", &size, "--irradiance-size", &irr, "--force"];
+    // The steps below are whole commands; their own summary lines would name the scratch folder.
+    let _nested = Nested::enter();
     common.extend(["--ktx2-format", fmt_arg]);
     if a.quiet {
         common.push("--quiet");
@@ -704,6 +714,7 @@ pub fn cmd_export_scene(a: ExportSceneArgs) -> Result<()> {
                 let op = out.to_string_lossy().into_owned();
                 let mut v: Vec<&str> = vec![&mp, "--format", "ktx2", "--out", &op];
                 v.extend_from_slice(&common);
+                v.extend(["--supersample", &supersample]);
                 v.extend(layout.iter().map(String::as_str));
                 v.extend_from_slice(extra);
                 crate::engine::cmd_convolve(parse_sub::<crate::ConvolveArgs>("convolve", &os(&v))?)
@@ -748,7 +759,16 @@ pub fn cmd_export_scene(a: ExportSceneArgs) -> Result<()> {
             let k = scratch.join("ktx");
             let kp = k.to_string_lossy().into_owned();
             let mut v: Vec<&str> = vec![
-                &mp, "--format", "ktx2", "--out", &kp, "--size", &size, "--force",
+                &mp,
+                "--format",
+                "ktx2",
+                "--out",
+                &kp,
+                "--size",
+                &size,
+                "--irradiance-size",
+                &irr,
+                "--force",
             ];
             v.extend(["--ktx2-format", fmt_arg]);
             crate::engine::cmd_export(parse_sub::<crate::engine::ExportArgs>("export", &os(&v))?)?;
@@ -765,6 +785,7 @@ pub fn cmd_export_scene(a: ExportSceneArgs) -> Result<()> {
         }
         (None, None) => unreachable!("validated by SceneFile"),
     }
+    drop(_nested);
     std::fs::remove_dir_all(&scratch).ok();
     // The Phong levels as the KTX2 holds them (its envlight:levels entry): with a maps folder
     // these are the folder's lobes, not only the materials'.
@@ -866,5 +887,26 @@ pub fn cmd_export_scene(a: ExportSceneArgs) -> Result<()> {
         list.join(", "),
         env_path.display()
     );
+    let mut written: Vec<&str> = files.values().filter_map(|v| v.as_str()).collect();
+    written.push("maps.json");
+    for f in written {
+        println!("{}", env_path.join(f).display());
+    }
     Ok(())
+}
+
+/// Sets [`crate::NESTED`] while alive (also when a step fails and `?` returns early).
+struct Nested;
+
+impl Nested {
+    fn enter() -> Nested {
+        crate::NESTED.store(true, std::sync::atomic::Ordering::Relaxed);
+        Nested
+    }
+}
+
+impl Drop for Nested {
+    fn drop(&mut self) {
+        crate::NESTED.store(false, std::sync::atomic::Ordering::Relaxed);
+    }
 }
