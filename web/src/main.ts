@@ -10,7 +10,7 @@ import { mergeGeometries } from 'three/examples/jsm/utils/BufferGeometryUtils.js
 import { zipSync, unzipSync, gunzipSync } from 'fflate';
 import { wasm, gpu, convolve, chooseAuto, speeds, runInWorker, cancelWorker, warmWorker, dropDevices, Cancelled, memoryNeeded, memoryBudget, validPixels, type Backend, type Result, type MapsLike } from './envlight';
 import { paperMaterial, backgroundMaterial, mapTexture, lighting } from './material';
-import { ScanSession, type MergedLike, openCamera, openOrientation, exposureSweep, intrinsicsFromFov, guidance, cameraFromDevice, qrot, injected, type Camera, type Orientation, type Q } from './scan';
+import { ScanSession, type MergedLike, openCamera, openOrientation, exposureSweep, intrinsicsFromFov, guidance, missingParts, cameraFromDevice, qrot, injected, type Camera, type Orientation, type Q } from './scan';
 import { store, type StoredFrame, type StoredHeader } from './store';
 import { bake, Passthrough, track, floorHit, xrSupported, startXr, LightRig, type FoundLight } from './ar';
 import type * as Pkg from './pkg/envlight_wasm.js';
@@ -477,7 +477,14 @@ function setMaps(maps: Pkg.Map[], exponents: number[], files: [string, Uint8Arra
   lobe.innerHTML = '';
   // Words first (what a highlight looks like), the exponent after them for those who know it.
   const shine = (e: number) => (e < 30 ? 'Soft' : e < 150 ? 'Medium' : e < 1000 ? 'Sharp' : 'Mirror');
-  for (let i = 1; i < maps.length; i++) lobe.add(new Option(`${shine(exponents[i])} (s = ${exponents[i]})`, String(i)));
+  const words = exponents.slice(1).map(shine);
+  for (let i = 1; i < maps.length; i++) {
+    // A word said twice gets a number (two "Soft" highlights); the exponent is the option's title.
+    const w = words[i - 1];
+    const o = new Option(words.filter((x) => x === w).length > 1 ? `${w} ${words.slice(0, i).filter((x) => x === w).length}` : w, String(i));
+    o.title = `Phong exponent ${exponents[i]}`;
+    lobe.add(o);
+  }
   if ([...lobe.options].some((o) => o.value === keep)) lobe.value = keep;
   useLobe();
   showView(source.id);
@@ -934,7 +941,28 @@ async function updateLive() {
   drawLive(m, view, gd.target);
   $('coverage').textContent = `${(100 * coverage).toFixed(0)} % of the room · ${plural(session.frames.length, 'frame')}${scanning && gd.text ? `\n${gd.text}` : ''}${scanning && live.note ? `\n${live.note}` : ''}`;
   $('coverage').title = `merging on ${session.backend}${session.exposuresKnown ? '' : ' (exposures unknown: relative radiance)'}`;
+  lastMissing = missingParts(m.coverage.rgb, m.map.width, view);
   if (scanning && coverage >= 0.98) autoStop = 'the whole sphere is covered';
+}
+/** What the scan so far lacks (the Stop check's words). */
+let lastMissing: ReturnType<typeof missingParts> | null = null;
+/** Below this share of the sphere, Stop first says what is missing and offers to scan on. */
+const COVER_OK = 0.9;
+/** Stop pressed: a scan that covers less than COVER_OK asks first (the camera keeps scanning
+ * meanwhile); else, or on "Use it anyway", it is stopped and processed. */
+async function askStop() {
+  await updateLive().catch(() => {});
+  if (coverage >= COVER_OK || !lastMissing) return stopScan('stopped by you');
+  const pct = Math.floor(100 * coverage);
+  $('covercheck-title').textContent = `Only ${pct} % of the room is scanned`;
+  $('covercheck-text').textContent = `${lastMissing.text} The light from what is missing is guessed, so the model may look flat or washed out. To fill it in, keep scanning and turn towards the yellow circle on the map.`;
+  $('covercheck').hidden = false;
+  $('scanbar').hidden = true;
+  $('cover-more').focus();
+}
+function closeCoverCheck() {
+  $('covercheck').hidden = true;
+  $('scanbar').hidden = shown !== 'scan';
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1279,6 +1307,8 @@ function setScreen(s: 'home' | 'scan' | 'ar') {
   if (s !== 'home') $('kept').hidden = true;
   $('scanbar').hidden = s !== 'scan';
   $('scanui').hidden = s !== 'scan';
+  if (s !== 'scan') $('covercheck').hidden = true;
+  else $('sunhelp').hidden = true;
   $('toolbar').hidden = s === 'scan';
   // ✕ leaves the AR view, or the scan without processing it (its frames stay kept: Resume later).
   $('ar-exit').hidden = s === 'home';
@@ -1294,6 +1324,7 @@ function showSamples(on: boolean) {
   frameModel();
 }
 function showMaterial(on: boolean) {
+  if (on) $('sunhelp').hidden = true;
   $('material').hidden = !on;
   $('toolbar').hidden = on || !$('scanbar').hidden;
   $('material-open').setAttribute('aria-expanded', String(on));
@@ -1305,6 +1336,7 @@ function showMaterial(on: boolean) {
 async function stopScan(why: string, process = true) {
   if (!scanning) return;
   scanning = false;
+  $('covercheck').hidden = true;
   liveEnd();
   status('Stopping the scan…');
   $<HTMLButtonElement>('scan-stop').disabled = true;
@@ -1358,7 +1390,8 @@ async function processScan() {
   }
   await setEnv(new w.Map('angular', n, n, rgb), 'the scan');
   await compute();
-  if (current?.source.id === envSource.id) status($('status').textContent ?? '', `${$('status').title}\nthe scan's map: ${n}², ${how}`);
+  const partial = coverage < 0.98 ? `Lit by your scan: ${Math.floor(100 * coverage)} % of the room, the rest guessed` : '';
+  if (current?.source.id === envSource.id) status(partial || ($('status').textContent ?? ''), `${$('status').title}\nthe scan's map: ${n}², ${how}`);
 }
 
 function exportCapture() {
@@ -1423,7 +1456,7 @@ async function resumeScan() {
   fail('');
   session = await keptScan();
   await updateLive();
-  status(`Kept scan restored: ${plural(session.frames.length, 'frame')}. Scan this room goes on scanning; Stop lights the model with it`);
+  status(`Kept scan restored (${plural(session.frames.length, 'frame')}): Scan this room goes on with it; Stop uses it`);
   setScreen(mode === 'ar' ? 'ar' : 'home');
   $<HTMLButtonElement>('scan-stop').disabled = false;
   $('scanbar').hidden = false;
@@ -1538,9 +1571,32 @@ const loop = (t: number, frame?: XRFrame) => {
   drawnAt = now;
   rig.update(renderer, mesh, true);
   fitArrow();
+  syncSunKey();
   renderer.render(scene, camera);
 };
 renderer.setAnimationLoop(loop);
+
+/** The sun arrow's legend: shown with the lights that draw the arrow (not the arrow's own fitted
+ * visibility, which depends on the band the legend takes: no feedback), off the scan screen and
+ * while the material sheet or the explanation is open. */
+function syncSunKey() {
+  const on = rig.lights.length > 0 && mesh.visible !== false && shown !== 'scan' && mode !== 'xr' && $('material').hidden && $('sunhelp').hidden;
+  if ($('sunkey').hidden === !on) return;
+  $('sunkey').hidden = !on;
+  frameModel();
+}
+$('sunkey').onclick = () => {
+  $('sunhelp').hidden = false;
+  $('sunkey').hidden = true;
+  $('sunkey').setAttribute('aria-expanded', 'true');
+  frameModel();
+};
+$('sunhelp-close').onclick = () => {
+  $('sunhelp').hidden = true;
+  $('sunkey').setAttribute('aria-expanded', 'false');
+  syncSunKey();
+  frameModel();
+};
 
 // ---------------------------------------------------------------------------------------------
 // Wiring.
@@ -1589,8 +1645,14 @@ for (const b of $('material').querySelectorAll<HTMLButtonElement>('button[data-p
     const n = lobe.options.length;
     if (n) lobe.selectedIndex = which === 'low' ? 0 : which === 'mid' ? Math.floor((n - 1) / 2) : n - 1;
     useLobe();
+    pressPreset(b.dataset.preset!);
   };
 }
+/** Marks the preset in use (none once a slider or the highlight is changed by hand). */
+function pressPreset(name: string) {
+  for (const b of $('material').querySelectorAll<HTMLButtonElement>('button[data-preset]')) b.setAttribute('aria-pressed', String(b.dataset.preset === name));
+}
+for (const id of ['kd', 'ks', 'lobe']) $(id).addEventListener('change', () => pressPreset(''));
 function setSlider(k: 'kd' | 'ks', v: number) {
   const el = $<HTMLInputElement>(k);
   el.value = String(v);
@@ -1793,12 +1855,17 @@ $('scan-start').onclick = guard(async () => {
 });
 $('calibrate').onclick = guard(calibrateResponse);
 $('scan-stop').onclick = guard(async () => {
-  if (scanning) await stopScan('stopped by you');
+  if (scanning) await askStop();
   else if (session) await processScan();
 });
 $('scan-export').onclick = guard(async () => {
   if (!session) session = await keptScan();
   exportCapture();
+});
+$('cover-more').onclick = closeCoverCheck;
+$('cover-go').onclick = guard(async () => {
+  closeCoverCheck();
+  await stopScan(`used at ${Math.floor(100 * coverage)} % by you`);
 });
 $('kept-resume').onclick = guard(resumeScan);
 $('kept-export').onclick = guard(async () => {
@@ -2320,6 +2387,7 @@ const ready = (async () => {
   compareZipWithCli,
   shadowProbe,
   arrowBox,
+  missingParts: (cov: number[], n: number, view: [number, number, number] | null) => missingParts(Float32Array.from(cov), n, view),
   chooseAuto,
   speeds: () => JSON.parse(JSON.stringify(speeds)),
   exportEngines: async () => btoa(Array.from(await exportEngines(), (c) => String.fromCharCode(c)).join('')),

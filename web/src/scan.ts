@@ -256,6 +256,54 @@ export function guidance(coverage: Float32Array, n: number, view: [number, numbe
   if (Math.abs(dEl) > 15) parts.push(`tilt ${dEl > 0 ? 'up' : 'down'} ${Math.round(Math.abs(dEl))}°`);
   return { coverage: frac, text: parts.length ? `${parts.join(' and ')}: that part is still missing` : 'hold here: this part is still missing', target: t };
 }
+/** What a partial scan lacks, in a phone user's words: the uncovered share of each part of the
+ * sphere — overhead (elevation > 30°), below (< −30°) and the four quarters of the band around the
+ * horizon, named relative to the view's heading (ahead, left, behind, right; north, east… without
+ * one). Each part's `missing` is its uncovered solid angle over its own. */
+export interface MissingPart {
+  name: string;
+  missing: number;
+}
+export function missingParts(coverage: Float32Array, n: number, view: [number, number, number] | null): { covered: number; parts: MissingPart[]; text: string } {
+  const { dir, sa } = tables(n);
+  // 0 overhead, 1 below, 2..5 the band: ahead, left, behind, right of the heading.
+  const all = new Float64Array(6);
+  const gap = new Float64Array(6);
+  const heading = view && Math.hypot(view[0], view[1]) > 1e-3 ? Math.atan2(view[1], view[0]) : Math.PI / 2; // no heading: north
+  let total = 0;
+  let covered = 0;
+  for (let k = 0; k < n * n; k++) {
+    if (!sa[k]) continue;
+    const z = dir[3 * k + 2];
+    let part: number;
+    if (z > 0.5) part = 0;
+    else if (z < -0.5) part = 1;
+    else {
+      const rel = ((((Math.atan2(dir[3 * k + 1], dir[3 * k]) - heading) / (2 * Math.PI) + 1.125) % 1) + 1) % 1; // 0 = ahead ± 45°, counter-clockwise
+      part = 2 + Math.min(3, Math.floor(rel * 4));
+    }
+    all[part] += sa[k];
+    total += sa[k];
+    if (coverage[3 * k + 1] > 0) covered += sa[k];
+    else gap[part] += sa[k];
+  }
+  const band = view ? ['in front of you', 'to your left', 'behind you', 'to your right'] : ['to the north', 'to the west', 'to the south', 'to the east'];
+  const names = ['the ceiling or sky above you', 'the floor below you', ...band.map((b) => `what is ${b}`)];
+  const parts = names.map((name, i) => ({ name, missing: all[i] ? gap[i] / all[i] : 0 }));
+  // Nearly nothing scanned: what there is, not six parts all missing.
+  const few = parts.filter((p) => p.missing < 0.9);
+  if (parts.length - few.length >= 4) {
+    const and = (l: string[]) => (l.length > 1 ? `${l.slice(0, -1).join(', ')} and ${l.at(-1)}` : (l[0] ?? ''));
+    return { covered: covered / (total || 1), parts, text: few.length ? `Missing: nearly everything; only part of ${and(few.map((p) => p.name))} is scanned.` : 'Missing: nearly everything.' };
+  }
+  // A part counts as missing from a fifth of it on; the most missing first.
+  const list = parts
+    .filter((p) => p.missing >= 0.2)
+    .sort((a, b) => b.missing - a.missing)
+    .map((p, i) => `${p.name} (${Math.round(100 * p.missing)} %${i === 0 ? ' of it' : ''})`);
+  const text = list.length ? `Missing: ${list.length > 1 ? `${list.slice(0, -1).join(', ')} and ${list.at(-1)}` : list[0]}.` : 'Only small gaps are missing.';
+  return { covered: covered / (total || 1), parts, text };
+}
 const tableCache = new Map<number, ReturnType<typeof angularTable>>();
 function tables(n: number) {
   if (!tableCache.has(n)) tableCache.set(n, angularTable(n));

@@ -33,6 +33,7 @@ import { createHash } from 'node:crypto';
 import { join, resolve, extname } from 'node:path';
 import { writeRoomY4m } from './fakecam.mjs';
 import { pyramidGlb } from './glb.mjs';
+import { phoneTests, screenFacts } from './phone.mjs';
 import { zipSync, unzipSync } from 'fflate';
 
 const web = resolve(import.meta.dirname, '..');
@@ -441,6 +442,9 @@ async function uiTests() {
     phase(`ui: ${name}`);
   }
   console.log(`note first lit model (16² maps on the CPU worker, from navigation): ${firstLit.join('; ')}`);
+  // ---- A new phone user's frictions at 320 and 390 px, dpr 2 and 3 (tests/phone.mjs).
+  await phoneTests({ browser, base, check, out });
+  phase('ui: phone 320/390 px at dpr 2 and 3 (targets, cut text, words, coverage check)');
 
   // ---- One job at a time: a long compute, then another map: the new map's maps are shown and
   // exported; Cancel keeps the maps in use.
@@ -617,8 +621,9 @@ async function shadowTests() {
     await cameraShown(p);
     const ov = await p.evaluate(() => window.envlight.shadowProbe({ contact: false }));
     const ovState = await p.evaluate(() => window.envlight.state());
-    check(ov.lights === 0 && ovState.lights?.count === 0 && ov.count === 0,
-      `overcast (venice.exr): ${ovState.lights?.count} lights found ("${ovState.lights?.stop}"); floor pixels darkened below ${ov.cut.toFixed(2)} by a light's shadow: ${ov.count}`);
+    const ovKey = await p.evaluate(() => document.getElementById('sunkey').hidden);
+    check(ov.lights === 0 && ovState.lights?.count === 0 && ov.count === 0 && ovKey,
+      `overcast (venice.exr): ${ovState.lights?.count} lights found ("${ovState.lights?.stop}"); floor pixels darkened below ${ov.cut.toFixed(2)} by a light's shadow: ${ov.count}; no arrow legend: ${ovKey}`);
     await p.click('#ar-exit');
     await p.click('#samples-open');
     // The page's main thread while sky's maps come and its lights are searched and taken out of
@@ -640,6 +645,15 @@ async function shadowTests() {
     const arrowAr = await p.evaluate(() => window.envlight.arrowBox());
     const fa = (a) => (a ? `box ${a.box.map(Math.round).join(',')} (length ${a.length.toFixed(2)}) vs the status line's bottom ${Math.round(a.status[3])} and the dock's top ${Math.round(a.dock)}` : 'not shown');
     check(arrowOk(arrowHome) && arrowOk(arrowAr), `the sun arrow clear of the text areas: start screen ${fa(arrowHome)}; AR ${fa(arrowAr)}`);
+    // The arrow is explained: a legend beside it while a light is found, a tap says more.
+    const key = await p.evaluate(() => ({ shown: !document.getElementById('sunkey').hidden, text: document.getElementById('sunkey').textContent }));
+    await p.click('#sunkey');
+    const help = await p.evaluate(() => (document.getElementById('sunhelp').hidden ? '' : document.getElementById('sunhelp').textContent.trim()));
+    const helpFacts = await screenFacts(p);
+    await p.click('#sunhelp-close');
+    const back = await p.evaluate(() => !document.getElementById('sunkey').hidden && document.getElementById('sunhelp').hidden);
+    check(key.shown && /arrow/i.test(key.text) && /light/i.test(key.text) && /yellow arrow points to the strongest light/i.test(help) && /shadow/.test(help) && back && !helpFacts.small.length && !helpFacts.cut.length,
+      `sky.exr in AR: the arrow's legend "${key.text}" (shown ${key.shown}); a tap explains: "${help}" (under 44: ${JSON.stringify(helpFacts.small)}, cut: ${JSON.stringify(helpFacts.cut)}); Got it brings the legend back: ${back}`);
     // Away from the sun on the floor, from envlight's direction (z up) by the test itself: three.js
     // (x, y, z) = envlight (x, z, −y), so the horizontal away vector is (−d_x, 0, d_y); turned 90°
     // about +y: (x, y, z) → (z, y, −x).
@@ -1009,6 +1023,11 @@ try {
   check(st1.live.refreshes + st2.live.refreshes >= 2 && dAll.n >= 3 && dAll.max <= LIVE_MAX_MS && st2.maps?.file === 'the scan so far',
     `scan flow: the model is lit by ${st2.live.size}² maps of the scan so far (${st1.live.refreshes} + ${st2.live.refreshes} refreshes, ${st1.live.dropped + st2.live.dropped} dropped); refresh delay from a frame's merge to the maps holding it on the model: ${dAll.text} (≤ ${LIVE_MAX_MS / 1e3} s asserted)`);
   await flow.click('#scan-stop');
+  // Short of 90 % of the sphere Stop asks first (what is missing): go on with it anyway.
+  const asked = await flow.waitForSelector('#covercheck:not([hidden])', { timeout: 5000 }).then(() => true, () => false);
+  const coverText = asked ? await flow.textContent('#covercheck-text') : '';
+  if (asked) await flow.click('#cover-go');
+  console.log(`note Stop at ${(100 * (await flow.evaluate(() => window.envlight.state().coverage))).toFixed(1)} %: ${asked ? `asked first ("${coverText}")` : 'no question (≥ 90 %)'}`);
   await until(flow, () => /the scan's map/.test(window.envlight.state().status) || window.envlight.state().error);
   const processed = await flow.evaluate(() => window.envlight.state());
   check(processed.result && !processed.error && !processed.scanning && processed.maps?.file === 'the scan' && !processed.live.running, `stop → process (the live maps stop; the final maps are the scan's): ${processed.status.replace(/\n/g, ' — ')}${processed.error ? ' — error: ' + processed.error : ''}`);
