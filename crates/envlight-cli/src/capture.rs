@@ -71,9 +71,10 @@ fn run_capture(
 
 #[derive(Args, Clone)]
 pub struct SimArgs {
-    /// Frame width and height in pixels (4:3, what phone sensors deliver).
+    /// Frame width in pixels (4:3 with --height, what phone sensors deliver).
     #[arg(long, default_value_t = 640)]
     pub width: u32,
+    /// Frame height in pixels.
     #[arg(long, default_value_t = 480)]
     pub height: u32,
     /// Horizontal field of view, degrees.
@@ -82,6 +83,7 @@ pub struct SimArgs {
     /// Scan duration (s) and frame rate kept by the app (frames/s).
     #[arg(long, default_value_t = 52.0)]
     pub duration: f64,
+    /// Frames per second kept by the app.
     #[arg(long, default_value_t = 8.0)]
     pub fps: f64,
     /// Largest injected gyro drift over the scan, degrees.
@@ -90,6 +92,7 @@ pub struct SimArgs {
     /// Plain auto-exposure: no bracketing sweep (what a browser without exposure control gives).
     #[arg(long)]
     pub no_sweep: bool,
+    /// Seed of the simulated noise and drift.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
 }
@@ -137,6 +140,7 @@ pub struct SimulateArgs {
     /// Frame files: jpeg (what phones write) or png (lossless).
     #[arg(long, default_value = "jpeg")]
     pub frames: String,
+    /// JPEG quality of the frames (1–100).
     #[arg(long, default_value_t = 95)]
     pub quality: u8,
     #[command(flatten)]
@@ -144,8 +148,10 @@ pub struct SimulateArgs {
     /// Input layout, if the file does not say.
     #[arg(long, value_enum)]
     pub in_layout: Option<LayoutArg>,
+    /// Replace an existing scan folder (one written by simulate-scan).
     #[arg(long)]
     pub force: bool,
+    /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
 }
@@ -225,8 +231,10 @@ pub struct CalibrateArgs {
     /// A true response to compare with (default: ../true_response.json of a simulated scan, if any).
     #[arg(long)]
     pub truth: Option<PathBuf>,
+    /// Pixel positions sampled from the bracket (more constrain rarely seen levels better).
     #[arg(long, default_value_t = 20000)]
     pub samples: usize,
+    /// Replace an existing response file.
     #[arg(long)]
     pub force: bool,
 }
@@ -331,6 +339,7 @@ pub struct CaptureArgs {
     /// B: 1 where the value is only a lower bound (saturated everywhere).
     #[arg(long)]
     pub coverage: Option<PathBuf>,
+    /// Map layout.
     #[arg(long, value_enum, default_value = "angular")]
     pub layout: LayoutArg,
     /// Map size: angular N×N, equirect 2N×N, cube N per face.
@@ -354,8 +363,10 @@ pub struct CaptureArgs {
     /// A ground-truth map to compare the reconstruction with (e.g. the one a scan was simulated from).
     #[arg(long)]
     pub truth: Option<PathBuf>,
+    /// Replace existing outputs (map, coverage, orientations, response).
     #[arg(long)]
     pub force: bool,
+    /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
 }
@@ -701,6 +712,7 @@ pub struct EvalArgs {
     pub bracket_view: EvalBracketView,
     #[command(flatten)]
     pub sim: SimArgs,
+    /// No progress bars.
     #[arg(long, short)]
     pub quiet: bool,
 }
@@ -1077,4 +1089,72 @@ pub fn scan_and_capture(
     )?;
     print_capture_report(&out, scan.frames.len());
     Ok((scan, out))
+}
+
+#[cfg(test)]
+mod advice_tests {
+    use super::*;
+
+    /// Every kind of calibration warning, both ends, observed and never observed.
+    fn all() -> Vec<CalibrationWarning> {
+        let mut v = vec![CalibrationWarning::NarrowExposures { stops: 1.5 }];
+        for (below, above) in [(0, 0), (3, 40), (500, 2)] {
+            v.push(CalibrationWarning::Range {
+                channel: 1,
+                seen: Some((20, 230)),
+                below,
+                above,
+            });
+        }
+        v.push(CalibrationWarning::Range {
+            channel: 0,
+            seen: None,
+            below: 0,
+            above: 0,
+        });
+        v.push(CalibrationWarning::Sparse {
+            channel: 2,
+            weak: 30,
+            of: 240,
+            ranges: vec![(40, 50), (60, 60)],
+        });
+        v
+    }
+
+    /// calibrate's wording advises flags and exposures a scan does not have; the scan's names
+    /// only what a scan can do, and keeps the facts (levels, counts) of calibrate's.
+    #[test]
+    fn scan_advice_names_only_what_a_scan_can_do() {
+        for w in all() {
+            let cal = w.to_string();
+            let scan = scan_advice(&w);
+            for bad in [
+                "--samples",
+                "shorter exposure",
+                "longer exposure",
+                "exposures in between",
+            ] {
+                assert!(!scan.contains(bad), "{scan}");
+            }
+            for fact in [
+                "levels 20–230",
+                "8–19",
+                "231–247",
+                "never observed",
+                "40–50",
+            ] {
+                assert_eq!(
+                    cal.contains(fact),
+                    scan.contains(fact),
+                    "{fact}: {cal} / {scan}"
+                );
+            }
+            if let CalibrationWarning::Range { below: 500, .. } = w {
+                assert!(
+                    cal.contains("--samples") && scan.contains("scan more slowly"),
+                    "{scan}"
+                );
+            }
+        }
+    }
 }

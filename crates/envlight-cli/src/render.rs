@@ -185,7 +185,7 @@ pub fn maps_for(
     if warned {
         // The advice names convolve's flag; here the maps are made without one.
         crate::warn_once(&format!(
-            "the maps above are convolved here without supersampling: to follow that advice, run `envlight convolve MAP --shininess {} --supersample N --out MAPS` and give MAPS as the scene's environment.maps (keep environment.map for the background), or use a larger map",
+            "the maps above are convolved here without supersampling: to follow that advice, run `envlight convolve MAP --shininess {} --supersample N --out MAPS` and give MAPS as the scene's environment.maps in place of environment.map (the background is then MAPS' sharpest map unless background.photo is given), or use a larger map",
             shininess
                 .iter()
                 .map(|&s| envlight_core::lobe::fmt_shininess(s))

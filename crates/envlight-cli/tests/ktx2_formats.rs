@@ -138,7 +138,13 @@ fn map_folder_to_every_ktx2_format_and_back_to_exr() {
                 "--out",
                 back.to_str().unwrap(),
             ]);
-            let m = read_cube_exr(&back.join("level0.exr"));
+            // Level 0 is named as convolve names that map (from the KTX2's envlight:levels).
+            let level0 = if name == "irradiance" {
+                "irradiance.exr"
+            } else {
+                "specular_s20.exr"
+            };
+            let m = read_cube_exr(&back.join(level0));
             // The EXR holds exactly what the KTX2 holds (f32 EXR of the decoded values)…
             assert_eq!(m.data(), cube.levels[0].data(), "{arg} {name}: KTX2 → EXR");
             // …and that is the map folder's map within the format's rounding.
