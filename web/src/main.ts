@@ -954,7 +954,7 @@ async function askStop() {
   await updateLive().catch(() => {});
   if (coverage >= COVER_OK || !lastMissing) return stopScan('stopped by you');
   const pct = Math.floor(100 * coverage);
-  $('covercheck-title').textContent = `Only ${pct} % of the room is scanned`;
+  $('covercheck-title').textContent = `Only ${pct}\u00a0% of the room is scanned`;
   $('covercheck-text').textContent = `${lastMissing.text} The light from what is missing is guessed, so the model may look flat or washed out. To fill it in, keep scanning and turn towards the yellow circle on the map.`;
   $('covercheck').hidden = false;
   $('scanbar').hidden = true;

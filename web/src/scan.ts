@@ -300,7 +300,7 @@ export function missingParts(coverage: Float32Array, n: number, view: [number, n
   const list = parts
     .filter((p) => p.missing >= 0.2)
     .sort((a, b) => b.missing - a.missing)
-    .map((p, i) => `${p.name} (${Math.round(100 * p.missing)} %${i === 0 ? ' of it' : ''})`);
+    .map((p, i) => `${p.name} (${Math.round(100 * p.missing)}\u00a0%${i === 0 ? ' of it' : ''})`);
   const text = list.length ? `Missing: ${list.length > 1 ? `${list.slice(0, -1).join(', ')} and ${list.at(-1)}` : list[0]}.` : 'Only small gaps are missing.';
   return { covered: covered / (total || 1), parts, text };
 }

@@ -140,7 +140,7 @@ export async function phoneTests({ browser, base, check, out }) {
       if (width === 320 && dpr === 2) {
         // Negative control: the reported layout's rules (the toolbar's equal shares, the 22 px
         // checkbox, the status line's two-line clamp) put back: the same checks must catch them.
-        const old = await p.addStyleTag({ content: '#toolbar > * { flex: 1 !important; padding: 0 6px !important; } #toolbar select { min-width: 0 !important; } #settings input[type=checkbox] { appearance: auto !important; width: 22px !important; height: 22px !important; margin: 0 !important; } #status { -webkit-line-clamp: 2 !important; font-size: 14px !important; }' });
+        const old = await p.addStyleTag({ content: '#toolbar { display: flex !important; flex-wrap: nowrap !important; } #toolbar > * { flex: 1 !important; padding: 0 6px !important; } #toolbar select { min-width: 0 !important; } #settings input[type=checkbox] { appearance: auto !important; width: 22px !important; height: 22px !important; margin: 0 !important; } #status { -webkit-line-clamp: 2 !important; font-size: 14px !important; }' });
         const line = await p.evaluate(() => document.getElementById('status').textContent);
         await p.evaluate(() => (document.getElementById('status').textContent = 'Kept scan restored: 24 frames. Scan this room goes on scanning; Stop lights the model with it and this line is longer than two lines'));
         const home = await screenFacts(p);
@@ -186,8 +186,8 @@ export async function phoneTests({ browser, base, check, out }) {
         const w = parts.noWest.parts.map((q) => q.missing);
         // Oracles: the upper hemisphere is half the sphere; overhead all covered, below none, each
         // band quarter half; the west quarter is 1/8 of the sphere, "to your left" when facing north.
-        check(Math.abs(parts.upper.covered - 0.5) < 0.02 && u[0] < 0.02 && u[1] > 0.98 && u.slice(2).every((m) => Math.abs(m - 0.5) < 0.04) && /floor below you \(100 %/.test(parts.upper.text) &&
-          Math.abs(parts.noWest.covered - 0.875) < 0.02 && w[3] > 0.95 && w.filter((m, i) => i !== 3).every((m) => m < 0.03) && /^Missing: what is to your left \(\d+ % of it\)\.$/.test(parts.noWest.text),
+        check(Math.abs(parts.upper.covered - 0.5) < 0.02 && u[0] < 0.02 && u[1] > 0.98 && u.slice(2).every((m) => Math.abs(m - 0.5) < 0.04) && /floor below you \(100\s%/.test(parts.upper.text) &&
+          Math.abs(parts.noWest.covered - 0.875) < 0.02 && w[3] > 0.95 && w.filter((m, i) => i !== 3).every((m) => m < 0.03) && /^Missing: what is to your left \(\d+\s% of it\)\.$/.test(parts.noWest.text),
           `what a scan is missing, closed form: the upper hemisphere covered ${parts.upper.covered.toFixed(3)} (0.5), missing by part ${u.map((m) => m.toFixed(2)).join('/')} (overhead 0, below 1, the band's quarters 0.5): "${parts.upper.text}"; all but the west quarter of the band, facing north: covered ${parts.noWest.covered.toFixed(3)} (0.875): "${parts.noWest.text}"`);
       }
       if (width === 320 && dpr === 3) {
@@ -209,7 +209,7 @@ export async function phoneTests({ browser, base, check, out }) {
         await p.click('#cover-go');
         await p.waitForFunction(() => !window.envlight.state().scanning || window.envlight.state().error, null, { timeout: 30000 });
         const gone = await p.evaluate(() => ({ s: window.envlight.state(), hidden: document.getElementById('covercheck').hidden }));
-        check(asked.s.scanning && !asked.s.error && asked.title.includes(`${pct} % of the room`) && /^Missing: nearly everything; only part of .*in front of you.* is scanned\./.test(asked.text) && !asked.stop &&
+        check(asked.s.scanning && !asked.s.error && asked.title.replace(/\u00a0/g, ' ').includes(`${pct} % of the room`) && /^Missing: nearly everything; only part of .*in front of you.* is scanned\./.test(asked.text) && !asked.stop &&
           !facts.small.length && !facts.cut.length && more.scanning && more.hidden && more.stop && !gone.s.scanning && gone.hidden && !gone.s.error,
           `phone ${tag}: Stop at ${(100 * asked.s.coverage).toFixed(1)} % asks first, still scanning: "${asked.title}" — "${asked.text}" (controls under 44: ${JSON.stringify(facts.small)}, cut: ${JSON.stringify(facts.cut)}); Keep scanning goes on (scanning ${more.scanning}, Stop shown ${more.stop}); Use it anyway stops it (scanning ${gone.s.scanning}: "${gone.s.line}")${gone.s.error ? ' — error: ' + gone.s.error : ''}`);
       }

@@ -58,6 +58,11 @@ await p.waitForTimeout(400);
 await shot('sky_computing');
 await p.waitForFunction(() => window.envlight.state().maps?.file === 'sky.exr' && !window.envlight.state().maps.quick && !window.envlight.state().job, null, { timeout: 300000 });
 await shot('sky_done');
+if (await p.isVisible('#sunkey')) {
+  await p.tap('#sunkey');
+  await shot('sun_explained');
+  await p.tap('#sunhelp-close');
+}
 await p.tap('#ar-export');
 await p.waitForTimeout(300);
 await shot('export_sheet');
@@ -108,6 +113,11 @@ await shot('scanning');
 console.log('small controls, scan:', JSON.stringify(await small()));
 await p.tap('#scan-stop').catch((e) => console.log('stop:', e.message.split('\n')[0]));
 await p.waitForTimeout(1000);
+if (await p.isVisible('#covercheck')) {
+  await shot('scan_covercheck');
+  await p.tap('#cover-go');
+  await p.waitForTimeout(500);
+}
 await shot('scan_processing');
 await p.waitForFunction(() => !window.envlight.state().job, null, { timeout: 300000 }).catch(() => {});
 await shot('scan_done');
