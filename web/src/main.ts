@@ -684,7 +684,7 @@ async function compute(size = Number($<HTMLSelectElement>('size').value), quiet 
       // shaders) costs more than these few thousand pixels.
       // auto first measures this device (once a session): said as such, not as "0 %" of the maps.
       const onProgress = (d: number, t: number, stage?: 'probe') =>
-        stage === 'probe' ? jobProgress(j, d, t, `${label}: measuring this device's back ends first (auto, once)`, `${say}: first testing this device's speed (once)`) : (quick && splash('lit', d / t), jobProgress(j, d, t, label, say));
+        stage === 'probe' ? jobProgress(j, d, t, `${label}: measuring this device's back ends first (auto, once)`, `${say}: testing this device's speed first`) : (quick && splash('lit', d / t), jobProgress(j, d, t, label, say));
       const r = await convolve(map, n, shininess, quick ? 'cpu' : backend, onProgress, 'auto', j.abort.signal, quick ? cheaperMethod(validPixels(map.layout, map.width, map.height), n, shininess.length + 1) : method());
       if (j.abort.signal.aborted || envSource.id !== source.id) return; // a newer job or room: drop it
       result = r;
