@@ -143,10 +143,19 @@ pub fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
     if ktx && a.layout != crate::LayoutArg::Angular && a.layout != crate::LayoutArg::Cube {
         bail!("--format ktx2 always writes cube maps; drop --layout");
     }
-    let supersample: usize = a
-        .supersample
-        .parse()
-        .with_context(|| format!("--supersample '{}' must be a number here", a.supersample))?;
+    // "auto" (the default): per Phong level as for the EXR maps; GGX has its own check, whose
+    // warning names the number to give.
+    let auto = a.supersample == "auto";
+    let supersample: usize = if auto {
+        1
+    } else {
+        a.supersample.parse().with_context(|| {
+            format!(
+                "--supersample '{}' is neither a number nor 'auto'",
+                a.supersample
+            )
+        })?
+    };
     // The engine files are computed by the exact method on the CPU (the fast method serves Phong
     // lobes in the EXR path only; GGX has no fast form yet): say so rather than ignore the flags.
     if matches!(
@@ -257,7 +266,11 @@ pub fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
         let mut maps = Vec::new();
         for (k, &s) in shin.iter().enumerate() {
             let mut opts = ConvolveOptions::new(MapShape::cube(a.size >> k), vec![s]);
-            opts.supersample = supersample;
+            opts.supersample = if auto {
+                crate::parse_supersample("auto", input, &opts)?
+            } else {
+                supersample
+            };
             let c = crate::run_convolution(input, &opts, a.quiet)?;
             maps.push(cube_to_frame(&c.maps.specular[0].map, Frame::Y_UP));
         }

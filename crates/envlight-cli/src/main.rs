@@ -186,9 +186,10 @@ struct ConvolveArgs {
     /// Replace an existing output folder (one written by envlight).
     #[arg(long)]
     force: bool,
-    /// Nodes per input pixel side: integrates narrow lobes over each pixel's footprint. "auto" picks
-    /// enough for the narrowest lobe.
-    #[arg(long, default_value = "1")]
+    /// Nodes per input pixel side: integrates narrow lobes over each pixel's footprint. "auto": the
+    /// fewest (1 where the map does not alias) that pass the quadrature check behind the aliasing
+    /// warning, for every lobe at this output.
+    #[arg(long, default_value = "auto")]
     supersample: String,
     /// Implementation: fast (the exact sums to --tolerance, proven per lobe and spot-checked), exact
     /// (the paper's sum, the oracle) or reference (f64). [default: fast; exact with --backend gpu]
@@ -378,16 +379,31 @@ pub fn run_convolution(input: &EnvMap, opts: &ConvolveOptions, quiet: bool) -> R
     }
 }
 
-fn parse_supersample(s: &str, input: MapShape, shininess: &[f64]) -> Result<usize> {
+/// Most input nodes `--supersample auto` considers (k² per valid pixel): beyond, it stops and the
+/// quadrature warning says what is left.
+const AUTO_MAX_NODES: usize = 1 << 25;
+
+/// `--supersample`: a number, or `auto`: the smallest k (1 first, so maps that do not alias are
+/// unchanged) whose white-furnace check — the one behind convolve's aliasing warning — passes for
+/// every lobe at this output.
+pub fn parse_supersample(s: &str, input: &EnvMap, opts: &ConvolveOptions) -> Result<usize> {
     if s == "auto" {
-        // Nodes spaced at most a third of the narrowest lobe's half-width apart.
-        let smax = shininess.iter().copied().fold(1.0, f64::max);
-        let hw = envlight_core::Lobe::Phong { shininess: smax }.half_width();
-        let valid = (0..input.height)
-            .map(|j| (0..input.width).filter(|&i| input.is_valid(i, j)).count())
+        let shape = input.shape();
+        let valid = (0..shape.height)
+            .map(|j| (0..shape.width).filter(|&i| shape.is_valid(i, j)).count())
             .sum::<usize>();
-        let spacing = (4.0 * std::f64::consts::PI / valid.max(1) as f64).sqrt();
-        return Ok(((3.0 * spacing / hw).ceil() as usize).clamp(1, 16));
+        let mut k = 1;
+        while k < 16 && valid * (k + 1) * (k + 1) <= AUTO_MAX_NODES {
+            let nodes = envlight_convolve::input_nodes(input, k, 16);
+            let mut o = opts.clone();
+            o.supersample = k;
+            let q = envlight_convolve::quadrature_of(&nodes, shape, &o, &CANCEL)?;
+            if q.iter().all(|l| l.warning.is_none()) {
+                break;
+            }
+            k += 1;
+        }
+        return Ok(k);
     }
     let k: usize = s
         .parse()
@@ -410,8 +426,8 @@ fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
     let shape = MapShape::with_size(a.layout.into(), a.size);
     let dir = outdir::OutDir::create(&a.out, a.force, &outdir::MAPS)?;
     let loaded = load(&a.input, a.in_layout)?;
-    let supersample = parse_supersample(&a.supersample, loaded.map.shape(), &shininess)?;
     let mut opts = ConvolveOptions::new(shape, shininess);
+    let supersample = parse_supersample(&a.supersample, &loaded.map, &opts)?;
     opts.supersample = supersample;
     let method = a
         .method

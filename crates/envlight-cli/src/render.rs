@@ -424,16 +424,17 @@ pub struct BakeArgs {
     /// Output folder (ao.json + per object NAME.ao.exr lightmaps or NAME.ao.json vertex AO).
     #[arg(long)]
     out: PathBuf,
-    /// Directions per point (overrides the scene).
+    /// Directions per point (overrides the scene's ao.samples). [default: 256]
     #[arg(long)]
     samples: Option<usize>,
-    /// Seed (overrides the scene).
+    /// Seed (overrides the scene's ao.seed). [default: 1]
     #[arg(long)]
     seed: Option<u64>,
-    /// Lightmap size (overrides the scene).
+    /// Lightmap size (overrides the scene's ao.lightmap_size). [default: 256]
     #[arg(long)]
     lightmap_size: Option<usize>,
-    /// Occlusion distance in scene units (overrides the scene).
+    /// Occlusion distance in scene units (overrides the scene's ao.max_distance). [default: the
+    /// scene's size]
     #[arg(long)]
     max_distance: Option<f32>,
     /// Replace the output folder.
@@ -603,10 +604,10 @@ pub struct RenderArgs {
     /// Override the camera's height.
     #[arg(long)]
     height: Option<usize>,
-    /// k×k samples per pixel (map renderers).
+    /// k×k samples per pixel (map renderers). [default: the scene's render.aa, else 2]
     #[arg(long)]
     aa: Option<usize>,
-    /// AO directions per point (overrides the scene).
+    /// AO directions per point (overrides the scene's ao.samples). [default: 256]
     #[arg(long)]
     ao_samples: Option<usize>,
     /// --method ours: extract the environment's dominant lights (sun, lamps) and add them as

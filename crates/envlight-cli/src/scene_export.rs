@@ -80,10 +80,10 @@ pub struct ExportSceneArgs {
     /// KTX2 texel format: f32 (default), f16 (= --half) or b10g11r11 (B10G11R11_UFLOAT_PACK32).
     #[arg(long, value_enum)]
     ktx2_format: Option<crate::engine::Ktx2FormatArg>,
-    /// AO directions per point (overrides the scene).
+    /// AO directions per point (overrides the scene's ao.samples). [default: 256]
     #[arg(long)]
     ao_samples: Option<usize>,
-    /// AO lightmap size (overrides the scene).
+    /// AO lightmap size (overrides the scene's ao.lightmap_size). [default: 256]
     #[arg(long)]
     lightmap_size: Option<usize>,
     /// Texel convention of the KTX2 cubes: vulkan (the frame: the Vulkan/GL cube table read

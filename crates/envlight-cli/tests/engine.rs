@@ -104,12 +104,19 @@ fn ktx2_cube_levels_frame_and_round_trip() {
         back.to_str().unwrap(),
     ]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    // The levels are named as convolve --ggx names its EXRs (ggx_r<roughness>.exr, from the
+    // KTX2's envlight:levels), listed in level order in maps.json.
+    let index: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(back.join("maps.json")).unwrap()).unwrap();
     for (k, lvl) in cube.levels.iter().enumerate() {
         let opts = envlight_core::io::ReadOptions {
             layout: Some(envlight_core::Layout::Cube),
             ..Default::default()
         };
-        let m: EnvMap = envlight_core::io::read_map(&back.join(format!("level{k}.exr")), &opts)
+        let rough = index["levels"][k]["roughness"].as_f64().unwrap();
+        let name = format!("ggx_r{}.exr", envlight_core::lobe::fmt_shininess(rough));
+        assert_eq!(index["files"][k], name.as_str());
+        let m: EnvMap = envlight_core::io::read_map(&back.join(&name), &opts)
             .unwrap()
             .map;
         assert_eq!(m.data(), lvl.data(), "level {k}");

@@ -383,3 +383,39 @@ fn capture_says_which_response_and_where_fill_helps() {
     assert_eq!(j["response"]["source"], "file");
     assert_eq!(j["response"]["file"], resp.to_str().unwrap());
 }
+
+/// convolve's default `--supersample auto` is the smallest k for which `--supersample k` does not
+/// warn of aliasing (and k − 1 does): the default workflow does not warn.
+#[test]
+fn default_supersample_is_the_smallest_that_does_not_alias() {
+    let tmp = tempfile::tempdir().unwrap();
+    let t = tmp.path();
+    let input = small(t, "venice", 32);
+    let conv = |name: &str, extra: &[&str]| -> (String, serde_json::Value) {
+        let out = t.join(name);
+        let mut args = vec![
+            "convolve",
+            input.to_str().unwrap(),
+            "--shininess",
+            "1,20",
+            "--size",
+            "16",
+            "--out",
+            out.to_str().unwrap(),
+            "-q",
+        ];
+        args.extend_from_slice(extra);
+        let o = ok(&args);
+        let j =
+            serde_json::from_str(&std::fs::read_to_string(out.join("maps.json")).unwrap()).unwrap();
+        (text(&o.stderr), j)
+    };
+    let (err, j) = conv("auto", &[]);
+    assert!(!err.contains("aliases"), "{err}");
+    let k = j["supersample"].as_u64().unwrap();
+    assert!(k > 1, "a 64×32 map aliases s = 20 at k = 1");
+    let (err, _) = conv("k", &["--supersample", &k.to_string()]);
+    assert!(!err.contains("aliases"), "{err}");
+    let (err, _) = conv("k-1", &["--supersample", &(k - 1).to_string()]);
+    assert!(err.contains("aliases"), "k − 1 = {}: {err}", k - 1);
+}
