@@ -390,6 +390,17 @@ fn leaf_pass<const L: usize, const S0: bool, const S2: bool, const FMA: bool>(
     job: &LeafJob,
     out: &mut LeafOut,
 ) {
+    classify::<L, S0, S2, FMA>(job, out);
+    band_pass::<L, S0, S2, FMA>(job, out);
+}
+
+/// The first half of [`leaf_pass`]: front nodes into the moments, band node indices into
+/// `out.band[..out.n_band]`.
+#[inline(always)]
+fn classify<const L: usize, const S0: bool, const S2: bool, const FMA: bool>(
+    job: &LeafJob,
+    out: &mut LeafOut,
+) {
     let n = job.nodes;
     let [ax, ay, az] = job.axis;
     let thr = job.thr;
@@ -479,6 +490,16 @@ fn leaf_pass<const L: usize, const S0: bool, const S2: bool, const FMA: bool>(
         }
     }
     out.n_band = k;
+}
+
+/// The second half of [`leaf_pass`]: the band nodes `out.band[..out.n_band]` summed lane by lane.
+#[inline(always)]
+fn band_pass<const L: usize, const S0: bool, const S2: bool, const FMA: bool>(
+    job: &LeafJob,
+    out: &mut LeafOut,
+) {
+    let n = job.nodes;
+    let k = out.n_band;
     // The band, lane by lane: two nodes per step into separate accumulators (as the kernel).
     let band = &out.band[..k];
     let len = n.x.len();
@@ -614,13 +635,257 @@ macro_rules! dispatch_leaf {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
 unsafe fn leaf_pass_avx512(s0: bool, s2: bool, job: &LeafJob, out: &mut LeafOut) {
-    dispatch_leaf!(16, true, s0, s2, job, out)
+    // SAFETY: this function's target features include the callee's.
+    unsafe {
+        match (s0, s2) {
+            (false, false) => classify_x86::<2, false, false>(job, out),
+            (true, false) => classify_x86::<2, true, false>(job, out),
+            (false, true) => classify_x86::<2, false, true>(job, out),
+            (true, true) => classify_x86::<2, true, true>(job, out),
+        }
+    }
+    match (s0, s2) {
+        (false, false) => band_pass::<16, false, false, true>(job, out),
+        (true, false) => band_pass::<16, true, false, true>(job, out),
+        (false, true) => band_pass::<16, false, true, true>(job, out),
+        (true, true) => band_pass::<16, true, true, true>(job, out),
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn leaf_pass_avx2(s0: bool, s2: bool, job: &LeafJob, out: &mut LeafOut) {
+    // SAFETY: this function's target features are the callee's.
+    unsafe {
+        match (s0, s2) {
+            (false, false) => classify_x86::<1, false, false>(job, out),
+            (true, false) => classify_x86::<1, true, false>(job, out),
+            (false, true) => classify_x86::<1, false, true>(job, out),
+            (true, true) => classify_x86::<1, true, true>(job, out),
+        }
+    }
+    match (s0, s2) {
+        (false, false) => band_pass::<8, false, false, true>(job, out),
+        (true, false) => band_pass::<8, true, false, true>(job, out),
+        (false, true) => band_pass::<8, false, true, true>(job, out),
+        (true, true) => band_pass::<8, true, true, true>(job, out),
+    }
+}
+
+/// [`leaf_pass`] with the generic classifier: the oracle of [`classify_x86`].
+#[cfg(all(test, target_arch = "x86_64"))]
+#[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+unsafe fn leaf_pass_avx512_generic(s0: bool, s2: bool, job: &LeafJob, out: &mut LeafOut) {
+    dispatch_leaf!(16, true, s0, s2, job, out)
+}
+
+/// As [`leaf_pass_avx512_generic`], 8 lanes.
+#[cfg(all(test, target_arch = "x86_64"))]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn leaf_pass_avx2_generic(s0: bool, s2: bool, job: &LeafJob, out: &mut LeafOut) {
     dispatch_leaf!(8, true, s0, s2, job, out)
+}
+
+/// Band index offsets of each 8-lane mask: row m lists the set bits of m, then zeros.
+#[cfg(target_arch = "x86_64")]
+static COMPACT: [[u32; 8]; 256] = {
+    let mut t = [[0u32; 8]; 256];
+    let mut m = 0;
+    while m < 256 {
+        let (mut i, mut k) = (0, 0);
+        while i < 8 {
+            if m >> i & 1 == 1 {
+                t[m][k] = i as u32;
+                k += 1;
+            }
+            i += 1;
+        }
+        m += 1;
+    }
+    t
+};
+
+/// [`classify`] for `8·H` lanes in AVX2 intrinsics (stable at the crate's MSRV; under AVX-512 they
+/// run on the same units): a compare and `movemask` give each 8 lanes' bits, and the band indices
+/// are compacted by one table row and one 8-wide store. LLVM had built the generic version's mask
+/// by a horizontal reduction and compacted lane by lane: 70 % of the leaf pass. The same operations
+/// in the same order as `classify::<{8·H}, S0, S2, true>`, so the same sums bit for bit.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn classify_x86<const H: usize, const S0: bool, const S2: bool>(
+    job: &LeafJob,
+    out: &mut LeafOut,
+) {
+    use std::arch::x86_64::*;
+    let l = 8 * H;
+    let n = job.nodes;
+    let total: usize = job.ranges.iter().map(|&(s, e)| e - s).sum();
+    if out.band.len() < total + l {
+        out.band.resize(total + l, 0);
+    }
+    let len = n.x.len();
+    assert!(
+        [&n.y, &n.z, &n.r, &n.g, &n.b]
+            .iter()
+            .all(|v| v.len() == len)
+            && job
+                .ranges
+                .iter()
+                .all(|&(s, e)| s <= e && s + (e - s).div_ceil(l) * l <= len),
+        "node range out of the padded arrays"
+    );
+    let band = out.band.as_mut_ptr();
+    let mut k = 0usize;
+    let z = _mm256_setzero_ps();
+    let mut a0 = [[z; H]; 3];
+    let mut a1 = [[[z; H]; 3]; 3];
+    let mut a2 = [[[z; H]; 6]; 3];
+    // f64 accumulators per lane: two of 4 per 8 lanes.
+    let zd = _mm256_setzero_pd();
+    let mut d0 = [[[zd; 2]; H]; 3];
+    let mut d1 = [[[[zd; 2]; H]; 3]; 3];
+    let mut d2 = [[[[zd; 2]; H]; 6]; 3];
+    #[inline(always)]
+    fn fl<const H: usize>(a: &mut [__m256; H], d: &mut [[__m256d; 2]; H]) {
+        for h in 0..H {
+            // SAFETY: only called from `classify_x86`, whose CPU has AVX.
+            unsafe {
+                let lo = _mm256_cvtps_pd(_mm256_castps256_ps128(a[h]));
+                let hi = _mm256_cvtps_pd(_mm256_extractf128_ps(a[h], 1));
+                d[h][0] = _mm256_add_pd(d[h][0], lo);
+                d[h][1] = _mm256_add_pd(d[h][1], hi);
+                a[h] = _mm256_setzero_ps();
+            }
+        }
+    }
+    macro_rules! flush_all {
+        () => {
+            for ch in 0..3 {
+                for c in 0..3 {
+                    fl(&mut a1[ch][c], &mut d1[ch][c]);
+                }
+                if S0 {
+                    fl(&mut a0[ch], &mut d0[ch]);
+                }
+                if S2 {
+                    for c in 0..6 {
+                        fl(&mut a2[ch][c], &mut d2[ch][c]);
+                    }
+                }
+            }
+        };
+    }
+    let (ax, ay, az) = (
+        _mm256_set1_ps(job.axis[0]),
+        _mm256_set1_ps(job.axis[1]),
+        _mm256_set1_ps(job.axis[2]),
+    );
+    let thr = _mm256_set1_ps(job.thr);
+    let nthr = _mm256_set1_ps(-job.thr);
+    let iota = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+    let mut since_flush = 0;
+    // Pointers in locals: the band store could alias the vectors' fields, which were reloaded
+    // from memory on every chunk.
+    let (px, py, pz) = (n.x.as_ptr(), n.y.as_ptr(), n.z.as_ptr());
+    let (pr, pg, pb) = (n.r.as_ptr(), n.g.as_ptr(), n.b.as_ptr());
+    let table = COMPACT.as_ptr() as *const __m256i;
+    for &(s, e) in job.ranges {
+        let mut j0 = s;
+        while j0 < e {
+            since_flush += 1;
+            if since_flush * l > MAX_RANGE {
+                since_flush = 1;
+                flush_all!();
+            }
+            for h in 0..H {
+                let j = j0 + 8 * h;
+                // Lanes past `e` masked off, as the generic `lane < cnt` (an f32 compare).
+                let cnt = _mm256_set1_ps(e.saturating_sub(j) as f32);
+                // SAFETY: j + 8 ≤ the padded length (asserted above); the table has 256 rows.
+                let (x, y, zz, r, g, b) = unsafe {
+                    (
+                        _mm256_loadu_ps(px.add(j)),
+                        _mm256_loadu_ps(py.add(j)),
+                        _mm256_loadu_ps(pz.add(j)),
+                        _mm256_loadu_ps(pr.add(j)),
+                        _mm256_loadu_ps(pg.add(j)),
+                        _mm256_loadu_ps(pb.add(j)),
+                    )
+                };
+                let ok = _mm256_cmp_ps::<_CMP_LT_OQ>(iota, cnt);
+                let d = _mm256_fmadd_ps(ax, x, _mm256_fmadd_ps(ay, y, _mm256_mul_ps(az, zz)));
+                let front = _mm256_and_ps(ok, _mm256_cmp_ps::<_CMP_GT_OQ>(d, thr));
+                let inband = _mm256_and_ps(
+                    ok,
+                    _mm256_and_ps(
+                        _mm256_cmp_ps::<_CMP_LE_OQ>(d, thr),
+                        _mm256_cmp_ps::<_CMP_GE_OQ>(d, nthr),
+                    ),
+                );
+                let v = [
+                    _mm256_and_ps(front, r),
+                    _mm256_and_ps(front, g),
+                    _mm256_and_ps(front, b),
+                ];
+                for ch in 0..3 {
+                    a1[ch][0][h] = _mm256_fmadd_ps(v[ch], x, a1[ch][0][h]);
+                    a1[ch][1][h] = _mm256_fmadd_ps(v[ch], y, a1[ch][1][h]);
+                    a1[ch][2][h] = _mm256_fmadd_ps(v[ch], zz, a1[ch][2][h]);
+                    if S0 {
+                        a0[ch][h] = _mm256_add_ps(a0[ch][h], v[ch]);
+                    }
+                    if S2 {
+                        let (vx, vy) = (_mm256_mul_ps(v[ch], x), _mm256_mul_ps(v[ch], y));
+                        a2[ch][0][h] = _mm256_fmadd_ps(vx, x, a2[ch][0][h]);
+                        a2[ch][1][h] = _mm256_fmadd_ps(vy, y, a2[ch][1][h]);
+                        a2[ch][2][h] = _mm256_fmadd_ps(_mm256_mul_ps(v[ch], zz), zz, a2[ch][2][h]);
+                        a2[ch][3][h] = _mm256_fmadd_ps(vx, y, a2[ch][3][h]);
+                        a2[ch][4][h] = _mm256_fmadd_ps(vx, zz, a2[ch][4][h]);
+                        a2[ch][5][h] = _mm256_fmadd_ps(vy, zz, a2[ch][5][h]);
+                    }
+                }
+                let m = _mm256_movemask_ps(inband) as usize;
+                // SAFETY: m < 256; k + 8 ≤ total + l ≤ band.len() (a whole row is stored, the
+                // count advances by the row's set bits).
+                unsafe {
+                    let idx = _mm256_add_epi32(
+                        _mm256_set1_epi32(j as i32),
+                        _mm256_loadu_si256(table.add(m)),
+                    );
+                    _mm256_storeu_si256(band.add(k) as *mut __m256i, idx);
+                }
+                k += m.count_ones() as usize;
+            }
+            j0 += l;
+        }
+    }
+    flush_all!();
+    // Lane order as the generic code's sum: lanes 0..8·H.
+    let lanes = |d: &[[__m256d; 2]; H]| -> f64 {
+        let mut t = [0.0f64; 16];
+        for h in 0..H {
+            // SAFETY: 8·h + 8 ≤ 16.
+            unsafe {
+                _mm256_storeu_pd(t.as_mut_ptr().add(8 * h), d[h][0]);
+                _mm256_storeu_pd(t.as_mut_ptr().add(8 * h + 4), d[h][1]);
+            }
+        }
+        t[..8 * H].iter().sum::<f64>()
+    };
+    for ch in 0..3 {
+        for c in 0..3 {
+            out.m1[ch][c] += lanes(&d1[ch][c]);
+        }
+        if S0 {
+            out.m0[ch] += lanes(&d0[ch]);
+        }
+        if S2 {
+            for c in 0..6 {
+                out.m2[ch][c] += lanes(&d2[ch][c]);
+            }
+        }
+    }
+    out.n_band = k;
 }
 
 fn leaf_pass_portable(s0: bool, s2: bool, job: &LeafJob, out: &mut LeafOut) {
@@ -997,6 +1262,97 @@ mod tests {
                 s
             })
             .collect()
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn x86_classifiers_equal_the_generic_one_bit_for_bit() {
+        // Ranges of odd lengths (masked tails), lobes on and off, blocks of a coarse output (wide
+        // bands) and a fine one: moments, band indices and band sums must be identical.
+        let map = random_map(MapShape::angular(96), 11);
+        let omega = crate::solid_angles(map.shape());
+        let tree = Tree::new(&map, 1, &omega);
+        let mut ranges = Vec::new();
+        let (mut s, mut len) = (0usize, 1usize);
+        while s < tree.len() {
+            let e = (s + len).min(tree.len());
+            ranges.push((s, e));
+            s = e + len % 7;
+            len = len * 5 % 301 + 1;
+        }
+        type Pass = unsafe fn(bool, bool, &LeafJob, &mut LeafOut);
+        let mut kinds: Vec<(Isa, Pass, Pass)> = Vec::new();
+        if Isa::Avx512.supported() {
+            kinds.push((Isa::Avx512, leaf_pass_avx512, leaf_pass_avx512_generic));
+        }
+        if Isa::Avx2.supported() {
+            kinds.push((Isa::Avx2, leaf_pass_avx2, leaf_pass_avx2_generic));
+        }
+        for (isa, fast, generic) in kinds {
+            let lanes = isa.lanes();
+            for osh in [MapShape::angular(12), MapShape::angular(64)] {
+                let out = OutputBlocks::new(osh, lanes);
+                let mut banded = 0;
+                for (b, cone) in out.blocks.iter().enumerate().step_by(3) {
+                    let lane = |f: fn(DVec3) -> f64| -> Vec<f32> {
+                        (0..lanes)
+                            .map(|l| f(out.dirs[b * lanes + l]) as f32)
+                            .collect()
+                    };
+                    let (ox, oy, oz) = (lane(|d| d.x), lane(|d| d.y), lane(|d| d.z));
+                    let a = cone.axis.as_vec3();
+                    let job = LeafJob {
+                        nodes: &tree.soa,
+                        ranges: &ranges,
+                        axis: [a.x, a.y, a.z],
+                        thr: cone.half_angle.sin() as f32 + NODE_MARGIN,
+                        ox: &ox,
+                        oy: &oy,
+                        oz: &oz,
+                    };
+                    for (s0, s2) in [(false, false), (true, false), (false, true), (true, true)] {
+                        let fresh = || LeafOut {
+                            m0: [0.5; 3],
+                            m1: [[0.25; 3]; 3],
+                            m2: [[0.125; 6]; 3],
+                            irr: vec![0.0; 3 * lanes],
+                            s0: vec![0.0; 3 * lanes],
+                            s2: vec![0.0; 3 * lanes],
+                            band: Vec::new(),
+                            n_band: 0,
+                        };
+                        let (mut x, mut y) = (fresh(), fresh());
+                        // SAFETY: the instruction set is supported (checked above).
+                        unsafe {
+                            fast(s0, s2, &job, &mut x);
+                            generic(s0, s2, &job, &mut y);
+                        }
+                        assert!(x.n_band < tree.len(), "{}", x.n_band);
+                        banded += x.n_band;
+                        assert_eq!(x.n_band, y.n_band);
+                        assert_eq!(x.band[..x.n_band], y.band[..y.n_band]);
+                        assert_eq!((x.m0, x.m1, x.m2), (y.m0, y.m1, y.m2), "{s0} {s2}");
+                        assert_eq!((&x.irr, &x.s0, &x.s2), (&y.irr, &y.s0, &y.s2));
+                    }
+                }
+                assert!(banded > 0, "{}: no band nodes to compare", isa.name());
+            }
+        }
+    }
+
+    /// A map of random radiance in [0, 10) per channel.
+    pub(super) fn random_map(shape: MapShape, seed: u64) -> EnvMap {
+        let mut st = seed;
+        let mut m = EnvMap::constant(shape, [0.0; 3]);
+        for p in m.data_mut() {
+            *p = [0, 1, 2].map(|_| {
+                st = st
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (st >> 40) as f32 / (1u64 << 24) as f32 * 10.0
+            });
+        }
+        m
     }
 
     #[test]
