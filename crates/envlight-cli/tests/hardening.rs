@@ -151,95 +151,64 @@ fn hostile_maps_json_is_refused_by_export_with_its_name() {
     }
 }
 
+/// Runs `envlight ARGS… --out OUT --force -q` (`small`: a tiny simulated scan's settings).
+fn run_force(args: &[&str], out: &Path, small: bool) -> Output {
+    let mut c = bin();
+    c.args(args)
+        .args(["--out", out.to_str().unwrap(), "--force", "-q"]);
+    if small {
+        c.args([
+            "--width",
+            "64",
+            "--height",
+            "48",
+            "--duration",
+            "4",
+            "--fps",
+            "2",
+        ]);
+    }
+    c.output().unwrap()
+}
+
+fn listing(dir: &Path) -> Vec<std::ffi::OsString> {
+    let mut v: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    v.sort();
+    v
+}
+
 #[test]
 fn force_replaces_only_a_folder_of_the_same_kind() {
     let tmp = tempfile::tempdir().unwrap();
     let scan = tmp.path().join("scan");
     let venice = fixture("hdri/venice.exr");
     let v = venice.to_str().unwrap();
-    let o = bin()
-        .args(["simulate-scan", v, "--out", scan.to_str().unwrap(), "-q"])
-        .args([
-            "--width",
-            "64",
-            "--height",
-            "48",
-            "--duration",
-            "4",
-            "--fps",
-            "2",
-        ])
-        .output()
-        .unwrap();
+    // --force into a missing folder is a plain write.
+    let o = run_force(&["simulate-scan", v], &scan, true);
     assert!(o.status.success(), "{}", stderr(&o));
-    let before: Vec<_> = std::fs::read_dir(&scan)
-        .unwrap()
-        .map(|e| e.unwrap().file_name())
-        .collect();
     assert!(scan.join("capture.json").is_file());
+    let before = listing(&scan);
     // A mistyped --out with --force: the scan (its frames) must survive, and the message says why.
-    let o = bin()
-        .args([
-            "convolve",
-            v,
-            "--size",
-            "16",
-            "--out",
-            scan.to_str().unwrap(),
-            "--force",
-            "-q",
-        ])
-        .output()
-        .unwrap();
+    let o = run_force(&["convolve", v, "--size", "16"], &scan, false);
     assert!(!o.status.success(), "convolve --force replaced a scan");
     let e = stderr(&o);
     assert!(e.contains("capture") && e.contains("scan"), "{e}");
-    let after: Vec<_> = std::fs::read_dir(&scan)
-        .unwrap()
-        .map(|e| e.unwrap().file_name())
-        .collect();
-    assert_eq!(before, after, "the scan folder changed");
+    assert_eq!(before, listing(&scan), "the scan folder changed");
     // The same command's own output is replaced with --force (twice: KTX2 files beside maps.json).
     let maps = tmp.path().join("maps");
     for _ in 0..2 {
-        let o = bin()
-            .args([
-                "convolve",
-                v,
-                "--size",
-                "16",
-                "--out",
-                maps.to_str().unwrap(),
-                "--force",
-                "-q",
-            ])
-            .args(["--format", "ktx2"])
-            .output()
-            .unwrap();
+        let o = run_force(
+            &["convolve", v, "--size", "16", "--format", "ktx2"],
+            &maps,
+            false,
+        );
         assert!(o.status.success(), "{}", stderr(&o));
     }
     // And a maps folder is not a scan: simulate-scan --force refuses it.
-    let o = bin()
-        .args([
-            "simulate-scan",
-            v,
-            "--out",
-            maps.to_str().unwrap(),
-            "--force",
-            "-q",
-        ])
-        .args([
-            "--width",
-            "64",
-            "--height",
-            "48",
-            "--duration",
-            "4",
-            "--fps",
-            "2",
-        ])
-        .output()
-        .unwrap();
+    let o = run_force(&["simulate-scan", v], &maps, true);
     assert!(
         !o.status.success(),
         "simulate-scan --force replaced a maps folder"
