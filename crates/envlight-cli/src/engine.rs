@@ -143,7 +143,7 @@ pub fn cmd_convolve(a: ConvolveArgs) -> Result<()> {
     if ktx && a.layout != crate::LayoutArg::Angular && a.layout != crate::LayoutArg::Cube {
         bail!("--format ktx2 always writes cube maps; drop --layout");
     }
-    // "auto" (the default): per Phong level as for the EXR maps; GGX has its own check, whose
+    // "auto": per Phong level as for the EXR maps; GGX has its own check, whose
     // warning names the number to give.
     let auto = a.supersample == "auto";
     let supersample: usize = if auto {

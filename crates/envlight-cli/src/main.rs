@@ -188,8 +188,9 @@ struct ConvolveArgs {
     force: bool,
     /// Nodes per input pixel side: integrates narrow lobes over each pixel's footprint. "auto": the
     /// fewest (1 where the map does not alias) that pass the quadrature check behind the aliasing
-    /// warning, for every lobe at this output.
-    #[arg(long, default_value = "auto")]
+    /// warning, for every lobe at this output. The default 1 is the paper's sum, and what the web
+    /// app and the Python package compute: the same file gives the same maps everywhere.
+    #[arg(long, default_value = "1")]
     supersample: String,
     /// Implementation: fast (the exact sums to --tolerance, proven per lobe and spot-checked), exact
     /// (the paper's sum, the oracle) or reference (f64). [default: fast; exact with --backend gpu]

@@ -384,10 +384,10 @@ fn capture_says_which_response_and_where_fill_helps() {
     assert_eq!(j["response"]["file"], resp.to_str().unwrap());
 }
 
-/// convolve's default `--supersample auto` is the smallest k for which `--supersample k` does not
-/// warn of aliasing (and k − 1 does): the default workflow does not warn.
+/// `convolve --supersample auto` is the smallest k for which `--supersample k` does not warn of
+/// aliasing (and k − 1 does).
 #[test]
-fn default_supersample_is_the_smallest_that_does_not_alias() {
+fn supersample_auto_is_the_smallest_that_does_not_alias() {
     let tmp = tempfile::tempdir().unwrap();
     let t = tmp.path();
     let input = small(t, "venice", 32);
@@ -410,7 +410,7 @@ fn default_supersample_is_the_smallest_that_does_not_alias() {
             serde_json::from_str(&std::fs::read_to_string(out.join("maps.json")).unwrap()).unwrap();
         (text(&o.stderr), j)
     };
-    let (err, j) = conv("auto", &[]);
+    let (err, j) = conv("auto", &["--supersample", "auto"]);
     assert!(!err.contains("aliases"), "{err}");
     let k = j["supersample"].as_u64().unwrap();
     assert!(k > 1, "a 64×32 map aliases s = 20 at k = 1");

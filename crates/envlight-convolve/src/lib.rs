@@ -701,7 +701,7 @@ fn quadrature_check(
             let warning = (max_error > 1e-3).then(|| {
                 let factor = (max_error / 1e-3).sqrt().ceil().clamp(2.0, 16.0) as usize;
                 format!(
-                    "lobe s={} aliases on this input: the point quadrature misses the lobe's integral by {:.2}% (node spacing ≈ {:.2}°, lobe half-width {:.2}°); use --supersample {} or an input of at least size {}",
+                    "lobe s={} aliases on this input: the point quadrature misses the lobe's integral by {:.2}% (node spacing ≈ {:.2}°, lobe half-width {:.2}°); use --supersample {} (convolve: or auto, the fewest that pass) or an input of at least size {}",
                     envlight_core::lobe::fmt_shininess(lobe.exponent()),
                     100.0 * max_error,
                     pixel_deg,
