@@ -850,7 +850,7 @@ async function importMaps(entries: Map<string, Uint8Array>, name: string) {
   // maps.json names (it is not in the zip: the background is their sharpest map, nothing is recomputed).
   const j = beginJob(`Importing maps from ${name}`);
   endJob(j);
-  const sharpest = exps.length > 1 ? 1 + exps.slice(1).indexOf(Math.min(...exps.slice(1))) : 0;
+  const sharpest = exps.length > 1 ? 1 + exps.slice(1).indexOf(Math.max(...exps.slice(1))) : 0;
   env = null;
   envName = meta.environment?.file ?? name;
   envSource = { id: envSource.id + 1, file: envName, sha256: meta.environment?.sha256 ?? '' };
