@@ -290,6 +290,13 @@ struct InfoArgs {
 }
 
 fn main() {
+    // `envlight info X | head`: a closed pipe ends the process quietly, as for any Unix tool,
+    // instead of println!'s panic (Rust ignores SIGPIPE by default).
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of one signal before any thread is started.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     let _ = ctrlc::set_handler(|| {
         if CANCEL.swap(true, Ordering::SeqCst) {
