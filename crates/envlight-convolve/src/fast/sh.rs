@@ -293,40 +293,76 @@ pub fn spread(g: &Grid, p: usize, dirs: &[DVec3], values: &[[f64; 3]]) -> Vec<f6
     let mut grid = vec![0.0f64; g.nt * 3 * np];
     super::par_chunks_mut(&mut grid, per * 3 * np, |b, out| {
         let q0 = b * per;
-        let q1 = q0 + out.len() / (3 * np);
-        let mut wt = [0.0; 12];
-        let mut wp = [0.0; 12];
-        for &j in &order[count[b]..count[b + 1]] {
-            let j = j as usize;
-            let st = match p {
-                6 => stencil_weights::<6>(g, ang[j], &mut wt, &mut wp),
-                8 => stencil_weights::<8>(g, ang[j], &mut wt, &mut wp),
-                10 => stencil_weights::<10>(g, ang[j], &mut wt, &mut wp),
-                _ => stencil_weights::<12>(g, ang[j], &mut wt, &mut wp),
-            };
-            let v = values[j];
-            for i in 0..p {
-                let (q, shift) = st.rows[i];
-                if q < q0 || q >= q1 {
-                    continue;
-                }
-                let start = (st.c0 + shift) % np;
-                // The stencil's columns, split where they wrap around the ring.
-                let n1 = p.min(np - start);
-                for c in 0..3 {
-                    let a = wt[i] * v[c];
-                    let r = &mut out[((q - q0) * 3 + c) * np..][..np];
-                    for (o, &w) in r[start..start + n1].iter_mut().zip(&wp[..n1]) {
-                        *o += a * w;
-                    }
-                    for (o, &w) in r[..p - n1].iter_mut().zip(&wp[n1..p]) {
-                        *o += a * w;
-                    }
-                }
-            }
+        let idx = &order[count[b]..count[b + 1]];
+        match p {
+            6 => spread_band::<6>(g, &ang, values, idx, q0, out),
+            8 => spread_band::<8>(g, &ang, values, idx, q0, out),
+            10 => spread_band::<10>(g, &ang, values, idx, q0, out),
+            _ => spread_band::<12>(g, &ang, values, idx, q0, out),
         }
     });
     grid
+}
+
+/// One band of [`spread`] (rings `q0..`, `out` in its layout): accumulated in a scratch band of
+/// rows `[column][channel]` with [`PAD`] columns past the seam, so that each stencil row is one
+/// fixed run of 3p values, p·(v_c·w_k) precomputed once per node (the ring-wrap split and the
+/// channel rows had left the inner loops short and of unknown length); the pad is folded back
+/// onto the row's first columns at the end.
+fn spread_band<const P: usize>(
+    g: &Grid,
+    ang: &[(f64, f64)],
+    values: &[[f64; 3]],
+    idx: &[u32],
+    q0: usize,
+    out: &mut [f64],
+) {
+    let np = g.np;
+    let rows = out.len() / (3 * np);
+    let q1 = q0 + rows;
+    let stride = (np + PAD) * 3;
+    let mut scratch = vec![0.0f64; rows * stride];
+    let mut wt = [0.0; 12];
+    let mut wp = [0.0; 12];
+    let mut wv = [0.0f64; 36];
+    for &j in idx {
+        let j = j as usize;
+        let st = stencil_weights::<P>(g, ang[j], &mut wt, &mut wp);
+        let v = values[j];
+        for k in 0..P {
+            for c in 0..3 {
+                wv[3 * k + c] = wp[k] * v[c];
+            }
+        }
+        for i in 0..P {
+            let (q, shift) = st.rows[i];
+            if q < q0 || q >= q1 {
+                continue;
+            }
+            let mut start = st.c0 + shift;
+            if start >= np {
+                start -= np;
+            }
+            let o = &mut scratch[(q - q0) * stride + 3 * start..][..3 * P];
+            let w = wt[i];
+            for (o, &x) in o.iter_mut().zip(&wv[..3 * P]) {
+                *o += w * x;
+            }
+        }
+    }
+    for r in 0..rows {
+        let src = &mut scratch[r * stride..][..stride];
+        // Columns np.. are the seam's continuation: columns 0.. of the ring.
+        for t in 0..3 * PAD {
+            src[t] += src[3 * np + t];
+        }
+        for c in 0..3 {
+            let dst = &mut out[(r * 3 + c) * np..][..np];
+            for (d, s) in dst.iter_mut().zip(src.chunks_exact(3)) {
+                *d = s[c];
+            }
+        }
+    }
 }
 
 /// Channel `c` of ring `q` of a grid from [`spread`] (`np` columns).
