@@ -402,29 +402,34 @@ fn spot_check_over_every_pixel_equals_the_measured_error() {
     let map = fixture("studio").resample(MapShape::angular(64), None, Frame::Z_UP, Frame::Z_UP);
     let out = MapShape::equirect(16);
     let shin = [20.0, 300.0, 1000.5, 5000.0];
-    let mut o = ConvolveOptions::new(out, shin.to_vec());
-    o.method = Method::Fast;
-    o.quadrature_probes = 0;
-    o.spot_check = 100_000;
-    let f = convolve(&map, &o, &|_, _| {}, &AtomicBool::new(false)).expect("fast");
-    let sc = f
-        .report
-        .fast
-        .as_ref()
-        .expect("report")
-        .spot_check
-        .clone()
-        .expect("spot check");
-    assert_eq!(sc.pixels, out.pixel_count());
     let r = reference(&map, out, &shin, 1);
-    for (k, (a, b)) in all_maps(&f.maps).into_iter().zip(all_maps(&r)).enumerate() {
-        let measured = metric(a, b);
-        let narrow = k > 0 && shin[k - 1] > envlight_convolve::fast::F64_SHININESS;
-        let allowed = if narrow { 1e-6 } else { 2e-5 };
-        assert!(
-            (sc.max_error[k] - measured).abs() <= allowed,
-            "lobe {k}: spot check {:.3e}, measured {measured:.3e}",
-            sc.max_error[k]
-        );
+    // The narrow lobes' sums leave out nodes whose total is ≤ 1e-3·T of the metric's 0.01·m: at a
+    // loose tolerance that moves the measured error by up to 1e-3·T.
+    for tol in [1e-4, 1e-2] {
+        let mut o = ConvolveOptions::new(out, shin.to_vec());
+        o.method = Method::Fast;
+        o.tolerance = tol;
+        o.quadrature_probes = 0;
+        o.spot_check = 100_000;
+        let f = convolve(&map, &o, &|_, _| {}, &AtomicBool::new(false)).expect("fast");
+        let sc = f
+            .report
+            .fast
+            .as_ref()
+            .expect("report")
+            .spot_check
+            .clone()
+            .expect("spot check");
+        assert_eq!(sc.pixels, out.pixel_count());
+        for (k, (a, b)) in all_maps(&f.maps).into_iter().zip(all_maps(&r)).enumerate() {
+            let measured = metric(a, b);
+            let narrow = k > 0 && shin[k - 1] > envlight_convolve::fast::F64_SHININESS;
+            let allowed = if narrow { 1e-6 + 1e-3 * tol } else { 2e-5 };
+            assert!(
+                (sc.max_error[k] - measured).abs() <= allowed,
+                "T {tol}: lobe {k}: spot check {:.3e}, measured {measured:.3e}",
+                sc.max_error[k]
+            );
+        }
     }
 }

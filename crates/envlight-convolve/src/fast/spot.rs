@@ -174,13 +174,47 @@ pub(crate) fn spot_check(
             e[k] = w[0];
         }
     }
+    // Each lobe's mean |value| over the fast map (the metric's 0.01·m), in one pass over the
+    // slots (one pass per lobe cost 0.14 s at 1024²).
+    let mut mean = vec![0.0f64; lobes.len()];
+    for s in sums {
+        for (m, v) in mean.iter_mut().zip(s) {
+            *m += v.iter().map(|x| x.abs()).sum::<f64>();
+        }
+    }
+    for (m, lobe) in mean.iter_mut().zip(lobes) {
+        *m *= lobe.norm() / (3.0 * sums.len().max(1) as f64);
+    }
     // Narrow lobes: the f64 sum over every node (the f32 kernel rounds the cosine too coarsely).
     if !narrow.is_empty() {
-        // c^s < e^-60 (≈ 1e-26 of the lobe's peak) is left out: far below any tolerance, and it
-        // spares the power for most of the hemisphere.
+        // Nodes with c < c_min are left out: c^s < e^-60 (≈ 1e-26 of the lobe's peak), and where
+        // the map's mean is known, their whole sum S·c_min^s at most 1e-3·T of the metric's
+        // 0.01·m, so it moves a measured error by at most 1e-3·T. It spares the power for most of
+        // the hemisphere (s = 160 at T = 1e-4: the cap's area 0.16 → 0.08 of the sphere).
+        let s_max = (0..3)
+            .map(|c| {
+                nodes
+                    .radiance
+                    .iter()
+                    .zip(&nodes.weights)
+                    .map(|(l, w)| (l[c] as f64).abs() * w)
+                    .sum::<f64>()
+            })
+            .fold(0.0f64, f64::max);
         let c_min: Vec<f64> = narrow
             .iter()
-            .map(|&k| (-60.0 / lobes[k].exponent()).exp())
+            .map(|&k| {
+                let s = lobes[k].exponent();
+                let loose = (-60.0 / s).exp();
+                // The unnormalised budget over the unnormalised S.
+                let budget = 1e-3 * opts.tolerance * 0.01 * mean[k] / lobes[k].norm();
+                let ratio = budget / s_max;
+                if ratio.is_finite() && ratio > 0.0 && ratio < 1.0 {
+                    loose.max((ratio.ln() / s).exp())
+                } else {
+                    loose
+                }
+            })
             .collect();
         let c_all = c_min.iter().cloned().fold(1.0, f64::min);
         let theta_all = c_all.acos();
@@ -236,11 +270,7 @@ pub(crate) fn spot_check(
     let mut max_error = vec![0.0f64; lobes.len()];
     for (k, lobe) in lobes.iter().enumerate() {
         let norm = lobe.norm();
-        let mean: f64 = sums
-            .iter()
-            .map(|s| s[k].iter().map(|v| (v * norm).abs()).sum::<f64>())
-            .sum::<f64>()
-            / (3.0 * sums.len().max(1) as f64);
+        let mean = mean[k];
         for (i, &slot) in slots.iter().enumerate() {
             for c in 0..3 {
                 let e = exact[i][k][c] * norm;
