@@ -483,14 +483,23 @@ pub(crate) fn stage(
                 plan.cap_nodes_per_output = Some(per_out);
             }
         }
-        // A-posteriori: each bound against its own map's mean (minus the bound).
-        for &k in harm.iter().map(|h| &h.k).chain(caps.iter().map(|c| &c.0)) {
-            let norm = lobes[k].norm();
-            let mean = sums
-                .iter()
-                .map(|s| s[k].iter().map(|x| (x * norm).abs()).sum::<f64>())
-                .sum::<f64>()
-                / (3.0 * n_out);
+        // A-posteriori: each bound against its own map's mean (minus the bound); the means of
+        // every lobe in one pass over the slots (a pass per lobe cost ~15 ms each at 1024²).
+        let checked: Vec<usize> = harm
+            .iter()
+            .map(|h| h.k)
+            .chain(caps.iter().map(|c| c.0))
+            .collect();
+        let mut means = vec![0.0f64; lobes.len()];
+        if !checked.is_empty() {
+            for s in &sums {
+                for &k in &checked {
+                    means[k] += s[k].iter().map(|x| x.abs()).sum::<f64>();
+                }
+            }
+        }
+        for &k in &checked {
+            let mean = means[k] * lobes[k].norm() / (3.0 * n_out);
             let plan = &mut plans[k];
             let floor = mean - plan.bound;
             plan.bound_metric = if floor > 0.0 {
