@@ -4,25 +4,10 @@
 use envlight_core::io::{encode_exr, encode_hdr, ExrPrecision};
 use envlight_core::{EnvMap, MapShape};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_envlight"))
-}
-
-fn fixture(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../fixtures")
-        .join(rel)
-}
-
-fn run(args: &[&str]) -> Output {
-    bin().args(args).output().expect("run envlight")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod common;
+use common::{bin, fixture, run, small_scan, stderr};
 
 /// Damaged files, each paired with a word its error message must contain.
 fn bad_corpus(dir: &Path) -> Vec<(PathBuf, &'static str)> {
@@ -370,30 +355,6 @@ fn ctrl_c_leaves_no_output() {
     assert!(!out.exists());
     let left: Vec<_> = std::fs::read_dir(tmp.path()).unwrap().collect();
     assert!(left.is_empty(), "nothing may be left behind: {left:?}");
-}
-
-/// Simulate a small scan on disk (PNG frames), calibrate, capture: the §3.1 pipeline through files.
-fn small_scan(dir: &Path) -> PathBuf {
-    let scan = dir.join("scan");
-    let o = run(&[
-        "simulate-scan",
-        fixture("hdri/venice.exr").to_str().unwrap(),
-        "--out",
-        scan.to_str().unwrap(),
-        "--width",
-        "160",
-        "--height",
-        "120",
-        "--duration",
-        "6",
-        "--fps",
-        "4",
-        "--frames",
-        "png",
-        "-q",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    scan
 }
 
 #[test]

@@ -4,20 +4,10 @@
 use envlight_core::io::read_map;
 use envlight_core::{ktx2, Frame, MapShape};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn fixture(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../fixtures")
-        .join(rel)
-}
-
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_envlight"))
-        .args(args)
-        .output()
-        .expect("run envlight")
-}
+mod common;
+use common::{fixture, run, small_scan};
 
 fn ok(args: &[&str]) -> Output {
     let o = run(args);
@@ -318,24 +308,7 @@ fn info_reads_ktx2_and_export_irradiance_is_small() {
 fn capture_says_which_response_and_where_fill_helps() {
     let tmp = tempfile::tempdir().unwrap();
     let t = tmp.path();
-    let scan = t.join("scan");
-    ok(&[
-        "simulate-scan",
-        fixture("hdri/venice.exr").to_str().unwrap(),
-        "--out",
-        scan.to_str().unwrap(),
-        "--width",
-        "160",
-        "--height",
-        "120",
-        "--duration",
-        "6",
-        "--fps",
-        "4",
-        "--frames",
-        "png",
-        "-q",
-    ]);
+    let scan = small_scan(t);
     let env = t.join("env.exr");
     let o = ok(&[
         "capture",
