@@ -244,55 +244,91 @@ pub enum CalibrationWarning {
 
 const CHANNELS: [&str; 3] = ["R", "G", "B"];
 
-impl std::fmt::Display for CalibrationWarning {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+/// What calibration data a warning is about: its advice names what helps that source.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DataSource {
+    /// A static bracket (`calibrate`: more `--samples`, more exposures).
+    Bracket,
+    /// A scan's own overlaps (`capture`'s self-calibration). Observations of a level come from
+    /// directions seen flat in several frames at different exposures: more frames per direction (a
+    /// slower scan: twice the frames of the hall scan gave 1.7× the observations) help levels seen
+    /// rarely; levels never seen need darker or brighter parts of the room in view.
+    Scan,
+}
+
+impl CalibrationWarning {
+    /// The warning with the advice for data from `src` (the facts — levels, counts — are the same).
+    pub fn advice(&self, src: DataSource) -> String {
+        let scan = src == DataSource::Scan;
         let (lo, hi) = CHECK_LEVELS;
+        let se = 100.0 * MAX_LEVEL_REL_SE;
         match self {
-            CalibrationWarning::NarrowExposures { stops } => write!(
-                f,
+            CalibrationWarning::NarrowExposures { stops } if scan => format!(
+                "the scan's exposures span only {stops:.1} stops: levels are tied together only where one direction is seen at different exposures; turn between the brightest and the darkest parts of the room during the scan so that auto-exposure moves, or pass a calibrated response with --response FILE"
+            ),
+            CalibrationWarning::NarrowExposures { stops } => format!(
                 "the exposures span only {stops:.1} stops (longest / shortest = {:.1}); bracket at least {MIN_EXPOSURE_STOPS} stops, e.g. add a longer and a shorter exposure, so that every level is seen in pixels that other exposures see at other levels",
                 stops.exp2()
             ),
-            CalibrationWarning::Range { channel, seen: None, .. } => write!(
-                f,
-                "channel {}: no level is constrained by the data (≥ {MIN_LEVEL_SAMPLES} observations, standard error ≤ {:.0} %); the curve is a guess: use a bracket of a scene with varied brightness over several stops",
+            CalibrationWarning::Range { channel, seen: None, .. } => format!(
+                "channel {}: no level is constrained by {} (≥ {MIN_LEVEL_SAMPLES} observations, standard error ≤ {se:.0} %); the curve is a guess: {}",
                 CHANNELS[*channel],
-                100.0 * MAX_LEVEL_REL_SE
+                if scan { "the scan's overlaps" } else { "the data" },
+                if scan {
+                    "pass a calibrated response with --response FILE (`envlight calibrate` on a bracket)"
+                } else {
+                    "use a bracket of a scene with varied brightness over several stops"
+                }
             ),
-            CalibrationWarning::Range {
-                channel,
-                seen: Some((a, b)),
-                below,
-                above,
-            } => {
-                write!(
-                    f,
-                    "channel {}: the calibration data constrain only levels {a}–{b} (≥ {MIN_LEVEL_SAMPLES} observations, standard error ≤ {:.0} % each); the curve is extrapolated",
+            CalibrationWarning::Range { channel, seen: Some((a, b)), below, above } => {
+                let mut t = format!(
+                    "channel {}: {} only levels {a}–{b} (≥ {MIN_LEVEL_SAMPLES} observations, standard error ≤ {se:.0} % each); the curve is extrapolated",
                     CHANNELS[*channel],
-                    100.0 * MAX_LEVEL_REL_SE
-                )?;
-                // More samples help where the levels are observed, about once each or more
-                // (ten times the samples then give the ten a level needs).
+                    if scan { "the scan constrains" } else { "the calibration data constrain" }
+                );
+                // More data help where the levels are observed, about once each or more (ten
+                // times the observations then give the ten a level needs).
                 let more = |n: u64, from: u8, to: u8| {
                     let levels = (to - from) as u64 + 1;
-                    if n >= levels {
-                        format!(" ({n} observations over levels {from}–{to}): calibrate with more samples (--samples) or")
-                    } else if n > 0 {
-                        format!(" ({n} observations over levels {from}–{to}):")
-                    } else {
-                        " (never observed):".to_string()
+                    match n {
+                        0 => " (never observed):".to_string(),
+                        n if n >= levels => format!(
+                            " ({n} observations over levels {from}–{to}): {} or",
+                            if scan {
+                                "scan more slowly (more frames see each direction)"
+                            } else {
+                                "calibrate with more samples (--samples)"
+                            }
+                        ),
+                        n => format!(" ({n} observations over levels {from}–{to}):"),
                     }
                 };
                 if *a > lo {
-                    write!(f, " below {a}{} add a shorter exposure or include darker parts of the scene", more(*below, lo, *a - 1))?;
+                    t += &format!(
+                        " below {a}{} {}",
+                        more(*below, lo, *a - 1),
+                        if scan {
+                            "include darker parts of the room (corners, shadows) in views that also hold bright ones"
+                        } else {
+                            "add a shorter exposure or include darker parts of the scene"
+                        }
+                    );
                 }
                 if *a > lo && *b < hi {
-                    write!(f, ";")?;
+                    t.push(';');
                 }
                 if *b < hi {
-                    write!(f, " above {b}{} add a longer exposure or include brighter parts of the scene", more(*above, *b + 1, hi))?;
+                    t += &format!(
+                        " above {b}{} {}",
+                        more(*above, *b + 1, hi),
+                        if scan {
+                            "include the brightest parts (lamps, windows) and turn onto them from darker views"
+                        } else {
+                            "add a longer exposure or include brighter parts of the scene"
+                        }
+                    );
                 }
-                Ok(())
+                t
             }
             CalibrationWarning::Sparse { channel, weak, of, ranges } => {
                 let list: Vec<String> = ranges
@@ -300,16 +336,26 @@ impl std::fmt::Display for CalibrationWarning {
                     .take(6)
                     .map(|(a, b)| if a == b { format!("{a}") } else { format!("{a}–{b}") })
                     .collect();
-                write!(
-                    f,
-                    "channel {}: {weak} of {of} levels in {lo}…{hi} are poorly constrained (< {MIN_LEVEL_SAMPLES} observations or standard error > {:.0} %): levels {}{}; use more samples (--samples), more exposures in between, or a scene with smoother variation of brightness",
+                format!(
+                    "channel {}: {weak} of {of} levels in {lo}…{hi} are poorly constrained (< {MIN_LEVEL_SAMPLES} observations or standard error > {se:.0} %): levels {}{}; {}",
                     CHANNELS[*channel],
-                    100.0 * MAX_LEVEL_REL_SE,
                     list.join(", "),
-                    if ranges.len() > 6 { ", …" } else { "" }
+                    if ranges.len() > 6 { ", …" } else { "" },
+                    if scan {
+                        "scan more slowly so that each direction is seen in more frames, at several exposures"
+                    } else {
+                        "use more samples (--samples), more exposures in between, or a scene with smoother variation of brightness"
+                    }
                 )
             }
         }
+    }
+}
+
+/// `calibrate`'s wording (a bracket).
+impl std::fmt::Display for CalibrationWarning {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.advice(DataSource::Bracket))
     }
 }
 

@@ -599,69 +599,9 @@ fn print_self_calibration(
 }
 
 /// A calibration warning with what helps a scan: `calibrate`'s own wording advises its
-/// --samples and bracket exposures, which a scan has neither of. Observations of a level come from
-/// directions seen flat in several frames at different exposures: more frames per direction (a
-/// slower scan: twice the frames of the hall scan gave 1.7× the observations) help levels seen
-/// rarely; levels never seen need darker or brighter parts of the room in view.
+/// --samples and bracket exposures, which a scan has neither of.
 pub fn scan_advice(w: &CalibrationWarning) -> String {
-    use envlight_capture::response::{CHECK_LEVELS, MAX_LEVEL_REL_SE, MIN_LEVEL_SAMPLES};
-    const CH: [&str; 3] = ["R", "G", "B"];
-    let (lo, hi) = CHECK_LEVELS;
-    let se = 100.0 * MAX_LEVEL_REL_SE;
-    match w {
-        CalibrationWarning::NarrowExposures { stops } => format!(
-            "the scan's exposures span only {stops:.1} stops: levels are tied together only where one direction is seen at different exposures; turn between the brightest and the darkest parts of the room during the scan so that auto-exposure moves, or pass a calibrated response with --response FILE"
-        ),
-        CalibrationWarning::Range { channel, seen: None, .. } => format!(
-            "channel {}: no level is constrained by the scan's overlaps (≥ {MIN_LEVEL_SAMPLES} observations, standard error ≤ {se:.0} %); the curve is a guess: pass a calibrated response with --response FILE (`envlight calibrate` on a bracket)",
-            CH[*channel]
-        ),
-        CalibrationWarning::Range { channel, seen: Some((a, b)), below, above } => {
-            let mut t = format!(
-                "channel {}: the scan constrains only levels {a}–{b} (≥ {MIN_LEVEL_SAMPLES} observations, standard error ≤ {se:.0} % each); the curve is extrapolated",
-                CH[*channel]
-            );
-            let seen = |n: u64, from: u8, to: u8| {
-                let levels = (to - from) as u64 + 1;
-                match n {
-                    0 => " (never observed):".to_string(),
-                    n if n >= levels => format!(
-                        " ({n} observations over levels {from}–{to}): scan more slowly (more frames see each direction) or"
-                    ),
-                    n => format!(" ({n} observations over levels {from}–{to}):"),
-                }
-            };
-            if *a > lo {
-                t += &format!(
-                    " below {a}{} include darker parts of the room (corners, shadows) in views that also hold bright ones",
-                    seen(*below, lo, *a - 1)
-                );
-            }
-            if *a > lo && *b < hi {
-                t.push(';');
-            }
-            if *b < hi {
-                t += &format!(
-                    " above {b}{} include the brightest parts (lamps, windows) and turn onto them from darker views",
-                    seen(*above, *b + 1, hi)
-                );
-            }
-            t
-        }
-        CalibrationWarning::Sparse { channel, weak, of, ranges } => {
-            let list: Vec<String> = ranges
-                .iter()
-                .take(6)
-                .map(|(a, b)| if a == b { format!("{a}") } else { format!("{a}–{b}") })
-                .collect();
-            format!(
-                "channel {}: {weak} of {of} levels in {lo}…{hi} are poorly constrained (< {MIN_LEVEL_SAMPLES} observations or standard error > {se:.0} %): levels {}{}; scan more slowly so that each direction is seen in more frames, at several exposures",
-                CH[*channel],
-                list.join(", "),
-                if ranges.len() > 6 { ", …" } else { "" }
-            )
-        }
-    }
+    w.advice(envlight_capture::response::DataSource::Scan)
 }
 
 fn print_capture_report(out: &CaptureOutput, frames: usize) {
