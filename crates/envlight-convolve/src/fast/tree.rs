@@ -370,6 +370,10 @@ struct LeafOut {
 /// test and of the kernel's cosines, so the split agrees with the kernel's own max(0, c) and c > 0.
 const NODE_MARGIN: f32 = 1e-5;
 
+#[cfg_attr(
+    all(target_arch = "wasm32", target_feature = "simd128"),
+    allow(dead_code)
+)]
 #[inline(always)]
 fn fmadd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
     if FMA {
@@ -385,6 +389,10 @@ fn fmadd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
 /// dropped. Only the band within the block's own half-angle of its horizon is summed lane by lane,
 /// with the exact method's f32 cosine (same operations, so the same max(0, c) and c > 0). Why: the
 /// band is then ±h_block wide instead of ±(h_block + h_leaf).
+#[cfg_attr(
+    all(target_arch = "wasm32", target_feature = "simd128"),
+    allow(dead_code)
+)]
 #[inline(always)]
 fn leaf_pass<const L: usize, const S0: bool, const S2: bool, const FMA: bool>(
     job: &LeafJob,
@@ -396,6 +404,10 @@ fn leaf_pass<const L: usize, const S0: bool, const S2: bool, const FMA: bool>(
 
 /// The first half of [`leaf_pass`]: front nodes into the moments, band node indices into
 /// `out.band[..out.n_band]`.
+#[cfg_attr(
+    all(target_arch = "wasm32", target_feature = "simd128"),
+    allow(dead_code)
+)]
 #[inline(always)]
 fn classify<const L: usize, const S0: bool, const S2: bool, const FMA: bool>(
     job: &LeafJob,
@@ -493,6 +505,10 @@ fn classify<const L: usize, const S0: bool, const S2: bool, const FMA: bool>(
 }
 
 /// The second half of [`leaf_pass`]: the band nodes `out.band[..out.n_band]` summed lane by lane.
+#[cfg_attr(
+    all(target_arch = "wasm32", target_feature = "simd128"),
+    allow(dead_code)
+)]
 #[inline(always)]
 fn band_pass<const L: usize, const S0: bool, const S2: bool, const FMA: bool>(
     job: &LeafJob,
@@ -591,6 +607,10 @@ fn band_pass<const L: usize, const S0: bool, const S2: bool, const FMA: bool>(
 }
 
 /// Adds the f32 lane accumulators of [`leaf_pass`] into its f64 ones and clears them.
+#[cfg_attr(
+    all(target_arch = "wasm32", target_feature = "simd128"),
+    allow(dead_code)
+)]
 #[inline(always)]
 #[allow(clippy::type_complexity)]
 fn flush<const L: usize, const S0: bool, const S2: bool>(
@@ -621,6 +641,10 @@ fn flush<const L: usize, const S0: bool, const S2: bool>(
     }
 }
 
+#[cfg_attr(
+    all(target_arch = "wasm32", target_feature = "simd128"),
+    allow(unused_macros)
+)]
 macro_rules! dispatch_leaf {
     ($lanes:literal, $fma:literal, $s0:expr, $s2:expr, $job:expr, $out:expr) => {
         match ($s0, $s2) {
@@ -888,8 +912,320 @@ unsafe fn classify_x86<const H: usize, const S0: bool, const S2: bool>(
     out.n_band = k;
 }
 
+/// Band index offsets of each 4-lane mask: row m lists the set bits of m, then zeros.
+#[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+static COMPACT4: [[u32; 4]; 16] = {
+    let mut t = [[0u32; 4]; 16];
+    let mut m = 0;
+    while m < 16 {
+        let (mut i, mut k) = (0, 0);
+        while i < 4 {
+            if m >> i & 1 == 1 {
+                t[m][k] = i as u32;
+                k += 1;
+            }
+            i += 1;
+        }
+        m += 1;
+    }
+    t
+};
+
+/// [`classify`] for 4 lanes in wasm SIMD: LLVM left the generic version scalar on wasm32 (lane by
+/// lane compares and compaction). A compare and `bitmask` give the band bits, one table row and
+/// one v128 store the band indices. The same operations in the same order as
+/// `classify::<4, S0, S2, false>` (no FMA), so the same sums bit for bit.
+#[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+fn classify_wasm<const S0: bool, const S2: bool>(job: &LeafJob, out: &mut LeafOut) {
+    use core::arch::wasm32::*;
+    const L: usize = 4;
+    let n = job.nodes;
+    let total: usize = job.ranges.iter().map(|&(s, e)| e - s).sum();
+    if out.band.len() < total + L {
+        out.band.resize(total + L, 0);
+    }
+    let len = n.x.len();
+    assert!(
+        [&n.y, &n.z, &n.r, &n.g, &n.b]
+            .iter()
+            .all(|v| v.len() == len)
+            && job
+                .ranges
+                .iter()
+                .all(|&(s, e)| s <= e && s + (e - s).div_ceil(L) * L <= len),
+        "node range out of the padded arrays"
+    );
+    let band = out.band.as_mut_ptr();
+    let mut k = 0usize;
+    let z = f32x4_splat(0.0);
+    let mut a0 = [z; 3];
+    let mut a1 = [[z; 3]; 3];
+    let mut a2 = [[z; 6]; 3];
+    let mut d0 = [[0.0f64; L]; 3];
+    let mut d1 = [[[0.0f64; L]; 3]; 3];
+    let mut d2 = [[[0.0f64; L]; 6]; 3];
+    // Lane by lane into f64, as the generic `flush` (rare: once per MAX_RANGE nodes).
+    #[inline(always)]
+    fn fl(a: &mut v128, d: &mut [f64; 4]) {
+        d[0] += f32x4_extract_lane::<0>(*a) as f64;
+        d[1] += f32x4_extract_lane::<1>(*a) as f64;
+        d[2] += f32x4_extract_lane::<2>(*a) as f64;
+        d[3] += f32x4_extract_lane::<3>(*a) as f64;
+        *a = f32x4_splat(0.0);
+    }
+    macro_rules! flush_all {
+        () => {
+            for ch in 0..3 {
+                for c in 0..3 {
+                    fl(&mut a1[ch][c], &mut d1[ch][c]);
+                }
+                if S0 {
+                    fl(&mut a0[ch], &mut d0[ch]);
+                }
+                if S2 {
+                    for c in 0..6 {
+                        fl(&mut a2[ch][c], &mut d2[ch][c]);
+                    }
+                }
+            }
+        };
+    }
+    let (ax, ay, az) = (
+        f32x4_splat(job.axis[0]),
+        f32x4_splat(job.axis[1]),
+        f32x4_splat(job.axis[2]),
+    );
+    let thr = f32x4_splat(job.thr);
+    let iota = f32x4(0.0, 1.0, 2.0, 3.0);
+    let mut since_flush = 0;
+    let (px, py, pz) = (n.x.as_ptr(), n.y.as_ptr(), n.z.as_ptr());
+    let (pr, pg, pb) = (n.r.as_ptr(), n.g.as_ptr(), n.b.as_ptr());
+    let table = COMPACT4.as_ptr() as *const v128;
+    let pv = [pr, pg, pb];
+    // One chunk of 4 nodes at `j`; `$tail`: lanes past `e` masked off, as the generic `lane <
+    // cnt` (an f32 compare); whole chunks skip the mask (the generic test is true there).
+    macro_rules! chunk {
+        ($j:expr, $e:expr, $tail:expr) => {{
+            let j: usize = $j;
+            since_flush += 1;
+            if since_flush * L > MAX_RANGE {
+                since_flush = 1;
+                flush_all!();
+            }
+            // SAFETY: j + 4 ≤ the padded length (asserted above).
+            let (x, y, zz) = unsafe {
+                (
+                    v128_load(px.add(j) as *const v128),
+                    v128_load(py.add(j) as *const v128),
+                    v128_load(pz.add(j) as *const v128),
+                )
+            };
+            // ax x + (ay y + az z), unfused as the generic code without FMA.
+            let d = f32x4_add(
+                f32x4_mul(ax, x),
+                f32x4_add(f32x4_mul(ay, y), f32x4_mul(az, zz)),
+            );
+            let mut front = f32x4_gt(d, thr);
+            // |d| ≤ thr ⟺ −thr ≤ d ≤ thr (both false for NaN).
+            let mut inband = f32x4_le(f32x4_abs(d), thr);
+            if $tail {
+                let ok = f32x4_lt(iota, f32x4_splat(($e - j) as f32));
+                front = v128_and(ok, front);
+                inband = v128_and(ok, inband);
+            }
+            for ch in 0..3 {
+                // SAFETY: as above.
+                let v = v128_and(front, unsafe { v128_load(pv[ch].add(j) as *const v128) });
+                a1[ch][0] = f32x4_add(f32x4_mul(v, x), a1[ch][0]);
+                a1[ch][1] = f32x4_add(f32x4_mul(v, y), a1[ch][1]);
+                a1[ch][2] = f32x4_add(f32x4_mul(v, zz), a1[ch][2]);
+                if S0 {
+                    a0[ch] = f32x4_add(a0[ch], v);
+                }
+                if S2 {
+                    let (vx, vy) = (f32x4_mul(v, x), f32x4_mul(v, y));
+                    a2[ch][0] = f32x4_add(f32x4_mul(vx, x), a2[ch][0]);
+                    a2[ch][1] = f32x4_add(f32x4_mul(vy, y), a2[ch][1]);
+                    a2[ch][2] = f32x4_add(f32x4_mul(f32x4_mul(v, zz), zz), a2[ch][2]);
+                    a2[ch][3] = f32x4_add(f32x4_mul(vx, y), a2[ch][3]);
+                    a2[ch][4] = f32x4_add(f32x4_mul(vx, zz), a2[ch][4]);
+                    a2[ch][5] = f32x4_add(f32x4_mul(vy, zz), a2[ch][5]);
+                }
+            }
+            let m = i32x4_bitmask(inband) as usize;
+            // SAFETY: m < 16 (the table's rows); k + 4 ≤ total + 4 ≤ band.len() (a whole row is
+            // stored, the count advances by the row's set bits).
+            unsafe {
+                let idx = i32x4_add(u32x4_splat(j as u32), v128_load(table.add(m)));
+                v128_store(band.add(k) as *mut v128, idx);
+            }
+            k += m.count_ones() as usize;
+        }};
+    }
+    for &(s, e) in job.ranges {
+        let full = s + (e - s) / L * L;
+        let mut j = s;
+        while j < full {
+            chunk!(j, e, false);
+            j += L;
+        }
+        if j < e {
+            chunk!(j, e, true);
+        }
+    }
+    flush_all!();
+    for ch in 0..3 {
+        for c in 0..3 {
+            out.m1[ch][c] += d1[ch][c].iter().sum::<f64>();
+        }
+        if S0 {
+            out.m0[ch] += d0[ch].iter().sum::<f64>();
+        }
+        if S2 {
+            for c in 0..6 {
+                out.m2[ch][c] += d2[ch][c].iter().sum::<f64>();
+            }
+        }
+    }
+    out.n_band = k;
+}
+
+/// [`band_pass`] for 4 lanes in wasm SIMD (LLVM left the generic one scalar there): per node one
+/// v128 of the 4 lanes' cosines. The same operations in the same order as
+/// `band_pass::<4, S0, S2, false>`.
+#[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+fn band_pass_wasm<const S0: bool, const S2: bool>(job: &LeafJob, out: &mut LeafOut) {
+    use core::arch::wasm32::*;
+    let n = job.nodes;
+    let band = &out.band[..out.n_band];
+    let len = n.x.len();
+    assert!(
+        [&n.y, &n.z, &n.r, &n.g, &n.b]
+            .iter()
+            .all(|v| v.len() == len)
+            && band.iter().all(|&j| (j as usize) < len)
+            && job.ox.len() == 4
+            && job.oy.len() == 4
+            && job.oz.len() == 4,
+        "band index out of range"
+    );
+    let ld = |v: &[f32]| f32x4(v[0], v[1], v[2], v[3]);
+    let (ox, oy, oz) = (ld(job.ox), ld(job.oy), ld(job.oz));
+    let zero = f32x4_splat(0.0);
+    let hi = |v: v128| i32x4_shuffle::<2, 3, 0, 1>(v, v);
+    let (px, py, pz) = (n.x.as_ptr(), n.y.as_ptr(), n.z.as_ptr());
+    let (pr, pg, pb) = (n.r.as_ptr(), n.g.as_ptr(), n.b.as_ptr());
+    // f64 per lane: [lo, hi] of each channel.
+    let mut irr64 = [[f64x2_splat(0.0); 2]; 3];
+    let mut s064 = [[f64x2_splat(0.0); 2]; 3];
+    let mut s264 = [[f64x2_splat(0.0); 2]; 3];
+    #[inline(always)]
+    fn one<const S0: bool, const S2: bool>(
+        p: [*const f32; 6],
+        j: usize,
+        o: (v128, v128, v128),
+        irr: &mut [v128; 3],
+        s0: &mut [v128; 3],
+        s2: &mut [v128; 3],
+    ) {
+        // SAFETY: every band index is below the arrays' common length (asserted above).
+        let (wx, wy, wz, v) = unsafe {
+            (
+                *p[0].add(j),
+                *p[1].add(j),
+                *p[2].add(j),
+                [*p[3].add(j), *p[4].add(j), *p[5].add(j)],
+            )
+        };
+        let c = f32x4_add(
+            f32x4_mul(o.0, f32x4_splat(wx)),
+            f32x4_add(
+                f32x4_mul(o.1, f32x4_splat(wy)),
+                f32x4_mul(o.2, f32x4_splat(wz)),
+            ),
+        );
+        let zero = f32x4_splat(0.0);
+        let pos = f32x4_gt(c, zero);
+        // pmax(0, c) = 0 < c ? c : 0, the generic `if c > 0.0 { c } else { 0.0 }`.
+        let cp = f32x4_pmax(zero, c);
+        for ch in 0..3 {
+            let vv = f32x4_splat(v[ch]);
+            irr[ch] = f32x4_add(f32x4_mul(cp, vv), irr[ch]);
+            if S0 {
+                s0[ch] = f32x4_add(s0[ch], v128_and(pos, vv));
+            }
+            if S2 {
+                s2[ch] = f32x4_add(f32x4_mul(f32x4_mul(cp, cp), vv), s2[ch]);
+            }
+        }
+    }
+    let p = [px, py, pz, pr, pg, pb];
+    let o = (ox, oy, oz);
+    let wide = |a: v128, b: v128, d: &mut [v128; 2]| {
+        d[0] = f64x2_add(
+            d[0],
+            f64x2_add(f64x2_promote_low_f32x4(a), f64x2_promote_low_f32x4(b)),
+        );
+        d[1] = f64x2_add(
+            d[1],
+            f64x2_add(
+                f64x2_promote_low_f32x4(hi(a)),
+                f64x2_promote_low_f32x4(hi(b)),
+            ),
+        );
+    };
+    for chunk in band.chunks(MAX_RANGE) {
+        let (mut ia, mut ib) = ([zero; 3], [zero; 3]);
+        let (mut za, mut zb) = ([zero; 3], [zero; 3]);
+        let (mut qa, mut qb) = ([zero; 3], [zero; 3]);
+        let mut it = chunk.chunks_exact(2);
+        for q in &mut it {
+            one::<S0, S2>(p, q[0] as usize, o, &mut ia, &mut za, &mut qa);
+            one::<S0, S2>(p, q[1] as usize, o, &mut ib, &mut zb, &mut qb);
+        }
+        if let [j] = it.remainder() {
+            one::<S0, S2>(p, *j as usize, o, &mut ib, &mut zb, &mut qb);
+        }
+        for ch in 0..3 {
+            wide(ia[ch], ib[ch], &mut irr64[ch]);
+            if S0 {
+                wide(za[ch], zb[ch], &mut s064[ch]);
+            }
+            if S2 {
+                wide(qa[ch], qb[ch], &mut s264[ch]);
+            }
+        }
+    }
+    let put = |d: &[v128; 2], o: &mut [f64]| {
+        o[0] = f64x2_extract_lane::<0>(d[0]);
+        o[1] = f64x2_extract_lane::<1>(d[0]);
+        o[2] = f64x2_extract_lane::<0>(d[1]);
+        o[3] = f64x2_extract_lane::<1>(d[1]);
+    };
+    for ch in 0..3 {
+        put(&irr64[ch], &mut out.irr[ch * 4..ch * 4 + 4]);
+        put(&s064[ch], &mut out.s0[ch * 4..ch * 4 + 4]);
+        put(&s264[ch], &mut out.s2[ch * 4..ch * 4 + 4]);
+    }
+}
+
 fn leaf_pass_portable(s0: bool, s2: bool, job: &LeafJob, out: &mut LeafOut) {
-    #[cfg(target_arch = "wasm32")]
+    #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+    {
+        match (s0, s2) {
+            (false, false) => classify_wasm::<false, false>(job, out),
+            (true, false) => classify_wasm::<true, false>(job, out),
+            (false, true) => classify_wasm::<false, true>(job, out),
+            (true, true) => classify_wasm::<true, true>(job, out),
+        }
+        match (s0, s2) {
+            (false, false) => band_pass_wasm::<false, false>(job, out),
+            (true, false) => band_pass_wasm::<true, false>(job, out),
+            (false, true) => band_pass_wasm::<false, true>(job, out),
+            (true, true) => band_pass_wasm::<true, true>(job, out),
+        }
+    }
+    #[cfg(all(target_arch = "wasm32", not(target_feature = "simd128")))]
     dispatch_leaf!(4, false, s0, s2, job, out);
     #[cfg(not(target_arch = "wasm32"))]
     dispatch_leaf!(8, false, s0, s2, job, out)
@@ -925,9 +1261,9 @@ pub fn sums(
     progress: &(dyn Fn(usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<TreeSums, crate::ConvolveError> {
-    // wasm32: LLVM leaves the node classifier scalar there, which costs more than the 4-lane
-    // kernel it saves, so the browser keeps the leaf-by-leaf kernel (hand-written simd128).
-    let split = !cfg!(target_arch = "wasm32");
+    // Everywhere, wasm32 included (its classifier and band pass in simd128: 1.08–1.13× at 256² to
+    // 512² in node; LLVM had left the generic ones scalar, 1.8× slower than no split).
+    let split = true;
     sums_with(tree, out, need_s0, need_s2, isa, split, progress, cancel)
 }
 
