@@ -13,7 +13,7 @@
 // Channel loops index several arrays in step.
 #![allow(clippy::needless_range_loop)]
 
-use super::super::kernel::{BlockJob, BlockOut, Isa, SoaNodes};
+use super::super::kernel::{fmadd, BlockJob, BlockOut, Isa, SoaNodes};
 use super::super::nodes::{pixel_nodes, Cone, InputNodes, OutputBlocks};
 use envlight_core::{EnvMap, Layout};
 use glam::DVec3;
@@ -369,19 +369,6 @@ struct LeafOut {
 /// every lane: the same margin as the cell tests (see [`walk`]), far above the f32 rounding of the
 /// test and of the kernel's cosines, so the split agrees with the kernel's own max(0, c) and c > 0.
 const NODE_MARGIN: f32 = 1e-5;
-
-#[cfg_attr(
-    all(target_arch = "wasm32", target_feature = "simd128"),
-    allow(dead_code)
-)]
-#[inline(always)]
-fn fmadd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
-    if FMA {
-        a.mul_add(b, c)
-    } else {
-        a * b + c
-    }
-}
 
 /// The leaf pass of one block (`L` lanes): each node of the straddling leaves is classified against
 /// the block cone, `L` nodes at a time. In front: its v, v ω, v ωωᵀ go to the block's moments (f32
