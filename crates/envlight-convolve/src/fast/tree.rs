@@ -644,15 +644,15 @@ macro_rules! dispatch_leaf {
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+#[target_feature(enable = "avx512f,avx512vl,avx2,fma,popcnt")]
 unsafe fn leaf_pass_avx512(s0: bool, s2: bool, job: &LeafJob, out: &mut LeafOut) {
     // SAFETY: this function's target features include the callee's.
     unsafe {
         match (s0, s2) {
-            (false, false) => classify_x86::<2, false, false>(job, out),
-            (true, false) => classify_x86::<2, true, false>(job, out),
-            (false, true) => classify_x86::<2, false, true>(job, out),
-            (true, true) => classify_x86::<2, true, true>(job, out),
+            (false, false) => classify_avx512::<false, false>(job, out),
+            (true, false) => classify_avx512::<true, false>(job, out),
+            (false, true) => classify_avx512::<false, true>(job, out),
+            (true, true) => classify_avx512::<true, true>(job, out),
         }
     }
     match (s0, s2) {
@@ -716,8 +716,8 @@ static COMPACT: [[u32; 8]; 256] = {
     t
 };
 
-/// [`classify`] for `8·H` lanes in AVX2 intrinsics (stable at the crate's MSRV; under AVX-512 they
-/// run on the same units): a compare and `movemask` give each 8 lanes' bits, and the band indices
+/// [`classify`] for `8·H` lanes in AVX2 intrinsics (AVX-512 CPUs use [`classify_avx512`]): a
+/// compare and `movemask` give each 8 lanes' bits, and the band indices
 /// are compacted by one table row and one 8-wide store. LLVM had built the generic version's mask
 /// by a horizontal reduction and compacted lane by lane: 70 % of the leaf pass. The same operations
 /// in the same order as `classify::<{8·H}, S0, S2, true>`, so the same sums bit for bit.
@@ -882,6 +882,174 @@ unsafe fn classify_x86<const H: usize, const S0: bool, const S2: bool>(
             }
         }
         t[..8 * H].iter().sum::<f64>()
+    };
+    for ch in 0..3 {
+        for c in 0..3 {
+            out.m1[ch][c] += lanes(&d1[ch][c]);
+        }
+        if S0 {
+            out.m0[ch] += lanes(&d0[ch]);
+        }
+        if S2 {
+            for c in 0..6 {
+                out.m2[ch][c] += lanes(&d2[ch][c]);
+            }
+        }
+    }
+    out.n_band = k;
+}
+
+/// [`classify`] for 16 lanes in AVX-512 intrinsics: one compare gives the 16-lane masks, the
+/// band indices are compacted by `vpcompressd` (register form, then one full store: the memory
+/// form is microcoded on Intel cores), the front nodes' radiance masked by a zeroing move. The
+/// same operations in the same order as `classify::<16, S0, S2, true>`, so the same sums bit for
+/// bit. Why: the AVX2 version (two 8-lane halves) was half of the leaf pass.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx2,fma,popcnt")]
+unsafe fn classify_avx512<const S0: bool, const S2: bool>(job: &LeafJob, out: &mut LeafOut) {
+    use std::arch::x86_64::*;
+    const L: usize = 16;
+    let n = job.nodes;
+    let total: usize = job.ranges.iter().map(|&(s, e)| e - s).sum();
+    if out.band.len() < total + L {
+        out.band.resize(total + L, 0);
+    }
+    let len = n.x.len();
+    assert!(
+        [&n.y, &n.z, &n.r, &n.g, &n.b]
+            .iter()
+            .all(|v| v.len() == len)
+            && job
+                .ranges
+                .iter()
+                .all(|&(s, e)| s <= e && s + (e - s).div_ceil(L) * L <= len),
+        "node range out of the padded arrays"
+    );
+    let band = out.band.as_mut_ptr();
+    let mut k = 0usize;
+    let z = _mm512_setzero_ps();
+    let mut a0 = [z; 3];
+    let mut a1 = [[z; 3]; 3];
+    let mut a2 = [[z; 6]; 3];
+    // f64 accumulators: lanes 0..8 and 8..16.
+    let zd = _mm512_setzero_pd();
+    let mut d0 = [[zd; 2]; 3];
+    let mut d1 = [[[zd; 2]; 3]; 3];
+    let mut d2 = [[[zd; 2]; 6]; 3];
+    #[inline(always)]
+    fn fl(a: &mut __m512, d: &mut [__m512d; 2]) {
+        // SAFETY: only called from `classify_avx512`, whose CPU has AVX-512F.
+        unsafe {
+            let lo = _mm512_cvtps_pd(_mm512_castps512_ps256(*a));
+            let hi = _mm512_cvtps_pd(_mm256_castpd_ps(_mm512_extractf64x4_pd(
+                _mm512_castps_pd(*a),
+                1,
+            )));
+            d[0] = _mm512_add_pd(d[0], lo);
+            d[1] = _mm512_add_pd(d[1], hi);
+            *a = _mm512_setzero_ps();
+        }
+    }
+    macro_rules! flush_all {
+        () => {
+            for ch in 0..3 {
+                for c in 0..3 {
+                    fl(&mut a1[ch][c], &mut d1[ch][c]);
+                }
+                if S0 {
+                    fl(&mut a0[ch], &mut d0[ch]);
+                }
+                if S2 {
+                    for c in 0..6 {
+                        fl(&mut a2[ch][c], &mut d2[ch][c]);
+                    }
+                }
+            }
+        };
+    }
+    let (ax, ay, az) = (
+        _mm512_set1_ps(job.axis[0]),
+        _mm512_set1_ps(job.axis[1]),
+        _mm512_set1_ps(job.axis[2]),
+    );
+    let thr = _mm512_set1_ps(job.thr);
+    let nthr = _mm512_set1_ps(-job.thr);
+    let iota_f = _mm512_setr_ps(
+        0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 13.0, 14.0, 15.0,
+    );
+    let iota_i = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    let mut since_flush = 0;
+    let (px, py, pz) = (n.x.as_ptr(), n.y.as_ptr(), n.z.as_ptr());
+    let (pr, pg, pb) = (n.r.as_ptr(), n.g.as_ptr(), n.b.as_ptr());
+    for &(s, e) in job.ranges {
+        let mut j = s;
+        while j < e {
+            since_flush += 1;
+            if since_flush * L > MAX_RANGE {
+                since_flush = 1;
+                flush_all!();
+            }
+            let cnt = _mm512_set1_ps((e - j) as f32);
+            // SAFETY: j + 16 ≤ the padded length (asserted above).
+            let (x, y, zz, r, g, b) = unsafe {
+                (
+                    _mm512_loadu_ps(px.add(j)),
+                    _mm512_loadu_ps(py.add(j)),
+                    _mm512_loadu_ps(pz.add(j)),
+                    _mm512_loadu_ps(pr.add(j)),
+                    _mm512_loadu_ps(pg.add(j)),
+                    _mm512_loadu_ps(pb.add(j)),
+                )
+            };
+            let ok = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(iota_f, cnt);
+            let d = _mm512_fmadd_ps(ax, x, _mm512_fmadd_ps(ay, y, _mm512_mul_ps(az, zz)));
+            let front = ok & _mm512_cmp_ps_mask::<_CMP_GT_OQ>(d, thr);
+            let inband = ok
+                & _mm512_cmp_ps_mask::<_CMP_LE_OQ>(d, thr)
+                & _mm512_cmp_ps_mask::<_CMP_GE_OQ>(d, nthr);
+            let v = [
+                _mm512_maskz_mov_ps(front, r),
+                _mm512_maskz_mov_ps(front, g),
+                _mm512_maskz_mov_ps(front, b),
+            ];
+            for ch in 0..3 {
+                a1[ch][0] = _mm512_fmadd_ps(v[ch], x, a1[ch][0]);
+                a1[ch][1] = _mm512_fmadd_ps(v[ch], y, a1[ch][1]);
+                a1[ch][2] = _mm512_fmadd_ps(v[ch], zz, a1[ch][2]);
+                if S0 {
+                    a0[ch] = _mm512_add_ps(a0[ch], v[ch]);
+                }
+                if S2 {
+                    let (vx, vy) = (_mm512_mul_ps(v[ch], x), _mm512_mul_ps(v[ch], y));
+                    a2[ch][0] = _mm512_fmadd_ps(vx, x, a2[ch][0]);
+                    a2[ch][1] = _mm512_fmadd_ps(vy, y, a2[ch][1]);
+                    a2[ch][2] = _mm512_fmadd_ps(_mm512_mul_ps(v[ch], zz), zz, a2[ch][2]);
+                    a2[ch][3] = _mm512_fmadd_ps(vx, y, a2[ch][3]);
+                    a2[ch][4] = _mm512_fmadd_ps(vx, zz, a2[ch][4]);
+                    a2[ch][5] = _mm512_fmadd_ps(vy, zz, a2[ch][5]);
+                }
+            }
+            let idx = _mm512_maskz_compress_epi32(
+                inband,
+                _mm512_add_epi32(_mm512_set1_epi32(j as i32), iota_i),
+            );
+            // SAFETY: k + 16 ≤ total + 16 ≤ band.len() (a whole vector is stored, the count
+            // advances by the mask's set bits).
+            unsafe { _mm512_storeu_si512(band.add(k) as *mut __m512i, idx) };
+            k += inband.count_ones() as usize;
+            j += L;
+        }
+    }
+    flush_all!();
+    // Lane order as the generic code's sum: lanes 0..16.
+    let lanes = |d: &[__m512d; 2]| -> f64 {
+        let mut t = [0.0f64; 16];
+        // SAFETY: two stores of 8 into 16.
+        unsafe {
+            _mm512_storeu_pd(t.as_mut_ptr(), d[0]);
+            _mm512_storeu_pd(t.as_mut_ptr().add(8), d[1]);
+        }
+        t.iter().sum::<f64>()
     };
     for ch in 0..3 {
         for c in 0..3 {
