@@ -244,7 +244,7 @@ impl Bin {
         bytes: &[u8],
         target: Option<gj::buffer::Target>,
     ) -> gj::Index<gj::buffer::View> {
-        while self.data.len() % 4 != 0 {
+        while !self.data.len().is_multiple_of(4) {
             self.data.push(0);
         }
         let offset = self.data.len();

@@ -210,7 +210,7 @@ impl OutputBlocks {
     /// Blocks of arbitrary directions (`pixels` are the caller's labels for them).
     pub fn from_dirs(mut pixels: Vec<usize>, mut dirs: Vec<DVec3>, lanes: usize) -> OutputBlocks {
         let valid = pixels.len();
-        while pixels.len() % lanes != 0 {
+        while !pixels.len().is_multiple_of(lanes) {
             pixels.push(*pixels.last().expect("at least one output direction"));
             dirs.push(*dirs.last().expect("at least one output direction"));
         }

@@ -283,7 +283,7 @@ pub fn decode_with(bytes: &[u8], limits: &DwaLimits, idct: Idct) -> Result<DwaIm
         let cy = i32::from_le_bytes(bytes[start..start + 4].try_into().unwrap()) as i64;
         let size = i32::from_le_bytes(bytes[start + 4..start + 8].try_into().unwrap());
         let chunk_err = |what: String| DwaError::Chunk { y: cy, what };
-        if cy < y0 || cy > y1 || (cy - y0) as u64 % lines_per_chunk != 0 {
+        if cy < y0 || cy > y1 || !((cy - y0) as u64).is_multiple_of(lines_per_chunk) {
             return Err(chunk_err(format!(
                 "chunk {k} starts at scanline {cy}, not at a chunk boundary of the data window"
             )));

@@ -309,7 +309,7 @@ fn arrange(
                 (5, 0, false),
             ],
         )
-    } else if 3 * w == 4 * h && w % 4 == 0 {
+    } else if 3 * w == 4 * h && w.is_multiple_of(4) {
         (
             w / 4,
             [
@@ -321,7 +321,7 @@ fn arrange(
                 (3, 1, false),
             ],
         )
-    } else if 4 * w == 3 * h && w % 3 == 0 {
+    } else if 4 * w == 3 * h && w.is_multiple_of(3) {
         (
             w / 3,
             [

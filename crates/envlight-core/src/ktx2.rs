@@ -234,13 +234,13 @@ impl Ktx2Cube {
 pub const MAX_LEVELS: usize = 16;
 
 fn pad_to(buf: &mut Vec<u8>, align: usize) {
-    while buf.len() % align != 0 {
+    while !buf.len().is_multiple_of(align) {
         buf.push(0);
     }
 }
 
 fn lcm4(n: usize) -> usize {
-    if n % 4 == 0 {
+    if n.is_multiple_of(4) {
         n
     } else {
         n * 4
@@ -448,7 +448,7 @@ pub fn encode_cube_counted(
     let mut stats = PackStats::default();
     let mut index = vec![(0usize, 0usize); nlev];
     for k in (0..nlev).rev() {
-        while (data_start + data.len()) % align != 0 {
+        while !(data_start + data.len()).is_multiple_of(align) {
             data.push(0);
         }
         let off = data_start + data.len();

@@ -208,7 +208,7 @@ pub fn path_trace(
         let n_this = batch.min(settings.max_spp - spp);
         let pass = spp as u64;
         let px = |k: usize| -> Option<([f64; 3], f64, f64, u32)> {
-            if k % w == 0 && cancel.load(Ordering::Relaxed) {
+            if k.is_multiple_of(w) && cancel.load(Ordering::Relaxed) {
                 return None;
             }
             let (i, j) = (k % w, k / w);

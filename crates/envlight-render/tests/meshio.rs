@@ -156,7 +156,7 @@ fn gltf_with_damaged_accessors_is_an_error_not_a_panic() {
 /// A GLB container around `json` (and an optional BIN chunk), lengths as the spec says.
 fn glb(json: &[u8], bin: Option<&[u8]>) -> Vec<u8> {
     let mut j = json.to_vec();
-    while j.len() % 4 != 0 {
+    while !j.len().is_multiple_of(4) {
         j.push(b' ');
     }
     let mut out = b"glTF".to_vec();

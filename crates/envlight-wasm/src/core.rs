@@ -419,7 +419,7 @@ pub fn bake_ao(
 ) -> Result<(Vec<f32>, Vec<f32>, f64), String> {
     use envlight_render::ao::{bake, AoData, AoSettings};
     use envlight_render::{Instance, Material, Mesh, World};
-    if positions.len() % 3 != 0 || indices.len() % 3 != 0 {
+    if !positions.len().is_multiple_of(3) || !indices.len().is_multiple_of(3) {
         return Err("AO: positions and indices must be triples".into());
     }
     if !(floor_half > 0.0 && floor_half.is_finite() && floor_z.is_finite()) {
