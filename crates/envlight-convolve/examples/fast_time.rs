@@ -1,5 +1,6 @@
 //! Development timing of the fast method on a bundled HDRI: `cargo run --release --example fast_time
-//! [IN] [OUT] [MAP] [REPEATS]` prints the per-stage seconds and each lobe's plan.
+//! [IN] [OUT] [MAP] [REPEATS]` prints the per-stage seconds and each lobe's plan (env: SHIN, TOL,
+//! SPOT, PLAN).
 use envlight_convolve::{convolve, ConvolveOptions, Method};
 use envlight_core::io::{read_map, ReadOptions};
 use envlight_core::{Frame, MapShape};
@@ -25,6 +26,9 @@ fn main() {
         .collect();
     let mut opts = ConvolveOptions::new(MapShape::angular(n_out), shin);
     opts.method = Method::Fast;
+    if let Ok(t) = std::env::var("TOL") {
+        opts.tolerance = t.parse().expect("tolerance");
+    }
     if let Ok(k) = std::env::var("SPOT") {
         opts.spot_check = k.parse().expect("spot");
     }
