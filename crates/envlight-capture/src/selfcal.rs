@@ -12,8 +12,17 @@
 //! vignetting at that pixel). An observation is kept only where the frame is locally flat (the
 //! (2r+1)² window around the pixel spans few levels in every channel), so that the residual
 //! misregistration (≈ 0.1–0.5° after drift correction, one to several pixels) does not mix
-//! radiances; saturated observations (any channel ≥ [`SATURATED`]) are left out (a clipped value
-//! is only a lower bound); groups with fewer than two observations carry no information.
+//! radiances; saturated observations (any channel of any window pixel ≥ [`SATURATED`]) are left
+//! out (a clipped value is only a lower bound); groups with fewer than two observations carry no
+//! information.
+//!
+//! The observed level is the window's mean level (rounded), not the centre pixel's: Robertson's
+//! level-indexed update is biased by noise in the levels (an errors-in-variables bias: f⁻¹(m)
+//! becomes the mean exposure of the observations that noise put at level m, which is not the
+//! exposure that merges without bias), and the fixed point moves several times further than one
+//! step does. On Blender's dark studio (auto-exposure pinned at gain 8, 5 % noise at level 128)
+//! the single pixel put the curve 4.1 % median off with the true orientations, the 5×5 mean
+//! (1/25 of the noise variance) 0.36 %; without noise the pixel gives 0.09 %.
 //!
 //! Units: exposures in the manifest's seconds × gain; f⁻¹ normalised to f⁻¹(128) = 1.
 
@@ -39,6 +48,9 @@ pub struct SelfCalOptions {
     pub max_observations: usize,
     pub tol: f64,
     pub max_iter: u32,
+    /// Observe the flat window's mean level instead of its centre pixel's (see the module docs;
+    /// `false` only to measure the bias it removes).
+    pub window_mean: bool,
 }
 
 impl Default for SelfCalOptions {
@@ -52,6 +64,7 @@ impl Default for SelfCalOptions {
             max_observations: 400_000,
             tol: 1e-7,
             max_iter: 1000,
+            window_mean: true,
         }
     }
 }
@@ -180,12 +193,14 @@ pub fn scan_observations(
             }
             let mut lo = z;
             let mut hi = z;
+            let mut sum = [0u32; 3];
             for jj in pj - r..=pj + r {
                 for ii in pi - r..=pi + r {
                     let q = 3 * (jj * w + ii);
                     for c in 0..3 {
                         lo[c] = lo[c].min(rgb[q + c]);
                         hi[c] = hi[c].max(rgb[q + c]);
+                        sum[c] += rgb[q + c] as u32;
                     }
                 }
             }
@@ -196,6 +211,17 @@ pub fn scan_observations(
                 tex += 1;
                 continue;
             }
+            let z = if opts.window_mean {
+                // A clipped neighbour would pull the mean down: a lower bound, like the centre.
+                if hi.iter().any(|&v| v >= SATURATED) {
+                    sat += 1;
+                    continue;
+                }
+                let n = ((2 * r + 1) * (2 * r + 1)) as f64;
+                std::array::from_fn(|c| (sum[c] as f64 / n).round() as u8)
+            } else {
+                z
+            };
             out.push((k as u32, t * vig[p] as f64, z));
         }
         Ok((out, tex, sat))

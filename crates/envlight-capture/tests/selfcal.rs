@@ -215,3 +215,77 @@ fn a_scan_without_exposure_times_is_refused() {
     .expect("refused");
     assert!(e.to_string().contains("--response"), "{e}");
 }
+
+/// Issue 15, Blender studio's bias: a dark room pins auto-exposure at the camera's longest
+/// exposure and highest gain (8×: 5 % noise at level 128), so most frames see each direction at
+/// one exposure with noisy levels. Robertson's level-indexed update on single noisy pixels is
+/// biased (f⁻¹(m) becomes the mean exposure of what noise put at level m) and the fixed point runs
+/// off several times further than one step; the flat window's mean level has 1/25 of the noise.
+/// True orientations, so registration plays no part. Smooth radiance over ~6.5 stops.
+#[test]
+fn a_noisy_dark_scan_calibrates_without_the_level_noise_bias() {
+    let gt = EnvMap::from_fn(MapShape::equirect(128), |d| {
+        let phi = d.y.atan2(d.x);
+        let f = 0.6 * d.z + 0.4 * (2.0 * phi).sin() * (1.0 - d.z * d.z).sqrt();
+        let l = (-4.4 + 3.2 * f).exp2() as f32;
+        [l * 1.1, l, l * 0.85]
+    });
+    let cfg = SimConfig {
+        width: 160,
+        height: 120,
+        fps: 2.5,
+        ..SimConfig::default()
+    };
+    let scan = simulate(&gt, &cfg, &|_, _| {});
+    let t_max = cfg.max_exposure_s * cfg.max_gain;
+    let pinned = scan
+        .truth
+        .exposures
+        .iter()
+        .filter(|&&t| t >= 0.99 * t_max)
+        .count();
+    assert!(
+        pinned * 2 > scan.frames.len(),
+        "the room must pin auto-exposure at the longest exposure: {pinned} of {}",
+        scan.frames.len()
+    );
+    let truth = scan.truth.response.inverse();
+    let rots: Vec<_> = scan
+        .truth
+        .orientations
+        .iter()
+        .map(|q| q.to_dquat())
+        .collect();
+    let run = |window_mean: bool| {
+        let opts = SelfCalOptions {
+            window_mean,
+            ..SelfCalOptions::default()
+        };
+        let (c, rep) = calibrate_from_scan(
+            &scan.manifest,
+            &scan.camera(),
+            &rots,
+            &|i| Ok(scan.frames[i].clone()),
+            &opts,
+            &|| false,
+        )
+        .unwrap();
+        let (m, x) = c.response.error_vs(&truth, 32, 224);
+        eprintln!(
+            "window mean {window_mean}: median {:.2} % max {:.1} % ({} directions, {} observations); f⁻¹ G at 96: {:.4} (true {:.4})",
+            100.0 * m,
+            100.0 * x,
+            rep.directions,
+            rep.observations,
+            c.response.inv(1, 96),
+            truth.inv(1, 96)
+        );
+        m
+    };
+    let pixel = run(false);
+    let mean = run(true);
+    // The bias this guards against is real on this scan …
+    assert!(pixel > 0.02, "single-pixel levels: median {pixel}");
+    // … and the window's mean removes most of it.
+    assert!(mean < 0.01, "window-mean levels: median {mean}");
+}
