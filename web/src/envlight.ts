@@ -256,6 +256,121 @@ export function memoryBudget(): number {
   return Math.min(gib / 8, 1) * 2 ** 30;
 }
 
+/** Workers one CPU fast convolution of `inputPixels` → `size`² (`lobes` maps) is split over:
+ * min(the device's cores, 4, what the memory budget allows beside the whole job's
+ * memoryNeeded: each further worker holds a copy of the input, its tree and its slots' sums), and
+ * 1 where the job is too small for the split to pay for its messages. */
+export function cpuWorkers(inputPixels: number, validInput: number, size: number, lobes: number): number {
+  if (validInput * validPixels('angular', size, size) < 1e9) return 1;
+  const extra = inputPixels * 80 + size * size * 72;
+  let n = Math.min(navigator.hardwareConcurrency || 1, 4);
+  while (n > 1 && memoryNeeded(inputPixels, size, lobes) + (n - 1) * extra > memoryBudget()) n--;
+  return n;
+}
+
+/** The names of the CPU workers running now (tests: Cancel leaves none of a job's). */
+export function cpuWorkerNames(): string[] {
+  return [...workers.keys()];
+}
+
+let splitKeys = 0;
+
+/** One CPU fast convolution over `n` workers, the same maps and maps.json bit for bit as one
+ * worker's (envlight-wasm split.rs): worker `worker` plans it and sums the lobes other than the
+ * tree's (irradiance, s = 0, 1, 2); the others take tasks from a queue — the quadrature check,
+ * then the tree lobes' sums over ranges of output slots — and the planning worker joins when its
+ * plan is done; then it fills them in and runs the spot check (serial: about a third of the job). A job the split cannot reproduce is
+ * convolved whole by the planning worker. Cancel (`signal`) and any error stop every worker of
+ * the job. */
+async function splitConvolve(
+  map: Pkg.Map,
+  size: number,
+  shininess: number[],
+  tolerance: number,
+  n: number,
+  worker: string,
+  progress: (done: number, total: number) => void,
+  signal?: AbortSignal,
+): Promise<{ maps: import('./worker').ConvolvedMap[]; mapsJson: string; workers: number }> {
+  const names = [worker, ...Array.from({ length: n - 1 }, (_, i) => `${worker}+${i + 1}`)];
+  const key = ++splitKeys;
+  const stopAll = () => names.forEach(cancelWorker);
+  signal?.addEventListener('abort', stopAll, { once: true });
+  const input = { layout: map.layout, width: map.width, height: map.height, rgb: map.rgb };
+  type Part = { sums: Float64Array; direct: number };
+  try {
+    // The helpers' trees first (their copies of the input cloned), then the plan (transferred).
+    const units = names.slice(1).map((nm) => runInWorker<{ units: number }>({ op: 'tree-part', key, map: input, size, shininess, from: 0, to: 0 }, [], undefined, nm));
+    const rgb = input.rgb.slice();
+    const planned = runInWorker<{ split: boolean; maps?: import('./worker').ConvolvedMap[]; mapsJson?: string }>(
+      { op: 'split-plan', key, layout: map.layout, width: map.width, height: map.height, rgb, size, shininess, tolerance },
+      [rgb.buffer],
+      ([d, t]: [number, number]) => progress(d, t),
+      names[0],
+    );
+    // Rejections seen below or after a failure (stopAll rejects every pending job).
+    for (const p of [...units, planned]) p.catch(() => {});
+    const total = (await Promise.race(units)).units;
+    const chunks = Math.min(total, 4 * n);
+    const range = (c: number): [number, number] => [Math.floor((c * total) / chunks), Math.floor(((c + 1) * total) / chunks)];
+    const parts: Part[] = [];
+    let next = -1;
+    let done = 0;
+    let whole: { maps: import('./worker').ConvolvedMap[]; mapsJson: string; workers: number } | null = null;
+    let quadrature = '';
+    // Steps: the plan, the quadrature check, each chunk, the finish. Task -1 is the quadrature
+    // check (first: a helper takes it while the planning worker plans).
+    const step = () => progress(++done, chunks + 3);
+    const take = async (nm: string) => {
+      while (next < chunks && !whole) {
+        const c = next++;
+        if (c < 0) {
+          quadrature = (await runInWorker<{ quadrature: string }>({ op: 'split-quadrature', key, size, shininess }, [], undefined, nm)).quadrature;
+        } else {
+          const [from, to] = range(c);
+          parts[c] = await runInWorker<Part>({ op: 'tree-part', key, size, shininess, from, to }, [], undefined, nm);
+        }
+        step();
+      }
+    };
+    // A job planned as not splittable ends at once (the helpers' current tasks are dropped).
+    let wholeDone = () => {};
+    const wholeP = new Promise<void>((r) => (wholeDone = r));
+    const all = Promise.all([
+      ...units.map((u, i) => u.then(() => take(names[i + 1]))),
+      planned.then((r) => {
+        if (!r.split) {
+          whole = { maps: r.maps!, mapsJson: r.mapsJson!, workers: 1 };
+          wholeDone();
+          return;
+        }
+        step();
+        return take(names[0]);
+      }),
+    ]);
+    await Promise.race([all, wholeP]);
+    if (whole) return whole;
+    const sums = new Float64Array(parts.reduce((a, p) => a + p.sums.length, 0));
+    let at = 0;
+    let direct = 0;
+    for (const p of parts) {
+      sums.set(p.sums, at);
+      at += p.sums.length;
+      direct += p.direct;
+    }
+    const r = await runInWorker<{ maps: import('./worker').ConvolvedMap[]; mapsJson: string }>({ op: 'split-finish', sums, direct, quadrature }, [sums.buffer], undefined, names[0]);
+    step();
+    return { ...r, workers: n };
+  } catch (e) {
+    // A failed part leaves the others running: stop them (the next job starts fresh workers).
+    if (!(e instanceof Cancelled)) stopAll();
+    throw e;
+  } finally {
+    signal?.removeEventListener('abort', stopAll);
+    for (const nm of names.slice(1)) if (workers.has(nm)) runInWorker({ op: 'split-done', key }, [], undefined, nm).catch(() => {});
+  }
+}
+
 /** Whether this browser can render to float textures (WebGL2 + EXT_color_buffer_float). */
 export function webglFloatTargets(): boolean {
   try {
@@ -297,6 +412,7 @@ export async function convolve(
   method: 'fast' | 'exact' = 'fast',
   worker = 'convolve',
   tolerance = 1e-4,
+  cpuSplit?: number,
 ): Promise<Result> {
   const w = await wasm();
   if (signal?.aborted) throw new Cancelled();
@@ -331,18 +447,26 @@ export async function convolve(
       if (b === 'cpu') {
         // Its own worker ("convolve"; the scan's live maps use "live"), so cancelling it never
         // stops a scan's processing.
+        // The fast method over several workers where it pays (`cpuSplit` forces a count).
+        const n = method === 'fast' ? (cpuSplit ?? cpuWorkers(map.width * map.height, inputPixels, size, shininess.length + 1)) : 1;
         const stop = () => cancelWorker(worker);
         signal?.addEventListener('abort', stop, { once: true });
         let r;
-        // A fresh copy of the pixels: transferred to the worker, not cloned.
-        const rgb = map.rgb;
+        let used = 1;
         try {
-          r = await runInWorker<{ maps: import('./worker').ConvolvedMap[]; mapsJson: string }>(
-            { op: 'convolve', layout: map.layout, width: map.width, height: map.height, rgb, size, shininess, method, tolerance },
-            [rgb.buffer],
-            ([d, t]: [number, number]) => progress(d, t),
-            worker,
-          );
+          if (n > 1) {
+            r = await splitConvolve(map, size, shininess, tolerance, n, worker, progress, signal);
+            used = r.workers;
+          } else {
+            // A fresh copy of the pixels: transferred to the worker, not cloned.
+            const rgb = map.rgb;
+            r = await runInWorker<{ maps: import('./worker').ConvolvedMap[]; mapsJson: string }>(
+              { op: 'convolve', layout: map.layout, width: map.width, height: map.height, rgb, size, shininess, method, tolerance },
+              [rgb.buffer],
+              ([d, t]: [number, number]) => progress(d, t),
+              worker,
+            );
+          }
         } finally {
           signal?.removeEventListener('abort', stop);
         }
@@ -355,7 +479,7 @@ export async function convolve(
           fileName: (i) => out[i].file,
           mapsJson: () => r.mapsJson,
         };
-        return { maps, backend: 'cpu', adapter: `CPU (wasm, in a worker; ${method === 'fast' ? `fast method, tolerance ${tolerance.toExponential(0)}` : 'exact method'})`, seconds: (performance.now() - t0) / 1e3, skipped: errors.join('; '), choice };
+        return { maps, backend: 'cpu', adapter: `CPU (wasm, ${used > 1 ? `${used} workers` : 'in a worker'}; ${method === 'fast' ? `fast method, tolerance ${tolerance.toExponential(0)}` : 'exact method'})`, seconds: (performance.now() - t0) / 1e3, skipped: errors.join('; '), choice };
       }
       if (b === 'webgl2' && !webglFloatTargets()) throw new Error('no float render targets (EXT_color_buffer_float) in this browser');
       const dev = await gpu(b as 'webgpu' | 'webgl2');

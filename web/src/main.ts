@@ -8,7 +8,7 @@ import { PLYLoader } from 'three/examples/jsm/loaders/PLYLoader.js';
 import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
 import { mergeGeometries } from 'three/examples/jsm/utils/BufferGeometryUtils.js';
 import { zipSync, unzipSync, gunzipSync } from 'fflate';
-import { wasm, gpu, convolve, chooseAuto, speeds, runInWorker, cancelWorker, warmWorker, dropDevices, Cancelled, memoryNeeded, memoryBudget, validPixels, type Backend, type Result, type MapsLike } from './envlight';
+import { wasm, gpu, convolve, chooseAuto, speeds, runInWorker, cancelWorker, warmWorker, dropDevices, Cancelled, memoryNeeded, memoryBudget, validPixels, cpuWorkerNames, type Backend, type Result, type MapsLike } from './envlight';
 import { paperMaterial, backgroundMaterial, mapTexture, lighting } from './material';
 import { ScanSession, type MergedLike, openCamera, openOrientation, exposureSweep, intrinsicsFromFov, guidance, missingParts, cameraFromDevice, qrot, injected, type Camera, type Orientation, type Q } from './scan';
 import { store, type StoredFrame, type StoredHeader } from './store';
@@ -1996,8 +1996,59 @@ async function calibrateWithCli(o: { bracket: string; cli: string }) {
   return { maxRel, iterations: [got.iterations, cli.iterations], summary: r.summary, seconds: (performance.now() - t0) / 1e3 };
 }
 
+/** `input` (resampled to `inputSize`² angular if given) by the CPU fast method in one worker and
+ * split over `workers` (tests/split.mjs): the values that differ bit for bit, whether maps.json is
+ * the same text, and both times. */
+async function compareSplit(o: { input: string; inputSize?: number; size: number; shininess: number[]; workers: number }) {
+  const w = await wasm();
+  const src = w.readMap(await fetchBytes(o.input), o.input.split('/').pop()!);
+  const map = o.inputSize ? src.resample('angular', o.inputSize) : src;
+  const run = (n: number) => convolve(map, o.size, o.shininess, 'cpu', () => {}, 'auto', undefined, 'fast', 'convolve', 1e-4, n);
+  const one = await run(1);
+  const many = await run(o.workers);
+  let differ = 0;
+  let values = 0;
+  for (let i = 0; i < Math.max(one.maps.count, many.maps.count); i++) {
+    if (i >= one.maps.count || i >= many.maps.count) {
+      differ++;
+      continue;
+    }
+    const [a, b] = [one.maps.map(i), many.maps.map(i)];
+    const [x, y] = [new Uint32Array(a.rgb.buffer), new Uint32Array(b.rgb.buffer)];
+    a.free();
+    b.free();
+    values += x.length;
+    if (x.length !== y.length) differ += Math.max(x.length, y.length);
+    else for (let k = 0; k < x.length; k++) if (x[k] !== y[k]) differ++;
+  }
+  if (map !== src) map.free();
+  src.free();
+  return { differ, values, maps: one.maps.count, sameJson: one.maps.mapsJson() === many.maps.mapsJson(), adapter: many.adapter, seconds: [one.seconds, many.seconds] };
+}
+
+/** Starts a split CPU convolution and cancels it after `afterMs` (tests/split.mjs): the CPU
+ * workers running just before and just after, and whether the job ended as cancelled. */
+async function cancelSplit(o: { input: string; size: number; shininess: number[]; workers: number; afterMs: number }) {
+  const w = await wasm();
+  const map = w.readMap(await fetchBytes(o.input), o.input.split('/').pop()!);
+  const ac = new AbortController();
+  const job = convolve(map, o.size, o.shininess, 'cpu', () => {}, 'auto', ac.signal, 'fast', 'convolve', 1e-4, o.workers);
+  await new Promise((r) => setTimeout(r, o.afterMs));
+  const before = cpuWorkerNames();
+  ac.abort();
+  let ended = '';
+  try {
+    await job;
+    ended = 'finished';
+  } catch (e) {
+    ended = e instanceof Cancelled ? 'cancelled' : `error: ${(e as Error).message}`;
+  }
+  map.free();
+  return { before, after: cpuWorkerNames(), ended };
+}
+
 // Benchmarks (web/tests/bench.mjs): timings only, no assertions.
-async function benchConvolve(o: { input: string; size: number; shininess: number[]; backend: Backend; repeat: number; warm?: boolean; method?: 'fast' | 'exact' }) {
+async function benchConvolve(o: { input: string; size: number; shininess: number[]; backend: Backend; repeat: number; warm?: boolean; method?: 'fast' | 'exact'; workers?: number }) {
   const w = await wasm();
   const map = w.readMap(await fetchBytes(o.input), o.input.split('/').pop()!);
   // Warm-up: device, shader compile, auto's calibration; the CPU worker's wasm (a tiny map).
@@ -2006,7 +2057,7 @@ async function benchConvolve(o: { input: string; size: number; shininess: number
   let best = Infinity;
   let r: Result | null = null;
   for (let i = 0; i < o.repeat; i++) {
-    r = await convolve(map, o.size, o.shininess, o.backend, () => {}, 'auto', undefined, o.method ?? 'fast');
+    r = await convolve(map, o.size, o.shininess, o.backend, () => {}, 'auto', undefined, o.method ?? 'fast', 'convolve', 1e-4, o.workers);
     best = Math.min(best, r.seconds);
   }
   return { seconds: best, backend: r!.backend, adapter: r!.adapter, inputPixels: map.width * map.height };
@@ -2375,6 +2426,8 @@ const ready = (async () => {
   compareCaptureWithCli,
   calibrateWithCli,
   benchConvolve,
+  compareSplit,
+  cancelSplit,
   benchMerge,
   benchScan,
   benchShading,

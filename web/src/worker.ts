@@ -22,6 +22,17 @@ export type Job =
   // filled at `size`², convolved; and the N² map with its holes filled (the background): all of
   // it off the page's thread (the merge's own fill ran on it: a 2.2 s task at 256² here).
   | { op: 'live'; width: number; rgb: Float32Array; coverage: Float32Array; size: number; shininess: number[]; method: 'fast' | 'exact'; tolerance: number }
+  // One fast convolution over several workers (envlight.ts splitConvolve, envlight-wasm's
+  // split.rs): this worker plans it and sums the non-tree lobes ('split-plan'; a job that cannot
+  // be split bit-identically is convolved whole here and answered as 'convolve' is), every
+  // worker sums the tree lobes over ranges of units ('tree-part'; from = to: only its tree, the
+  // answer is the unit count), one runs the quadrature check ('split-quadrature'), 'split-finish'
+  // makes the maps from them all, 'split-done' frees it all.
+  | { op: 'split-plan'; key: number; layout: string; width: number; height: number; rgb: Float32Array; size: number; shininess: number[]; tolerance?: number }
+  | { op: 'tree-part'; key: number; map?: MapData; size: number; shininess: number[]; from: number; to: number }
+  | { op: 'split-quadrature'; key: number; size: number; shininess: number[] }
+  | { op: 'split-finish'; sums: Float64Array; direct: number; quadrature: string }
+  | { op: 'split-done'; key: number }
   // Nothing: the worker's wasm package compiled (warmWorker).
   | { op: 'warm' }
   // 8-bit RGB → PNG bytes (a scan's frames, stored and exported): no wasm needed.
@@ -171,6 +182,27 @@ function filledAt(map: w.Map, cov: Float32Array, n: number, small?: w.Map): w.Ma
 
 
 let merger: w.Merger | null = null;
+// A split convolution's part in this worker (its input, its plan where it plans, its tree).
+let split: { key: number; map: w.Map; plan?: w.SplitFast; tree?: w.TreePart } | null = null;
+function dropSplit() {
+  split?.plan?.free();
+  split?.tree?.free();
+  split?.map.free();
+  split = null;
+}
+
+/** A convolution's maps as the page takes them: raw f32 RGB (transferred) and maps.json. */
+function mapsOf(r: w.Maps): { maps: ConvolvedMap[]; mapsJson: string } {
+  const maps: ConvolvedMap[] = [];
+  for (let i = 0; i < r.count; i++) {
+    const m = r.map(i);
+    maps.push({ file: r.fileName(i), exponent: r.exponent(i), layout: m.layout, width: m.width, height: m.height, rgb: m.rgb });
+    m.free();
+  }
+  const mapsJson = r.mapsJson();
+  r.free();
+  return { maps, mapsJson };
+}
 let mergeScan: w.Scan | null = null;
 
 // The wasm package is compiled on a worker's first job (warmWorker sends 'warm' at once); the
@@ -246,6 +278,55 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
       const mapsJson = r.mapsJson();
       r.free();
       post({ ok: true, maps, mapsJson, seconds }, maps.map((m) => m.rgb.buffer));
+    } else if (job.op === 'split-plan') {
+      dropSplit();
+      const map = new w.Map(job.layout, job.width, job.height, job.rgb);
+      const t0 = performance.now();
+      let plan: w.SplitFast | undefined;
+      try {
+        plan = w.SplitFast.plan(map, 'angular', job.size, new Float64Array(job.shininess), job.tolerance);
+      } catch (e) {
+        map.free();
+        throw e;
+      }
+      if (plan) {
+        split = { key: job.key, map, plan };
+        post({ ok: true, split: true });
+      } else {
+        let r: w.Maps;
+        try {
+          r = w.convolveCpu(map, 'angular', job.size, new Float64Array(job.shininess), progressEvery(post), 'fast', job.tolerance);
+        } finally {
+          map.free();
+        }
+        const { maps, mapsJson } = mapsOf(r);
+        post({ ok: true, split: false, maps, mapsJson, seconds: (performance.now() - t0) / 1e3 }, maps.map((m) => m.rgb.buffer));
+      }
+    } else if (job.op === 'tree-part') {
+      if (split?.key !== job.key) {
+        dropSplit();
+        if (!job.map) throw new Error('tree-part: this worker has no input for the job');
+        split = { key: job.key, map: new w.Map(job.map.layout, job.map.width, job.map.height, job.map.rgb) };
+      }
+      split.tree ??= new w.TreePart(split.map, 'angular', job.size, new Float64Array(job.shininess));
+      if (job.to <= job.from) {
+        post({ ok: true, units: split.tree.units });
+      } else {
+        const sums = split.tree.sums(job.from, job.to);
+        post({ ok: true, sums, direct: split.tree.direct }, [sums.buffer]);
+      }
+    } else if (job.op === 'split-quadrature') {
+      if (split?.key !== job.key) throw new Error('split-quadrature: this worker has no input for the job');
+      post({ ok: true, quadrature: w.splitQuadrature(split.map, 'angular', job.size, new Float64Array(job.shininess)) });
+    } else if (job.op === 'split-finish') {
+      if (!split?.plan) throw new Error('split-finish: no split convolution planned in this worker');
+      const r = split.plan.finish(job.sums, job.direct, job.quadrature);
+      dropSplit();
+      const { maps, mapsJson } = mapsOf(r);
+      post({ ok: true, maps, mapsJson }, maps.map((m) => m.rgb.buffer));
+    } else if (job.op === 'split-done') {
+      if (split?.key === job.key) dropSplit();
+      post({ ok: true });
     } else if (job.op === 'lights') {
       // ≈ texels × light pixels per map (638 ms for studio's two 64² maps on the page's thread
       // before it moved here): the page keeps drawing meanwhile.

@@ -14,6 +14,10 @@ use wasm_bindgen::prelude::*;
 #[path = "gpu_fast.rs"]
 mod gpu_fast;
 
+// `SplitFast`, `TreePart`: the CPU fast method over several workers.
+#[path = "split_bindings.rs"]
+mod split_bindings;
+
 /// The GPU variant a JS caller names ("auto", "render", "compute").
 fn variant_of(name: &str) -> Result<Variant, JsError> {
     match name {

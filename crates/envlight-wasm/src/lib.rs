@@ -14,3 +14,4 @@ pub mod core;
 mod bindings;
 
 pub mod engine;
+pub mod split;
