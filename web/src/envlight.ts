@@ -189,16 +189,18 @@ export class Cancelled extends Error {
   }
 }
 
-/** Stops worker `name` at once (its jobs reject with Cancelled); the next job starts a new one. */
+/** Stops worker `name` at once, with the helpers a split convolution gave it (`name+1`, …): their
+ * jobs reject with Cancelled; the next job starts new ones. */
 export function cancelWorker(name: string) {
-  const wk = workers.get(name);
-  if (!wk) return;
-  wk.terminate();
-  workers.delete(name);
-  for (const [id, p] of pending) {
-    if (p.worker !== name) continue;
-    pending.delete(id);
-    p.reject(new Cancelled());
+  for (const [nm, wk] of [...workers]) {
+    if (nm !== name && !nm.startsWith(`${name}+`)) continue;
+    wk.terminate();
+    workers.delete(nm);
+    for (const [id, p] of pending) {
+      if (p.worker !== nm) continue;
+      pending.delete(id);
+      p.reject(new Cancelled());
+    }
   }
 }
 
@@ -282,7 +284,7 @@ let splitKeys = 0;
  * plan is done; then it fills them in and runs the spot check (serial: about a third of the job). A job the split cannot reproduce is
  * convolved whole by the planning worker. Cancel (`signal`) and any error stop every worker of
  * the job. */
-async function splitConvolve(
+export async function splitConvolve(
   map: Pkg.Map,
   size: number,
   shininess: number[],
@@ -294,7 +296,7 @@ async function splitConvolve(
 ): Promise<{ maps: import('./worker').ConvolvedMap[]; mapsJson: string; workers: number }> {
   const names = [worker, ...Array.from({ length: n - 1 }, (_, i) => `${worker}+${i + 1}`)];
   const key = ++splitKeys;
-  const stopAll = () => names.forEach(cancelWorker);
+  const stopAll = () => cancelWorker(worker); // and its helpers
   signal?.addEventListener('abort', stopAll, { once: true });
   const input = { layout: map.layout, width: map.width, height: map.height, rgb: map.rgb };
   type Part = { sums: Float64Array; direct: number };

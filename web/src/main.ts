@@ -8,7 +8,7 @@ import { PLYLoader } from 'three/examples/jsm/loaders/PLYLoader.js';
 import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
 import { mergeGeometries } from 'three/examples/jsm/utils/BufferGeometryUtils.js';
 import { zipSync, unzipSync, gunzipSync } from 'fflate';
-import { wasm, gpu, convolve, chooseAuto, speeds, runInWorker, cancelWorker, warmWorker, dropDevices, Cancelled, memoryNeeded, memoryBudget, validPixels, cpuWorkerNames, type Backend, type Result, type MapsLike } from './envlight';
+import { wasm, gpu, convolve, chooseAuto, speeds, runInWorker, cancelWorker, warmWorker, dropDevices, Cancelled, memoryNeeded, memoryBudget, validPixels, cpuWorkerNames, cpuWorkers, splitConvolve, type Backend, type Result, type MapsLike } from './envlight';
 import { paperMaterial, backgroundMaterial, mapTexture, lighting } from './material';
 import { ScanSession, type MergedLike, openCamera, openOrientation, exposureSweep, intrinsicsFromFov, guidance, missingParts, cameraFromDevice, qrot, injected, type Camera, type Orientation, type Q } from './scan';
 import { store, type StoredFrame, type StoredHeader } from './store';
@@ -1106,12 +1106,25 @@ async function liveRefresh() {
     // The holes filled, the resampling and the convolution all in the "live" worker: the page's
     // thread only uploads the results (it also draws the camera, the preview and takes frames).
     const [rgb, cov] = [m.map.rgb, m.coverage.rgb]; // fresh copies, transferred
-    const r = await runInWorker<{ maps: import('./worker').ConvolvedMap[]; mapsJson: string; full: Float32Array; seconds: number; convolveSeconds: number }>(
-      { op: 'live', width: N, rgb, coverage: cov, size: n, shininess, method: cheaperMethod(validPixels('angular', n, n), n, shininess.length + 1), tolerance: LIVE_TOLERANCE },
-      [rgb.buffer, cov.buffer],
-      undefined,
-      'live',
-    );
+    const liveJob = { op: 'live' as const, width: N, rgb, coverage: cov, size: n, shininess, method: cheaperMethod(validPixels('angular', n, n), n, shininess.length + 1), tolerance: LIVE_TOLERANCE };
+    type LiveMaps = { maps: import('./worker').ConvolvedMap[]; mapsJson: string; full: Float32Array; seconds: number; convolveSeconds: number };
+    let r: LiveMaps;
+    const split = liveJob.method === 'fast' ? cpuWorkers(n * n, validPixels('angular', n, n), n, shininess.length + 1) : 1;
+    if (split > 1) {
+      // The fast method split over the live worker and its helpers (the fill in the live worker).
+      const f = await runInWorker<{ input: Float32Array; full: Float32Array; seconds: number }>({ ...liveJob, fillOnly: true }, [rgb.buffer, cov.buffer], undefined, 'live');
+      const input = new w.Map('angular', n, n, f.input);
+      const tc = performance.now();
+      try {
+        const c = await splitConvolve(input, n, shininess, LIVE_TOLERANCE, split, 'live', () => {});
+        const convolveSeconds = (performance.now() - tc) / 1e3;
+        r = { ...c, full: f.full, seconds: f.seconds + convolveSeconds, convolveSeconds };
+      } finally {
+        input.free();
+      }
+    } else {
+      r = await runInWorker<LiveMaps>(liveJob, [rgb.buffer, cov.buffer], undefined, 'live');
+    }
     const full = new w.Map('angular', N, N, r.full);
     const out = r.maps;
     const result: MapsLike = { count: out.length, map: (i) => new w.Map(out[i].layout, out[i].width, out[i].height, out[i].rgb), exponent: (i) => out[i].exponent, fileName: (i) => out[i].file, mapsJson: () => r.mapsJson };

@@ -21,7 +21,9 @@ export type Job =
   // A scan's live maps: the merge so far (N², its coverage, holes not filled) with its holes
   // filled at `size`², convolved; and the N² map with its holes filled (the background): all of
   // it off the page's thread (the merge's own fill ran on it: a 2.2 s task at 256² here).
-  | { op: 'live'; width: number; rgb: Float32Array; coverage: Float32Array; size: number; shininess: number[]; method: 'fast' | 'exact'; tolerance: number }
+  // With `fillOnly`, only the filled maps come back (`input`, `full`): the page convolves
+  // `input` split over several workers.
+  | { op: 'live'; width: number; rgb: Float32Array; coverage: Float32Array; size: number; shininess: number[]; method: 'fast' | 'exact'; tolerance: number; fillOnly?: boolean }
   // One fast convolution over several workers (envlight.ts splitConvolve, envlight-wasm's
   // split.rs): this worker plans it and sums the non-tree lobes ('split-plan'; a job that cannot
   // be split bit-identically is convolved whole here and answered as 'convolve' is), every
@@ -241,6 +243,11 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
         input = filledAt(map, job.coverage, job.size);
         full = job.size === N ? input : filledAt(map, job.coverage, N, input);
         const fullRgb = full.rgb;
+        if (job.fillOnly) {
+          const inputRgb = input.rgb;
+          post({ ok: true, input: inputRgb, full: fullRgb, seconds: (performance.now() - t0) / 1e3 }, [inputRgb.buffer, fullRgb.buffer]);
+          return;
+        }
         const t1 = performance.now();
         r = w.convolveCpu(input, 'angular', job.size, new Float64Array(job.shininess), null, job.method, job.tolerance);
         convolveSeconds = (performance.now() - t1) / 1e3;
