@@ -192,15 +192,16 @@ export class Cancelled extends Error {
 /** Stops worker `name` at once, with the helpers a split convolution gave it (`name+1`, …): their
  * jobs reject with Cancelled; the next job starts new ones. */
 export function cancelWorker(name: string) {
-  for (const [nm, wk] of [...workers]) {
-    if (nm !== name && !nm.startsWith(`${name}+`)) continue;
-    wk.terminate();
-    workers.delete(nm);
-    for (const [id, p] of pending) {
-      if (p.worker !== nm) continue;
-      pending.delete(id);
-      p.reject(new Cancelled());
-    }
+  for (const nm of [...workers.keys()]) if (nm === name || nm.startsWith(`${name}+`)) stopWorker(nm);
+}
+
+function stopWorker(name: string) {
+  workers.get(name)?.terminate();
+  workers.delete(name);
+  for (const [id, p] of pending) {
+    if (p.worker !== name) continue;
+    pending.delete(id);
+    p.reject(new Cancelled());
   }
 }
 
@@ -264,11 +265,15 @@ export function memoryBudget(): number {
  * 1 where the job is too small for the split to pay for its messages. */
 export function cpuWorkers(inputPixels: number, validInput: number, size: number, lobes: number): number {
   if (validInput * validPixels('angular', size, size) < 1e9) return 1;
-  const extra = inputPixels * 80 + size * size * 72;
+  const extra = helperMemory(inputPixels, size);
   let n = Math.min(navigator.hardwareConcurrency || 1, 4);
   while (n > 1 && memoryNeeded(inputPixels, size, lobes) + (n - 1) * extra > memoryBudget()) n--;
   return n;
 }
+
+/** A split helper's memory (bytes): its copy of the input, the input's tree (150 B a pixel in wasm
+ * memory, measured at 1024²), for one of them the quadrature check's nodes (60), the sums. */
+const helperMemory = (inputPixels: number, size: number) => inputPixels * 240 + size * size * 72;
 
 /** The names of the CPU workers running now (tests: Cancel leaves none of a job's). */
 export function cpuWorkerNames(): string[] {
@@ -369,7 +374,13 @@ export async function splitConvolve(
     throw e;
   } finally {
     signal?.removeEventListener('abort', stopAll);
-    for (const nm of names.slice(1)) if (workers.has(nm)) runInWorker({ op: 'split-done', key }, [], undefined, nm).catch(() => {});
+    // wasm memory never shrinks: helpers that held more than 64 MB are stopped (a phone keeps
+    // the tab), small ones stay warm for the next job (a scan's live maps, every second or so).
+    const big = helperMemory(map.width * map.height, size) > 64 * 2 ** 20;
+    for (const nm of names.slice(1)) {
+      if (big) stopWorker(nm);
+      else if (workers.has(nm)) runInWorker({ op: 'split-done', key }, [], undefined, nm).catch(() => {});
+    }
   }
 }
 

@@ -193,7 +193,9 @@ function dropSplit() {
   split = null;
 }
 
-/** A convolution's maps as the page takes them: raw f32 RGB (transferred) and maps.json. */
+/** A convolution's maps as the page takes them (`r` freed): raw f32 RGB, transferred (no copy):
+ * the page builds its Maps from them; an EXR per map here and a decode there cost more than the
+ * copy (0.3–0.5 s for 9 maps of 256²); and maps.json. */
 function mapsOf(r: w.Maps): { maps: ConvolvedMap[]; mapsJson: string } {
   const maps: ConvolvedMap[] = [];
   for (let i = 0; i < r.count; i++) {
@@ -251,13 +253,9 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
         const t1 = performance.now();
         r = w.convolveCpu(input, 'angular', job.size, new Float64Array(job.shininess), null, job.method, job.tolerance);
         convolveSeconds = (performance.now() - t1) / 1e3;
-        const maps: ConvolvedMap[] = [];
-        for (let i = 0; i < r.count; i++) {
-          const m = r.map(i);
-          maps.push({ file: r.fileName(i), exponent: r.exponent(i), layout: m.layout, width: m.width, height: m.height, rgb: m.rgb });
-          m.free();
-        }
-        post({ ok: true, maps, mapsJson: r.mapsJson(), full: fullRgb, seconds: (performance.now() - t0) / 1e3, convolveSeconds }, [...maps.map((m) => m.rgb.buffer), fullRgb.buffer]);
+        const { maps, mapsJson } = mapsOf(r);
+        r = null; // freed by mapsOf
+        post({ ok: true, maps, mapsJson, full: fullRgb, seconds: (performance.now() - t0) / 1e3, convolveSeconds }, [...maps.map((m) => m.rgb.buffer), fullRgb.buffer]);
       } finally {
         r?.free();
         if (full && full !== input) full.free();
@@ -274,16 +272,7 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
         map.free(); // the input's copy in wasm memory (12 MB at 1024²), not left to the GC
       }
       const seconds = (performance.now() - t0) / 1e3;
-      // Raw f32 RGB, transferred (no copy): the page builds its Maps from them; an EXR per map
-      // here and a decode there cost more than the copy (0.3–0.5 s for 9 maps of 256²).
-      const maps: ConvolvedMap[] = [];
-      for (let i = 0; i < r.count; i++) {
-        const m = r.map(i);
-        maps.push({ file: r.fileName(i), exponent: r.exponent(i), layout: m.layout, width: m.width, height: m.height, rgb: m.rgb });
-        m.free();
-      }
-      const mapsJson = r.mapsJson();
-      r.free();
+      const { maps, mapsJson } = mapsOf(r);
       post({ ok: true, maps, mapsJson, seconds }, maps.map((m) => m.rgb.buffer));
     } else if (job.op === 'split-plan') {
       dropSplit();
