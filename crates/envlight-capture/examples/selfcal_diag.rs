@@ -212,6 +212,11 @@ fn main() {
     let cal = calibrate_observations(&obs, opts.tol, opts.max_iter, "diag").unwrap();
     let (med, max) = cal.response.error_vs(&truth, 32, 224);
     println!("self-calibrated (true orientations): median {med:.4} max {max:.4}");
+    println!(
+        "f⁻¹ at level 160, R G B: {:.3?} (true {:.3?})",
+        (0..3).map(|c| cal.response.inv(c, 160)).collect::<Vec<_>>(),
+        (0..3).map(|c| truth.inv(c, 160)).collect::<Vec<_>>()
+    );
     println!("level | est f⁻¹ G | true | obs (single-exposure groups, multi) | mean noise-free X at level | SE");
     for z in (8..=248).step_by(8) {
         let zz = z as usize;
