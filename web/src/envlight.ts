@@ -3,6 +3,8 @@ import type * as Pkg from './pkg/envlight_wasm.js';
 
 export type Wasm = typeof Pkg;
 let loading: Promise<Wasm> | null = null;
+// The compiled package, sent to each new worker with its first job.
+let compiled: WebAssembly.Module | null = null;
 
 /** The package's bytes, with `progress(bytes so far, total or 0 if unknown)` as they arrive; still
  * compiled as it streams (a counting stream in a Response served as application/wasm). */
@@ -30,7 +32,14 @@ export function wasm(progress?: (done: number, total: number) => void): Promise<
   if (!loading) {
     loading = (async () => {
       const m = await import('./pkg/envlight_wasm.js');
-      await m.default(progress ? { module_or_path: fetchWasm(progress) } : undefined);
+      const url = new URL('./pkg/envlight_wasm_bg.wasm', import.meta.url);
+      try {
+        compiled = await WebAssembly.compileStreaming(progress ? fetchWasm(progress) : fetch(url));
+      } catch {
+        // Served without the application/wasm type: compiled from the bytes.
+        compiled = await WebAssembly.compile(await (await fetch(url)).arrayBuffer());
+      }
+      await m.default({ module_or_path: compiled });
       return m as unknown as Wasm;
     })();
   }
@@ -211,11 +220,12 @@ export function warmWorker(name: string) {
 }
 
 export function runInWorker<T>(job: import('./worker').Job, transfer: Transferable[] = [], progress?: (p: any) => void, name = 'main'): Promise<T> {
+  const fresh = !workers.has(name);
   const worker = startWorker(name);
   const id = ++jobs;
   return new Promise<T>((resolve, reject) => {
     pending.set(id, { worker: name, resolve, reject, progress });
-    worker.postMessage({ id, job }, transfer);
+    worker.postMessage(fresh && compiled ? { id, job, module: compiled } : { id, job }, transfer);
   });
 }
 

@@ -213,11 +213,13 @@ let mergeScan: w.Scan | null = null;
 // PNG worker never needs it and never loads it.
 let ready: Promise<unknown> | null = null;
 
-self.onmessage = async (e: MessageEvent<{ id: number; job: Job }>) => {
-  const { id, job } = e.data;
+self.onmessage = async (e: MessageEvent<{ id: number; job: Job; module?: WebAssembly.Module }>) => {
+  const { id, job, module } = e.data;
   const post = (m: object, transfer: Transferable[] = []) => (self as unknown as Worker).postMessage({ id, ...m }, transfer);
   try {
-    if (job.op !== 'png') await (ready ??= init());
+    // The page's compiled module where it sent one (a new worker then neither fetches nor
+    // compiles the package: a split's helpers start in a fraction of the time).
+    if (job.op !== 'png') await (ready ??= init(module ? { module_or_path: module } : undefined));
     if (job.op === 'warm') {
       post({ ok: true });
     } else if (job.op === 'png') {
