@@ -2,7 +2,8 @@
 // WebGL2 run on SwiftShader — a CPU — so the numbers are a CPU's; on a phone run the same page.
 //   node tests/bench.mjs     (after `npm run build` and a release build of the CLI)
 //   ONLY=open node tests/bench.mjs    just the time to the first lit model and to full-size maps
-//   ONLY=fast node tests/bench.mjs    just the 1024² → 256² row (CPU worker, fast method)
+//   ONLY=fast node tests/bench.mjs    just the 1024² → 256² row (CPU, fast method: split over the
+//     workers the page chooses, and in one worker)
 //   ONLY=stages node tests/bench.mjs  where the wasm's time goes: the same package in Node (V8, as
 //     in Chromium) under V8's sampling profiler, time per stage of the fast method (wasm32 has no
 //     clock, so maps.json's `seconds` are 0 there); compare with `envlight convolve --method fast`
@@ -144,6 +145,9 @@ try {
     execFileSync(envlight, ['convolve', input1024, '--size', '256', '--shininess', shininess.join(','), '--method', 'fast', '--out', join(out, 'cli256'), '--force', '-q'], { stdio: 'pipe' });
     await page.evaluate((o) => window.envlight.benchConvolve(o), { input: '/bench/venice128.exr', size: 8, shininess, backend: 'cpu', repeat: 1, warm: false, method: 'fast' });
     const cpu = await page.evaluate((o) => window.envlight.compareWithCli(o), { input: '/bench/venice1024.exr', cli: '/bench/cli256', size: 256, shininess, backend: 'cpu' });
+    // The same job in one worker (the split's baseline, same run; the maps are the same bit for bit).
+    const one = await page.evaluate((o) => window.envlight.benchConvolve(o), { input: '/bench/venice1024.exr', size: 256, shininess, backend: 'cpu', repeat: 1, warm: false, method: 'fast', workers: 1 });
+    const split = cpu.adapter.match(/(\d+) workers/)?.[1] ?? '1';
     const gpu = {};
     for (const backend of ['webgpu', 'webgl2']) {
       gpu[backend] = await page.evaluate((o) => window.envlight.benchConvolve(o), { input: '/bench/venice1024.exr', size: 16, shininess, backend, repeat: 1, warm: false });
@@ -151,10 +155,10 @@ try {
     // Valid output pixels of an N² angular map grow as N²: 256² has 256 times 16²'s.
     const scale = (256 * 256) / (16 * 16);
     console.log(`\nvenice → 1024² angular → 256² angular, irradiance + 8 Phong lobes (s = ${shininess.join(', ')}), one run`);
-    console.log('| CPU worker, wasm, 1 thread, fast (s) | WebGPU, exact (s) | WebGL2, exact (s) |');
-    console.log('|---|---|---|');
+    console.log(`| CPU, wasm, fast, ${split} worker${split === '1' ? '' : 's'} (s) | CPU, wasm, fast, 1 worker (s) | WebGPU, exact (s) | WebGL2, exact (s) |`);
+    console.log('|---|---|---|---|');
     console.log(`CPU worker's maps vs envlight convolve --method fast (native): max relative difference ${cpu.maxRel.toExponential(2)} (${cpu.at})`);
-    console.log(`| ${cpu.seconds.toFixed(2)} | ≈ ${(gpu.webgpu.seconds * scale).toFixed(0)} (16²: ${gpu.webgpu.seconds.toFixed(2)} s × ${scale}) | ≈ ${(gpu.webgl2.seconds * scale).toFixed(0)} (16²: ${gpu.webgl2.seconds.toFixed(2)} s × ${scale}) |`);
+    console.log(`| ${cpu.seconds.toFixed(2)} | ${one.seconds.toFixed(2)} | ≈ ${(gpu.webgpu.seconds * scale).toFixed(0)} (16²: ${gpu.webgpu.seconds.toFixed(2)} s × ${scale}) | ≈ ${(gpu.webgl2.seconds * scale).toFixed(0)} (16²: ${gpu.webgl2.seconds.toFixed(2)} s × ${scale}) |`);
     await page.close();
   }
   // Opening the app as a person does (no test mode): the first lit model (quick 32² maps from a
