@@ -125,8 +125,8 @@ fn probe() {
 /// Issue 15 §2: the user aims the static bracket at a blank wall (the flattest of the simulator's
 /// 36 views). Robertson on that bracket warns and is off by several per cent; the scan's own
 /// overlaps (after drift correction, which matched features with the sRGB stand-in) give the
-/// curve within 2 % median over levels 32…224 (measured 0.77 % here, 192×144 and 104 frames, with
-/// the app's 0/+2/0/−2 EV cycle; 0.68 % without it).
+/// curve within 2 % median over levels 32…224 (measured 0.18 % here, 192×144 and 104 frames, with
+/// the app's 0/+2/0/−2 EV cycle; 0.77 % before observations took the flat window's mean level).
 #[test]
 fn a_poor_bracket_warns_and_the_scan_calibrates() {
     let gt = fixture("venice.exr");
@@ -173,9 +173,9 @@ fn a_poor_bracket_warns_and_the_scan_calibrates() {
         out.timings.drift_s,
         out.timings.calibrate_s
     );
-    // The issue asks for 2 %; 1.2 % (measured 0.77 %) also catches an effective exposure
-    // without the vignetting factor (1.74 %).
-    assert!(m < 0.012, "self-calibration median {m}");
+    // The issue asks for 2 %; 0.6 % (measured 0.18 % with the window's mean level, 0.77 % with
+    // centre pixels) also catches an effective exposure without the vignetting factor (1.09 %).
+    assert!(m < 0.006, "self-calibration median {m}");
     for c in 0..3 {
         assert!(sc.calibration.response.inverse[c]
             .windows(2)
