@@ -7,7 +7,7 @@
 //   ONLY=stages node tests/bench.mjs  where the wasm's time goes: the same package in Node (V8, as
 //     in Chromium) under V8's sampling profiler, time per stage of the fast method (wasm32 has no
 //     clock, so maps.json's `seconds` are 0 there); compare with `envlight convolve --method fast`
-//     under RAYON_NUM_THREADS=1
+//     under RAYON_NUM_THREADS=1; and the parts of the same job as the page splits it over workers
 import { chromium } from 'playwright-core';
 import { createServer } from 'node:http';
 import { readFile, mkdir } from 'node:fs/promises';
@@ -82,6 +82,32 @@ async function stages() {
     const self = selfTimes(profile);
     console.log('  hottest functions (self s): ' + self.slice(0, 6).map(([f, v]) => `${f.replace(/::h[0-9a-f]{16}$/, '').slice(-60)} ${v.toFixed(2)}`).join('; '));
     r.free();
+    // The same job as the page splits it over workers (envlight-wasm split.rs), its parts one
+    // after another here: the planning worker's plan and finish (the spot check) are serial, the
+    // tree sums and the quadrature check are shared out.
+    const sh = new Float64Array(shininess);
+    const tt = () => performance.now() / 1e3;
+    let t0s = tt();
+    const plan = w.SplitFast.plan(map, 'angular', size, sh, undefined);
+    const tPlan = tt() - t0s;
+    if (plan) {
+      t0s = tt();
+      const quad = w.splitQuadrature(map, 'angular', size, sh);
+      const tQuad = tt() - t0s;
+      t0s = tt();
+      const part = new w.TreePart(map, 'angular', size, sh);
+      const tBuild = tt() - t0s;
+      t0s = tt();
+      const sums = part.sums(0, part.units);
+      const tSums = tt() - t0s;
+      t0s = tt();
+      plan.finish(sums, part.direct, quad).free();
+      const tFinish = tt() - t0s;
+      part.free();
+      // n workers: each builds its tree; the planner plans, then all share the rest; then the finish.
+      const path = (n) => Math.max(tPlan + tBuild, (tPlan + n * tBuild + tQuad + tSums) / n) + tFinish;
+      console.log(`split: plan ${tPlan.toFixed(2)} s, quadrature check ${tQuad.toFixed(2)}, tree build ${tBuild.toFixed(2)} (per worker), tree sums ${tSums.toFixed(2)}, finish (spot check) ${tFinish.toFixed(2)}; ideal wall on n free cores: ${[1, 2, 4, 8].map((n) => `${n}: ${path(n).toFixed(2)} s`).join(', ')}`);
+    } else console.log('split: this job is not split (run whole)');
     map.free();
   }
   session.disconnect();
