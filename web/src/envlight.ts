@@ -384,9 +384,10 @@ export async function splitConvolve(
     throw e;
   } finally {
     signal?.removeEventListener('abort', stopAll);
-    // wasm memory never shrinks: helpers that held more than 64 MB are stopped (a phone keeps
-    // the tab), small ones stay warm for the next job (a scan's live maps, every second or so).
-    const big = helperMemory(map.width * map.height, size) > 64 * 2 ** 20;
+    // wasm memory never shrinks: helpers holding more than a quarter of the page's memory budget
+    // between them are stopped (a phone keeps the tab), others stay warm for the next job (a
+    // scan's live maps, every second or so).
+    const big = (n - 1) * helperMemory(map.width * map.height, size) > memoryBudget() / 4;
     for (const nm of names.slice(1)) {
       if (big) stopWorker(nm);
       else if (workers.has(nm)) runInWorker({ op: 'split-done', key }, [], undefined, nm).catch(() => {});
