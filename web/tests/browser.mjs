@@ -15,13 +15,15 @@
 //    model lies in the free part of the screen, no control covers the AR view's central half, the
 //    status line is on screen; screenshots against stored references (FLIP), with negative controls;
 //  * one job at a time: a long compute, then another map imported: the maps shown and exported are
-//    the new map's; Cancel keeps the maps in use.
+//    the new map's; Cancel keeps the maps in use;
+//  * the CPU fast method split over several workers equals one worker's bit for bit (maps and
+//    maps.json), and Cancel stops every worker of the job (tests/split_checks.mjs).
 // The app is served by web/serve.sh (`vite preview`, what `./run.sh web` runs); the fixtures and the
 // CLI's output by a local server of this script (CORS).
 //
 //   node tests/browser.mjs            (after `npm run build` and a release build of the CLI)
 //   UPDATE_REFERENCE=1 node tests/browser.mjs    rewrites the images in tests/reference/
-//   ONLY=ui|live|ao node tests/browser.mjs       just that part
+//   ONLY=ui|live|ao|split node tests/browser.mjs       just that part
 //   ENVLIGHT_WEB_FULL=1 node tests/browser.mjs   also the printed-only live map sizes (64², the scan's full size; ~50 s)
 // Each phase's wall time is printed as it ends and as a table at the exit.
 import { chromium } from 'playwright-core';
@@ -34,6 +36,7 @@ import { join, resolve, extname } from 'node:path';
 import { writeRoomY4m } from './fakecam.mjs';
 import { pyramidGlb } from './glb.mjs';
 import { phoneTests, screenFacts } from './phone.mjs';
+import { splitChecks } from './split_checks.mjs';
 import { zipSync, unzipSync } from 'fflate';
 
 const web = resolve(import.meta.dirname, '..');
@@ -737,7 +740,27 @@ async function engineTests(shared) {
   if (!shared) phase('Export for engines (KTX2, SH, glb) vs the CLI');
 }
 
-const only = { ui: uiTests, live: liveTests, ao: aoTests, shadow: shadowTests, engines: engineTests }[process.env.ONLY ?? ''];
+/** The split CPU convolution (ONLY=split): venice at 256² and 1024² angular by the CLI, served as
+ * fixtures; the checks of tests/split_checks.mjs. */
+async function splitTests() {
+  for (const n of [256, 1024]) {
+    const f = join(out, `venice${n}.exr`);
+    if (!existsSync(f)) execFileSync(envlight, ['convert', join(root, 'fixtures/hdri/venice.exr'), '--layout', 'angular', '--size', String(n), '--out', f, '--force'], { stdio: 'pipe' });
+  }
+  const p = await browser.newPage({ viewport: { width: 640, height: 360 } });
+  p.on('pageerror', (e) => logs.push(`split pageerror: ${e.message}`));
+  try {
+    await p.goto(`${base}/?test`);
+    await p.evaluate(() => window.envlight.ready);
+    await splitChecks(p, (n) => `${fx}/test-output/venice${n}.exr`, check);
+  } catch (e) {
+    check(false, `split CPU convolution: ${e.message.split('\n')[0]}`);
+  }
+  await p.close();
+  phase('split CPU convolution (bit-identical, Cancel)');
+}
+
+const only = { ui: uiTests, live: liveTests, ao: aoTests, shadow: shadowTests, engines: engineTests, split: splitTests }[process.env.ONLY ?? ''];
 if (only) {
   try {
     await only();
@@ -1125,6 +1148,7 @@ try {
   await uiTests();
   await liveTests();
   await aoTests();
+  await splitTests();
   await shadowTests(); // runs engineTests on its page
 
   // ---- Failures a person meets.
