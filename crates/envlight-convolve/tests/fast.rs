@@ -433,3 +433,94 @@ fn spot_check_over_every_pixel_equals_the_measured_error() {
         }
     }
 }
+
+/// The spot check shared out (`FastJob::spot_plan`, `gpu_api::spot_exact` over parts of its groups,
+/// `finish_with_spot`) gives the same maps and report as the spot check run in one place, for any
+/// split; wrong spot sums are caught (a 1 % error in one lobe at one pixel fails it).
+#[test]
+fn spot_check_shared_out_equals_the_spot_check_in_one_place() {
+    use envlight_convolve::fast::gpu_api;
+    use envlight_core::Lobe;
+    let map = fixture("esplanade").resample(MapShape::angular(48), None, Frame::Z_UP, Frame::Z_UP);
+    let mut opts = ConvolveOptions::new(MapShape::angular(24), vec![1.0, 20.0, 60.0, 160.0]);
+    opts.method = Method::Fast;
+    opts.spot_check = 100;
+    let no = AtomicBool::new(false);
+    // The open (tree) lobes filled from the exact method's maps, unnormalised.
+    let mut eo = opts.clone();
+    eo.method = Method::Exact;
+    let ex = convolve(&map, &eo, &|_, _| {}, &no).expect("exact");
+    let value = |lobe: Lobe, p: usize| -> [f64; 3] {
+        let m = match lobe {
+            Lobe::Irradiance => &ex.maps.irradiance,
+            Lobe::Phong { shininess } => {
+                let k = opts.shininess.iter().position(|&s| s == shininess).unwrap();
+                &ex.maps.specular[k].map
+            }
+        };
+        m.data()[p].map(|v| v as f64 / lobe.norm())
+    };
+    let run = |parts: Option<Vec<std::ops::Range<usize>>>, tamper: bool| {
+        let job = gpu_api::plan(&map, &opts, &no).expect("plan");
+        let open = job.exact_lobes();
+        let exact = |i: usize, p: usize| value(open[i], p);
+        match parts {
+            None => job.finish(exact, 0.0, "test", &no),
+            Some(parts) => {
+                let sp = job.spot_plan();
+                let mut sums: Vec<Vec<[f64; 3]>> = Vec::new();
+                for r in parts {
+                    sums.extend(gpu_api::spot_exact(&map, &opts, &sp, r, &no).expect("spot"));
+                }
+                if tamper {
+                    sums[3][2][1] *= 1.01;
+                }
+                job.finish_with_spot(exact, 0.0, "test", Some((sp, sums)), &no)
+            }
+        }
+    };
+    let one = run(None, false).expect("one place");
+    let groups = {
+        let job = gpu_api::plan(&map, &opts, &no).expect("plan");
+        job.spot_plan().groups()
+    };
+    assert!(groups >= 3, "{groups} groups");
+    let bits = |c: &envlight_convolve::Convolved| -> Vec<Vec<u32>> {
+        all_maps(&c.maps)
+            .iter()
+            .map(|m| m.data().iter().flatten().map(|v| v.to_bits()).collect())
+            .collect()
+    };
+    let spot = |c: &envlight_convolve::Convolved| {
+        serde_json::to_string(&c.report.fast.as_ref().unwrap().spot_check).unwrap()
+    };
+    for parts in [
+        std::iter::once(0..groups).collect(),
+        vec![0..1, 1..groups],
+        vec![0..2, 2..3, 3..groups],
+    ] {
+        let shared = run(Some(parts.clone()), false).expect("shared");
+        assert_eq!(bits(&shared), bits(&one), "{parts:?}");
+        assert_eq!(spot(&shared), spot(&one), "{parts:?}");
+    }
+    let one_max = one
+        .report
+        .fast
+        .as_ref()
+        .unwrap()
+        .spot_check
+        .as_ref()
+        .unwrap()
+        .max_error_all;
+    match run(Some(std::iter::once(0..groups).collect()), true) {
+        Err(_) => {}
+        Ok(c) => {
+            let m = c.report.fast.unwrap().spot_check.unwrap().max_error[2];
+            panic!("a 1 % error in the spot sums passed: {m} (untampered max {one_max})");
+        }
+    }
+    // A plan from another job is refused.
+    let job = gpu_api::plan(&map, &opts, &no).expect("plan");
+    let sp = job.spot_plan();
+    assert!(gpu_api::spot_exact(&map, &opts, &sp, 0..groups + 1, &no).is_err());
+}

@@ -8,7 +8,8 @@
 //!
 //! Use: [`plan`], sum [`FastJob::exact_lobes`] at every valid output pixel, [`FastJob::finish`].
 
-use super::{finish, stage, Staged};
+pub use super::spot::SpotPlan;
+use super::{finish, spot, stage, Staged};
 use crate::kernel::Isa;
 use crate::nodes::OutputBlocks;
 use crate::{ConvolveError, ConvolveOptions, Convolved, Method, Report};
@@ -86,6 +87,33 @@ impl FastJob {
         backend: &str,
         cancel: &AtomicBool,
     ) -> Result<Convolved, ConvolveError> {
+        self.finish_with_spot(exact, exact_seconds, backend, None, cancel)
+    }
+
+    /// The spot check's plan: its pixels and the narrow lobes' cuts, fixed by what [`plan`] summed.
+    /// Its exact sums ([`spot_exact`], in any worker holding the input) can run while the open
+    /// lobes are summed; [`FastJob::finish_with_spot`] then compares them.
+    pub fn spot_plan(&self) -> SpotPlan {
+        spot::plan(
+            &self.staged.std_nodes,
+            &self.out,
+            &self.staged.lobes,
+            &self.staged.sums,
+            &self.opts,
+        )
+    }
+
+    /// [`FastJob::finish`] with the spot check's exact sums computed elsewhere: `spot` = the plan
+    /// of [`FastJob::spot_plan`] and its exact sums at every pixel, groups in order (the same
+    /// values as the spot check computes itself, bit for bit). `None`: the spot check runs here.
+    pub fn finish_with_spot(
+        self,
+        exact: impl Fn(usize, usize) -> [f64; 3],
+        exact_seconds: f64,
+        backend: &str,
+        spot_sums: Option<(SpotPlan, Vec<Vec<[f64; 3]>>)>,
+        cancel: &AtomicBool,
+    ) -> Result<Convolved, ConvolveError> {
         let FastJob {
             mut staged,
             out,
@@ -101,7 +129,8 @@ impl FastJob {
         }
         staged.seconds[2] += exact_seconds;
         let lobes = staged.lobes.clone();
-        let (sums, fast_report, nodes) = finish(staged, &opts, &out, isa, cancel)?;
+        let spot = spot_sums.as_ref().map(|(p, e)| (p, e.as_slice()));
+        let (sums, fast_report, nodes) = finish(staged, &opts, &out, isa, spot, cancel)?;
         let kernel_seconds = crate::secs(t0);
         let maps = crate::assemble(opts.output, &out, &lobes, &sums);
         let quadrature = crate::quadrature_check(
@@ -133,4 +162,38 @@ impl FastJob {
         };
         Ok(Convolved { maps, report })
     }
+}
+
+/// The spot check's exact sums at `groups` of `plan` (see [`SpotPlan::groups`]), from the input map
+/// and the same options [`plan`] ran with: `[pixel][lobe]`, unnormalised, the same values the
+/// spot check computes itself. For sharing the spot check out over workers.
+pub fn spot_exact(
+    map: &EnvMap,
+    opts: &ConvolveOptions,
+    plan: &SpotPlan,
+    groups: std::ops::Range<usize>,
+    cancel: &AtomicBool,
+) -> Result<Vec<Vec<[f64; 3]>>, ConvolveError> {
+    crate::validate(opts)?;
+    let isa = opts.isa.unwrap_or_else(Isa::detect);
+    if !isa.supported() {
+        return Err(ConvolveError::Invalid(format!(
+            "instruction set {} is not available on this CPU",
+            isa.name()
+        )));
+    }
+    let out = OutputBlocks::new(opts.output, isa.lanes());
+    let omega = crate::solid_angles(map.shape());
+    let nodes = crate::nodes::InputNodes::new(map, opts.supersample, 16, &omega);
+    let lobes = crate::lobes_of(&opts.shininess);
+    spot::exact_at(
+        plan,
+        groups,
+        &nodes,
+        &out,
+        &lobes,
+        &opts.shininess,
+        isa,
+        cancel,
+    )
 }

@@ -169,7 +169,7 @@ pub(crate) fn run(
     cancel: &AtomicBool,
 ) -> Result<(Sums, FastReport, crate::nodes::InputNodes), ConvolveError> {
     let st = stage(map, opts, out, isa, false, progress, cancel)?;
-    finish(st, opts, out, isa, cancel)
+    finish(st, opts, out, isa, None, cancel)
 }
 
 /// Plans every lobe and sums those the CPU serves. With `defer`, the lobes an exact kernel serves
@@ -578,11 +578,14 @@ pub(crate) fn stage(
 }
 
 /// The spot check against the exact method and the report, once every lobe's sums are in.
+/// Runs the spot check (or compares with `spot`: its plan and the exact sums at every one of its
+/// pixels, computed elsewhere) and builds the report.
 pub(crate) fn finish(
     st: Staged,
     opts: &ConvolveOptions,
     out: &OutputBlocks,
     isa: Isa,
+    spot: Option<(&spot::SpotPlan, &[Vec<[f64; 3]>])>,
     cancel: &AtomicBool,
 ) -> Result<(Sums, FastReport, crate::nodes::InputNodes), ConvolveError> {
     let Staged {
@@ -597,7 +600,9 @@ pub(crate) fn finish(
     let tol = opts.tolerance;
     // 4. Spot check against the exact method.
     let t3 = crate::now();
-    let spot_check = if opts.spot_check > 0 {
+    let spot_check = if let Some((sp, exact)) = spot {
+        Some(spot::compare(sp, exact, &lobes, &sums, opts)?)
+    } else if opts.spot_check > 0 {
         Some(spot::spot_check(
             &std_nodes,
             out,

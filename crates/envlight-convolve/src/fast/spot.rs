@@ -10,6 +10,7 @@ use crate::kernel::Isa;
 use crate::nodes::OutputBlocks;
 use crate::{ConvolveError, ConvolveOptions, Sums};
 use envlight_core::Lobe;
+use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 use std::sync::atomic::AtomicBool;
 
@@ -120,17 +121,39 @@ fn spatial_order(slots: &mut [usize], dirs: &[glam::DVec3], unit: usize) {
     spatial_order(b, dirs, unit);
 }
 
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn spot_check(
+/// The spot check's pixels and constants, fixed once the lobes other than the tree's are summed:
+/// the exact sums at its pixels ([`exact_at`]) can then be computed anywhere the input map is (the
+/// web app's helper workers) while the tree lobes are still being summed, and [`compare`]d last.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SpotPlan {
+    /// Output slots checked, in the order their groups of [`GROUP`] are summed.
+    pub slots: Vec<usize>,
+    /// Lobes (indices into the irradiance-first list) summed in f64, with their cut c_min.
+    narrow: Vec<usize>,
+    c_min: Vec<f64>,
+    /// Lobes summed by the f32 kernel, and the Phong s = 1 lobes that take the irradiance column.
+    wide: Vec<usize>,
+    like_irradiance: Vec<usize>,
+    lobes: usize,
+}
+
+impl SpotPlan {
+    /// Groups of pixels; [`exact_at`] takes whole groups (a group's sums do not depend on the
+    /// others, so any split gives the same values).
+    pub fn groups(&self) -> usize {
+        self.slots.len().div_ceil(GROUP)
+    }
+}
+
+/// Chooses the spot pixels and the narrow lobes' cuts. `sums` must hold the narrow lobes' (s >
+/// [`F64_SHININESS`]) fast sums: their map means set the cut; other lobes' columns are not read.
+pub(crate) fn plan(
     nodes: &crate::nodes::InputNodes,
     out: &OutputBlocks,
     lobes: &[Lobe],
-    shininess: &[f64],
     sums: &Sums,
     opts: &ConvolveOptions,
-    isa: Isa,
-    cancel: &AtomicBool,
-) -> Result<SpotCheck, ConvolveError> {
+) -> SpotPlan {
     let n = opts.spot_check.min(out.valid);
     let mut state = opts.seed;
     let mut slots: Vec<usize> = if n == out.valid {
@@ -146,10 +169,7 @@ pub(crate) fn spot_check(
     // Spatially coherent groups: with the pixels in slot order, 16 consecutive ones spanned the
     // whole sphere, so neither the kernel's chunk cull nor the narrow lobes' cut skipped anything.
     spatial_order(&mut slots, &out.dirs, GROUP);
-    let dirs: Vec<_> = slots.iter().map(|&s| out.dirs[s]).collect();
-    let blocks = OutputBlocks::from_dirs(slots.clone(), dirs, isa.lanes());
-    let soa = crate::soa(nodes, false);
-    // Narrow lobes are summed in f64 below; the f32 pass takes only the others.
+    // Narrow lobes are summed in f64; the f32 pass takes only the others.
     let narrow: Vec<usize> = (0..lobes.len())
         .filter(|&k| lobes[k].exponent() > F64_SHININESS)
         .collect();
@@ -161,21 +181,49 @@ pub(crate) fn spot_check(
     let wide: Vec<usize> = (1..lobes.len())
         .filter(|k| !narrow.contains(k) && !like_irradiance.contains(k))
         .collect();
-    let wide_sh: Vec<f64> = wide.iter().map(|&k| shininess[k - 1]).collect();
-    let (wide_sums, _) =
-        crate::exact_sums(nodes, &soa, &blocks, &wide_sh, isa, &|_, _| {}, cancel)?;
-    let mut exact = vec![vec![[0.0f64; 3]; lobes.len()]; slots.len()];
-    for (e, w) in exact.iter_mut().zip(&wide_sums) {
-        e[0] = w[0];
-        for (p, &k) in wide.iter().enumerate() {
-            e[k] = w[p + 1];
-        }
-        for &k in &like_irradiance {
-            e[k] = w[0];
-        }
+    let mean = means(lobes, sums);
+    // Nodes with c < c_min are left out: c^s < e^-60 (≈ 1e-26 of the lobe's peak), and where the
+    // map's mean is known, their whole sum S·c_min^s at most 1e-3·T of the metric's 0.01·m, so it
+    // moves a measured error by at most 1e-3·T. It spares the power for most of the hemisphere
+    // (s = 160 at T = 1e-4: the cap's area 0.16 → 0.08 of the sphere).
+    let s_max = (0..3)
+        .map(|c| {
+            nodes
+                .radiance
+                .iter()
+                .zip(&nodes.weights)
+                .map(|(l, w)| (l[c] as f64).abs() * w)
+                .sum::<f64>()
+        })
+        .fold(0.0f64, f64::max);
+    let c_min: Vec<f64> = narrow
+        .iter()
+        .map(|&k| {
+            let s = lobes[k].exponent();
+            let loose = (-60.0 / s).exp();
+            // The unnormalised budget over the unnormalised S.
+            let budget = 1e-3 * opts.tolerance * 0.01 * mean[k] / lobes[k].norm();
+            let ratio = budget / s_max;
+            if ratio.is_finite() && ratio > 0.0 && ratio < 1.0 {
+                loose.max((ratio.ln() / s).exp())
+            } else {
+                loose
+            }
+        })
+        .collect();
+    SpotPlan {
+        slots,
+        narrow,
+        c_min,
+        wide,
+        like_irradiance,
+        lobes: lobes.len(),
     }
-    // Each lobe's mean |value| over the fast map (the metric's 0.01·m), in one pass over the
-    // slots (one pass per lobe cost 0.14 s at 1024²).
+}
+
+/// Each lobe's mean |value| over the fast map (the metric's 0.01·m), in one pass over the slots
+/// (one pass per lobe cost 0.14 s at 1024²).
+fn means(lobes: &[Lobe], sums: &Sums) -> Vec<f64> {
     let mut mean = vec![0.0f64; lobes.len()];
     for s in sums {
         for (m, v) in mean.iter_mut().zip(s) {
@@ -185,37 +233,46 @@ pub(crate) fn spot_check(
     for (m, lobe) in mean.iter_mut().zip(lobes) {
         *m *= lobe.norm() / (3.0 * sums.len().max(1) as f64);
     }
+    mean
+}
+
+/// The exact sums of every lobe at the plan's pixels of `groups` (unnormalised, `[pixel][lobe]`).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn exact_at(
+    sp: &SpotPlan,
+    groups: std::ops::Range<usize>,
+    nodes: &crate::nodes::InputNodes,
+    out: &OutputBlocks,
+    lobes: &[Lobe],
+    shininess: &[f64],
+    isa: Isa,
+    cancel: &AtomicBool,
+) -> Result<Vec<Vec<[f64; 3]>>, ConvolveError> {
+    if sp.lobes != lobes.len() || groups.end > sp.groups() || groups.start > groups.end {
+        return Err(ConvolveError::Invalid(
+            "spot-check plan does not match this job".into(),
+        ));
+    }
+    let slots = &sp.slots[groups.start * GROUP..(groups.end * GROUP).min(sp.slots.len())];
+    let dirs: Vec<_> = slots.iter().map(|&s| out.dirs[s]).collect();
+    let blocks = OutputBlocks::from_dirs(slots.to_vec(), dirs, isa.lanes());
+    let soa = crate::soa(nodes, false);
+    let (narrow, c_min) = (&sp.narrow, &sp.c_min);
+    let wide_sh: Vec<f64> = sp.wide.iter().map(|&k| shininess[k - 1]).collect();
+    let (wide_sums, _) =
+        crate::exact_sums(nodes, &soa, &blocks, &wide_sh, isa, &|_, _| {}, cancel)?;
+    let mut exact = vec![vec![[0.0f64; 3]; lobes.len()]; slots.len()];
+    for (e, w) in exact.iter_mut().zip(&wide_sums) {
+        e[0] = w[0];
+        for (p, &k) in sp.wide.iter().enumerate() {
+            e[k] = w[p + 1];
+        }
+        for &k in &sp.like_irradiance {
+            e[k] = w[0];
+        }
+    }
     // Narrow lobes: the f64 sum over every node (the f32 kernel rounds the cosine too coarsely).
     if !narrow.is_empty() {
-        // Nodes with c < c_min are left out: c^s < e^-60 (≈ 1e-26 of the lobe's peak), and where
-        // the map's mean is known, their whole sum S·c_min^s at most 1e-3·T of the metric's
-        // 0.01·m, so it moves a measured error by at most 1e-3·T. It spares the power for most of
-        // the hemisphere (s = 160 at T = 1e-4: the cap's area 0.16 → 0.08 of the sphere).
-        let s_max = (0..3)
-            .map(|c| {
-                nodes
-                    .radiance
-                    .iter()
-                    .zip(&nodes.weights)
-                    .map(|(l, w)| (l[c] as f64).abs() * w)
-                    .sum::<f64>()
-            })
-            .fold(0.0f64, f64::max);
-        let c_min: Vec<f64> = narrow
-            .iter()
-            .map(|&k| {
-                let s = lobes[k].exponent();
-                let loose = (-60.0 / s).exp();
-                // The unnormalised budget over the unnormalised S.
-                let budget = 1e-3 * opts.tolerance * 0.01 * mean[k] / lobes[k].norm();
-                let ratio = budget / s_max;
-                if ratio.is_finite() && ratio > 0.0 && ratio < 1.0 {
-                    loose.max((ratio.ln() / s).exp())
-                } else {
-                    loose
-                }
-            })
-            .collect();
         let c_all = c_min.iter().cloned().fold(1.0, f64::min);
         let theta_all = c_all.acos();
         // c^s by repeated squaring where s is an integer (relative error ≈ 2·log₂s·ε, and no
@@ -252,9 +309,9 @@ pub(crate) fn spot_check(
                 for &i in &active {
                     let range = ch.start..ch.end;
                     if any_real {
-                        narrow_sums::<true>(nodes, range, rs[i], c_all, &pow, &c_min, &mut acc[i]);
+                        narrow_sums::<true>(nodes, range, rs[i], c_all, &pow, c_min, &mut acc[i]);
                     } else {
-                        narrow_sums::<false>(nodes, range, rs[i], c_all, &pow, &c_min, &mut acc[i]);
+                        narrow_sums::<false>(nodes, range, rs[i], c_all, &pow, c_min, &mut acc[i]);
                     }
                 }
             }
@@ -267,11 +324,29 @@ pub(crate) fn spot_check(
             }
         }
     }
+    Ok(exact)
+}
+
+/// The spot check from the exact sums at every plan pixel (`exact[i]` at `sp.slots[i]`) and the
+/// fast sums of every lobe.
+pub(crate) fn compare(
+    sp: &SpotPlan,
+    exact: &[Vec<[f64; 3]>],
+    lobes: &[Lobe],
+    sums: &Sums,
+    opts: &ConvolveOptions,
+) -> Result<SpotCheck, ConvolveError> {
+    if exact.len() != sp.slots.len() || exact.iter().any(|e| e.len() != lobes.len()) {
+        return Err(ConvolveError::Invalid(
+            "spot-check sums do not match the plan".into(),
+        ));
+    }
+    let mean = means(lobes, sums);
     let mut max_error = vec![0.0f64; lobes.len()];
     for (k, lobe) in lobes.iter().enumerate() {
         let norm = lobe.norm();
         let mean = mean[k];
-        for (i, &slot) in slots.iter().enumerate() {
+        for (i, &slot) in sp.slots.iter().enumerate() {
             for c in 0..3 {
                 let e = exact[i][k][c] * norm;
                 let f = sums[slot][k][c] * norm;
@@ -286,9 +361,35 @@ pub(crate) fn spot_check(
     }
     let max_error_all = max_error.iter().cloned().fold(0.0, f64::max);
     Ok(SpotCheck {
-        pixels: n,
+        pixels: sp.slots.len(),
         seed: opts.seed,
         max_error,
         max_error_all,
     })
+}
+
+/// The whole spot check in one place: [`plan`], [`exact_at`] every group, [`compare`].
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn spot_check(
+    nodes: &crate::nodes::InputNodes,
+    out: &OutputBlocks,
+    lobes: &[Lobe],
+    shininess: &[f64],
+    sums: &Sums,
+    opts: &ConvolveOptions,
+    isa: Isa,
+    cancel: &AtomicBool,
+) -> Result<SpotCheck, ConvolveError> {
+    let sp = plan(nodes, out, lobes, sums, opts);
+    let exact = exact_at(
+        &sp,
+        0..sp.groups(),
+        nodes,
+        out,
+        lobes,
+        shininess,
+        isa,
+        cancel,
+    )?;
+    compare(&sp, &exact, lobes, sums, opts)
 }
