@@ -282,7 +282,7 @@ export function cpuWorkers(inputPixels: number, validInput: number, size: number
 }
 
 /** A split helper's memory (bytes): its copy of the input, the input's tree (150 B a pixel in wasm
- * memory, measured at 1024²), for one of them the quadrature check's nodes (60), the sums. */
+ * memory, measured at 1024²), the quadrature or spot check's nodes while one runs (60), the sums. */
 const helperMemory = (inputPixels: number, size: number) => inputPixels * 240 + size * size * 72;
 
 /** The names of the CPU workers running now (tests: Cancel leaves none of a job's). */
@@ -295,8 +295,9 @@ let splitKeys = 0;
 /** One CPU fast convolution over `n` workers, the same maps and maps.json bit for bit as one
  * worker's (envlight-wasm split.rs): worker `worker` plans it and sums the lobes other than the
  * tree's (irradiance, s = 0, 1, 2); the others take tasks from a queue — the quadrature check,
- * then the tree lobes' sums over ranges of output slots — and the planning worker joins when its
- * plan is done; then it fills them in and runs the spot check (serial: about a third of the job). A job the split cannot reproduce is
+ * then the tree lobes' sums over ranges of output slots, and once the plan is made (it fixes the
+ * spot check's pixels) the spot check's exact sums over ranges of its groups, first — and the
+ * planning worker joins when its plan is done; then it fills them in and compares the spot sums. A job the split cannot reproduce is
  * convolved whole by the planning worker. Cancel (`signal`) and any error stop every worker of
  * the job. */
 export async function splitConvolve(
@@ -319,7 +320,7 @@ export async function splitConvolve(
     // The helpers' trees first (their copies of the input cloned), then the plan (transferred).
     const units = names.slice(1).map((nm) => runInWorker<{ units: number }>({ op: 'tree-part', key, map: input, size, shininess, from: 0, to: 0 }, [], undefined, nm));
     const rgb = input.rgb.slice();
-    const planned = runInWorker<{ split: boolean; maps?: import('./worker').ConvolvedMap[]; mapsJson?: string }>(
+    const planned = runInWorker<{ split: boolean; maps?: import('./worker').ConvolvedMap[]; mapsJson?: string; spot?: string; groups?: number }>(
       { op: 'split-plan', key, layout: map.layout, width: map.width, height: map.height, rgb, size, shininess, tolerance },
       [rgb.buffer],
       ([d, t]: [number, number]) => progress(d, t),
@@ -331,23 +332,40 @@ export async function splitConvolve(
     const chunks = Math.min(total, 4 * n);
     const range = (c: number): [number, number] => [Math.floor((c * total) / chunks), Math.floor(((c + 1) * total) / chunks)];
     const parts: Part[] = [];
-    let next = -1;
-    let done = 0;
+    const spotParts: Float64Array[] = [];
     let whole: { maps: import('./worker').ConvolvedMap[]; mapsJson: string; workers: number } | null = null;
     let quadrature = '';
-    // Steps: the plan, the quadrature check, each chunk, the finish. Task -1 is the quadrature
-    // check (first: a helper takes it while the planning worker plans).
-    const step = () => progress(++done, chunks + 3);
+    // Tasks: the quadrature check (first: a helper takes it while the planning worker plans), the
+    // tree chunks; the spot check's ranges go first once the plan is made (one per worker: each
+    // call rebuilds the input's nodes, 0.13 s at 1024²). A worker with nothing to take waits for the plan.
+    type Task = (nm: string) => Promise<void>;
+    const queue: Task[] = [
+      async (nm) => {
+        quadrature = (await runInWorker<{ quadrature: string }>({ op: 'split-quadrature', key, size, shininess }, [], undefined, nm)).quadrature;
+      },
+      ...Array.from({ length: chunks }, (_, c): Task => async (nm) => {
+        const [from, to] = range(c);
+        parts[c] = await runInWorker<Part>({ op: 'tree-part', key, size, shininess, from, to }, [], undefined, nm);
+      }),
+    ];
+    let spotTasks = n;
+    let planSettled = false;
+    let planReady = () => {};
+    const planP = new Promise<void>((r) => (planReady = r));
+    // Steps: the plan, the quadrature check, each chunk, each spot range, the finish.
+    let done = 0;
+    const step = () => progress(++done, chunks + spotTasks + 3);
     const take = async (nm: string) => {
-      while (next < chunks && !whole) {
-        const c = next++;
-        if (c < 0) {
-          quadrature = (await runInWorker<{ quadrature: string }>({ op: 'split-quadrature', key, size, shininess }, [], undefined, nm)).quadrature;
+      while (!whole) {
+        const t = queue.shift();
+        if (t) {
+          await t(nm);
+          step();
+        } else if (planSettled) {
+          return;
         } else {
-          const [from, to] = range(c);
-          parts[c] = await runInWorker<Part>({ op: 'tree-part', key, size, shininess, from, to }, [], undefined, nm);
+          await planP;
         }
-        step();
       }
     };
     // A job planned as not splittable ends at once (the helpers' current tasks are dropped).
@@ -356,11 +374,23 @@ export async function splitConvolve(
     const all = Promise.all([
       ...units.map((u, i) => u.then(() => take(names[i + 1]))),
       planned.then((r) => {
+        planSettled = true;
         if (!r.split) {
           whole = { maps: r.maps!, mapsJson: r.mapsJson!, workers: 1 };
+          planReady();
           wholeDone();
           return;
         }
+        const groups = r.groups ?? 0;
+        spotTasks = Math.min(groups, n);
+        const spot = r.spot!;
+        queue.unshift(
+          ...Array.from({ length: spotTasks }, (_, c): Task => async (nm) => {
+            const [from, to] = [Math.floor((c * groups) / spotTasks), Math.floor(((c + 1) * groups) / spotTasks)];
+            spotParts[c] = (await runInWorker<{ sums: Float64Array }>({ op: 'split-spot', key, size, shininess, plan: spot, from, to }, [], undefined, nm)).sums;
+          }),
+        );
+        planReady();
         step();
         return take(names[0]);
       }),
@@ -375,7 +405,22 @@ export async function splitConvolve(
       at += p.sums.length;
       direct += p.direct;
     }
-    const r = await runInWorker<{ maps: import('./worker').ConvolvedMap[]; mapsJson: string }>({ op: 'split-finish', sums, direct, quadrature }, [sums.buffer], undefined, names[0]);
+    // Every spot range's sums in group order (none: the planner runs the spot check itself).
+    let spot: Float64Array | undefined;
+    if (spotParts.length) {
+      spot = new Float64Array(spotParts.reduce((a, p) => a + p.length, 0));
+      let k = 0;
+      for (const p of spotParts) {
+        spot.set(p, k);
+        k += p.length;
+      }
+    }
+    const r = await runInWorker<{ maps: import('./worker').ConvolvedMap[]; mapsJson: string }>(
+      { op: 'split-finish', sums, direct, quadrature, spot },
+      spot ? [sums.buffer, spot.buffer] : [sums.buffer],
+      undefined,
+      names[0],
+    );
     step();
     return { ...r, workers: n };
   } catch (e) {

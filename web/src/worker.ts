@@ -28,12 +28,14 @@ export type Job =
   // split.rs): this worker plans it and sums the non-tree lobes ('split-plan'; a job that cannot
   // be split bit-identically is convolved whole here and answered as 'convolve' is), every
   // worker sums the tree lobes over ranges of units ('tree-part'; from = to: only its tree, the
-  // answer is the unit count), one runs the quadrature check ('split-quadrature'), 'split-finish'
+  // answer is the unit count), one runs the quadrature check ('split-quadrature'), every worker
+  // sums ranges of the spot check's groups ('split-spot', the plan's `spot` JSON), 'split-finish'
   // makes the maps from them all, 'split-done' frees it all.
   | { op: 'split-plan'; key: number; layout: string; width: number; height: number; rgb: Float32Array; size: number; shininess: number[]; tolerance?: number }
   | { op: 'tree-part'; key: number; map?: MapData; size: number; shininess: number[]; from: number; to: number }
   | { op: 'split-quadrature'; key: number; size: number; shininess: number[] }
-  | { op: 'split-finish'; sums: Float64Array; direct: number; quadrature: string }
+  | { op: 'split-spot'; key: number; size: number; shininess: number[]; plan: string; from: number; to: number }
+  | { op: 'split-finish'; sums: Float64Array; direct: number; quadrature: string; spot?: Float64Array }
   | { op: 'split-done'; key: number }
   // Nothing: the worker's wasm package compiled (warmWorker).
   | { op: 'warm' }
@@ -289,7 +291,8 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job; module?: WebAsse
       }
       if (plan) {
         split = { key: job.key, map, plan };
-        post({ ok: true, split: true });
+        // The spot check's pixels, fixed now: its exact sums run beside the tree sums.
+        post({ ok: true, split: true, spot: plan.spotPlan(), groups: plan.spotGroups });
       } else {
         let r: w.Maps;
         try {
@@ -316,9 +319,13 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job; module?: WebAsse
     } else if (job.op === 'split-quadrature') {
       if (split?.key !== job.key) throw new Error('split-quadrature: this worker has no input for the job');
       post({ ok: true, quadrature: w.splitQuadrature(split.map, 'angular', job.size, new Float64Array(job.shininess)) });
+    } else if (job.op === 'split-spot') {
+      if (split?.key !== job.key) throw new Error('split-spot: this worker has no input for the job');
+      const sums = w.splitSpot(split.map, 'angular', job.size, new Float64Array(job.shininess), job.plan, job.from, job.to);
+      post({ ok: true, sums }, [sums.buffer]);
     } else if (job.op === 'split-finish') {
       if (!split?.plan) throw new Error('split-finish: no split convolution planned in this worker');
-      const r = split.plan.finish(job.sums, job.direct, job.quadrature);
+      const r = split.plan.finish(job.sums, job.direct, job.quadrature, job.spot);
       dropSplit();
       const { maps, mapsJson } = mapsOf(r);
       post({ ok: true, maps, mapsJson }, maps.map((m) => m.rgb.buffer));

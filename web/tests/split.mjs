@@ -5,6 +5,7 @@
 // 512² → 256², irradiance + 8 lobes, one worker against the split (best of REPEAT, default 2, alternated).
 //   node tests/split.mjs        (after `npm run build` and a release build of the CLI)
 //   ONLY=check node tests/split.mjs    just the assertions
+//   DIST=/tmp/before node tests/split.mjs    another build of the app (dist/) served
 import { chromium } from 'playwright-core';
 import { createServer } from 'node:http';
 import { readFile, mkdir } from 'node:fs/promises';
@@ -16,6 +17,8 @@ import { splitChecks, app } from './split_checks.mjs';
 const web = resolve(import.meta.dirname, '..');
 const root = resolve(web, '..');
 const out = join(web, 'test-output', 'split');
+// The app's build served (DIST: another build, to time two builds alternately).
+const dist = resolve(process.env.DIST ?? join(web, 'dist'));
 const envlight = join(root, 'target/release/envlight');
 await mkdir(out, { recursive: true });
 for (const n of [256, 512, 1024]) {
@@ -31,7 +34,7 @@ const check = (ok, what) => {
 const types = { '.html': 'text/html', '.js': 'text/javascript', '.wasm': 'application/wasm' };
 const server = createServer(async (req, res) => {
   const p = decodeURIComponent(new URL(req.url, 'http://x').pathname);
-  const file = p.startsWith('/split/') ? join(out, p.slice(7)) : join(web, 'dist', p === '/' ? 'index.html' : p);
+  const file = p.startsWith('/split/') ? join(out, p.slice(7)) : join(dist, p === '/' ? 'index.html' : p);
   if (!existsSync(file)) return res.writeHead(404).end();
   res.writeHead(200, { 'content-type': types[extname(file)] ?? 'application/octet-stream' });
   res.end(await readFile(file));

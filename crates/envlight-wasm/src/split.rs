@@ -4,6 +4,9 @@
 //! s = 0, 1, 2: the largest part of the time) are summed by every worker over disjoint ranges of
 //! output slots (`fast::tree::sums`), one of them also the quadrature check ([`quadrature`]); the
 //! planning worker then fills them in and runs the spot check and the report (`FastJob::finish`).
+//! The spot check's exact sums can be shared out too: its plan is fixed once the job is planned
+//! ([`SplitJob::spot_plan`]), any worker holding the input sums some of its groups ([`spot`]),
+//! and the planner compares them all in `finish` (`FastJob::finish_with_spot`, the same report).
 //!
 //! Why not by lobes: the irradiance is in every call (a worker given only harmonic lobes still
 //! sums it with the tree), and the harmonic lobes share one analysis whose grid follows the whole
@@ -15,7 +18,7 @@
 //! summed as in the whole run (checked: a split whose deferred lobes are not exactly the tree
 //! lobes, or whose run would use the antipodal shortcut, is refused and the caller runs it whole).
 
-use envlight_convolve::fast::gpu_api::{self, FastJob};
+use envlight_convolve::fast::gpu_api::{self, FastJob, SpotPlan};
 use envlight_convolve::fast::tree;
 use envlight_convolve::kernel::Isa;
 use envlight_convolve::nodes::OutputBlocks;
@@ -143,6 +146,7 @@ pub struct SplitJob {
     pixels: usize,
     need: (bool, bool),
     lobes: Vec<Lobe>,
+    spot: Option<SpotPlan>,
 }
 
 /// Plans a split convolution (`opts` must ask for the fast method). `None`: this job cannot be
@@ -169,7 +173,74 @@ pub fn plan(map: &EnvMap, opts: &ConvolveOptions) -> Result<Option<SplitJob>, St
         pixels: opts.output.width * opts.output.height,
         need,
         lobes,
+        spot: None,
     }))
+}
+
+/// Every float of a JSON value as a string of its bits (and back): the helpers' narrow-lobe cuts
+/// must be the planner's exactly, and a decimal round trip may move the last bit. A spot plan
+/// holds no strings, so the marker is unambiguous.
+fn floats_to_bits(v: serde_json::Value) -> serde_json::Value {
+    use serde_json::Value;
+    match v {
+        Value::Number(n) if n.is_f64() => match n.as_f64() {
+            Some(x) => Value::String(format!("f{}", x.to_bits())),
+            None => Value::Number(n),
+        },
+        Value::Array(a) => Value::Array(a.into_iter().map(floats_to_bits).collect()),
+        Value::Object(o) => {
+            Value::Object(o.into_iter().map(|(k, v)| (k, floats_to_bits(v))).collect())
+        }
+        v => v,
+    }
+}
+
+fn floats_from_bits(v: serde_json::Value) -> Result<serde_json::Value, String> {
+    use serde_json::Value;
+    Ok(match v {
+        Value::String(s) => {
+            let x = s
+                .strip_prefix('f')
+                .and_then(|b| b.parse::<u64>().ok())
+                .map(f64::from_bits)
+                .and_then(serde_json::Number::from_f64)
+                .ok_or_else(|| format!("the spot plan's JSON holds {s:?}"))?;
+            Value::Number(x)
+        }
+        Value::Array(a) => Value::Array(
+            a.into_iter()
+                .map(floats_from_bits)
+                .collect::<Result<_, _>>()?,
+        ),
+        Value::Object(o) => Value::Object(
+            o.into_iter()
+                .map(|(k, v)| Ok((k, floats_from_bits(v)?)))
+                .collect::<Result<_, String>>()?,
+        ),
+        v => v,
+    })
+}
+
+/// The spot check's exact sums at groups `from..to` of `plan` ([`SplitJob::spot_plan`]'s JSON)
+/// for the convolution `opts`, in any worker holding the input: flat, per pixel, per lobe
+/// (irradiance first), RGB (f64, unnormalised), for [`SplitJob::finish`] in group order.
+pub fn spot(
+    map: &EnvMap,
+    opts: &ConvolveOptions,
+    plan: &str,
+    from: usize,
+    to: usize,
+) -> Result<Vec<f64>, String> {
+    let v: serde_json::Value =
+        serde_json::from_str(plan).map_err(|e| format!("the spot plan's JSON: {e}"))?;
+    let p: SpotPlan = serde_json::from_value(floats_from_bits(v)?)
+        .map_err(|e| format!("the spot plan's JSON: {e}"))?;
+    if from >= to || to > p.groups() {
+        return Err(format!("spot groups {from}..{to} of {}", p.groups()));
+    }
+    let e = gpu_api::spot_exact(map, opts, &p, from..to, &AtomicBool::new(false))
+        .map_err(|e| e.to_string())?;
+    Ok(e.into_iter().flatten().flatten().collect())
 }
 
 /// The quadrature check of the convolution `opts` (what one call reports), as JSON for
@@ -219,17 +290,57 @@ fn quadrature_from(json: &str, lobes: &[Lobe]) -> Result<Vec<LobeQuadrature>, St
 }
 
 impl SplitJob {
+    /// The spot check's plan as JSON for [`spot`] (fixed by the plan: kept here for `finish`).
+    pub fn spot_plan(&mut self) -> Result<String, String> {
+        let p = self.job.spot_plan();
+        let v = serde_json::to_value(&p).map_err(|e| e.to_string())?;
+        self.spot = Some(p);
+        Ok(floats_to_bits(v).to_string())
+    }
+
+    /// Groups of the spot plan ([`spot`] takes ranges of them); 0 before [`SplitJob::spot_plan`].
+    pub fn spot_groups(&self) -> usize {
+        self.spot.as_ref().map_or(0, SpotPlan::groups)
+    }
+
     /// Fills the tree lobes from `sums` (every part's [`TreePart::sums`] in unit order) and
     /// `direct` (their counts added), runs the spot check, takes [`quadrature`]'s JSON: the maps
-    /// and report of one `convolve` call.
-    pub fn finish(self, sums: &[f64], direct: f64, quadrature: &str) -> Result<Convolved, String> {
+    /// and report of one `convolve` call. `spot`: every group's [`spot`] sums in group order (the
+    /// spot check shared out); `None`: it runs here.
+    pub fn finish(
+        self,
+        sums: &[f64],
+        direct: f64,
+        quadrature: &str,
+        spot: Option<&[f64]>,
+    ) -> Result<Convolved, String> {
         let SplitJob {
             job,
             out,
             pixels,
             need,
             lobes,
+            spot: spot_plan,
         } = self;
+        let spot = match (spot, spot_plan) {
+            (None, _) => None,
+            (Some(_), None) => return Err("spot sums given but no spot plan was made".into()),
+            (Some(v), Some(p)) => {
+                let (n, l) = (p.slots.len(), lobes.len());
+                if v.len() != n * l * 3 {
+                    return Err(format!(
+                        "{} spot sums for {n} spot pixels × {l} lobes (needs {})",
+                        v.len(),
+                        n * l * 3
+                    ));
+                }
+                let e: Vec<Vec<[f64; 3]>> = v
+                    .chunks_exact(l * 3)
+                    .map(|px| px.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+                    .collect();
+                Some((p, e))
+            }
+        };
         let quadrature = quadrature_from(quadrature, &lobes)?;
         let k = 1 + need.0 as usize + need.1 as usize;
         if sums.len() != out.valid * 3 * k {
@@ -262,7 +373,7 @@ impl SplitJob {
             [sums[o], sums[o + 1], sums[o + 2]]
         };
         let mut c = job
-            .finish(exact, 0.0, "", &AtomicBool::new(false))
+            .finish_with_spot(exact, 0.0, "", spot, &AtomicBool::new(false))
             .map_err(|e| e.to_string())?;
         // The report as one call writes it: the kernel's name, the tree lobes' strategy, the
         // tree's direct nodes per output over the whole output.
@@ -285,12 +396,9 @@ mod tests {
     use super::*;
     use crate::core::{map_from, maps_json, options, with_method};
 
-    /// The whole run through the split: `parts` workers' ranges (uneven), in unit order.
-    fn split(map: &EnvMap, opts: &ConvolveOptions, parts: usize) -> Option<Convolved> {
-        let job = plan(map, opts).unwrap()?;
-        let t = TreePart::new(map, opts);
-        let n = t.units();
-        let (mut sums, mut direct) = (Vec::new(), 0.0);
+    /// `n` split into `parts` uneven ranges, in order.
+    fn ranges(n: usize, parts: usize) -> Vec<(usize, usize)> {
+        let mut r = Vec::new();
         let mut a = 0;
         for p in 0..parts {
             let b = if p + 1 == parts {
@@ -299,15 +407,46 @@ mod tests {
                 (a + 1 + p).min(n)
             };
             if a < b {
-                let (v, d) = t.sums(a, b, &|_, _| {}).unwrap();
-                sums.extend(v);
-                direct += d;
+                r.push((a, b));
             }
             a = b;
         }
+        r
+    }
+
+    /// The whole run through the split: `parts` workers' ranges (uneven), in unit order; with
+    /// `shared`, the spot check's groups too (through the plan's JSON, as a helper gets it).
+    fn split(
+        map: &EnvMap,
+        opts: &ConvolveOptions,
+        parts: usize,
+        shared: bool,
+    ) -> Option<Convolved> {
+        let mut job = plan(map, opts).unwrap()?;
+        let spot_sums = shared.then(|| {
+            let json = job.spot_plan().unwrap();
+            let mut v = Vec::new();
+            for (a, b) in ranges(job.spot_groups(), parts) {
+                v.extend(spot(map, opts, &json, a, b).unwrap());
+            }
+            v
+        });
+        let t = TreePart::new(map, opts);
+        let n = t.units();
+        let (mut sums, mut direct) = (Vec::new(), 0.0);
+        for (a, b) in ranges(n, parts) {
+            let (v, d) = t.sums(a, b, &|_, _| {}).unwrap();
+            sums.extend(v);
+            direct += d;
+        }
         Some(
-            job.finish(&sums, direct, &quadrature(map, opts).unwrap())
-                .unwrap(),
+            job.finish(
+                &sums,
+                direct,
+                &quadrature(map, opts).unwrap(),
+                spot_sums.as_deref(),
+            )
+            .unwrap(),
         )
     }
 
@@ -350,7 +489,7 @@ mod tests {
 
     /// The split's maps equal one call's bit for bit and its maps.json is the same, for the
     /// app's lobes, the tree lobes s = 0 and 2 with a narrow one, and without any tree lobe but the
-    /// irradiance; at several part counts.
+    /// irradiance; at several part counts, with the spot check in the planner or shared out.
     #[test]
     fn split_equals_one_call() {
         let map = room(256);
@@ -362,21 +501,28 @@ mod tests {
             let o = with_method(options("angular", 96, &shin).unwrap(), "fast").unwrap();
             let one = crate::core::convolve_cpu(&map, &o, &|_, _| {}).unwrap();
             assert!(units(&o) >= 2, "{} units: nothing to split", units(&o));
-            for parts in [1, 2, 3] {
-                let s = split(&map, &o, parts).expect("splittable");
+            for (parts, shared) in [
+                (1, false),
+                (2, false),
+                (3, false),
+                (1, true),
+                (2, true),
+                (3, true),
+            ] {
+                let s = split(&map, &o, parts, shared).expect("splittable");
                 let (a, b) = (bits(&s), bits(&one));
                 for (m, (x, y)) in a.iter().zip(&b).enumerate() {
                     let first = x.iter().zip(y).position(|(p, q)| p != q);
                     assert!(
                         first.is_none(),
-                        "map {m} value {first:?}, {shin:?}, {parts} parts"
+                        "map {m} value {first:?}, {shin:?}, {parts} parts, shared {shared}"
                     );
                 }
                 assert_eq!(a.len(), b.len());
                 assert_eq!(
                     report(&s),
                     report(&one),
-                    "maps.json, {shin:?}, {parts} parts"
+                    "maps.json, {shin:?}, {parts} parts, shared {shared}"
                 );
             }
         }
@@ -390,12 +536,39 @@ mod tests {
         let o = with_method(options("angular", 16, &[0.5, 10.0]).unwrap(), "fast").unwrap();
         assert!(plan(&map, &o).unwrap().is_none());
         let map = room(256);
-        let o = with_method(options("angular", 64, &[10.0]).unwrap(), "fast").unwrap();
+        // s = 300: a narrow lobe, whose cut is a float in the spot plan.
+        let o = with_method(options("angular", 64, &[10.0, 300.0]).unwrap(), "fast").unwrap();
         let job = plan(&map, &o).unwrap().expect("splittable");
         let q = quadrature(&map, &o).unwrap();
         assert!(quadrature_from("[1]", &[Lobe::Irradiance]).is_err());
+        // Spot sums: their count checked, a plan's JSON with a float lost refused; one spot sum
+        // 10 % off fails the check (the shared sums are compared, not recomputed).
+        let mut job = job;
+        let json = job.spot_plan().unwrap();
+        let g = job.spot_groups();
+        assert!(g >= 2, "{g} spot groups");
+        assert!(json.contains("\"f"), "no float in {json}");
+        assert!(spot(&map, &o, &json.replacen("\"f", "\"x", 1), 0, g).is_err());
+        assert!(spot(&map, &o, &json, 0, g + 1).is_err());
+        let mut e = spot(&map, &o, &json, 0, g).unwrap();
+        let t = TreePart::new(&map, &o);
+        let (sums, direct) = t.sums(0, t.units(), &|_, _| {}).unwrap();
+        let job2 = plan(&map, &o).unwrap().unwrap();
+        assert!(job2
+            .finish(&sums, direct, &q, Some(&e))
+            .unwrap_err()
+            .contains("no spot plan"));
+        let mut job3 = plan(&map, &o).unwrap().unwrap();
+        job3.spot_plan().unwrap();
+        assert!(job3
+            .finish(&sums, direct, &q, Some(&e[1..]))
+            .unwrap_err()
+            .contains("spot sums"));
+        e[4] *= 1.1; // pixel 0, lobe 1 (s = 10), green
+        assert!(job.finish(&sums, direct, &q, Some(&e)).is_err());
+        let job = plan(&map, &o).unwrap().expect("splittable");
         assert!(job
-            .finish(&[1.0; 5], 0.0, &q)
+            .finish(&[1.0; 5], 0.0, &q, None)
             .unwrap_err()
             .contains("tree sums"));
         let t = TreePart::new(&map, &o);

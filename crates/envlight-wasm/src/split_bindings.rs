@@ -42,16 +42,41 @@ impl SplitFast {
             .map(|job| SplitFast { job: Some(job) }))
     }
 
+    /// The spot check's plan as JSON, for `splitSpot` in any worker of the job (its exact sums
+    /// then run beside the tree sums); `spotGroups` then counts its groups.
+    #[wasm_bindgen(js_name = spotPlan)]
+    pub fn spot_plan(&mut self) -> Result<String, JsError> {
+        let job = self
+            .job
+            .as_mut()
+            .ok_or_else(|| err("this split is already finished"))?;
+        job.spot_plan().map_err(err)
+    }
+
+    /// Groups of the spot plan (`splitSpot` takes ranges of them).
+    #[wasm_bindgen(getter, js_name = spotGroups)]
+    pub fn spot_groups(&self) -> usize {
+        self.job.as_ref().map_or(0, split::SplitJob::spot_groups)
+    }
+
     /// The maps: `sums` every unit's tree sums in unit order (`TreePart.sums`, concatenated),
-    /// `direct` their `direct` counts added, `quadrature` what `splitQuadrature` returned. Once;
-    /// runs the spot check (an error above the tolerance).
-    pub fn finish(&mut self, sums: &[f64], direct: f64, quadrature: &str) -> Result<Maps, JsError> {
+    /// `direct` their `direct` counts added, `quadrature` what `splitQuadrature` returned, `spot`
+    /// every spot group's `splitSpot` sums in group order (absent: the spot check runs here).
+    /// Once; an error where the spot check exceeds the tolerance.
+    pub fn finish(
+        &mut self,
+        sums: &[f64],
+        direct: f64,
+        quadrature: &str,
+        spot: Option<Vec<f64>>,
+    ) -> Result<Maps, JsError> {
         let job = self
             .job
             .take()
             .ok_or_else(|| err("this split is already finished"))?;
         Ok(maps_of(
-            job.finish(sums, direct, quadrature).map_err(err)?,
+            job.finish(sums, direct, quadrature, spot.as_deref())
+                .map_err(err)?,
             "cpu",
             None,
         ))
@@ -69,6 +94,22 @@ pub fn split_quadrature(
 ) -> Result<String, JsError> {
     let o = fast_options(out_layout, out_size, shininess, None)?;
     split::quadrature(&map.map, &o).map_err(err)
+}
+
+/// The spot check's exact sums at groups `from..to` of `plan` (`SplitFast.spotPlan`) for the
+/// convolution `SplitFast.plan` was given the same arguments for (f64, per pixel, per lobe, RGB).
+#[wasm_bindgen(js_name = splitSpot)]
+pub fn split_spot(
+    map: &Map,
+    out_layout: &str,
+    out_size: usize,
+    shininess: &[f64],
+    plan: &str,
+    from: usize,
+    to: usize,
+) -> Result<Vec<f64>, JsError> {
+    let o = fast_options(out_layout, out_size, shininess, None)?;
+    split::spot(&map.map, &o, plan, from, to).map_err(err)
 }
 
 /// One worker's tree for a split convolution, summed over ranges of units.
