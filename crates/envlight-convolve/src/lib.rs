@@ -158,6 +158,18 @@ pub struct Convolved {
     pub report: Report,
 }
 
+/// The options' instruction set (or the best this CPU runs), refused where the CPU lacks it.
+pub(crate) fn cpu_isa(opts: &ConvolveOptions) -> Result<Isa, ConvolveError> {
+    let isa = opts.isa.unwrap_or_else(Isa::detect);
+    if !isa.supported() {
+        return Err(ConvolveError::Invalid(format!(
+            "instruction set {} is not available on this CPU",
+            isa.name()
+        )));
+    }
+    Ok(isa)
+}
+
 /// `count / seconds`, or 0 where there is no clock (wasm32) or no time passed.
 pub fn per_second(count: f64, seconds: f64) -> f64 {
     if seconds > 0.0 {
@@ -348,13 +360,7 @@ pub fn convolve(
     let progress: &(dyn Fn(usize, usize) + Sync) = &|d, t| mono.report(d, t);
     validate(opts)?;
     let t0 = now();
-    let isa = opts.isa.unwrap_or_else(Isa::detect);
-    if !isa.supported() {
-        return Err(ConvolveError::Invalid(format!(
-            "instruction set {} is not available on this CPU",
-            isa.name()
-        )));
-    }
+    let isa = cpu_isa(opts)?;
     let lobes = lobes_of(&opts.shininess);
     let lanes = if opts.method == Method::Reference {
         1

@@ -40,13 +40,7 @@ pub fn plan(
         ));
     }
     let t0 = crate::now();
-    let isa = opts.isa.unwrap_or_else(Isa::detect);
-    if !isa.supported() {
-        return Err(ConvolveError::Invalid(format!(
-            "instruction set {} is not available on this CPU",
-            isa.name()
-        )));
-    }
+    let isa = crate::cpu_isa(opts)?;
     let out = OutputBlocks::new(opts.output, isa.lanes());
     let staged = stage(map, opts, &out, isa, true, &|_, _| {}, cancel)?;
     Ok(FastJob {
@@ -175,13 +169,7 @@ pub fn spot_exact(
     cancel: &AtomicBool,
 ) -> Result<Vec<Vec<[f64; 3]>>, ConvolveError> {
     crate::validate(opts)?;
-    let isa = opts.isa.unwrap_or_else(Isa::detect);
-    if !isa.supported() {
-        return Err(ConvolveError::Invalid(format!(
-            "instruction set {} is not available on this CPU",
-            isa.name()
-        )));
-    }
+    let isa = crate::cpu_isa(opts)?;
     let out = OutputBlocks::new(opts.output, isa.lanes());
     let omega = crate::solid_angles(map.shape());
     let nodes = crate::nodes::InputNodes::new(map, opts.supersample, 16, &omega);
