@@ -154,6 +154,17 @@ pub(crate) fn plan(
     sums: &Sums,
     opts: &ConvolveOptions,
 ) -> SpotPlan {
+    plan_with(nodes, out, lobes, &means(lobes, sums), opts)
+}
+
+/// [`plan`] from the lobes' map means (see [`means`]; only the narrow lobes' are read).
+fn plan_with(
+    nodes: &crate::nodes::InputNodes,
+    out: &OutputBlocks,
+    lobes: &[Lobe],
+    mean: &[f64],
+    opts: &ConvolveOptions,
+) -> SpotPlan {
     let n = opts.spot_check.min(out.valid);
     let mut state = opts.seed;
     let mut slots: Vec<usize> = if n == out.valid {
@@ -181,7 +192,6 @@ pub(crate) fn plan(
     let wide: Vec<usize> = (1..lobes.len())
         .filter(|k| !narrow.contains(k) && !like_irradiance.contains(k))
         .collect();
-    let mean = means(lobes, sums);
     // Nodes with c < c_min are left out: c^s < e^-60 (≈ 1e-26 of the lobe's peak), and where the
     // map's mean is known, their whole sum S·c_min^s at most 1e-3·T of the metric's 0.01·m, so it
     // moves a measured error by at most 1e-3·T. It spares the power for most of the hemisphere
@@ -336,12 +346,23 @@ pub(crate) fn compare(
     sums: &Sums,
     opts: &ConvolveOptions,
 ) -> Result<SpotCheck, ConvolveError> {
+    compare_with(sp, exact, lobes, sums, &means(lobes, sums), opts)
+}
+
+/// [`compare`] with the lobes' map means of `sums` (see [`means`]).
+fn compare_with(
+    sp: &SpotPlan,
+    exact: &[Vec<[f64; 3]>],
+    lobes: &[Lobe],
+    sums: &Sums,
+    mean: &[f64],
+    opts: &ConvolveOptions,
+) -> Result<SpotCheck, ConvolveError> {
     if exact.len() != sp.slots.len() || exact.iter().any(|e| e.len() != lobes.len()) {
         return Err(ConvolveError::Invalid(
             "spot-check sums do not match the plan".into(),
         ));
     }
-    let mean = means(lobes, sums);
     let mut max_error = vec![0.0f64; lobes.len()];
     for (k, lobe) in lobes.iter().enumerate() {
         let norm = lobe.norm();
@@ -380,7 +401,9 @@ pub(crate) fn spot_check(
     isa: Isa,
     cancel: &AtomicBool,
 ) -> Result<SpotCheck, ConvolveError> {
-    let sp = plan(nodes, out, lobes, sums, opts);
+    // One pass over the slots for the means, shared by the plan and the comparison.
+    let mean = means(lobes, sums);
+    let sp = plan_with(nodes, out, lobes, &mean, opts);
     let exact = exact_at(
         &sp,
         0..sp.groups(),
@@ -391,5 +414,5 @@ pub(crate) fn spot_check(
         isa,
         cancel,
     )?;
-    compare(&sp, &exact, lobes, sums, opts)
+    compare_with(&sp, &exact, lobes, sums, &mean, opts)
 }
