@@ -71,18 +71,30 @@ export interface Result {
 type GpuBackend = 'webgpu' | 'webgl2';
 /** What auto has measured on this device: the exact sums' throughput (pixel products a second)
  * per back end, from its last run of ≥ 1e7 products (the CPU worker's from the quick maps, which
- * run the exact sums; a GPU's from a probe or a real run), and the CPU worker's fast method per
- * valid input pixel (seconds; its cost follows the input, nearly flat in the output size: venice
- * 512² → 16²…128², 4 maps, 4.1–6.4 s in node here). `failed`: GPUs whose probe failed, and why. */
+ * run the exact sums; a GPU's from a probe or a real run, exact or the fast method's exact lobes),
+ * the CPU worker's fast method per valid input pixel (seconds; its cost follows the input, nearly
+ * flat in the output size: venice 512² → 16²…128², 4 maps, 4.1–6.4 s in node here), and per GPU
+ * the CPU part of its fast method per valid input pixel (seconds: plan, harmonics, spot check in
+ * the GPU worker; the GPU's exact lobes not counted). `failed`: GPUs whose probe failed, and why;
+ * `workerFailed`: GPUs whose fast method failed in a worker (they run the exact sums on the
+ * page's thread instead), and why. */
 export interface Speeds {
   exact: Partial<Record<GpuBackend | 'cpu', number>>;
   fastPerPixel?: number;
+  gpuFastPerPixel?: Partial<Record<GpuBackend, number>>;
   failed: Partial<Record<GpuBackend, string>>;
+  workerFailed?: Partial<Record<GpuBackend, string>>;
 }
-export const speeds: Speeds = { exact: {}, failed: {} };
+export const speeds: Speeds = { exact: {}, gpuFastPerPixel: {}, failed: {}, workerFailed: {} };
 
 /** Pixels of a map that carry light (an angular map's disc). */
 export const validPixels = (layout: string, w: number, h: number) => (layout === 'angular' ? (Math.PI / 4) * w * h : w * h);
+
+/** The lobes the fast method leaves to a GPU's exact kernel (envlight-convolve fast/mod.rs, staged
+ * with `defer`): irradiance and every s < 3 (the tree's lobes s = 0, 1, 2, and those harmonics do
+ * not serve below 3). A lobe ≥ 3 that its cost model sends to a direct sum (≤ 100) goes there too:
+ * rare, not predicted. */
+export const gpuExactLobes = (shininess: number[]) => 1 + shininess.filter((v) => v < 3).length;
 
 const NAMES: Record<Backend, string> = { auto: 'auto', webgpu: 'WebGPU', webgl2: 'WebGL2', cpu: 'the CPU worker' };
 const sec = (t: number) => (t < 10 ? t.toFixed(1) : t.toFixed(0));
@@ -90,12 +102,41 @@ const sec = (t: number) => (t < 10 ? t.toFixed(1) : t.toFixed(0));
 /** auto's order of back ends (pure: the tests drive it with made-up speeds). The exact sums cost
  * `products` = valid input × output pixels × maps at the measured throughput; the CPU worker's
  * method costs (fast) `inputPixels` × its measured time per pixel, or (exact) `products` at its
- * throughput. The predicted fastest goes first; with nothing measured for the CPU or for any GPU,
- * the fixed order WebGPU, WebGL2, CPU. GPUs whose probe failed are left out; unmeasured ones come last. */
-export function chooseAuto(products: number, inputPixels: number, method: 'fast' | 'exact', s: Speeds): { order: Backend[]; why: string; predicted: Partial<Record<Backend, number>> } {
+ * throughput. A GPU's fast method (method 'fast', unless its worker failed: then its exact sums)
+ * costs its CPU part, `inputPixels` × the time per pixel measured in its worker (or, not measured
+ * yet, the CPU worker's whole fast method per pixel: its CPU part does less), plus
+ * `gpuProducts` (valid input × output pixels × the lobes left to the GPU, gpuExactLobes; default
+ * `products`) at the GPU's exact throughput. The predicted fastest goes first; with nothing
+ * measured for the CPU or for any GPU, the fixed order WebGPU, WebGL2, CPU. GPUs whose probe
+ * failed are left out; unmeasured ones come last. */
+export function chooseAuto(
+  products: number,
+  inputPixels: number,
+  method: 'fast' | 'exact',
+  s: Speeds,
+  gpuProducts = products,
+): { order: Backend[]; why: string; predicted: Partial<Record<Backend, number>> } {
   const gpus: GpuBackend[] = ['webgpu', 'webgl2'];
   const predicted: Partial<Record<Backend, number>> = {};
-  for (const g of gpus) if (s.exact[g] && !s.failed[g]) predicted[g] = products / s.exact[g]!;
+  const gpuWhat: Partial<Record<GpuBackend, string>> = {};
+  for (const g of gpus) {
+    const rate = s.exact[g];
+    if (!rate || s.failed[g]) continue;
+    if (method === 'fast' && !s.workerFailed?.[g]) {
+      const own = s.gpuFastPerPixel?.[g];
+      const per = own ?? s.fastPerPixel;
+      if (per === undefined) continue;
+      const cpuPart = per * inputPixels;
+      const gpuPart = gpuProducts / rate;
+      predicted[g] = cpuPart + gpuPart;
+      gpuWhat[g] =
+        `${NAMES[g]} (fast method) ${sec(predicted[g]!)} s (CPU part ${sec(cpuPart)} s: ${inputPixels.toExponential(1)} input pixels at ${per.toExponential(1)} s each` +
+        `${own === undefined ? ", the CPU worker's whole fast method (not yet measured on this GPU's worker)" : ''}; exact lobes on the GPU ${sec(gpuPart)} s: ${gpuProducts.toExponential(1)} pixel products at ${rate.toExponential(1)}/s)`;
+    } else {
+      predicted[g] = products / rate;
+      gpuWhat[g] = `${NAMES[g]} (exact sums${method === 'fast' ? `: its fast method failed in a worker` : ''}) ${sec(predicted[g]!)} s (${products.toExponential(1)} pixel products at ${rate.toExponential(1)}/s)`;
+    }
+  }
   const cpu = method === 'fast' ? (s.fastPerPixel ? s.fastPerPixel * inputPixels : undefined) : s.exact.cpu ? products / s.exact.cpu : undefined;
   if (cpu !== undefined) predicted.cpu = cpu;
   const ok = gpus.filter((g) => !s.failed[g]);
@@ -108,8 +149,9 @@ export function chooseAuto(products: number, inputPixels: number, method: 'fast'
   const order: Backend[] = [...ranked, ...ok.filter((g) => !measured.includes(g))];
   const first = order[0];
   const cpuWhat = `${NAMES.cpu} (${method} method) ${sec(cpu)} s (${method === 'fast' ? `${inputPixels.toExponential(1)} input pixels at ${s.fastPerPixel!.toExponential(1)} s each` : `${products.toExponential(1)} pixel products at ${s.exact.cpu!.toExponential(1)}/s`})`;
-  const gpuWhat = measured.map((g) => `${NAMES[g]} (exact sums) ${sec(predicted[g]!)} s (${products.toExponential(1)} pixel products at ${s.exact[g]!.toExponential(1)}/s)`).join(', ');
-  return { order, why: `auto chose ${NAMES[first]}: predicted ${first === 'cpu' ? `${cpuWhat} against ${gpuWhat}` : `${gpuWhat} against ${cpuWhat}`}, from speeds measured on this device`, predicted };
+  const what = (b: Backend) => (b === 'cpu' ? cpuWhat : gpuWhat[b as GpuBackend]!);
+  const rest = ranked.filter((b) => b !== first).map(what).join(', ');
+  return { order, why: `auto chose ${NAMES[first]}: predicted ${what(first)} against ${rest}, from speeds measured on this device`, predicted };
 }
 
 /** Measures what chooseAuto needs and is missing, on a 128² copy of `map`: the CPU worker's fast
@@ -118,7 +160,10 @@ export function chooseAuto(products: number, inputPixels: number, method: 'fast'
  * ≈ 1 s on SwiftShader; a failed GPU is remembered with its error. */
 async function probe(map: Pkg.Map, shininess: number[], method: 'fast' | 'exact', signal?: AbortSignal, progress: (done: number, total: number) => void = () => {}) {
   const needCpu = method === 'fast' ? speeds.fastPerPixel === undefined : speeds.exact.cpu === undefined;
-  const needGpu = !(['webgpu', 'webgl2'] as const).some((g) => speeds.exact[g] && !speeds.failed[g]) && !(speeds.failed.webgpu && speeds.failed.webgl2);
+  // A GPU is measured for the fast method once its worker has run it (its CPU part and its exact
+  // lobes' rate), or its fast method failed in a worker (then the exact rate is what counts).
+  const known = (g: GpuBackend) => !!speeds.exact[g] && !speeds.failed[g] && (method === 'exact' || !!speeds.gpuFastPerPixel?.[g] || !!speeds.workerFailed?.[g]);
+  const needGpu = !(['webgpu', 'webgl2'] as const).some(known) && !(speeds.failed.webgpu && speeds.failed.webgl2);
   if (!needCpu && !needGpu) return;
   const small = map.resample('angular', 128);
   // Progress: the mean of the two probes' fractions (one not needed counts as done).
@@ -136,11 +181,13 @@ async function probe(map: Pkg.Map, shininess: number[], method: 'fast' | 'exact'
     for (const g of ['webgpu', 'webgl2'] as const) {
       if (!needGpu || speeds.failed[g]) continue;
       try {
-        // The warm-up (device, shaders) as the first fifth: it is most of a first probe's time.
-        await convolve(small.resample('angular', 16), 8, shininess.slice(0, 1), g, () => {}, 'auto', signal);
+        // The warm-up (device, shaders; the fast method's worker) as the first fifth: it is most
+        // of a first probe's time. The same method as the job: the fast method runs in the GPU
+        // worker, the exact one on the page's thread, each with its own device.
+        await convolve(small.resample('angular', 16), 8, shininess.slice(0, 1), g, () => {}, 'auto', signal, method);
         frac.gpu = 0.2;
         report();
-        await convolve(small, 32, shininess, g, (d, t) => ((frac.gpu = 0.2 + (0.8 * d) / t), report()), 'auto', signal);
+        await convolve(small, 32, shininess, g, (d, t) => ((frac.gpu = 0.2 + (0.8 * d) / t), report()), 'auto', signal, method);
         break;
       } catch (e) {
         if (e instanceof Cancelled || signal?.aborted) throw e;
@@ -156,13 +203,93 @@ async function probe(map: Pkg.Map, shininess: number[], method: 'fast' | 'exact'
   for (const d of done) if (d.status === 'rejected') throw d.reason;
 }
 
-/** Records a finished run's speed for chooseAuto. */
-function measured(b: Backend, method: 'fast' | 'exact', products: number, inputPixels: number, seconds: number) {
+/** Records a finished run's speed for chooseAuto; `gpuFast`: a GPU's fast method in its worker
+ * (its CPU part's seconds, and its exact lobes' pixel products and GPU seconds). */
+function measured(b: Backend, method: 'fast' | 'exact', products: number, inputPixels: number, seconds: number, gpuFast?: { cpuSeconds: number; products: number; gpuSeconds: number }) {
   if (seconds <= 0) return;
   if (b === 'cpu' && method === 'fast') speeds.fastPerPixel = seconds / inputPixels;
-  else if (b !== 'auto' && products >= 1e7) {
+  else if (gpuFast && b !== 'cpu' && b !== 'auto') {
+    if (gpuFast.cpuSeconds > 0) (speeds.gpuFastPerPixel ??= {})[b] = gpuFast.cpuSeconds / inputPixels;
+    if (gpuFast.products >= 1e7 && gpuFast.gpuSeconds > 0) speeds.exact[b] = gpuFast.products / gpuFast.gpuSeconds;
+    delete speeds.failed[b];
+  } else if (b !== 'auto' && products >= 1e7) {
     speeds.exact[b] = products / seconds;
     if (b !== 'cpu') delete speeds.failed[b];
+  }
+}
+
+/** The GPU worker's state (tests: Cancel stops its job): 'none' (not started), 'idle', 'busy'. */
+const gpuBusy = new Set<number>();
+let gpuRuns = 0;
+/** gpu-fast jobs the GPU worker has finished (tests: the worker, not the page, ran a job). */
+export const gpuFastRuns = () => gpuRuns;
+export function gpuWorkerState(): 'none' | 'idle' | 'busy' {
+  return !workers.has(GPU_WORKER) ? 'none' : gpuBusy.size ? 'busy' : 'idle';
+}
+const GPU_WORKER = 'gpu';
+/** How long a cancelled GPU job may take to stop by itself (its worker finishing a CPU stage, or a
+ * GPU pass) before its worker is stopped (the device then opens again on the next job). */
+const GPU_CANCEL_GRACE_MS = 500;
+
+interface GpuFastResult {
+  maps: import('./worker').ConvolvedMap[];
+  mapsJson: string;
+  report: string;
+  seconds: number;
+  opened: number;
+}
+
+/** The fast method on GPU `b` in the GPU worker (worker.ts 'gpu-fast': the CPU stages off the
+ * page's thread, the exact lobes on the worker's device, kept open between jobs). Cancel
+ * (`signal`) rejects at once with Cancelled and asks the worker to stop; a worker still busy
+ * after GPU_CANCEL_GRACE_MS is stopped. */
+async function gpuFast(b: GpuBackend, map: Pkg.Map, size: number, shininess: number[], variant: string, tolerance: number, progress: (done: number, total: number) => void, signal?: AbortSignal): Promise<GpuFastResult> {
+  if (signal?.aborted) throw new Cancelled();
+  const rgb = map.rgb; // a fresh copy: transferred
+  const id = jobs + 1; // runInWorker's id for this job
+  const job = runInWorker<GpuFastResult>(
+    { op: 'gpu-fast', backend: b, layout: map.layout, width: map.width, height: map.height, rgb, size, shininess, variant, tolerance },
+    [rgb.buffer],
+    ([d, t]: [number, number]) => progress(d, t),
+    GPU_WORKER,
+  );
+  gpuBusy.add(id);
+  const settled = job.then(
+    () => void gpuRuns++,
+    () => {},
+  ).finally(() => gpuBusy.delete(id));
+  settled.catch(() => {});
+  let onAbort = () => {};
+  const aborted = new Promise<never>((_, reject) => {
+    onAbort = () => {
+      reject(new Cancelled());
+      runInWorker({ op: 'gpu-cancel', job: id }, [], undefined, GPU_WORKER).catch(() => {});
+      const t = setTimeout(() => gpuBusy.has(id) && stopWorker(GPU_WORKER), GPU_CANCEL_GRACE_MS);
+      settled.then(() => clearTimeout(t), () => clearTimeout(t));
+    };
+    signal?.addEventListener('abort', onAbort, { once: true });
+  });
+  aborted.catch(() => {});
+  try {
+    return await Promise.race([job, aborted]);
+  } finally {
+    signal?.removeEventListener('abort', onAbort);
+  }
+}
+
+/** What Details says of a fast run on a GPU: which lobes ran where, from its maps.json. */
+function fastWhere(mapsJson: string): string {
+  try {
+    const lobes = (JSON.parse(mapsJson).report?.fast?.lobes ?? []) as { lobe: { kind?: string; shininess?: number } | string; strategy: string }[];
+    const by = new Map<string, string[]>();
+    for (const l of lobes) {
+      const name = typeof l.lobe === 'object' && l.lobe && 'shininess' in l.lobe ? `s = ${l.lobe.shininess}` : 'irradiance';
+      by.set(l.strategy, [...(by.get(l.strategy) ?? []), name]);
+    }
+    const say: Record<string, string> = { 'exact-gpu': 'exact on the GPU', harmonics: 'harmonics on the CPU', direct: 'direct f64 sums on the CPU', cap: 'cap sums on the CPU', tree: 'tree on the CPU', zero: 'zero (black map)' };
+    return [...by].map(([k, v]) => `${v.join(', ')}: ${say[k] ?? k}`).join('; ');
+  } catch {
+    return '';
   }
 }
 
@@ -468,7 +595,8 @@ function webgpuAdapterInfo(): Promise<string> {
 
 /** Convolves `map` on `backend` (auto: the back end predicted fastest on this device, chooseAuto;
  * the next ones if it fails), with progress;
- * `method` is the CPU worker's (the GPUs run the exact kernel), `worker` which CPU worker, `tolerance` the fast method's
+ * `method` 'fast' (a GPU: in the GPU worker, gpuFast; the CPU: its worker, split where it pays) or
+ * 'exact' (a GPU: on the page's thread), `worker` which CPU worker, `tolerance` the fast method's
  * (a looser one for maps replaced soon, e.g. a scan's live maps); `signal` cancels it (the CPU worker is stopped, the GPU stops between tile passes) with Cancelled. */
 export async function convolve(
   map: Pkg.Map,
@@ -494,12 +622,13 @@ export async function convolve(
   }
   const inputPixels = validPixels(map.layout, map.width, map.height);
   const products = inputPixels * validPixels('angular', size, size) * (shininess.length + 1);
+  const gpuProducts = inputPixels * validPixels('angular', size, size) * gpuExactLobes(shininess);
   let order: Backend[] = [backend];
   let choice = '';
   if (backend === 'auto') {
     // auto's probes report as stage 'probe' (the page says what it is doing, not "0 %").
     await probe(map, shininess, method, signal, (d, t) => progress(d, t, 'probe'));
-    const c = chooseAuto(products, inputPixels, method, speeds);
+    const c = chooseAuto(products, inputPixels, method, speeds, gpuProducts);
     order = c.order;
     choice = c.why;
   }
@@ -551,6 +680,44 @@ export async function convolve(
         return { maps, backend: 'cpu', adapter: `CPU (wasm, ${used > 1 ? `${used} workers` : 'in a worker'}; ${method === 'fast' ? `fast method, tolerance ${tolerance.toExponential(0)}` : 'exact method'})`, seconds: (performance.now() - t0) / 1e3, skipped: errors.join('; '), choice };
       }
       if (b === 'webgl2' && !webglFloatTargets()) throw new Error('no float render targets (EXT_color_buffer_float) in this browser');
+      // The fast method in the GPU worker; where it failed there, the exact sums here (said in Details).
+      let workerNote = '';
+      if (method === 'fast' && !speeds.workerFailed?.[b as GpuBackend]) {
+        try {
+          const r = await gpuFast(b as GpuBackend, map, size, shininess, variant, tolerance, progress, signal);
+          const rep = JSON.parse(r.report);
+          const fast = JSON.parse(r.mapsJson).report?.fast;
+          const gpuSeconds = Number(fast?.seconds?.[2]) || 0;
+          const exactLobes = ((fast?.lobes ?? []) as { strategy: string }[]).filter((l) => l.strategy === 'exact-gpu').length;
+          const gpuProducts = inputPixels * validPixels('angular', size, size) * exactLobes;
+          const wall = (performance.now() - tb) / 1e3;
+          measured(b, 'fast', products, inputPixels, wall, { cpuSeconds: r.seconds - r.opened - gpuSeconds, products: gpuProducts, gpuSeconds });
+          const out = r.maps;
+          const maps: MapsLike = {
+            count: out.length,
+            map: (i) => new w.Map(out[i].layout, out[i].width, out[i].height, out[i].rgb),
+            exponent: (i) => out[i].exponent,
+            fileName: (i) => out[i].file,
+            mapsJson: () => r.mapsJson,
+          };
+          const name = rep.chosen.name || (b === 'webgpu' ? await webgpuAdapterInfo() : '') || `${rep.chosen.device_type} (the browser does not name it)`;
+          return {
+            maps,
+            backend: b,
+            adapter: `${name} (${rep.chosen.backend}); fast method, tolerance ${tolerance.toExponential(0)}, in a worker: ${fastWhere(r.mapsJson)}`,
+            seconds: (performance.now() - t0) / 1e3,
+            skipped: errors.join('; '),
+            choice,
+          };
+        } catch (e) {
+          if (e instanceof Cancelled || signal?.aborted) throw new Cancelled();
+          // Cannot open the device in a worker (or the method failed there): this back end runs
+          // the exact sums on the page's thread from now on.
+          const m = String((e as Error).message ?? e);
+          (speeds.workerFailed ??= {})[b as GpuBackend] = m;
+          workerNote = `; its fast method failed in a worker (${m}): exact sums on the page's thread`;
+        }
+      } else if (method === 'fast') workerNote = `; its fast method failed in a worker (${speeds.workerFailed![b as GpuBackend]}): exact sums on the page's thread`;
       const dev = await gpu(b as 'webgpu' | 'webgl2');
       const token = new w.Cancel();
       const stop = () => token.cancel();
@@ -569,7 +736,7 @@ export async function convolve(
       return {
         maps,
         backend: b,
-        adapter: `${name} (${rep.chosen.backend})`,
+        adapter: `${name} (${rep.chosen.backend}); exact sums${workerNote}`,
         seconds: (performance.now() - t0) / 1e3,
         skipped: errors.join('; '),
         choice,

@@ -8,7 +8,7 @@ import { PLYLoader } from 'three/examples/jsm/loaders/PLYLoader.js';
 import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
 import { mergeGeometries } from 'three/examples/jsm/utils/BufferGeometryUtils.js';
 import { zipSync, unzipSync, gunzipSync } from 'fflate';
-import { wasm, gpu, convolve, chooseAuto, speeds, runInWorker, cancelWorker, warmWorker, dropDevices, Cancelled, memoryNeeded, memoryBudget, validPixels, cpuWorkerNames, cpuWorkers, splitConvolve, type Backend, type Result, type MapsLike } from './envlight';
+import { wasm, gpu, convolve, chooseAuto, gpuExactLobes, speeds, gpuWorkerState, gpuFastRuns, runInWorker, cancelWorker, warmWorker, dropDevices, Cancelled, memoryNeeded, memoryBudget, validPixels, cpuWorkerNames, cpuWorkers, splitConvolve, type Backend, type Result, type MapsLike } from './envlight';
 import { paperMaterial, backgroundMaterial, mapTexture, lighting } from './material';
 import { ScanSession, type MergedLike, openCamera, openOrientation, exposureSweep, intrinsicsFromFov, guidance, missingParts, cameraFromDevice, qrot, injected, type Camera, type Orientation, type Q } from './scan';
 import { store, type StoredFrame, type StoredHeader } from './store';
@@ -1903,11 +1903,11 @@ function setOrientation(q: Q) {
 
 // The same convolution as the UI, compared in the page with maps the CLI wrote, by the GPU tests'
 // metric: |gpu − cli| / max(|cli|, 1e-6 · peak of that map).
-async function compareWithCli(o: { input: string; cli: string; size: number; shininess: number[]; backend: Backend }) {
+async function compareWithCli(o: { input: string; cli: string; size: number; shininess: number[]; backend: Backend; method?: 'fast' | 'exact' }) {
   const w = await wasm();
   const bytes = await fetchBytes(o.input);
   const map = w.readMap(bytes, o.input.split('/').pop()!);
-  const r = await convolve(map, o.size, o.shininess, o.backend);
+  const r = await convolve(map, o.size, o.shininess, o.backend, () => {}, 'auto', undefined, o.method ?? 'fast');
   let maxRel = 0;
   let at = '';
   for (let i = 0; i < r.maps.count; i++) {
@@ -2060,13 +2060,111 @@ async function cancelSplit(o: { input: string; size: number; shininess: number[]
   return { before, after: cpuWorkerNames(), ended };
 }
 
+/** `input` (resampled to `inputSize`² angular if given) by the fast method on GPU `backend` (the
+ * GPU worker) and in the CPU worker (one worker), compared by the tolerance's metric per map:
+ * max |gpu − cpu| / (|cpu| + 0.01·mean|cpu| of that map); what the GPU's maps.json says (method,
+ * each lobe's strategy, the spot check) and whether the GPU worker ran the job (tests/browser.mjs
+ * ONLY=gpufast, bench.mjs). */
+async function compareGpuFast(o: { input: string; inputSize?: number; size: number; shininess: number[]; backend: 'webgpu' | 'webgl2'; tolerance: number }) {
+  const w = await wasm();
+  const src = w.readMap(await fetchBytes(o.input), o.input.split('/').pop()!);
+  const map = o.inputSize ? src.resample('angular', o.inputSize) : src;
+  const runs = gpuFastRuns();
+  const g = await convolve(map, o.size, o.shininess, o.backend, () => {}, 'auto', undefined, 'fast', 'convolve', o.tolerance);
+  const ranInWorker = gpuFastRuns() - runs;
+  const worker = gpuWorkerState();
+  const c = await convolve(map, o.size, o.shininess, 'cpu', () => {}, 'auto', undefined, 'fast', 'convolve', o.tolerance, 1);
+  let maxErr = 0;
+  let at = '';
+  const perMap: number[] = [];
+  for (let i = 0; i < Math.min(g.maps.count, c.maps.count); i++) {
+    const [a, b] = [g.maps.map(i), c.maps.map(i)];
+    const [x, y] = [a.rgb, b.rgb];
+    a.free();
+    b.free();
+    if (x.length !== y.length) throw new Error(`${g.maps.fileName(i)}: ${x.length} values on the GPU, ${y.length} on the CPU`);
+    let mean = 0;
+    for (const v of y) mean += Math.abs(v);
+    mean /= y.length;
+    let e = 0;
+    for (let k = 0; k < y.length; k++) {
+      const d = Math.abs(x[k] - y[k]) / (Math.abs(y[k]) + 0.01 * mean);
+      if (d > e || Number.isNaN(d)) e = Number.isNaN(d) ? Infinity : d;
+      if (e > maxErr) {
+        maxErr = e;
+        at = `${g.maps.fileName(i)} value ${k}: GPU ${x[k]} CPU ${y[k]}`;
+      }
+    }
+    perMap.push(e);
+  }
+  const j = JSON.parse(g.maps.mapsJson());
+  const lobes = (j.report?.fast?.lobes ?? []).map((l: { lobe: { shininess?: number } | string; strategy: string }) => `${typeof l.lobe === 'object' && 'shininess' in l.lobe ? l.lobe.shininess : 'E'} ${l.strategy}`);
+  if (map !== src) map.free();
+  src.free();
+  return {
+    maxErr,
+    perMap,
+    at,
+    maps: [g.maps.count, c.maps.count],
+    method: j.method,
+    backendJson: j.backend,
+    lobes,
+    spot: j.report?.fast?.spot_check ?? null,
+    // wasm has no CPU clock: the fast report's direct time is the GPU's exact lobes alone.
+    gpuSeconds: Number(j.report?.fast?.seconds?.[2]) || 0,
+    adapter: g.adapter,
+    backend: g.backend,
+    ranInWorker,
+    worker,
+    seconds: [g.seconds, c.seconds],
+    cpuJson: JSON.parse(c.maps.mapsJson()).method,
+  };
+}
+
+/** Starts the fast method on GPU `backend` and cancels it after `afterMs`: how the job ended, the
+ * GPU worker's state just before the Cancel and once it settled (busy → idle: it stopped by
+ * itself; none: it was stopped), and a small job after it (the worker usable again). */
+async function cancelGpuFast(o: { input: string; size: number; shininess: number[]; backend: 'webgpu' | 'webgl2'; afterMs: number }) {
+  const w = await wasm();
+  const map = w.readMap(await fetchBytes(o.input), o.input.split('/').pop()!);
+  const ac = new AbortController();
+  const job = convolve(map, o.size, o.shininess, o.backend, () => {}, 'auto', ac.signal, 'fast');
+  await new Promise((r) => setTimeout(r, o.afterMs));
+  const before = gpuWorkerState();
+  const t0 = performance.now();
+  ac.abort();
+  let ended = '';
+  try {
+    await job;
+    ended = 'finished';
+  } catch (e) {
+    ended = e instanceof Cancelled ? 'cancelled' : `error: ${(e as Error).message}`;
+  }
+  const rejectedMs = performance.now() - t0;
+  // The worker settles within the grace period (envlight.ts GPU_CANCEL_GRACE_MS) or is stopped.
+  for (let i = 0; i < 100 && gpuWorkerState() === 'busy'; i++) await new Promise((r) => setTimeout(r, 50));
+  const after = gpuWorkerState();
+  const small = map.resample('angular', 32);
+  let next = '';
+  try {
+    const r = await convolve(small, 8, o.shininess, o.backend, () => {}, 'auto', undefined, 'fast');
+    next = `${r.maps.count} maps on ${r.backend}`;
+  } catch (e) {
+    next = `error: ${(e as Error).message}`;
+  }
+  small.free();
+  map.free();
+  return { before, after, ended, rejectedMs, next };
+}
+
 // Benchmarks (web/tests/bench.mjs): timings only, no assertions.
 async function benchConvolve(o: { input: string; size: number; shininess: number[]; backend: Backend; repeat: number; warm?: boolean; method?: 'fast' | 'exact'; workers?: number }) {
   const w = await wasm();
   const map = w.readMap(await fetchBytes(o.input), o.input.split('/').pop()!);
   // Warm-up: device, shader compile, auto's calibration; the CPU worker's wasm (a tiny map).
-  if (o.warm !== false) await convolve(map, 8, o.shininess, o.backend);
-  else await convolve(map.resample('angular', 16), 8, o.shininess, o.backend);
+  const m = o.method ?? 'fast';
+  if (o.warm !== false) await convolve(map, 8, o.shininess, o.backend, () => {}, 'auto', undefined, m);
+  else await convolve(map.resample('angular', 16), 8, o.shininess, o.backend, () => {}, 'auto', undefined, m);
   let best = Infinity;
   let r: Result | null = null;
   for (let i = 0; i < o.repeat; i++) {
@@ -2441,6 +2539,9 @@ const ready = (async () => {
   benchConvolve,
   compareSplit,
   cancelSplit,
+  compareGpuFast,
+  cancelGpuFast,
+  gpuWorkerState,
   benchMerge,
   benchScan,
   benchShading,
@@ -2455,6 +2556,7 @@ const ready = (async () => {
   arrowBox,
   missingParts: (cov: number[], n: number, view: [number, number, number] | null) => missingParts(Float32Array.from(cov), n, view),
   chooseAuto,
+  gpuExactLobes,
   speeds: () => JSON.parse(JSON.stringify(speeds)),
   exportEngines: async () => btoa(Array.from(await exportEngines(), (c) => String.fromCharCode(c)).join('')),
   checkEngineFiles,

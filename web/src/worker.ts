@@ -37,6 +37,13 @@ export type Job =
   | { op: 'split-spot'; key: number; size: number; shininess: number[]; plan: string; from: number; to: number }
   | { op: 'split-finish'; sums: Float64Array; direct: number; quadrature: string; spot?: Float64Array }
   | { op: 'split-done'; key: number }
+  // The fast method on a GPU (envlight-wasm gpu_fast.rs): its CPU stages (plan, harmonics, spot
+  // check; seconds on a phone) here, off the page's thread, the lobes it leaves to an exact kernel
+  // on this worker's device (opened once per back end, kept between jobs). 'gpu-cancel' stops job
+  // `job` between GPU passes (its CPU stages run to their end: the page stops the worker if that
+  // takes long).
+  | { op: 'gpu-fast'; backend: 'webgpu' | 'webgl2'; layout: string; width: number; height: number; rgb: Float32Array; size: number; shininess: number[]; variant: string; tolerance: number }
+  | { op: 'gpu-cancel'; job: number }
   // Nothing: the worker's wasm package compiled (warmWorker).
   | { op: 'warm' }
   // 8-bit RGB → PNG bytes (a scan's frames, stored and exported): no wasm needed.
@@ -211,6 +218,20 @@ function mapsOf(r: w.Maps): { maps: ConvolvedMap[]; mapsJson: string } {
 }
 let mergeScan: w.Scan | null = null;
 
+// This worker's GPU devices (gpu-fast), opened on first use; a lost one is opened again.
+const gpuDevices = new Map<string, Promise<w.Gpu>>();
+function gpuDevice(b: 'webgpu' | 'webgl2'): Promise<w.Gpu> {
+  let d = gpuDevices.get(b);
+  if (!d) {
+    d = w.Gpu.open(b);
+    gpuDevices.set(b, d);
+    d.catch(() => gpuDevices.delete(b));
+  }
+  return d;
+}
+// The running gpu-fast jobs' cancel tokens, by message id.
+const gpuJobs = new Map<number, w.Cancel>();
+
 // The wasm package is compiled on a worker's first job (warmWorker sends 'warm' at once); the
 // PNG worker never needs it and never loads it.
 let ready: Promise<unknown> | null = null;
@@ -224,6 +245,30 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job; module?: WebAsse
     if (job.op !== 'png') await (ready ??= init(module ? { module_or_path: module } : undefined));
     if (job.op === 'warm') {
       post({ ok: true });
+    } else if (job.op === 'gpu-cancel') {
+      gpuJobs.get(job.job)?.cancel();
+      post({ ok: true });
+    } else if (job.op === 'gpu-fast') {
+      const t0 = performance.now();
+      const dev = await gpuDevice(job.backend);
+      const opened = (performance.now() - t0) / 1e3;
+      const map = new w.Map(job.layout, job.width, job.height, job.rgb);
+      const token = new w.Cancel();
+      gpuJobs.set(id, token);
+      let r: w.Maps;
+      try {
+        r = (await dev.convolveFast(map, 'angular', job.size, new Float64Array(job.shininess), job.variant, job.tolerance, undefined, progressEvery(post), token.handle())) as w.Maps;
+      } catch (e) {
+        if (/lost/i.test(String((e as Error).message ?? e))) gpuDevices.delete(job.backend);
+        throw e;
+      } finally {
+        gpuJobs.delete(id);
+        token.free();
+        map.free();
+      }
+      const seconds = (performance.now() - t0) / 1e3;
+      const { maps, mapsJson } = mapsOf(r);
+      post({ ok: true, maps, mapsJson, report: dev.report(), seconds, opened }, maps.map((m) => m.rgb.buffer));
     } else if (job.op === 'png') {
       const c = new OffscreenCanvas(job.width, job.height);
       const g = c.getContext('2d')!;

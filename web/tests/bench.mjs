@@ -4,6 +4,8 @@
 //   ONLY=open node tests/bench.mjs    just the time to the first lit model and to full-size maps
 //   ONLY=fast node tests/bench.mjs    just the 1024² → 256² row (CPU, fast method: split over the
 //     workers the page chooses, and in one worker)
+//   ONLY=gpufast node tests/bench.mjs  the fast method on WebGPU and WebGL2 (the GPU worker) vs the
+//     CPU worker's, venice 256² → 64², irradiance + 8 lobes, with the maps' max error
 //   ONLY=stages node tests/bench.mjs  where the wasm's time goes: the same package in Node (V8, as
 //     in Chromium) under V8's sampling profiler, time per stage of the fast method (wasm32 has no
 //     clock, so maps.json's `seconds` are 0 there); compare with `envlight convolve --method fast`
@@ -176,7 +178,7 @@ try {
     const split = cpu.adapter.match(/(\d+) workers/)?.[1] ?? '1';
     const gpu = {};
     for (const backend of ['webgpu', 'webgl2']) {
-      gpu[backend] = await page.evaluate((o) => window.envlight.benchConvolve(o), { input: '/bench/venice1024.exr', size: 16, shininess, backend, repeat: 1, warm: false });
+      gpu[backend] = await page.evaluate((o) => window.envlight.benchConvolve(o), { input: '/bench/venice1024.exr', size: 16, shininess, backend, repeat: 1, warm: false, method: 'exact' });
     }
     // Valid output pixels of an N² angular map grow as N²: 256² has 256 times 16²'s.
     const scale = (256 * 256) / (16 * 16);
@@ -185,6 +187,34 @@ try {
     console.log('|---|---|---|---|');
     console.log(`CPU worker's maps vs envlight convolve --method fast (native): max relative difference ${cpu.maxRel.toExponential(2)} (${cpu.at})`);
     console.log(`| ${cpu.seconds.toFixed(2)} | ${one.seconds.toFixed(2)} | ≈ ${(gpu.webgpu.seconds * scale).toFixed(0)} (16²: ${gpu.webgpu.seconds.toFixed(2)} s × ${scale}) | ≈ ${(gpu.webgl2.seconds * scale).toFixed(0)} (16²: ${gpu.webgl2.seconds.toFixed(2)} s × ${scale}) |`);
+    await page.close();
+  }
+  if (process.env.ONLY === 'gpufast') {
+    // The fast method on the GPUs (the GPU worker: the CPU's plan, harmonics and spot check there,
+    // irradiance and s = 1 exact on the GPU) against the CPU worker's fast method (one worker), the
+    // same job, one run each after a warm-up (device, shaders, wasm); the maps' max error vs the
+    // CPU worker's by the tolerance's metric, and the exact method on each GPU for scale.
+    const page = await browser.newPage({ viewport: { width: 640, height: 360 } });
+    await page.goto(`http://127.0.0.1:${server.address().port}/?test`);
+    await page.evaluate(() => window.envlight.ready);
+    const shininess = [1, 5, 10, 20, 40, 60, 100, 160];
+    const input256 = join(out, 'venice256.exr');
+    execFileSync(envlight, ['convert', join(root, 'fixtures/hdri/venice.exr'), '--layout', 'angular', '--size', '256', '--out', input256, '--force'], { stdio: 'pipe' });
+    console.log(`\nvenice → 256² angular → 64² angular, irradiance + 8 Phong lobes (s = ${shininess.join(', ')}), T = 1e-4, one run each (SwiftShader: the GPUs are this machine's CPU)`);
+    console.log('| back end | fast (s) | of which GPU exact lobes (s) | CPU worker fast, same run (s) | max error vs CPU fast | exact method (s) |');
+    console.log('|---|---|---|---|---|---|');
+    for (const backend of ['webgpu', 'webgl2']) {
+      try {
+        await page.evaluate((o) => window.envlight.compareGpuFast(o), { input: '/bench/venice128.exr', inputSize: 32, size: 8, shininess, backend, tolerance: 1e-4 });
+        const r = await page.evaluate((o) => window.envlight.compareGpuFast(o), { input: '/bench/venice256.exr', size: 64, shininess, backend, tolerance: 1e-4 });
+        const ex = await page.evaluate((o) => window.envlight.benchConvolve(o), { input: '/bench/venice256.exr', size: 64, shininess, backend, repeat: 1, warm: false, method: 'exact' });
+        console.log(`| ${backend} | ${r.seconds[0].toFixed(2)} | ${r.gpuSeconds.toFixed(2)} | ${r.seconds[1].toFixed(2)} | ${r.maxErr.toExponential(2)} | ${ex.seconds.toFixed(2)} |`);
+        console.log(`  ${r.adapter}`);
+      } catch (e) {
+        console.log(`| ${backend} | failed: ${e.message.split('\n')[0]} | | | | |`);
+      }
+    }
+    console.log(`  load while measuring: ${(await import('node:os')).loadavg().map((v) => v.toFixed(2)).join(' ')} (1/5/15 min) on ${(await import('node:os')).cpus().length} cores`);
     await page.close();
   }
   // Opening the app as a person does (no test mode): the first lit model (quick 32² maps from a

@@ -17,13 +17,15 @@
 //  * one job at a time: a long compute, then another map imported: the maps shown and exported are
 //    the new map's; Cancel keeps the maps in use;
 //  * the CPU fast method split over several workers equals one worker's bit for bit (maps and
-//    maps.json), and Cancel stops every worker of the job (tests/split_checks.mjs).
+//    maps.json), and Cancel stops every worker of the job (tests/split_checks.mjs);
+//  * the fast method on WebGPU and WebGL2 in the GPU worker agrees with the CPU worker's within 2T,
+//    maps.json says which lobes the GPU summed, Cancel stops it (ONLY=gpufast).
 // The app is served by web/serve.sh (`vite preview`, what `./run.sh web` runs); the fixtures and the
 // CLI's output by a local server of this script (CORS).
 //
 //   node tests/browser.mjs            (after `npm run build` and a release build of the CLI)
 //   UPDATE_REFERENCE=1 node tests/browser.mjs    rewrites the images in tests/reference/
-//   ONLY=ui|live|ao|split node tests/browser.mjs       just that part
+//   ONLY=ui|live|ao|split|gpufast node tests/browser.mjs       just that part
 //   ENVLIGHT_WEB_FULL=1 node tests/browser.mjs   also the printed-only live map sizes (64², the scan's full size; ~50 s)
 // Each phase's wall time is printed as it ends and as a table at the exit.
 import { chromium } from 'playwright-core';
@@ -760,7 +762,57 @@ async function splitTests() {
   phase('split CPU convolution (bit-identical, Cancel)');
 }
 
-const only = { ui: uiTests, live: liveTests, ao: aoTests, shadow: shadowTests, engines: engineTests, split: splitTests }[process.env.ONLY ?? ''];
+/** The fast method on the GPUs, in the GPU worker (ONLY=gpufast): venice 128² → 32² at T = 1e-3
+ * on WebGPU and WebGL2 (SwiftShader) against the CPU worker's fast maps of the same job, by the
+ * tolerance's metric (each within T of the exact maps, so within 2T of each other); maps.json
+ * says method fast with the lobes the GPU summed ("exact-gpu") and a passed spot check; the GPU
+ * worker ran it (not the page's thread); Cancel stops it and the worker takes the next job. */
+async function gpuFastTests() {
+  const f = join(out, 'venice128.exr');
+  if (!existsSync(f)) execFileSync(envlight, ['convert', join(root, 'fixtures/hdri/venice.exr'), '--layout', 'angular', '--size', '128', '--out', f, '--force'], { stdio: 'pipe' });
+  const p = await browser.newPage({ viewport: { width: 640, height: 360 } });
+  p.on('pageerror', (e) => logs.push(`gpufast pageerror: ${e.message}`));
+  try {
+    await p.goto(`${base}/?test`);
+    await p.evaluate(() => window.envlight.ready);
+    const T = 1e-3;
+    // s = 1 is a tree lobe (exact on the GPU), 10 and 60 harmonics, 300 f64 on the CPU (> 100).
+    const sh = [1, 10, 60, 300];
+    for (const backend of ['webgpu', 'webgl2']) {
+      try {
+        const r = await p.evaluate((o) => window.envlight.compareGpuFast(o), { input: `${fx}/test-output/venice128.exr`, size: 32, shininess: sh, backend, tolerance: T });
+        // Irradiance and s = 1 (tree lobes) always go to the GPU; s = 300 (> 100, f64) never; s = 60 at
+        // this small size too (its direct sum is cheaper than harmonics: the cost model's choice).
+        const gpuLobes = r.lobes.filter((l) => l.endsWith('exact-gpu')).map((l) => l.split(' ')[0]);
+        const lobesOk = gpuLobes.includes('E') && gpuLobes.includes('1') && !gpuLobes.includes('300') && r.lobes.some((l) => !l.endsWith('exact-gpu'));
+        const spotOk = r.spot && r.spot.pixels > 0 && r.spot.max_error_all <= T;
+        check(
+          r.backend === backend && r.maps[0] === sh.length + 1 && r.maps[0] === r.maps[1] && r.maxErr <= 2 * T && r.method === 'fast' && lobesOk && spotOk && r.ranInWorker === 1 && r.worker === 'idle' && /in a worker/.test(r.adapter),
+          `${backend} fast method in the GPU worker vs the CPU worker's fast maps (venice 128² → 32², T = ${T}): max error ${r.maxErr.toExponential(2)} ≤ 2T (per map ${r.perMap.map((e) => e.toExponential(1)).join(', ')}; ${r.at}); maps.json method ${r.method}, lobes ${r.lobes.join(', ')}, spot check ${r.spot ? `${r.spot.pixels} px, max ${Number(r.spot.max_error_all).toExponential(2)}` : 'none'}; jobs run by the GPU worker: ${r.ranInWorker}, worker ${r.worker}; ${r.seconds.map((t) => t.toFixed(2)).join(' s vs ')} s; ${r.adapter}`,
+        );
+      } catch (e) {
+        check(false, `${backend} fast method in the GPU worker: ${e.message.split('\n')[0]}`);
+      }
+    }
+    // Cancel while the worker plans (its CPU stages): the job rejects as cancelled at once, the
+    // worker is idle again or stopped, and the next job runs.
+    for (const [backend, afterMs] of [['webgpu', 300]]) {
+      try {
+        const r = await p.evaluate((o) => window.envlight.cancelGpuFast(o), { input: `${fx}/test-output/venice128.exr`, size: 64, shininess: [0.5, 1, 10, 60, 300], backend, afterMs });
+        check(r.before === 'busy' && r.ended === 'cancelled' && r.after !== 'busy' && /^6 maps on /.test(r.next),
+          `Cancel stops the ${backend} fast method in the GPU worker: worker ${r.before} → ${r.after} (${r.after === 'none' ? 'stopped after the grace period' : 'stopped by itself'}), the job ${r.ended} after ${r.rejectedMs.toFixed(0)} ms; then ${r.next}`);
+      } catch (e) {
+        check(false, `Cancel of the ${backend} fast method: ${e.message.split('\n')[0]}`);
+      }
+    }
+  } catch (e) {
+    check(false, `GPU fast method: ${e.message.split('\n')[0]}`);
+  }
+  await p.close();
+  phase('GPU fast method in the GPU worker (vs the CPU worker, Cancel)');
+}
+
+const only = { ui: uiTests, live: liveTests, ao: aoTests, shadow: shadowTests, engines: engineTests, split: splitTests, gpufast: gpuFastTests }[process.env.ONLY ?? ''];
 if (only) {
   try {
     await only();
@@ -784,7 +836,8 @@ try {
     try {
       const r = await page.evaluate(
         (o) => window.envlight.compareWithCli(o),
-        { input: `${fx}/test-output/hall64.exr`, cli: `${fx}/test-output/cli`, size: 32, shininess, backend },
+        // The exact sums on the page's thread (the fast method in the GPU worker: ONLY=gpufast).
+        { input: `${fx}/test-output/hall64.exr`, cli: `${fx}/test-output/cli`, size: 32, shininess, backend, method: 'exact' },
       );
       check(r.backend === backend && r.maxRel <= 1e-3, `${backend}: ${r.maps} maps on ${r.adapter} in ${r.seconds.toFixed(2)} s, max relative error vs envlight convolve ${r.maxRel.toExponential(2)} (${r.at})`);
     } catch (e) {
@@ -836,26 +889,47 @@ try {
   const st = await app.evaluate(() => window.envlight.state());
   check(st.result && !st.error && /auto chose|nothing measured/.test(st.status), `opening the app computes maps: ${st.status}${st.error ? ' — error: ' + st.error : ''}`);
   // auto's choice by predicted time (chooseAuto, pure) with made-up speeds: venice (131 072 input
-  // pixels) → 64², 4 maps = 1.7e9 pixel products. SwiftShader-like (WebGPU 2e8 products/s: 8.4 s;
-  // the fast method 4e-5 s a pixel: 5.2 s) → the CPU worker; a phone GPU (2e10/s: 0.08 s) → WebGPU;
-  // nothing measured → the fixed order; a failed WebGPU is left out; the CPU's exact method at its
-  // own measured rate (1e9/s: 1.7 s) beats WebGL2 at 2e8/s; no GPU works → the CPU alone.
+  // pixels) → 64², 4 maps = 1.7e9 pixel products, of which the GPUs' fast method sums 1 map
+  // exactly (irradiance; s = 10, 60, 300 on the CPU) = 4.2e8. SwiftShader-like (WebGPU 2e8
+  // products/s; the CPU worker's fast method 4e-5 s a pixel: 5.2 s) with the GPU worker's CPU part
+  // not measured yet (taken as the CPU worker's whole fast method: 5.2 + 2.1 s) → the CPU worker; a
+  // phone GPU (2e10/s, its worker's CPU part 1e-5 s a pixel: 1.3 + 0.02 s) → WebGPU; nothing
+  // measured → the fixed order; a failed WebGPU is left out; the CPU's exact method at its own
+  // measured rate (1e9/s: 1.7 s) beats WebGL2's exact sums at 2e8/s (8.4 s); no GPU works → the CPU
+  // alone; SwiftShader with the GPU worker measured (1.3 + 2.1 s) → WebGPU; its fast method failed
+  // in a worker → its exact sums (8.4 s) → the CPU worker; with 3 of the 4 maps exact (s = 0, 1, 2:
+  // 1.3 + 6.3 s) → the CPU worker again.
   const cases = await app.evaluate(() => {
     const c = window.envlight.chooseAuto;
     const P = 131072 * (Math.PI / 4) * 64 * 64 * 4;
     return [
-      c(P, 131072, 'fast', { exact: { webgpu: 2e8 }, fastPerPixel: 4e-5, failed: {} }),
-      c(P, 131072, 'fast', { exact: { webgpu: 2e10 }, fastPerPixel: 4e-5, failed: {} }),
-      c(P, 131072, 'fast', { exact: {}, failed: {} }),
-      c(P, 131072, 'fast', { exact: { webgl2: 2e10 }, fastPerPixel: 4e-5, failed: { webgpu: 'no WebGPU' } }),
-      c(P, 131072, 'exact', { exact: { webgl2: 2e8, cpu: 1e9 }, fastPerPixel: 4e-5, failed: {} }),
-      c(P, 131072, 'fast', { exact: {}, fastPerPixel: 4e-5, failed: { webgpu: 'no WebGPU', webgl2: 'no float render targets' } }),
+      c(P, 131072, 'fast', { exact: { webgpu: 2e8 }, fastPerPixel: 4e-5, failed: {} }, P / 4),
+      c(P, 131072, 'fast', { exact: { webgpu: 2e10 }, fastPerPixel: 4e-5, gpuFastPerPixel: { webgpu: 1e-5 }, failed: {} }, P / 4),
+      c(P, 131072, 'fast', { exact: {}, failed: {} }, P / 4),
+      c(P, 131072, 'fast', { exact: { webgl2: 2e10 }, fastPerPixel: 4e-5, gpuFastPerPixel: { webgl2: 1e-5 }, failed: { webgpu: 'no WebGPU' } }, P / 4),
+      c(P, 131072, 'exact', { exact: { webgl2: 2e8, cpu: 1e9 }, fastPerPixel: 4e-5, failed: {} }, P / 4),
+      c(P, 131072, 'fast', { exact: {}, fastPerPixel: 4e-5, failed: { webgpu: 'no WebGPU', webgl2: 'no float render targets' } }, P / 4),
+      c(P, 131072, 'fast', { exact: { webgpu: 2e8 }, fastPerPixel: 4e-5, gpuFastPerPixel: { webgpu: 1e-5 }, failed: {} }, P / 4),
+      c(P, 131072, 'fast', { exact: { webgpu: 2e8 }, fastPerPixel: 4e-5, gpuFastPerPixel: { webgpu: 1e-5 }, failed: {}, workerFailed: { webgpu: 'no adapter in a worker' } }, P / 4),
+      c(P, 131072, 'fast', { exact: { webgpu: 2e8 }, fastPerPixel: 4e-5, gpuFastPerPixel: { webgpu: 1e-5 }, failed: {} }, (3 * P) / 4),
     ];
   });
   const orders = cases.map((c) => c.order.join(' '));
-  const want = ['cpu webgpu webgl2', 'webgpu cpu webgl2', 'webgpu webgl2 cpu', 'webgl2 cpu', 'cpu webgl2 webgpu', 'cpu'];
-  check(orders.every((o, i) => o === want[i]) && /CPU worker/.test(cases[0].why.split(':')[0]) && Math.abs(cases[0].predicted.webgpu - 8.4) < 0.1 && Math.abs(cases[0].predicted.cpu - 5.24) < 0.01,
-    `auto by predicted time (made-up speeds): ${orders.map((o, i) => `[${o}]${o === want[i] ? '' : ` (want [${want[i]}])`}`).join(', ')}; "${cases[0].why}"`);
+  const want = ['cpu webgpu webgl2', 'webgpu cpu webgl2', 'webgpu webgl2 cpu', 'webgl2 cpu', 'cpu webgl2 webgpu', 'cpu', 'webgpu cpu webgl2', 'cpu webgpu webgl2', 'cpu webgpu webgl2'];
+  const near = (a, b) => Math.abs(a - b) < 0.01;
+  const P = 131072 * (Math.PI / 4) * 64 * 64 * 4;
+  const predOk =
+    near(cases[0].predicted.webgpu, 131072 * 4e-5 + P / 4 / 2e8) && near(cases[0].predicted.cpu, 5.24) && /not yet measured on this GPU's worker/.test(cases[0].why) &&
+    near(cases[1].predicted.webgpu, 131072 * 1e-5 + P / 4 / 2e10) &&
+    near(cases[4].predicted.webgl2, P / 2e8) &&
+    near(cases[6].predicted.webgpu, 131072 * 1e-5 + P / 4 / 2e8) && /^auto chose WebGPU: predicted WebGPU \(fast method\)/.test(cases[6].why) && /CPU part/.test(cases[6].why) && /exact lobes on the GPU/.test(cases[6].why) &&
+    near(cases[7].predicted.webgpu, P / 2e8) && /fast method failed in a worker/.test(cases[7].why) &&
+    near(cases[8].predicted.webgpu, 131072 * 1e-5 + (3 * P) / 4 / 2e8);
+  check(orders.every((o, i) => o === want[i]) && /CPU worker/.test(cases[0].why.split(':')[0]) && predOk,
+    `auto by predicted time (made-up speeds): ${orders.map((o, i) => `[${o}]${o === want[i] ? '' : ` (want [${want[i]}])`}`).join(', ')}; predictions ${cases.map((c) => JSON.stringify(c.predicted)).join(' ')}; "${cases[6].why}"`);
+  // The lobes the fast method leaves to a GPU (fast/mod.rs with defer): irradiance and s < 3.
+  const lobes = await app.evaluate(() => [[10, 60, 300], [0, 1, 2, 10], [0.5, 2.5, 3, 100]].map((s) => window.envlight.gpuExactLobes(s)));
+  check(lobes.join(',') === '1,4,3', `the GPU's exact lobes predicted for s = 10,60,300 / 0,1,2,10 / 0.5,2.5,3,100: ${lobes.join(', ')} (want 1, 4, 3)`);
   const sp = await app.evaluate(() => window.envlight.speeds());
   console.log(`note speeds auto measured in this browser (SwiftShader): ${JSON.stringify(sp)}`);
   const pixel = () =>
@@ -1149,6 +1223,7 @@ try {
   await liveTests();
   await aoTests();
   await splitTests();
+  await gpuFastTests();
   await shadowTests(); // runs engineTests on its page
 
   // ---- Failures a person meets.
