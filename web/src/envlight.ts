@@ -66,6 +66,8 @@ export interface Result {
   skipped: string;
   /** What auto predicted and chose, in words ("" when a back end was forced). */
   choice: string;
+  /** A GPU's fast method: whether the GPU worker's device was already open (kept from a job before). */
+  deviceReused?: boolean;
 }
 
 type GpuBackend = 'webgpu' | 'webgl2';
@@ -92,9 +94,13 @@ export const validPixels = (layout: string, w: number, h: number) => (layout ===
 
 /** The lobes the fast method leaves to a GPU's exact kernel (envlight-convolve fast/mod.rs, staged
  * with `defer`): irradiance and every s < 3 (the tree's lobes s = 0, 1, 2, and those harmonics do
- * not serve below 3). A lobe ≥ 3 that its cost model sends to a direct sum (≤ 100) goes there too:
- * rare, not predicted. */
+ * not serve below 3). A lobe ≥ 3 that its cost model sends to a direct sum (≤ 100) goes there too
+ * (s = 5 at 64², s = 60 at 32² here): not predicted; convolve() uses the count a GPU's last run of
+ * the same job saw where there is one. */
 export const gpuExactLobes = (shininess: number[]) => 1 + shininess.filter((v) => v < 3).length;
+
+/** The exact lobes a GPU's fast method chose per job (its plan; s < 3 and small outputs send more). */
+const exactLobesSeen = new Map<string, number>();
 
 const NAMES: Record<Backend, string> = { auto: 'auto', webgpu: 'WebGPU', webgl2: 'WebGL2', cpu: 'the CPU worker' };
 const sec = (t: number) => (t < 10 ? t.toFixed(1) : t.toFixed(0));
@@ -237,6 +243,7 @@ interface GpuFastResult {
   report: string;
   seconds: number;
   opened: number;
+  reused: boolean;
 }
 
 /** The fast method on GPU `b` in the GPU worker (worker.ts 'gpu-fast': the CPU stages off the
@@ -622,7 +629,9 @@ export async function convolve(
   }
   const inputPixels = validPixels(map.layout, map.width, map.height);
   const products = inputPixels * validPixels('angular', size, size) * (shininess.length + 1);
-  const gpuProducts = inputPixels * validPixels('angular', size, size) * gpuExactLobes(shininess);
+  // The lobes a GPU's fast method sums exactly: as its last run of this job decided, else the rule.
+  const jobKey = `${map.layout} ${map.width}×${map.height} → ${size}, s = ${shininess.join(',')}, T = ${tolerance}`;
+  const gpuProducts = inputPixels * validPixels('angular', size, size) * (exactLobesSeen.get(jobKey) ?? gpuExactLobes(shininess));
   let order: Backend[] = [backend];
   let choice = '';
   if (backend === 'auto') {
@@ -680,6 +689,8 @@ export async function convolve(
         return { maps, backend: 'cpu', adapter: `CPU (wasm, ${used > 1 ? `${used} workers` : 'in a worker'}; ${method === 'fast' ? `fast method, tolerance ${tolerance.toExponential(0)}` : 'exact method'})`, seconds: (performance.now() - t0) / 1e3, skipped: errors.join('; '), choice };
       }
       if (b === 'webgl2' && !webglFloatTargets()) throw new Error('no float render targets (EXT_color_buffer_float) in this browser');
+      // A page without WebGPU is taken as a browser without it (its workers are not asked).
+      if (b === 'webgpu' && !(navigator as unknown as { gpu?: unknown }).gpu) throw new Error('WebGPU: the browser offers no adapter (WebGPU is off or unsupported here)');
       // The fast method in the GPU worker; where it failed there, the exact sums here (said in Details).
       let workerNote = '';
       if (method === 'fast' && !speeds.workerFailed?.[b as GpuBackend]) {
@@ -689,6 +700,7 @@ export async function convolve(
           const fast = JSON.parse(r.mapsJson).report?.fast;
           const gpuSeconds = Number(fast?.seconds?.[2]) || 0;
           const exactLobes = ((fast?.lobes ?? []) as { strategy: string }[]).filter((l) => l.strategy === 'exact-gpu').length;
+          exactLobesSeen.set(jobKey, exactLobes);
           const gpuProducts = inputPixels * validPixels('angular', size, size) * exactLobes;
           const wall = (performance.now() - tb) / 1e3;
           measured(b, 'fast', products, inputPixels, wall, { cpuSeconds: r.seconds - r.opened - gpuSeconds, products: gpuProducts, gpuSeconds });
@@ -708,6 +720,7 @@ export async function convolve(
             seconds: (performance.now() - t0) / 1e3,
             skipped: errors.join('; '),
             choice,
+            deviceReused: r.reused,
           };
         } catch (e) {
           if (e instanceof Cancelled || signal?.aborted) throw new Cancelled();

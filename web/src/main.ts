@@ -2114,6 +2114,7 @@ async function compareGpuFast(o: { input: string; inputSize?: number; size: numb
     gpuSeconds: Number(j.report?.fast?.seconds?.[2]) || 0,
     adapter: g.adapter,
     backend: g.backend,
+    reused: g.deviceReused,
     ranInWorker,
     worker,
     seconds: [g.seconds, c.seconds],

@@ -250,6 +250,7 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job; module?: WebAsse
       post({ ok: true });
     } else if (job.op === 'gpu-fast') {
       const t0 = performance.now();
+      const reused = gpuDevices.has(job.backend);
       const dev = await gpuDevice(job.backend);
       const opened = (performance.now() - t0) / 1e3;
       const map = new w.Map(job.layout, job.width, job.height, job.rgb);
@@ -268,7 +269,7 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job; module?: WebAsse
       }
       const seconds = (performance.now() - t0) / 1e3;
       const { maps, mapsJson } = mapsOf(r);
-      post({ ok: true, maps, mapsJson, report: dev.report(), seconds, opened }, maps.map((m) => m.rgb.buffer));
+      post({ ok: true, maps, mapsJson, report: dev.report(), seconds, opened, reused }, maps.map((m) => m.rgb.buffer));
     } else if (job.op === 'png') {
       const c = new OffscreenCanvas(job.width, job.height);
       const g = c.getContext('2d')!;

@@ -794,6 +794,13 @@ async function gpuFastTests() {
         check(false, `${backend} fast method in the GPU worker: ${e.message.split('\n')[0]}`);
       }
     }
+    // The worker keeps its device between jobs: a second WebGPU job finds it open.
+    try {
+      const r = await p.evaluate((o) => window.envlight.compareGpuFast(o), { input: `${fx}/test-output/venice128.exr`, inputSize: 64, size: 16, shininess: sh, backend: 'webgpu', tolerance: T });
+      check(r.reused === true && r.ranInWorker === 1 && r.maxErr <= 2 * T, `the GPU worker keeps its WebGPU device between jobs (second job: device ${r.reused ? 'reused' : 'opened again'}; max error ${r.maxErr.toExponential(2)})`);
+    } catch (e) {
+      check(false, `second WebGPU fast job: ${e.message.split('\n')[0]}`);
+    }
     // Cancel while the worker plans (its CPU stages): the job rejects as cancelled at once, the
     // worker is idle again or stopped, and the next job runs.
     for (const [backend, afterMs] of [['webgpu', 300]]) {
