@@ -224,18 +224,23 @@ function measured(b: Backend, method: 'fast' | 'exact', products: number, inputP
   }
 }
 
-/** The GPU worker's state (tests: Cancel stops its job): 'none' (not started), 'idle', 'busy'. */
+/** The GPU worker's state (tests: Cancel stops its job): 'stopping' (a cancelled job's worker,
+ * out of service, still winding down), else 'none' (not started), 'idle', 'busy'. */
 const gpuBusy = new Set<number>();
 let gpuRuns = 0;
 /** gpu-fast jobs the GPU worker has finished (tests: the worker, not the page, ran a job). */
 export const gpuFastRuns = () => gpuRuns;
-export function gpuWorkerState(): 'none' | 'idle' | 'busy' {
+export function gpuWorkerState(): 'none' | 'idle' | 'busy' | 'stopping' {
+  if ([...workers.keys()].some((n) => n.startsWith(`${GPU_WORKER}~`))) return 'stopping';
   return !workers.has(GPU_WORKER) ? 'none' : gpuBusy.size ? 'busy' : 'idle';
 }
 const GPU_WORKER = 'gpu';
+/** Cancelled GPU jobs whose worker stopped by itself in the grace period, and those stopped by the page. */
+const cancelStats = { stoppedItself: 0, stoppedByPage: 0 };
+export const gpuCancelStats = () => ({ ...cancelStats });
 /** How long a cancelled GPU job may take to stop by itself (its worker finishing a CPU stage, or a
  * GPU pass) before its worker is stopped (the device then opens again on the next job). */
-const GPU_CANCEL_GRACE_MS = 500;
+const GPU_CANCEL_GRACE_MS = 1500;
 
 interface GpuFastResult {
   maps: import('./worker').ConvolvedMap[];
@@ -270,9 +275,23 @@ async function gpuFast(b: GpuBackend, map: Pkg.Map, size: number, shininess: num
   const aborted = new Promise<never>((_, reject) => {
     onAbort = () => {
       reject(new Cancelled());
-      runInWorker({ op: 'gpu-cancel', job: id }, [], undefined, GPU_WORKER).catch(() => {});
-      const t = setTimeout(() => gpuBusy.has(id) && stopWorker(GPU_WORKER), GPU_CANCEL_GRACE_MS);
-      settled.then(() => clearTimeout(t), () => clearTimeout(t));
+      if (!gpuBusy.has(id) || !pending.has(id)) return;
+      // Out of service at once (a job started now gets a fresh worker, never this one's end):
+      // asked to stop; back in service if it stops in time and no other has started, else stopped.
+      const aside = `${GPU_WORKER}~${id}`;
+      renameWorker(GPU_WORKER, aside);
+      runInWorker({ op: 'gpu-cancel', job: id }, [], undefined, aside).catch(() => {});
+      const t = setTimeout(() => {
+        if (workers.has(aside)) cancelStats.stoppedByPage++;
+        stopWorker(aside);
+      }, GPU_CANCEL_GRACE_MS);
+      settled.then(() => {
+        clearTimeout(t);
+        if (!workers.has(aside)) return;
+        cancelStats.stoppedItself++;
+        if (workers.has(GPU_WORKER)) stopWorker(aside);
+        else renameWorker(aside, GPU_WORKER);
+      });
     };
     signal?.addEventListener('abort', onAbort, { once: true });
   });
@@ -338,6 +357,15 @@ export function cancelWorker(name: string) {
   for (const nm of [...workers.keys()]) if (nm === name || nm.startsWith(`${name}+`)) stopWorker(nm);
 }
 
+/** Gives worker `from` the name `to` (its pending jobs too). */
+function renameWorker(from: string, to: string) {
+  const wk = workers.get(from);
+  if (!wk) return;
+  workers.delete(from);
+  workers.set(to, wk);
+  for (const p of pending.values()) if (p.worker === from) p.worker = to;
+}
+
 function stopWorker(name: string) {
   workers.get(name)?.terminate();
   workers.delete(name);
@@ -376,12 +404,14 @@ function startWorker(name: string): Worker {
       else p.reject(new Error(e.data.error));
     };
     wk.onerror = (e) => {
+      // Its name now (a cancelled GPU worker is renamed while it winds down).
+      const now = [...workers].find(([, v]) => v === wk)?.[0] ?? name;
       for (const [id, p] of pending) {
-        if (p.worker !== name) continue;
+        if (p.worker !== now) continue;
         pending.delete(id);
-        p.reject(new Error(`the CPU worker failed: ${e.message}`));
+        p.reject(new Error(`the ${now === GPU_WORKER ? 'GPU' : 'CPU'} worker failed: ${e.message}`));
       }
-      workers.delete(name);
+      if (workers.get(now) === wk) workers.delete(now);
     };
     workers.set(name, wk);
     worker = wk;

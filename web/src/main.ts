@@ -8,7 +8,7 @@ import { PLYLoader } from 'three/examples/jsm/loaders/PLYLoader.js';
 import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
 import { mergeGeometries } from 'three/examples/jsm/utils/BufferGeometryUtils.js';
 import { zipSync, unzipSync, gunzipSync } from 'fflate';
-import { wasm, gpu, convolve, chooseAuto, gpuExactLobes, speeds, gpuWorkerState, gpuFastRuns, runInWorker, cancelWorker, warmWorker, dropDevices, Cancelled, memoryNeeded, memoryBudget, validPixels, cpuWorkerNames, cpuWorkers, splitConvolve, type Backend, type Result, type MapsLike } from './envlight';
+import { wasm, gpu, convolve, chooseAuto, gpuExactLobes, speeds, gpuWorkerState, gpuCancelStats, gpuFastRuns, runInWorker, cancelWorker, warmWorker, dropDevices, Cancelled, memoryNeeded, memoryBudget, validPixels, cpuWorkerNames, cpuWorkers, splitConvolve, type Backend, type Result, type MapsLike } from './envlight';
 import { paperMaterial, backgroundMaterial, mapTexture, lighting } from './material';
 import { ScanSession, type MergedLike, openCamera, openOrientation, exposureSweep, intrinsicsFromFov, guidance, missingParts, cameraFromDevice, qrot, injected, type Camera, type Orientation, type Q } from './scan';
 import { store, type StoredFrame, type StoredHeader } from './store';
@@ -2122,16 +2122,24 @@ async function compareGpuFast(o: { input: string; inputSize?: number; size: numb
   };
 }
 
-/** Starts the fast method on GPU `backend` and cancels it after `afterMs`: how the job ended, the
- * GPU worker's state just before the Cancel and once it settled (busy → idle: it stopped by
- * itself; none: it was stopped), and a small job after it (the worker usable again). */
-async function cancelGpuFast(o: { input: string; size: number; shininess: number[]; backend: 'webgpu' | 'webgl2'; afterMs: number }) {
+/** Starts the fast method on GPU `backend` and cancels it — `at` 'plan': after `afterMs` (its
+ * worker in its CPU stages), 'gpu': at its first GPU progress (tile passes running) — then runs a
+ * small job, at once (`next` 'now': a fresh worker, never killed by the cancelled one's stop) or
+ * once the cancelled worker settled ('after'). Returns how the job ended, the GPU worker's state
+ * just before the Cancel, right after it and once settled ('idle': the cancelled worker stopped by
+ * itself and is back in service; 'none': it was stopped), and the next job's outcome. */
+async function cancelGpuFast(o: { input: string; size: number; shininess: number[]; backend: 'webgpu' | 'webgl2'; at: 'plan' | 'gpu'; afterMs?: number; next: 'now' | 'after' }) {
   const w = await wasm();
   const map = w.readMap(await fetchBytes(o.input), o.input.split('/').pop()!);
   const ac = new AbortController();
-  const job = convolve(map, o.size, o.shininess, o.backend, () => {}, 'auto', ac.signal, 'fast');
-  await new Promise((r) => setTimeout(r, o.afterMs));
+  let gpuStarted = () => {};
+  const started = new Promise<void>((r) => (gpuStarted = r));
+  const job = convolve(map, o.size, o.shininess, o.backend, (d) => d > 0 && gpuStarted(), 'auto', ac.signal, 'fast');
+  job.catch(() => {});
+  if (o.at === 'gpu') await Promise.race([started, job.then(() => {}, () => {})]);
+  else await new Promise((r) => setTimeout(r, o.afterMs ?? 300));
   const before = gpuWorkerState();
+  const stats0 = gpuCancelStats();
   const t0 = performance.now();
   ac.abort();
   let ended = '';
@@ -2142,20 +2150,34 @@ async function cancelGpuFast(o: { input: string; size: number; shininess: number
     ended = e instanceof Cancelled ? 'cancelled' : `error: ${(e as Error).message}`;
   }
   const rejectedMs = performance.now() - t0;
-  // The worker settles within the grace period (envlight.ts GPU_CANCEL_GRACE_MS) or is stopped.
-  for (let i = 0; i < 100 && gpuWorkerState() === 'busy'; i++) await new Promise((r) => setTimeout(r, 50));
-  const after = gpuWorkerState();
+  const right = gpuWorkerState();
+  const settle = async () => {
+    for (let i = 0; i < 200 && ['busy', 'stopping'].includes(gpuWorkerState()); i++) await new Promise((r) => setTimeout(r, 50));
+  };
   const small = map.resample('angular', 32);
   let next = '';
+  let reused: boolean | undefined;
+  let after = '';
   try {
+    if (o.next === 'after') {
+      await settle();
+      after = gpuWorkerState();
+    }
     const r = await convolve(small, 8, o.shininess, o.backend, () => {}, 'auto', undefined, 'fast');
     next = `${r.maps.count} maps on ${r.backend}`;
+    reused = r.deviceReused;
   } catch (e) {
     next = `error: ${(e as Error).message}`;
   }
+  if (o.next === 'now') {
+    await settle();
+    after = gpuWorkerState();
+  }
   small.free();
   map.free();
-  return { before, after, ended, rejectedMs, next };
+  const stats = gpuCancelStats();
+  const how = stats.stoppedItself > stats0.stoppedItself ? 'itself' : stats.stoppedByPage > stats0.stoppedByPage ? 'page' : '';
+  return { before, right, after, ended, rejectedMs, next, reused, how };
 }
 
 // Benchmarks (web/tests/bench.mjs): timings only, no assertions.

@@ -801,15 +801,22 @@ async function gpuFastTests() {
     } catch (e) {
       check(false, `second WebGPU fast job: ${e.message.split('\n')[0]}`);
     }
-    // Cancel while the worker plans (its CPU stages): the job rejects as cancelled at once, the
-    // worker is idle again or stopped, and the next job runs.
-    for (const [backend, afterMs] of [['webgpu', 300]]) {
+    // Cancel: the job rejects as cancelled at once and its worker leaves service at once; a job
+    // started right then runs on a fresh worker and finishes (the cancelled worker's stop never
+    // takes it along); the cancelled worker stops by itself between GPU passes (or after its CPU
+    // stage) and comes back into service, or is stopped after the grace period (1.5 s). Which of the
+    // two happened is timing (a SwiftShader pass is ~1 s): printed, not asserted.
+    const big = { input: `${fx}/test-output/venice128.exr`, size: 64, shininess: [0.5, 1, 10, 60, 300], backend: 'webgpu' };
+    for (const [at, next] of [['plan', 'now'], ['gpu', 'now'], ['gpu', 'after']]) {
       try {
-        const r = await p.evaluate((o) => window.envlight.cancelGpuFast(o), { input: `${fx}/test-output/venice128.exr`, size: 64, shininess: [0.5, 1, 10, 60, 300], backend, afterMs });
-        check(r.before === 'busy' && r.ended === 'cancelled' && r.after !== 'busy' && /^6 maps on /.test(r.next),
-          `Cancel stops the ${backend} fast method in the GPU worker: worker ${r.before} → ${r.after} (${r.after === 'none' ? 'stopped after the grace period' : 'stopped by itself'}), the job ${r.ended} after ${r.rejectedMs.toFixed(0)} ms; then ${r.next}`);
+        const r = await p.evaluate((o) => window.envlight.cancelGpuFast(o), { ...big, at, next, afterMs: 300 });
+        // Settled after the next job: a worker that stopped by itself is back in service only when
+        // no new one started meanwhile, and then the next job reuses its device.
+        const consistent = next === 'now' ? r.reused === false : r.reused === (r.how === 'itself');
+        check(r.before === 'busy' && r.ended === 'cancelled' && r.right === 'stopping' && ['idle', 'none'].includes(r.after) && r.how !== '' && consistent && /^6 maps on webgpu/.test(r.next),
+          `Cancel of the WebGPU fast method (${at === 'plan' ? 'during its CPU stages' : 'during its GPU passes'}), next job ${next === 'now' ? 'started at once' : 'after the worker settled'}: the job ${r.ended} after ${r.rejectedMs.toFixed(0)} ms; GPU worker ${r.before} → ${r.right} → ${r.after}; the cancelled worker ${r.how === 'itself' ? 'stopped by itself' : 'was stopped by the page after the grace period'}; next: ${r.next} (device ${r.reused ? 'reused' : 'opened'})`);
       } catch (e) {
-        check(false, `Cancel of the ${backend} fast method: ${e.message.split('\n')[0]}`);
+        check(false, `Cancel of the WebGPU fast method (${at}, next ${next}): ${e.message.split('\n')[0]}`);
       }
     }
   } catch (e) {
