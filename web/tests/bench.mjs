@@ -201,17 +201,30 @@ try {
     const input256 = join(out, 'venice256.exr');
     execFileSync(envlight, ['convert', join(root, 'fixtures/hdri/venice.exr'), '--layout', 'angular', '--size', '256', '--out', input256, '--force'], { stdio: 'pipe' });
     console.log(`\nvenice → 256² angular → 64² angular, irradiance + 8 Phong lobes (s = ${shininess.join(', ')}), T = 1e-4, one run each (SwiftShader: the GPUs are this machine's CPU)`);
-    console.log('| back end | fast (s) | of which GPU exact lobes (s) | CPU worker fast, same run (s) | max error vs CPU fast | exact method (s) |');
-    console.log('|---|---|---|---|---|---|');
+    console.log('| back end | fast (s) | of which GPU exact lobes (s) | CPU worker fast, same run (s) | max error vs CPU fast | exact method (s) | longest task on the page\'s thread: fast / exact (ms) |');
+    console.log('|---|---|---|---|---|---|---|');
+    // The page's longest task (PerformanceObserver 'longtask') over one run: the fast method's CPU
+    // stages run in the GPU worker, the exact method's tile loop on the page's thread.
+    const longest = async (f) => {
+      await page.evaluate(() => {
+        window.__obs?.disconnect();
+        window.__long = [];
+        window.__obs = new PerformanceObserver((l) => window.__long.push(...l.getEntries().map((e) => e.duration)));
+        window.__obs.observe({ type: 'longtask' });
+      });
+      const r = await f();
+      return [r, await page.evaluate(() => Math.max(0, ...window.__long))];
+    };
     for (const backend of ['webgpu', 'webgl2']) {
       try {
         await page.evaluate((o) => window.envlight.compareGpuFast(o), { input: '/bench/venice128.exr', inputSize: 32, size: 8, shininess, backend, tolerance: 1e-4 });
         const r = await page.evaluate((o) => window.envlight.compareGpuFast(o), { input: '/bench/venice256.exr', size: 64, shininess, backend, tolerance: 1e-4 });
-        const ex = await page.evaluate((o) => window.envlight.benchConvolve(o), { input: '/bench/venice256.exr', size: 64, shininess, backend, repeat: 1, warm: false, method: 'exact' });
-        console.log(`| ${backend} | ${r.seconds[0].toFixed(2)} | ${r.gpuSeconds.toFixed(2)} | ${r.seconds[1].toFixed(2)} | ${r.maxErr.toExponential(2)} | ${ex.seconds.toFixed(2)} |`);
+        const [, fastLong] = await longest(() => page.evaluate((o) => window.envlight.benchConvolve(o), { input: '/bench/venice256.exr', size: 64, shininess, backend, repeat: 1, warm: false, method: 'fast' }));
+        const [ex, exLong] = await longest(() => page.evaluate((o) => window.envlight.benchConvolve(o), { input: '/bench/venice256.exr', size: 64, shininess, backend, repeat: 1, warm: false, method: 'exact' }));
+        console.log(`| ${backend} | ${r.seconds[0].toFixed(2)} | ${r.gpuSeconds.toFixed(2)} | ${r.seconds[1].toFixed(2)} | ${r.maxErr.toExponential(2)} | ${ex.seconds.toFixed(2)} | ${fastLong.toFixed(0)} / ${exLong.toFixed(0)} |`);
         console.log(`  ${r.adapter}`);
       } catch (e) {
-        console.log(`| ${backend} | failed: ${e.message.split('\n')[0]} | | | | |`);
+        console.log(`| ${backend} | failed: ${e.message.split('\n')[0]} | | | | | |`);
       }
     }
     console.log(`  load while measuring: ${(await import('node:os')).loadavg().map((v) => v.toFixed(2)).join(' ')} (1/5/15 min) on ${(await import('node:os')).cpus().length} cores`);
