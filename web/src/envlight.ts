@@ -754,9 +754,10 @@ export async function convolve(
           };
         } catch (e) {
           if (e instanceof Cancelled || signal?.aborted) throw new Cancelled();
-          // Cannot open the device in a worker (or the method failed there): this back end runs
-          // the exact sums on the page's thread from now on.
+          // No device in a worker: this back end runs the exact sums on the page's thread from now
+          // on. Other errors (a lost device, memory) are this back end's error, as below.
           const m = String((e as Error).message ?? e);
+          if (!/^could not open \w+ in a worker/.test(m)) throw e;
           (speeds.workerFailed ??= {})[b as GpuBackend] = m;
           workerNote = `; its fast method failed in a worker (${m}): exact sums on the page's thread`;
         }

@@ -2580,6 +2580,8 @@ const ready = (async () => {
   missingParts: (cov: number[], n: number, view: [number, number, number] | null) => missingParts(Float32Array.from(cov), n, view),
   chooseAuto,
   gpuExactLobes,
+  // Tests: as if GPU `b` could not be opened in a worker (its fast method falls back to the exact sums here).
+  failWorkerGpu: (b: 'webgpu' | 'webgl2', why: string) => ((speeds.workerFailed ??= {})[b] = why),
   speeds: () => JSON.parse(JSON.stringify(speeds)),
   exportEngines: async () => btoa(Array.from(await exportEngines(), (c) => String.fromCharCode(c)).join('')),
   checkEngineFiles,

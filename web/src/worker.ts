@@ -251,7 +251,10 @@ self.onmessage = async (e: MessageEvent<{ id: number; job: Job; module?: WebAsse
     } else if (job.op === 'gpu-fast') {
       const t0 = performance.now();
       const reused = gpuDevices.has(job.backend);
-      const dev = await gpuDevice(job.backend);
+      // Said as such: the page then runs this back end's exact sums on its own thread instead.
+      const dev = await gpuDevice(job.backend).catch((e) => {
+        throw new Error(`could not open ${job.backend} in a worker: ${String((e as Error).message ?? e)}`);
+      });
       const opened = (performance.now() - t0) / 1e3;
       const map = new w.Map(job.layout, job.width, job.height, job.rgb);
       const token = new w.Cancel();

@@ -819,6 +819,14 @@ async function gpuFastTests() {
         check(false, `Cancel of the WebGPU fast method (${at}, next ${next}): ${e.message.split('\n')[0]}`);
       }
     }
+    // A GPU that cannot be opened in a worker (marked so): its exact sums on the page's thread, said in Details.
+    try {
+      await p.evaluate(() => window.envlight.failWorkerGpu('webgl2', 'could not open webgl2 in a worker: (test)'));
+      const r = await p.evaluate((o) => window.envlight.compareGpuFast(o), { input: `${fx}/test-output/venice128.exr`, inputSize: 64, size: 16, shininess: sh, backend: 'webgl2', tolerance: T });
+      check(r.ranInWorker === 0 && r.method === 'exact' && r.maxErr <= T && /exact sums; its fast method failed in a worker/.test(r.adapter), `WebGL2 without a device in a worker: the exact sums on the page's thread (maps.json method ${r.method}, max error vs the CPU worker's fast maps ${r.maxErr.toExponential(2)} ≤ T; ${r.adapter})`);
+    } catch (e) {
+      check(false, `WebGL2 fallback to the exact sums: ${e.message.split('\n')[0]}`);
+    }
   } catch (e) {
     check(false, `GPU fast method: ${e.message.split('\n')[0]}`);
   }
