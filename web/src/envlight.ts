@@ -78,7 +78,7 @@ type GpuBackend = 'webgpu' | 'webgl2';
  * flat in the output size: venice 512² → 16²…128², 4 maps, 4.1–6.4 s in node here), and per GPU
  * the CPU part of its fast method per valid input pixel (seconds: plan, harmonics, spot check in
  * the GPU worker; the GPU's exact lobes not counted). `failed`: GPUs whose probe failed, and why;
- * `workerFailed`: GPUs whose fast method failed in a worker (they run the exact sums on the
+ * `workerFailed`: GPUs that could not be opened in a worker (they run the exact sums on the
  * page's thread instead), and why. */
 export interface Speeds {
   exact: Partial<Record<GpuBackend | 'cpu', number>>;
@@ -108,7 +108,7 @@ const sec = (t: number) => (t < 10 ? t.toFixed(1) : t.toFixed(0));
 /** auto's order of back ends (pure: the tests drive it with made-up speeds). The exact sums cost
  * `products` = valid input × output pixels × maps at the measured throughput; the CPU worker's
  * method costs (fast) `inputPixels` × its measured time per pixel, or (exact) `products` at its
- * throughput. A GPU's fast method (method 'fast', unless its worker failed: then its exact sums)
+ * throughput. A GPU's fast method (method 'fast', unless it could not be opened in a worker: then its exact sums)
  * costs its CPU part, `inputPixels` × the time per pixel measured in its worker (or, not measured
  * yet, the CPU worker's whole fast method per pixel: its CPU part does less), plus
  * `gpuProducts` (valid input × output pixels × the lobes left to the GPU, gpuExactLobes; default
@@ -140,7 +140,7 @@ export function chooseAuto(
         `${own === undefined ? ", the CPU worker's whole fast method (not yet measured on this GPU's worker)" : ''}; exact lobes on the GPU ${sec(gpuPart)} s: ${gpuProducts.toExponential(1)} pixel products at ${rate.toExponential(1)}/s)`;
     } else {
       predicted[g] = products / rate;
-      gpuWhat[g] = `${NAMES[g]} (exact sums${method === 'fast' ? `: its fast method failed in a worker` : ''}) ${sec(predicted[g]!)} s (${products.toExponential(1)} pixel products at ${rate.toExponential(1)}/s)`;
+      gpuWhat[g] = `${NAMES[g]} (exact sums${method === 'fast' ? `: no device in a worker for its fast method` : ''}) ${sec(predicted[g]!)} s (${products.toExponential(1)} pixel products at ${rate.toExponential(1)}/s)`;
     }
   }
   const cpu = method === 'fast' ? (s.fastPerPixel ? s.fastPerPixel * inputPixels : undefined) : s.exact.cpu ? products / s.exact.cpu : undefined;
@@ -167,7 +167,7 @@ export function chooseAuto(
 async function probe(map: Pkg.Map, shininess: number[], method: 'fast' | 'exact', signal?: AbortSignal, progress: (done: number, total: number) => void = () => {}) {
   const needCpu = method === 'fast' ? speeds.fastPerPixel === undefined : speeds.exact.cpu === undefined;
   // A GPU is measured for the fast method once its worker has run it (its CPU part and its exact
-  // lobes' rate), or its fast method failed in a worker (then the exact rate is what counts).
+  // lobes' rate), or it could not be opened in a worker (then the exact rate is what counts).
   const known = (g: GpuBackend) => !!speeds.exact[g] && !speeds.failed[g] && (method === 'exact' || !!speeds.gpuFastPerPixel?.[g] || !!speeds.workerFailed?.[g]);
   const needGpu = !(['webgpu', 'webgl2'] as const).some(known) && !(speeds.failed.webgpu && speeds.failed.webgl2);
   if (!needCpu && !needGpu) return;
@@ -759,9 +759,9 @@ export async function convolve(
           const m = String((e as Error).message ?? e);
           if (!/^could not open \w+ in a worker/.test(m)) throw e;
           (speeds.workerFailed ??= {})[b as GpuBackend] = m;
-          workerNote = `; its fast method failed in a worker (${m}): exact sums on the page's thread`;
+          workerNote = ` on the page's thread (no device in a worker for the fast method: ${m})`;
         }
-      } else if (method === 'fast') workerNote = `; its fast method failed in a worker (${speeds.workerFailed![b as GpuBackend]}): exact sums on the page's thread`;
+      } else if (method === 'fast') workerNote = ` on the page's thread (no device in a worker for the fast method: ${speeds.workerFailed![b as GpuBackend]})`;
       const dev = await gpu(b as 'webgpu' | 'webgl2');
       const token = new w.Cancel();
       const stop = () => token.cancel();

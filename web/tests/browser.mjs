@@ -823,7 +823,7 @@ async function gpuFastTests() {
     try {
       await p.evaluate(() => window.envlight.failWorkerGpu('webgl2', 'could not open webgl2 in a worker: (test)'));
       const r = await p.evaluate((o) => window.envlight.compareGpuFast(o), { input: `${fx}/test-output/venice128.exr`, inputSize: 64, size: 16, shininess: sh, backend: 'webgl2', tolerance: T });
-      check(r.ranInWorker === 0 && r.method === 'exact' && r.maxErr <= T && /exact sums; its fast method failed in a worker/.test(r.adapter), `WebGL2 without a device in a worker: the exact sums on the page's thread (maps.json method ${r.method}, max error vs the CPU worker's fast maps ${r.maxErr.toExponential(2)} ≤ T; ${r.adapter})`);
+      check(r.ranInWorker === 0 && r.method === 'exact' && r.maxErr <= T && /exact sums on the page's thread \(no device in a worker/.test(r.adapter), `WebGL2 without a device in a worker: the exact sums on the page's thread (maps.json method ${r.method}, max error vs the CPU worker's fast maps ${r.maxErr.toExponential(2)} ≤ T; ${r.adapter})`);
     } catch (e) {
       check(false, `WebGL2 fallback to the exact sums: ${e.message.split('\n')[0]}`);
     }
@@ -918,8 +918,8 @@ try {
   // phone GPU (2e10/s, its worker's CPU part 1e-5 s a pixel: 1.3 + 0.02 s) → WebGPU; nothing
   // measured → the fixed order; a failed WebGPU is left out; the CPU's exact method at its own
   // measured rate (1e9/s: 1.7 s) beats WebGL2's exact sums at 2e8/s (8.4 s); no GPU works → the CPU
-  // alone; SwiftShader with the GPU worker measured (1.3 + 2.1 s) → WebGPU; its fast method failed
-  // in a worker → its exact sums (8.4 s) → the CPU worker; with 3 of the 4 maps exact (s = 0, 1, 2:
+  // alone; SwiftShader with the GPU worker measured (1.3 + 2.1 s) → WebGPU; no WebGPU device in a
+  // worker → its exact sums (8.4 s) → the CPU worker; with 3 of the 4 maps exact (s = 0, 1, 2:
   // 1.3 + 6.3 s) → the CPU worker again.
   const cases = await app.evaluate(() => {
     const c = window.envlight.chooseAuto;
@@ -945,7 +945,7 @@ try {
     near(cases[1].predicted.webgpu, 131072 * 1e-5 + P / 4 / 2e10) &&
     near(cases[4].predicted.webgl2, P / 2e8) &&
     near(cases[6].predicted.webgpu, 131072 * 1e-5 + P / 4 / 2e8) && /^auto chose WebGPU: predicted WebGPU \(fast method\)/.test(cases[6].why) && /CPU part/.test(cases[6].why) && /exact lobes on the GPU/.test(cases[6].why) &&
-    near(cases[7].predicted.webgpu, P / 2e8) && /fast method failed in a worker/.test(cases[7].why) &&
+    near(cases[7].predicted.webgpu, P / 2e8) && /no device in a worker/.test(cases[7].why) &&
     near(cases[8].predicted.webgpu, 131072 * 1e-5 + (3 * P) / 4 / 2e8);
   check(orders.every((o, i) => o === want[i]) && /CPU worker/.test(cases[0].why.split(':')[0]) && predOk,
     `auto by predicted time (made-up speeds): ${orders.map((o, i) => `[${o}]${o === want[i] ? '' : ` (want [${want[i]}])`}`).join(', ')}; predictions ${cases.map((c) => JSON.stringify(c.predicted)).join(' ')}; "${cases[6].why}"`);
