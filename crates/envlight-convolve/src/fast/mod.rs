@@ -7,8 +7,8 @@
 //! B ≤ T·0.01·m, which implies the metric ≤ T. Strategies, chosen per lobe by a cost model:
 //!
 //! * **tree** (irradiance, Phong s ∈ {0, 1, 2}): exact up to rounding, see [`tree`];
-//! * **harmonics** (every other s whose Funk–Hecke tail allows it): B = S·τ_L + 2 terms of
-//!   interpolation error (spreading and synthesis), S = Σ_j |L_j| Ω_j; see [`sh`];
+//! * **harmonics** (every other s whose Funk–Hecke tail allows it): B = S·τ_L + the analysis and
+//!   synthesis errors of the torus NUFFT, S = Σ_j |L_j| Ω_j; see [`sh`] and [`nufft`];
 //! * **cap** (narrow lobes): the exact kernel over the input cells within θ_cut of r, B = K(cos θ_cut)·S
 //!   for the part of the sphere left out;
 //! * **direct**: the exact method's kernel (lobes none of the others serve cheaper, e.g. s = 0.5).
@@ -23,6 +23,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod gpu_api;
+pub mod nufft;
 pub mod sh;
 mod spot;
 pub mod tree;
@@ -74,11 +75,11 @@ pub struct LobePlan {
     /// The bound in the tolerance metric's units: bound / (0.01·m) with m this map's mean (from the
     /// fast map, minus the bound). ≤ tolerance by construction.
     pub bound_metric: f64,
-    /// Parts of the bound: truncation S·τ_L, spreading and synthesis interpolation.
+    /// Parts of the bound: truncation S·τ_L, analysis (spreading) and synthesis (interpolation).
     pub parts: Option<[f64; 3]>,
-    /// Analysis grid (rings × columns) and stencil of the input spreading.
+    /// Analysis torus grid (θ × φ points over 2π each) and kernel taps per axis.
     pub grid_in: Option<(usize, usize, usize)>,
-    /// Synthesis grid and stencil.
+    /// Synthesis torus grid and kernel taps.
     pub grid_out: Option<(usize, usize, usize)>,
     /// Cap: the angle around r beyond which the lobe is dropped (degrees).
     pub cap_deg: Option<f64>,
@@ -384,9 +385,9 @@ pub(crate) fn stage(
                         e,
                         eps,
                     };
-                    let (g, _, c) = plan_synthesis(&hm, n_out);
-                    let (gi, _, ci) = plan_analysis(std::slice::from_ref(&hm), n_in);
-                    (g.len() <= GRID_CAP && gi.len() <= GRID_CAP).then_some((hm, c + ci))
+                    let (_, c) = plan_synthesis(&hm, n_out)?;
+                    let (_, ci) = plan_analysis(std::slice::from_ref(&hm), n_in)?;
+                    Some((hm, c + ci))
                 })
                 .flatten();
             let c_cap = cap.map_or(f64::INFINITY, |c| c.1);
@@ -405,7 +406,7 @@ pub(crate) fn stage(
         pending.clear();
         // Harmonics: one analysis for the group.
         if !harm.is_empty() {
-            let (grid_in, p_in, _) = plan_analysis(&harm, n_in);
+            let (ax_in, _) = plan_analysis(&harm, n_in).expect("planned above");
             let l_all = harm.iter().map(|h| h.l).max().expect("non-empty");
             let values: Vec<[f64; 3]> = std_nodes
                 .radiance
@@ -413,15 +414,15 @@ pub(crate) fn stage(
                 .zip(&std_nodes.weights)
                 .map(|(l, w)| [0, 1, 2].map(|c| l[c] as f64 * w))
                 .collect();
-            let spread = sh::spread(&grid_in, p_in, &std_nodes.dirs, &values);
-            drop(values);
+            let ang_in = par_map_vec(std_nodes.len(), |j| sh::angles(std_nodes.dirs[j]));
+            let spread = nufft::spread(&ax_in, &ang_in, &values, isa);
+            drop((values, ang_in));
             if cancel.load(Ordering::Relaxed) {
                 return Err(ConvolveError::Cancelled);
             }
             let leg = sh::Legendre::new(l_all);
-            let coef = sh::analyse(&grid_in, &spread, &leg);
+            let coef = nufft::analyse(&ax_in, &spread, &leg, l_all);
             drop(spread);
-            let h_in = PI / grid_in.nt as f64;
             // Outputs in bands of θ swept in φ: consecutive stencils then share grid rows and
             // columns in cache for every lobe's grid (in slot order they missed on most rows).
             let mut order: Vec<u32> = (0..out.valid as u32).collect();
@@ -441,24 +442,35 @@ pub(crate) fn stage(
                 if cancel.load(Ordering::Relaxed) {
                     return Err(ConvolveError::Cancelled);
                 }
-                let (gout, p_out, _) = plan_synthesis(h, n_out);
-                let vals = sh::synthesise(&gout, &coef, l_all, &h.lambda, h.l);
-                let res = sh::interpolate(&gout, p_out, &vals, &angles, isa);
+                let tc = nufft::torus_coefs(&coef, l_all, &h.lambda, h.l);
+                // The synthesis kernel from this map's own coefficients (Σ|H| ≤ (2L+1)·A·S, the
+                // planner's a-priori figure, is usually far above it).
+                // The synthesis kernel from this map's own coefficients: sup|E_L| ≤ min(A·S, Σ|H|).
+                let sup = tc.l1.min(h.a * s_max);
+                let (ax_out, _) = nufft::choose(
+                    h.l,
+                    |n, w| synthesis_cost(n, w, h.l, n_out),
+                    |ax| ax.bound(h.l, sup, tc.l1) <= 0.25 * h.eps,
+                )
+                .or_else(|| plan_synthesis(h, n_out))
+                .expect("planned above");
+                let vals = nufft::to_grid(&ax_out, &tc);
+                let res = nufft::interpolate(&ax_out, &vals, &angles, isa);
                 drop(vals);
                 let norm = lobes[h.k].norm();
                 for (&slot, v) in order.iter().zip(&res) {
                     sums[slot as usize][h.k] = v.map(|x| x / norm);
                 }
                 let trunc = s_max * h.tails[h.l];
-                let e_in = sh::interp(p_in).error(h_in * h.l as f64) * h.a * s_max;
-                let e_out = sh::interp(p_out).error(PI / gout.nt as f64 * h.l as f64) * h.a * s_max;
+                let e_in = ax_in.bound(h.l, h.a * s_max, (2 * h.l + 1) as f64 * h.a * s_max);
+                let e_out = ax_out.bound(h.l, sup, tc.l1);
                 let plan = &mut plans[h.k];
                 plan.strategy = "harmonics";
                 plan.l_max = Some(h.l);
                 plan.bound = trunc + e_in + e_out;
                 plan.parts = Some([trunc, e_in, e_out]);
-                plan.grid_in = Some((grid_in.nt, grid_in.np, p_in));
-                plan.grid_out = Some((gout.nt, gout.np, p_out));
+                plan.grid_in = Some((ax_in.n, ax_in.n, ax_in.kernel.w));
+                plan.grid_out = Some((ax_out.n, ax_out.n, ax_out.kernel.w));
                 debug_assert!(plan.bound <= h.eps * 1.0001);
             }
             progress(1, 1);
@@ -656,49 +668,66 @@ fn antipodes(shape: &envlight_core::MapShape, out: &OutputBlocks) -> Vec<Option<
         .collect()
 }
 
-fn fft_cost(g: &sh::Grid) -> f64 {
-    g.len() as f64 * 3.0 * 2.5 * (g.np as f64).log2()
+/// FFT work of an n × n torus transform with bands ≤ l: rows (about half hold points or are
+/// needed) and the (l + 1) columns, three channels.
+fn fft_cost(n: usize, l: usize) -> f64 {
+    let nf = n as f64;
+    (0.6 * nf + 2.0 * (l + 1) as f64) * nf * 3.0 * 2.5 * nf.log2()
 }
 
-fn legendre_cost(g: &sh::Grid, l: usize) -> f64 {
-    g.nt as f64 * (l * l) as f64 * 0.5 * 9.0
+/// Legendre sums on the l + 2 rings θ ∈ [0, π].
+fn legendre_cost(l: usize) -> f64 {
+    (l + 2) as f64 * (l * l) as f64 * 0.5 * 9.0
 }
 
-fn plan_analysis(harm: &[Harm], n_in: f64) -> (sh::Grid, usize, f64) {
-    let mut best: Option<(sh::Grid, usize, f64)> = None;
-    if harm.is_empty() {
-        return (sh::Grid { nt: 0, np: 0 }, 6, 0.0);
-    }
-    let l_all = harm.iter().map(|h| h.l).max().expect("non-empty");
-    for p in sh::STENCILS {
-        let ip = sh::interp(p);
-        // One grid for every lobe: h·L_k ≤ β_k for each.
-        let h = harm
-            .iter()
-            .map(|hm| ip.beta_for(hm.e) / hm.l.max(1) as f64)
-            .fold(f64::INFINITY, f64::min);
-        let beta = h * l_all as f64;
-        let g = sh::Grid::for_band(l_all, beta);
-        let cost = n_in * (p * p) as f64 * 3.0 * 1.5 + fft_cost(&g) + legendre_cost(&g, l_all);
-        if best.as_ref().is_none_or(|b| cost < b.2) {
-            best = Some((g, p, cost));
-        }
-    }
-    best.expect("stencils")
+/// Work of spreading or interpolating one point: w² taps × 3 channels and 2 Horner runs.
+fn tap_cost(w: usize) -> f64 {
+    (3 * w * w + 2 * w * (w + 4)) as f64
 }
 
-fn plan_synthesis(h: &Harm, n_out: f64) -> (sh::Grid, usize, f64) {
-    let mut best: Option<(sh::Grid, usize, f64)> = None;
-    for p in sh::STENCILS {
-        let beta = sh::interp(p).beta_for(h.e);
-        let g = sh::Grid::for_band(h.l, beta);
-        let mut cost = n_out * (p * p) as f64 * 3.0 + fft_cost(&g) + legendre_cost(&g, h.l);
-        if g.len() > GRID_CAP {
-            cost = f64::INFINITY;
+fn synthesis_cost(n: usize, w: usize, l: usize, n_out: f64) -> f64 {
+    if n * n > GRID_CAP {
+        return f64::INFINITY;
+    }
+    n_out * tap_cost(w) + fft_cost(n, l) + legendre_cost(l)
+}
+
+/// The analysis axis shared by the group: every lobe's (2l + 1)·ε(l) ≤ e (its analysis share of
+/// the budget, relative to A·S), and its cost; None if no kernel is accurate enough.
+fn plan_analysis(harm: &[Harm], n_in: f64) -> Option<(std::sync::Arc<nufft::Axis>, f64)> {
+    let l_all = harm.iter().map(|h| h.l).max()?;
+    let mut best: Option<(std::sync::Arc<nufft::Axis>, f64)> = None;
+    for sigma in nufft::SIGMAS {
+        let n = nufft::even_smooth5((sigma * (2 * l_all + 2) as f64).ceil() as usize);
+        if n * n > GRID_CAP {
+            continue;
         }
-        if best.as_ref().is_none_or(|b| cost < b.2) {
-            best = Some((g, p, cost));
+        for w in nufft::WIDTHS {
+            if w > n / 2 {
+                break;
+            }
+            let cost = n_in * tap_cost(w) * 1.5 + fft_cost(n, l_all) + legendre_cost(l_all);
+            if best.as_ref().is_some_and(|b| cost >= b.1) {
+                break;
+            }
+            let ax = nufft::Axis::get(n, sigma, w, l_all);
+            if harm
+                .iter()
+                .all(|h| ax.bound(h.l, 1.0, (2 * h.l + 1) as f64) <= h.e)
+            {
+                best = Some((ax, cost));
+                break;
+            }
         }
     }
-    best.expect("stencils")
+    best
+}
+
+/// A synthesis axis by the a-priori Σ|H| ≤ (2L + 1)·A·S (the run re-chooses with the map's own).
+fn plan_synthesis(h: &Harm, n_out: f64) -> Option<(std::sync::Arc<nufft::Axis>, f64)> {
+    nufft::choose(
+        h.l,
+        |n, w| synthesis_cost(n, w, h.l, n_out),
+        |ax| ax.bound(h.l, 1.0, (2 * h.l + 1) as f64) <= h.e,
+    )
 }
