@@ -40,7 +40,7 @@ pub const MAX_W: usize = 16;
 /// Kernel widths the planner chooses from.
 pub const WIDTHS: [usize; 7] = [4, 6, 8, 10, 12, 14, 16];
 /// Grid oversampling factors σ (n ≈ σ·(2L + 2)) the planner chooses from.
-pub const SIGMAS: [f64; 3] = [1.5, 2.0, 3.0];
+pub const SIGMAS: [f64; 4] = [1.5, 2.0, 3.0, 4.0];
 /// Columns appended to every grid row, repeating its first ones (a tap run never wraps).
 const PAD: usize = MAX_W;
 
@@ -69,7 +69,8 @@ impl Kernel {
                 0.0
             }
         };
-        let deg = w + 4;
+        // Degree w fits as well as w + 4 as far as ρ shows (σ = 1.5…3, w = 4…16, l = 100).
+        let deg = w;
         let nodes: Vec<f64> = (0..=deg)
             .map(|j| (PI * (j as f64 + 0.5) / (deg + 1) as f64).cos())
             .collect();
@@ -872,6 +873,37 @@ mod tests {
             }
         });
         r
+    }
+
+    #[test]
+    fn rho_bounds_the_aliasing_factor_between_its_samples() {
+        // ρ_k comes from 96 samples of u with a 5 % margin: a dense sweep must stay below it.
+        for (sigma, w, l) in [(2.0, 8, 40), (1.5, 12, 40), (3.0, 10, 30), (4.0, 6, 20)] {
+            let n = even_smooth5((sigma * (2 * l + 2) as f64).ceil() as usize);
+            let ax = Axis::build(n, sigma, w, l);
+            let h = 2.0 * PI / n as f64;
+            let mut wts = [0.0; MAX_W];
+            let mut run = 0.0f64;
+            for k in 0..=l {
+                let xi = k as f64 * h;
+                for s in 0..2000 {
+                    let u = s as f64 / 2000.0;
+                    ax.kernel.weights(u, &mut wts);
+                    let sum: Complex64 = (0..w)
+                        .map(|i| {
+                            Complex64::from_polar(wts[i], -xi * (u - w as f64 / 2.0 + i as f64))
+                        })
+                        .sum();
+                    run = run.max((ax.d[k] * sum - 1.0).norm());
+                }
+                assert!(
+                    run <= ax.rho[k],
+                    "σ {sigma} w {w} k {k}: {run:e} > ρ {:e}",
+                    ax.rho[k]
+                );
+            }
+            assert!(run > 0.5 * ax.rho[l], "ρ loose: {run:e} vs {:e}", ax.rho[l]);
+        }
     }
 
     #[test]
