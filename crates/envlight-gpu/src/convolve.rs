@@ -320,9 +320,23 @@ fn from_convolve(e: envlight_convolve::ConvolveError) -> GpuError {
     }
 }
 
+/// [`Method::Fast`]'s progress on a GPU: one stage, `progress(done, FAST_STEPS)` with `done`
+/// increasing — the CPU's plan and harmonic lobes up to [`FAST_PLAN_END`], the GPU passes up to
+/// [`FAST_GPU_END`] (a step per finished pass), the spot check and report the rest.
+pub const FAST_STEPS: usize = 1000;
+/// See [`FAST_STEPS`]: the CPU's stages (planning, harmonics, narrow f64 lobes) end here.
+pub const FAST_PLAN_END: usize = 400;
+/// See [`FAST_STEPS`]: the GPU passes end here.
+pub const FAST_GPU_END: usize = 950;
+
+/// `d` of `t` as a step of `lo..=hi`.
+fn span(lo: usize, hi: usize, d: usize, t: usize) -> usize {
+    lo + (hi - lo) * d.min(t) / t.max(1)
+}
+
 /// [`Method::Fast`]: the CPU's plan, harmonic transforms and narrow f64 lobes
 /// ([`envlight_convolve::fast::gpu_api`]); the tree, cap and direct lobes by this exact kernel; the
-/// CPU's spot check over all of it.
+/// CPU's spot check over all of it. Progress as [`FAST_STEPS`] says.
 async fn convolve_fast(
     ctx: &GpuContext,
     map: &EnvMap,
@@ -331,7 +345,94 @@ async fn convolve_fast(
     progress: &dyn Fn(usize, usize),
     cancel: &AtomicBool,
 ) -> Result<(Convolved, GpuReport), GpuError> {
-    let job = envlight_convolve::fast::gpu_api::plan(map, opts, cancel).map_err(from_convolve)?;
+    let plan_progress = |d, t| progress(span(0, FAST_PLAN_END, d, t), FAST_STEPS);
+    let job = plan_reporting(map, opts, &plan_progress, cancel).map_err(from_convolve)?;
+    fast_on_gpu(ctx, map, opts, gopts, job, progress, cancel).await
+}
+
+/// [`convolve_fast`] for a `Sync` callback, which the CPU's stages call directly (from rayon's
+/// threads where the convolve crate has them): the web's worker.
+#[cfg(target_arch = "wasm32")]
+pub(crate) async fn convolve_fast_sync(
+    ctx: &GpuContext,
+    map: &EnvMap,
+    opts: &ConvolveOptions,
+    gopts: &GpuConvolveOptions,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<(Convolved, GpuReport), GpuError> {
+    let plan_progress = |d, t| progress(span(0, FAST_PLAN_END, d, t), FAST_STEPS);
+    let job =
+        envlight_convolve::fast::gpu_api::plan_with_progress(map, opts, &plan_progress, cancel)
+            .map_err(from_convolve)?;
+    fast_on_gpu(ctx, map, opts, gopts, job, progress, cancel).await
+}
+
+/// The plan, its progress reported on this thread: the CPU's stages report from rayon's threads,
+/// and `progress` (a Python or JS callback, not `Sync`) must not be called from those.
+#[cfg(not(target_arch = "wasm32"))]
+fn plan_reporting(
+    map: &EnvMap,
+    opts: &ConvolveOptions,
+    progress: &dyn Fn(usize, usize),
+    cancel: &AtomicBool,
+) -> Result<envlight_convolve::fast::gpu_api::FastJob, envlight_convolve::ConvolveError> {
+    use envlight_convolve::fast::gpu_api;
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::scope(|s| {
+        let planner = std::thread::Builder::new()
+            .name("envlight-fast-plan".into())
+            .stack_size(8 << 20)
+            .spawn_scoped(s, move || {
+                let send = |d, t| {
+                    let _ = tx.send((d, t));
+                };
+                gpu_api::plan_with_progress(map, opts, &send, cancel)
+            });
+        let planner = match planner {
+            Ok(h) => h,
+            // No thread to be had: the plan here, its progress at the end.
+            Err(_) => {
+                let r = gpu_api::plan(map, opts, cancel);
+                progress(gpu_api::PLAN_STEPS, gpu_api::PLAN_STEPS);
+                return r;
+            }
+        };
+        // Ends when the planner returns (its sender dropped).
+        for (d, t) in rx {
+            progress(d, t);
+        }
+        planner
+            .join()
+            .unwrap_or_else(|e| std::panic::resume_unwind(e))
+    })
+}
+
+/// wasm32 has one thread: the plan here, its progress at the end (the web's worker calls
+/// [`convolve_fast_sync`], whose plan reports as it goes).
+#[cfg(target_arch = "wasm32")]
+fn plan_reporting(
+    map: &EnvMap,
+    opts: &ConvolveOptions,
+    progress: &dyn Fn(usize, usize),
+    cancel: &AtomicBool,
+) -> Result<envlight_convolve::fast::gpu_api::FastJob, envlight_convolve::ConvolveError> {
+    use envlight_convolve::fast::gpu_api;
+    let r = gpu_api::plan(map, opts, cancel);
+    progress(gpu_api::PLAN_STEPS, gpu_api::PLAN_STEPS);
+    r
+}
+
+/// The exact lobes of `job` on the GPU, then the CPU's spot check and report.
+async fn fast_on_gpu(
+    ctx: &GpuContext,
+    map: &EnvMap,
+    opts: &ConvolveOptions,
+    gopts: &GpuConvolveOptions,
+    job: envlight_convolve::fast::gpu_api::FastJob,
+    progress: &dyn Fn(usize, usize),
+    cancel: &AtomicBool,
+) -> Result<(Convolved, GpuReport), GpuError> {
     let lobes = job.exact_lobes();
     let mut gpu = GpuReport {
         adapter: ctx.report.headline(),
@@ -352,9 +453,12 @@ async fn convolve_fast(
         let nodes = input_nodes(map, opts.supersample, 256);
         let mut run = Run::new(ctx, &nodes, opts, gopts, variant, &lobes)?;
         let t = now_ms();
-        sums = run.execute(progress, cancel).await?;
+        let pass = |d, t| progress(span(FAST_PLAN_END, FAST_GPU_END, d, t), FAST_STEPS);
+        sums = run.execute(&pass, cancel).await?;
         exact_seconds = (now_ms() - t) / 1e3;
         gpu = run.report(ctx, variant, auto_choice, lobes.len());
+    } else {
+        progress(FAST_GPU_END, FAST_STEPS);
     }
     let backend = format!("gpu-{} on {}", gpu.variant.name(), ctx.report.chosen.name);
     let c = job
@@ -365,6 +469,7 @@ async fn convolve_fast(
             cancel,
         )
         .map_err(from_convolve)?;
+    progress(FAST_STEPS, FAST_STEPS);
     Ok((c, gpu))
 }
 

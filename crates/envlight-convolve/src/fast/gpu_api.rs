@@ -16,6 +16,45 @@ use crate::{ConvolveError, ConvolveOptions, Convolved, Method, Report};
 use envlight_core::{EnvMap, Lobe};
 use std::sync::atomic::AtomicBool;
 
+/// Folds the stage's per-part progress into one increasing `(done, PLAN_STEPS)` (see
+/// [`plan_with_progress`]).
+#[derive(Default)]
+struct Parts(std::sync::Mutex<PartsState>);
+
+#[derive(Default)]
+struct PartsState {
+    started: bool,
+    part: i32,
+    last: (usize, usize),
+    sent: usize,
+}
+
+impl Parts {
+    fn report(&self, d: usize, t: usize, progress: &(dyn Fn(usize, usize) + Sync)) {
+        if t == 0 {
+            return;
+        }
+        let Ok(mut s) = self.0.lock() else { return };
+        // A new part: another total, or the last part had ended. (A parallel part's straggler,
+        // (d, t) after (t, t), reads as the next part's: the bar runs ahead, never back.)
+        if s.started && (t != s.last.1 || s.last.0 >= s.last.1) {
+            s.part += 1;
+        } else if s.started && d <= s.last.0 {
+            return;
+        }
+        s.started = true;
+        s.last = (d, t);
+        let lo = 1.0 - 0.5f64.powi(s.part);
+        let f = lo + (1.0 - lo) * 0.5 * (d.min(t) as f64 / t as f64);
+        // Below PLAN_STEPS: that one is the plan's end.
+        let v = ((f * PLAN_STEPS as f64) as usize).min(PLAN_STEPS - 1);
+        if v > s.sent {
+            s.sent = v;
+            progress(v, PLAN_STEPS);
+        }
+    }
+}
+
 /// The fast method with its exact-kernel lobes left open.
 pub struct FastJob {
     staged: Staged,
@@ -33,6 +72,22 @@ pub fn plan(
     opts: &ConvolveOptions,
     cancel: &AtomicBool,
 ) -> Result<FastJob, ConvolveError> {
+    plan_with_progress(map, opts, &|_, _| {}, cancel)
+}
+
+/// [`plan`]'s progress: one stage `(done, PLAN_STEPS)`, `done` increasing, ending at
+/// `(PLAN_STEPS, PLAN_STEPS)` when the plan is ready.
+pub const PLAN_STEPS: usize = 1000;
+
+/// [`plan`] with `progress(done, PLAN_STEPS)` (possibly from several threads, one call at a
+/// time). The CPU's stages report per part (harmonics, caps, narrow lobes), each from 0, and how
+/// many parts run is known only at the end: part k fills [1 − 2⁻ᵏ, 1 − 2⁻ᵏ⁻¹) of the range.
+pub fn plan_with_progress(
+    map: &EnvMap,
+    opts: &ConvolveOptions,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<FastJob, ConvolveError> {
     crate::validate(opts)?;
     if opts.method != Method::Fast {
         return Err(ConvolveError::Invalid(
@@ -42,7 +97,17 @@ pub fn plan(
     let t0 = crate::now();
     let isa = crate::cpu_isa(opts)?;
     let out = OutputBlocks::new(opts.output, isa.lanes());
-    let staged = stage(map, opts, &out, isa, true, &|_, _| {}, cancel)?;
+    let parts = Parts::default();
+    let staged = stage(
+        map,
+        opts,
+        &out,
+        isa,
+        true,
+        &|d, t| parts.report(d, t, progress),
+        cancel,
+    )?;
+    progress(PLAN_STEPS, PLAN_STEPS);
     Ok(FastJob {
         staged,
         out,
@@ -184,4 +249,86 @@ pub fn spot_exact(
         isa,
         cancel,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Parts of the stage's progress (each from 1, the same total twice, the harmonics' lone
+    /// (1, 1) twice, an out-of-order call) fold into one increasing sequence below PLAN_STEPS,
+    /// part k within [1 − 2⁻ᵏ, 1 − 2⁻ᵏ⁻¹)·PLAN_STEPS.
+    #[test]
+    fn parts_fold_into_one_increasing_stage() {
+        let calls: Vec<(usize, usize, i32)> = [(1, 1, 0), (1, 1, 1)]
+            .into_iter()
+            .chain([(1, 4, 2), (3, 4, 2), (2, 4, 2), (4, 4, 2)])
+            .chain((1..=4).map(|d| (d, 4, 3)))
+            .chain([(1, 0, 3)])
+            .collect();
+        let out = std::sync::Mutex::new(Vec::new());
+        let record = |d: usize, t: usize| out.lock().unwrap().push((d, t));
+        let parts = Parts::default();
+        let mut expect_part = Vec::new();
+        for &(d, t, k) in &calls {
+            let n = out.lock().unwrap().len();
+            parts.report(d, t, &record);
+            if out.lock().unwrap().len() > n {
+                expect_part.push(k);
+            }
+        }
+        let out = out.into_inner().unwrap();
+        assert!(out.iter().all(|&(_, t)| t == PLAN_STEPS), "{out:?}");
+        assert!(out.windows(2).all(|w| w[0].0 < w[1].0), "{out:?}");
+        assert!(out.iter().all(|&(d, _)| d > 0 && d < PLAN_STEPS), "{out:?}");
+        for (&(d, _), &k) in out.iter().zip(&expect_part) {
+            let lo = (1.0 - 0.5f64.powi(k)) * PLAN_STEPS as f64;
+            let hi = (1.0 - 0.5f64.powi(k + 1)) * PLAN_STEPS as f64;
+            assert!(
+                d as f64 >= lo.floor() && d as f64 <= hi,
+                "part {k}: {d} ∉ [{lo}, {hi}]"
+            );
+        }
+        // Every part reported something (the out-of-order (2, 4) and the (1, 0) did not).
+        assert_eq!(out.len(), calls.len() - 2, "{out:?}");
+    }
+
+    /// `plan_with_progress` ends at (PLAN_STEPS, PLAN_STEPS) after values strictly inside, and
+    /// plans exactly what `plan` does (the same maps from the same exact sums).
+    #[test]
+    fn plan_reports_and_plans_the_same() {
+        use envlight_core::MapShape;
+        let shape = MapShape::angular(32);
+        let mut map = EnvMap::constant(shape, [0.2, 0.3, 0.4]);
+        map.data_mut()[16 * 32 + 9] = [500.0; 3];
+        // 1: left open; 10: harmonics (forced); 300: f64 narrow lobe on the CPU.
+        let mut opts = ConvolveOptions::new(MapShape::angular(16), vec![1.0, 10.0, 300.0]);
+        opts.method = Method::Fast;
+        opts.tolerance = 1e-3;
+        opts.prefer_harmonics = true;
+        opts.quadrature_probes = 0;
+        opts.spot_check = 0;
+        let no = AtomicBool::new(false);
+        let seen = std::sync::Mutex::new(Vec::new());
+        let a = plan_with_progress(&map, &opts, &|d, t| seen.lock().unwrap().push((d, t)), &no)
+            .expect("plan");
+        let seen = seen.into_inner().unwrap();
+        assert_eq!(seen.last(), Some(&(PLAN_STEPS, PLAN_STEPS)), "{seen:?}");
+        assert!(seen.windows(2).all(|w| w[0].0 < w[1].0), "{seen:?}");
+        assert!(
+            seen.iter().any(|&(d, _)| d > 0 && d < PLAN_STEPS),
+            "{seen:?}"
+        );
+        let b = plan(&map, &opts, &no).expect("plan");
+        assert_eq!(a.exact_lobes(), b.exact_lobes());
+        // Any exact sums will do (no spot check to reject them): the same for both.
+        let exact = |i: usize, p: usize| [(i * 7 + p % 13) as f64 + 1.0; 3];
+        let x = a.finish(exact, 0.0, "t", &no).expect("finish");
+        let y = b.finish(exact, 0.0, "t", &no).expect("finish");
+        assert_eq!(x.maps.irradiance.data(), y.maps.irradiance.data());
+        assert_eq!(x.maps.specular.len(), 3);
+        for (u, v) in x.maps.specular.iter().zip(&y.maps.specular) {
+            assert_eq!(u.map.data(), v.map.data());
+        }
+    }
 }
