@@ -414,6 +414,11 @@ pub fn spread(ax: &Axis, ang: &[(f64, f64)], values: &[[f64; 3]], isa: Isa) -> V
         let idx = &order[count[band]..count[band + 1]];
         let q0 = band * per;
         #[cfg(target_arch = "x86_64")]
+        if isa == Isa::Avx512 && isa.supported() {
+            // SAFETY: the CPU has AVX-512F (checked just above).
+            return unsafe { spread_avx512(ax, ang, values, idx, q0, out) };
+        }
+        #[cfg(target_arch = "x86_64")]
         if isa != Isa::Portable && isa.supported() {
             // SAFETY: the CPU has AVX2 (checked just above).
             return unsafe { spread_avx2(ax, ang, values, idx, q0, out) };
@@ -450,6 +455,20 @@ fn spread_w(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn spread_avx2(
+    ax: &Axis,
+    ang: &[(f64, f64)],
+    values: &[[f64; 3]],
+    idx: &[u32],
+    q0: usize,
+    out: &mut [f64],
+) {
+    spread_w(ax, ang, values, idx, q0, out)
+}
+
+/// [`spread_w`] compiled for AVX-512F (element-wise sums in wider registers: the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn spread_avx512(
     ax: &Axis,
     ang: &[(f64, f64)],
     values: &[[f64; 3]],
@@ -761,6 +780,11 @@ pub fn interpolate(ax: &Axis, g: &GridValues, tp: &[(f64, f64)], isa: Isa) -> Ve
     super::par_chunks_mut(&mut out, CHUNK, |i, o| {
         let a = &tp[i * CHUNK..][..o.len()];
         #[cfg(target_arch = "x86_64")]
+        if isa == Isa::Avx512 && isa.supported() {
+            // SAFETY: the CPU has AVX-512F (checked just above).
+            return unsafe { interp_avx512(ax, g, a, o) };
+        }
+        #[cfg(target_arch = "x86_64")]
         if isa != Isa::Portable && isa.supported() {
             // SAFETY: the CPU has AVX2 (checked just above).
             return unsafe { interp_avx2(ax, g, a, o) };
@@ -788,6 +812,13 @@ fn interp_w(ax: &Axis, g: &GridValues, tp: &[(f64, f64)], out: &mut [[f64; 3]]) 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn interp_avx2(ax: &Axis, g: &GridValues, tp: &[(f64, f64)], out: &mut [[f64; 3]]) {
+    interp_w(ax, g, tp, out)
+}
+
+/// [`interp_w`] compiled for AVX-512F (the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn interp_avx512(ax: &Axis, g: &GridValues, tp: &[(f64, f64)], out: &mut [[f64; 3]]) {
     interp_w(ax, g, tp, out)
 }
 
