@@ -70,15 +70,18 @@ export interface ConvolvedMap {
   rgb: Float32Array;
 }
 
-/** A progress callback posting at most every 100 ms (and the last step): each post is a message
- * the page handles on its thread. */
+/** A progress callback posting at most every 100 ms (and the last step, and the first of each
+ * `stage` where the callee names them: the GPU fast method's 'cpu', 'gpu', 'finish'): each post is
+ * a message the page handles on its thread. */
 function progressEvery(post: (m: object) => void) {
   let last = -Infinity;
-  return (d: number, t: number) => {
+  let lastStage: string | undefined;
+  return (d: number, t: number, stage?: string) => {
     const now = performance.now();
-    if (d < t && now - last < 100) return;
+    if (d < t && now - last < 100 && stage === lastStage) return;
     last = now;
-    post({ progress: [d, t] });
+    lastStage = stage;
+    post(stage === undefined ? { progress: [d, t] } : { progress: [d, t], stage });
   };
 }
 

@@ -19,7 +19,8 @@
 //  * the CPU fast method split over several workers equals one worker's bit for bit (maps and
 //    maps.json), and Cancel stops every worker of the job (tests/split_checks.mjs);
 //  * the fast method on WebGPU and WebGL2 in the GPU worker agrees with the CPU worker's within 2T,
-//    maps.json says which lobes the GPU summed, Cancel stops it (ONLY=gpufast).
+//    maps.json says which lobes the GPU summed, its progress moves during the CPU stages, Cancel
+//    stops it (ONLY=gpufast).
 // The app is served by web/serve.sh (`vite preview`, what `./run.sh web` runs); the fixtures and the
 // CLI's output by a local server of this script (CORS).
 //
@@ -766,12 +767,27 @@ async function splitTests() {
  * on WebGPU and WebGL2 (SwiftShader) against the CPU worker's fast maps of the same job, by the
  * tolerance's metric (each within T of the exact maps, so within 2T of each other); maps.json
  * says method fast with the lobes the GPU summed ("exact-gpu") and a passed spot check; the GPU
- * worker ran it (not the page's thread); Cancel stops it and the worker takes the next job. */
+ * worker ran it (not the page's thread); the progress the page receives moves before the GPU
+ * passes and ends at 100 %; Cancel stops it and the worker takes the next job. */
 async function gpuFastTests() {
   const f = join(out, 'venice128.exr');
   if (!existsSync(f)) execFileSync(envlight, ['convert', join(root, 'fixtures/hdri/venice.exr'), '--layout', 'angular', '--size', '128', '--out', f, '--force'], { stdio: 'pipe' });
   const p = await browser.newPage({ viewport: { width: 640, height: 360 } });
   p.on('pageerror', (e) => logs.push(`gpufast pageerror: ${e.message}`));
+  // The progress the page receives from its workers, as it arrives: the GPU fast method's messages
+  // name their stage ('cpu', 'gpu', 'finish'); the CPU worker's do not.
+  await p.addInitScript(() => {
+    const W = window.Worker;
+    window.__gpuProgress = [];
+    window.Worker = class extends W {
+      constructor(...a) {
+        super(...a);
+        this.addEventListener('message', (e) => {
+          if (e.data?.progress && e.data.stage) window.__gpuProgress.push([...e.data.progress, e.data.stage]);
+        });
+      }
+    };
+  });
   try {
     await p.goto(`${base}/?test`);
     await p.evaluate(() => window.envlight.ready);
@@ -780,7 +796,19 @@ async function gpuFastTests() {
     const sh = [1, 10, 60, 300];
     for (const backend of ['webgpu', 'webgl2']) {
       try {
+        await p.evaluate(() => (window.__gpuProgress = []));
         const r = await p.evaluate((o) => window.envlight.compareGpuFast(o), { input: `${fx}/test-output/venice128.exr`, size: 32, shininess: sh, backend, tolerance: T });
+        // Progress moves during the CPU stages: a value in (0, the first GPU pass's) before it,
+        // one increasing sequence of one total, ending at (total, total).
+        const seq = await p.evaluate(() => window.__gpuProgress);
+        const firstGpu = seq.findIndex((s) => s[2] === 'gpu');
+        const total = seq[0]?.[1];
+        const progressOk =
+          firstGpu > 0 &&
+          seq.slice(0, firstGpu).some((s) => s[2] === 'cpu' && s[0] > 0 && s[0] < seq[firstGpu][0]) &&
+          seq.every((s, i) => s[1] === total && (i === 0 || s[0] > seq[i - 1][0])) &&
+          seq.at(-1)[0] === total;
+        check(progressOk, `${backend} fast method: the page's progress moves during the CPU stages, then the GPU passes, to 100 % (${seq.map((s) => `${s[2]} ${((100 * s[0]) / s[1]).toFixed(1)}%`).join(', ')})`);
         // Irradiance and s = 1 (tree lobes) always go to the GPU; s = 300 (> 100, f64) never; s = 60 at
         // this small size too (its direct sum is cheaper than harmonics: the cost model's choice).
         const gpuLobes = r.lobes.filter((l) => l.endsWith('exact-gpu')).map((l) => l.split(' ')[0]);

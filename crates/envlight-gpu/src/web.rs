@@ -98,7 +98,8 @@ impl crate::GpuContext {
 /// The fast method (issue 13) on WebGPU or WebGL2: `opts` with [`Method::Fast`], its tolerance and
 /// spot check. The CPU stages (plan, harmonic lobes, spot check) run on the calling thread — call it
 /// from a worker; the exact lobes (irradiance, s ≤ 100 the harmonics do not serve) run on `ctx`
-/// with `variant` (WebGL2: render). Yields to the event loop between the stages.
+/// with `variant` (WebGL2: render). Yields to the event loop before the stages. `progress(done,
+/// total)` as [`crate::convolve::FAST_STEPS`] says: it moves during the CPU's stages too.
 ///
 /// [`Method::Fast`]: envlight_convolve::Method::Fast
 pub async fn convolve_fast(
@@ -106,7 +107,7 @@ pub async fn convolve_fast(
     map: &envlight_core::EnvMap,
     opts: &envlight_convolve::ConvolveOptions,
     variant: crate::Variant,
-    progress: &dyn Fn(usize, usize),
+    progress: &(dyn Fn(usize, usize) + Sync),
     cancel: &std::sync::atomic::AtomicBool,
 ) -> Result<(envlight_convolve::Convolved, crate::GpuReport), crate::GpuError> {
     let mut o = opts.clone();
@@ -116,5 +117,5 @@ pub async fn convolve_fast(
         variant,
         ..Default::default()
     };
-    crate::convolve::convolve_async(ctx, map, &o, &g, progress, cancel).await
+    crate::convolve::convolve_fast_sync(ctx, map, &o, &g, progress, cancel).await
 }

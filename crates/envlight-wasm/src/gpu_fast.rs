@@ -12,7 +12,9 @@ impl Gpu {
     /// As `convolve`, with the fast method: `tolerance` (|fast − exact| / (|exact| + 0.01·mean),
     /// 5e-5…0.5; 1e-4 when absent) and `spotCheck` pixels checked against the exact sum (256 when
     /// absent; a check above the tolerance rejects). Resolves to `Maps` whose `mapsJson()` holds
-    /// the per-lobe plan, bounds and spot check.
+    /// the per-lobe plan, bounds and spot check. `progress(done, total, stage)`: one increasing
+    /// sequence to (total, total), `stage` "cpu" (plan, harmonics), "gpu" (the exact lobes'
+    /// passes) or "finish" (spot check, report).
     #[allow(clippy::too_many_arguments)]
     #[wasm_bindgen(js_name = convolveFast)]
     pub fn convolve_fast(
@@ -40,12 +42,18 @@ impl Gpu {
         let input = map.map.clone();
         let flag = cancel.map(|c| c.flag).unwrap_or_default();
         Ok(wasm_bindgen_futures::future_to_promise(async move {
+            // The CPU's stages want a `Sync` callback; wasm32 without threads has one thread, so
+            // the JS function is only ever called from it.
+            struct OneThread(Option<js_sys::Function>);
+            unsafe impl Sync for OneThread {}
+            let progress = OneThread(progress);
             let cb = |d: usize, t: usize| {
-                if let Some(f) = &progress {
-                    let _ = f.call2(
+                if let Some(f) = &progress.0 {
+                    let _ = f.call3(
                         &JsValue::NULL,
                         &JsValue::from(d as u32),
                         &JsValue::from(t as u32),
+                        &JsValue::from_str(stage_of(d)),
                     );
                 }
             };
@@ -55,5 +63,17 @@ impl Gpu {
             let gpu = serde_json::to_value(&r).ok();
             Ok(JsValue::from(maps_of(c, "gpu", gpu)))
         }))
+    }
+}
+
+/// The part of the fast method's progress `done` (of `FAST_STEPS`) belongs to.
+fn stage_of(done: usize) -> &'static str {
+    use envlight_gpu::convolve::{FAST_GPU_END, FAST_PLAN_END};
+    if done <= FAST_PLAN_END {
+        "cpu"
+    } else if done <= FAST_GPU_END {
+        "gpu"
+    } else {
+        "finish"
     }
 }
