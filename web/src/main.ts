@@ -2134,7 +2134,8 @@ async function cancelGpuFast(o: { input: string; size: number; shininess: number
   const ac = new AbortController();
   let gpuStarted = () => {};
   const started = new Promise<void>((r) => (gpuStarted = r));
-  const job = convolve(map, o.size, o.shininess, o.backend, (d) => d > 0 && gpuStarted(), 'auto', ac.signal, 'fast');
+  // The GPU passes are the last 60 % of the progress (FAST_PLAN_END / FAST_STEPS = 0.4 in envlight-gpu).
+  const job = convolve(map, o.size, o.shininess, o.backend, (d, t) => d > 0.4 * t && gpuStarted(), 'auto', ac.signal, 'fast');
   job.catch(() => {});
   if (o.at === 'gpu') await Promise.race([started, job.then(() => {}, () => {})]);
   else await new Promise((r) => setTimeout(r, o.afterMs ?? 300));

@@ -121,7 +121,12 @@ pub fn convolve(
     let Device::Gpu(ctx) = device else {
         return Ok((crate::run_convolution(input, opts, quiet)?, None));
     };
-    let pb = crate::progress_bar(quiet, "convolving on the GPU", "tile passes");
+    let unit = if opts.method == envlight_convolve::Method::Fast {
+        "steps (plan, GPU passes, spot check)"
+    } else {
+        "tile passes"
+    };
+    let pb = crate::progress_bar(quiet, "convolving on the GPU", unit);
     let res = envlight_gpu::convolve::convolve(
         ctx,
         input,

@@ -154,33 +154,6 @@ impl Kernel {
     }
 }
 
-/// Gauss–Legendre nodes and weights on [0, 1].
-fn gauss_legendre01(n: usize) -> Vec<(f64, f64)> {
-    (0..n)
-        .map(|i| {
-            let mut x = (PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
-            let mut dp = 1.0;
-            for _ in 0..100 {
-                let (mut p0, mut p1) = (1.0f64, x);
-                for k in 2..=n {
-                    let kf = k as f64;
-                    let p2 = ((2.0 * kf - 1.0) * x * p1 - (kf - 1.0) * p0) / kf;
-                    p0 = p1;
-                    p1 = p2;
-                }
-                dp = n as f64 * (x * p1 - p0) / (x * x - 1.0);
-                let dx = p1 / dp;
-                x -= dx;
-                if dx.abs() < 1e-16 {
-                    break;
-                }
-            }
-            let w = 2.0 / ((1.0 - x * x) * dp * dp);
-            ((x + 1.0) / 2.0, w / 2.0)
-        })
-        .collect()
-}
-
 /// One axis of the torus grid: n points over 2π, the kernel, its deconvolution factors and the
 /// error constants.
 #[derive(Debug)]
@@ -202,7 +175,7 @@ pub struct Axis {
 impl Axis {
     fn build(n: usize, sigma: f64, w: usize, l: usize) -> Axis {
         let kernel = Kernel::new(w, sigma);
-        let gl = gauss_legendre01(40);
+        let gl = envlight_core::layout::gauss_legendre_nodes(40);
         // Tap weights at the quadrature nodes and at the sup samples.
         let table = |us: &[f64]| -> Vec<[f64; MAX_W]> {
             us.iter()
@@ -429,6 +402,34 @@ pub fn spread(ax: &Axis, ang: &[(f64, f64)], values: &[[f64; 3]], isa: Isa) -> V
     grid
 }
 
+/// Calls `$f::<W>(args)` for the axis's width W (a compile-time constant in the inner loops).
+macro_rules! by_width {
+    ($w:expr, $f:ident($($a:expr),*)) => {
+        match $w {
+            4 => $f::<4>($($a),*),
+            6 => $f::<6>($($a),*),
+            8 => $f::<8>($($a),*),
+            10 => $f::<10>($($a),*),
+            12 => $f::<12>($($a),*),
+            14 => $f::<14>($($a),*),
+            _ => $f::<16>($($a),*),
+        }
+    };
+}
+
+/// `unsafe fn $name` = `$inner` compiled with a target feature: the same operations, no fused
+/// multiply-adds (Rust does not contract), element-wise sums in wider registers — the same bits as
+/// the portable code.
+macro_rules! x86_variant {
+    ($name:ident, $feat:literal, $inner:ident, ($($a:ident: $t:ty),*)) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $feat)]
+        unsafe fn $name($($a: $t),*) {
+            $inner($($a),*)
+        }
+    };
+}
+
 /// [`spread_band`] for the axis's width.
 #[inline(always)]
 fn spread_w(
@@ -439,45 +440,11 @@ fn spread_w(
     q0: usize,
     out: &mut [f64],
 ) {
-    match ax.kernel.w {
-        4 => spread_band::<4>(ax, ang, values, idx, q0, out),
-        6 => spread_band::<6>(ax, ang, values, idx, q0, out),
-        8 => spread_band::<8>(ax, ang, values, idx, q0, out),
-        10 => spread_band::<10>(ax, ang, values, idx, q0, out),
-        12 => spread_band::<12>(ax, ang, values, idx, q0, out),
-        14 => spread_band::<14>(ax, ang, values, idx, q0, out),
-        _ => spread_band::<16>(ax, ang, values, idx, q0, out),
-    }
+    by_width!(ax.kernel.w, spread_band(ax, ang, values, idx, q0, out))
 }
 
-/// [`spread_w`] compiled for AVX2 (the same operations without fused multiply-adds: the same sums
-/// bit for bit as the portable code).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn spread_avx2(
-    ax: &Axis,
-    ang: &[(f64, f64)],
-    values: &[[f64; 3]],
-    idx: &[u32],
-    q0: usize,
-    out: &mut [f64],
-) {
-    spread_w(ax, ang, values, idx, q0, out)
-}
-
-/// [`spread_w`] compiled for AVX-512F (element-wise sums in wider registers: the same bits).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn spread_avx512(
-    ax: &Axis,
-    ang: &[(f64, f64)],
-    values: &[[f64; 3]],
-    idx: &[u32],
-    q0: usize,
-    out: &mut [f64],
-) {
-    spread_w(ax, ang, values, idx, q0, out)
-}
+x86_variant!(spread_avx2, "avx2", spread_w, (ax: &Axis, ang: &[(f64, f64)], values: &[[f64; 3]], idx: &[u32], q0: usize, out: &mut [f64]));
+x86_variant!(spread_avx512, "avx512f", spread_w, (ax: &Axis, ang: &[(f64, f64)], values: &[[f64; 3]], idx: &[u32], q0: usize, out: &mut [f64]));
 
 /// One band of [`spread`] (rows `q0..`, `out` in its layout), accumulated in a scratch band of rows
 /// `[column][channel]` with [`PAD`] columns past the seam folded back at the end.
@@ -797,30 +764,11 @@ pub fn interpolate(ax: &Axis, g: &GridValues, tp: &[(f64, f64)], isa: Isa) -> Ve
 
 #[inline(always)]
 fn interp_w(ax: &Axis, g: &GridValues, tp: &[(f64, f64)], out: &mut [[f64; 3]]) {
-    match ax.kernel.w {
-        4 => interp_fixed::<4>(ax, g, tp, out),
-        6 => interp_fixed::<6>(ax, g, tp, out),
-        8 => interp_fixed::<8>(ax, g, tp, out),
-        10 => interp_fixed::<10>(ax, g, tp, out),
-        12 => interp_fixed::<12>(ax, g, tp, out),
-        14 => interp_fixed::<14>(ax, g, tp, out),
-        _ => interp_fixed::<16>(ax, g, tp, out),
-    }
+    by_width!(ax.kernel.w, interp_fixed(ax, g, tp, out))
 }
 
-/// [`interp_w`] compiled for AVX2 (no fused multiply-adds: bit for bit the portable sums).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn interp_avx2(ax: &Axis, g: &GridValues, tp: &[(f64, f64)], out: &mut [[f64; 3]]) {
-    interp_w(ax, g, tp, out)
-}
-
-/// [`interp_w`] compiled for AVX-512F (the same bits).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn interp_avx512(ax: &Axis, g: &GridValues, tp: &[(f64, f64)], out: &mut [[f64; 3]]) {
-    interp_w(ax, g, tp, out)
-}
+x86_variant!(interp_avx2, "avx2", interp_w, (ax: &Axis, g: &GridValues, tp: &[(f64, f64)], out: &mut [[f64; 3]]));
+x86_variant!(interp_avx512, "avx512f", interp_w, (ax: &Axis, g: &GridValues, tp: &[(f64, f64)], out: &mut [[f64; 3]]));
 
 #[inline(always)]
 fn interp_fixed<const W: usize>(
