@@ -692,15 +692,46 @@ pub struct EvalRow {
     pub warnings: usize,
 }
 
+/// A configuration that could not be evaluated: its mode and the error's message.
+pub struct EvalFailure {
+    pub mode: String,
+    /// A user row (not the true-response reference).
+    pub user: bool,
+    pub error: String,
+}
+
+/// The issue-15 targets for a user row (median ≤ 2 %, light ≤ 0.5°, irradiance max ≤ 3 %,
+/// response median ≤ 2 %): the names of those it misses.
+pub fn missed_targets(r: &EvalRow) -> Vec<&'static str> {
+    // NaN misses its target.
+    let within = |x: f64, t: f64| x <= t;
+    let mut m = Vec::new();
+    if !within(r.median_rel, 0.02) {
+        m.push("median");
+    }
+    if !within(r.light_deg, 0.5) {
+        m.push("light");
+    }
+    if !within(r.irr_max, 0.03) {
+        m.push("irradiance");
+    }
+    if !r.response_error.is_some_and(|(med, _)| within(med, 0.02)) {
+        m.push("response");
+    }
+    m
+}
+
 /// Evaluate one scan as a user runs it (drift correction, response calibrated from `source`),
 /// then with the simulator's true response as the reference row. `label` prefixes the modes.
+/// A row whose calibration or capture fails is an `EvalFailure` and the next row still runs;
+/// only Ctrl-C is an `Err`.
 pub fn evaluate(
     scan: &Scan,
     gt: &EnvMap,
     size: usize,
     source: EvalResponse,
     label: &str,
-) -> Result<Vec<EvalRow>> {
+) -> Result<Vec<std::result::Result<EvalRow, EvalFailure>>> {
     let shape = MapShape::angular(size);
     let gt_out = gt.resample(shape, None, Frame::Z_UP, Frame::Z_UP);
     let truth: Vec<glam::DQuat> = scan
@@ -711,51 +742,33 @@ pub fn evaluate(
         .collect();
     let true_resp = scan.truth.response.inverse();
     let (gt_light, gt_energy) = brightest_light(&gt_out, 5.0);
-    let bracket = scan.calibrate().map_err(cap_err)?;
     let mut rows = Vec::new();
     for user in [true, false] {
-        let mut o = CaptureOptions::new(shape);
-        o.drift = true;
-        o.fill_holes = true;
-        let given = if !user {
-            true_resp.clone()
-        } else {
-            match source {
-                EvalResponse::Scan => {
-                    // The bracket is optional: drift correction sees sRGB, as with no file.
-                    o.self_calibrate = Some(Default::default());
-                    envlight_capture::Response::srgb()
-                }
-                EvalResponse::Bracket => bracket.response.clone(),
-            }
+        let mode = match (user, source) {
+            (false, _) => format!("{label}true response (reference)"),
+            (true, EvalResponse::Scan) => format!("{label}user: response from the scan"),
+            (true, EvalResponse::Bracket) => format!("{label}user: response from the bracket"),
         };
-        let out = run_capture(
-            &scan.manifest,
-            &given,
-            &|i| Ok(scan.frames[i].clone()),
-            &o,
-            true,
-        )?;
-        let (response_error, warnings, mode) = if !user {
-            (None, 0, format!("{label}true response (reference)"))
-        } else if let Some(sc) = &out.self_calibration {
-            (
-                Some(sc.calibration.response.error_vs(&true_resp, 32, 224)),
-                sc.calibration.warnings().len() + sc.report.exposure_warning().is_some() as usize,
-                format!("{label}user: response from the scan"),
-            )
-        } else {
-            (
-                Some(bracket.response.error_vs(&true_resp, 32, 224)),
-                bracket.warnings().len(),
-                format!("{label}user: response from the bracket"),
-            )
+        let row = eval_one(scan, user, source, &true_resp, shape);
+        if cancelled() {
+            bail!("cancelled");
+        }
+        let (out, response_error, warnings) = match row {
+            Ok(r) => r,
+            Err(e) => {
+                rows.push(Err(EvalFailure {
+                    mode,
+                    user,
+                    error: crate::error_line(&e),
+                }));
+                continue;
+            }
         };
         let me = map_errors(&out.map, &gt_out, &out.coverage, false);
         let irr = irradiance_report(&out.map, &gt_out, 32, me.scale);
         let (l, e) = light_near(&out.map, gt_light, 5.0);
         let oe = orientation_errors(&out.rotations, &truth);
-        rows.push(EvalRow {
+        rows.push(Ok(EvalRow {
             mode,
             median_rel: me.median_rel,
             p90_rel: me.p90_rel,
@@ -770,12 +783,72 @@ pub fn evaluate(
             orient_gauge_free: oe.median_gauge_free_deg,
             response_error,
             warnings,
-        });
-        if cancelled() {
-            bail!("cancelled");
-        }
+        }));
     }
     Ok(rows)
+}
+
+/// A capture, its response's error (median, max) vs the true curve and the warning count.
+type EvalCaptured = (CaptureOutput, Option<(f64, f64)>, usize);
+
+/// One capture of `scan`: with the true response, or as the user runs it. Returns the output, the
+/// merged-with response's error vs the true curve (user rows) and its warning count.
+fn eval_one(
+    scan: &Scan,
+    user: bool,
+    source: EvalResponse,
+    true_resp: &envlight_capture::Response,
+    shape: MapShape,
+) -> Result<EvalCaptured> {
+    let mut o = CaptureOptions::new(shape);
+    o.drift = true;
+    o.fill_holes = true;
+    if !user {
+        let out = run_capture(
+            &scan.manifest,
+            true_resp,
+            &|i| Ok(scan.frames[i].clone()),
+            &o,
+            true,
+        )?;
+        return Ok((out, None, 0));
+    }
+    match source {
+        EvalResponse::Scan => {
+            // The bracket is optional: drift correction sees sRGB, as with no file.
+            o.self_calibrate = Some(Default::default());
+            let out = run_capture(
+                &scan.manifest,
+                &envlight_capture::Response::srgb(),
+                &|i| Ok(scan.frames[i].clone()),
+                &o,
+                true,
+            )?;
+            let sc = out
+                .self_calibration
+                .as_ref()
+                .context("self-calibration gave no curve")?;
+            let err = sc.calibration.response.error_vs(true_resp, 32, 224);
+            let warnings =
+                sc.calibration.warnings().len() + sc.report.exposure_warning().is_some() as usize;
+            Ok((out, Some(err), warnings))
+        }
+        EvalResponse::Bracket => {
+            let bracket = scan
+                .calibrate()
+                .map_err(cap_err)
+                .context("calibrating the static bracket")?;
+            let out = run_capture(
+                &scan.manifest,
+                &bracket.response,
+                &|i| Ok(scan.frames[i].clone()),
+                &o,
+                true,
+            )?;
+            let err = bracket.response.error_vs(true_resp, 32, 224);
+            Ok((out, Some(err), bracket.warnings().len()))
+        }
+    }
 }
 
 pub fn cmd_eval(a: EvalArgs) -> Result<()> {
@@ -788,6 +861,10 @@ pub fn cmd_eval(a: EvalArgs) -> Result<()> {
     } else {
         a.inputs.clone()
     };
+    // A mistyped path fails now, not after the maps before it have run.
+    for p in &inputs {
+        std::fs::metadata(p).with_context(|| format!("{}", p.display()))?;
+    }
     let mut cfg = a.sim.config()?;
     cfg.bracket_view = match a.bracket_view {
         EvalBracketView::Brightest => envlight_capture::simulate::BracketView::Brightest,
@@ -804,12 +881,32 @@ pub fn cmd_eval(a: EvalArgs) -> Result<()> {
     println!("Irradiance max: relative |Δ|/E per normal; beside it max |Δ|/mean E, and the worst normal with E there / mean E (a large relative error where E is small weighs little).");
     println!("| map | mode | median rel. | p90 rel. | irradiance median | irradiance max | irradiance max / mean (worst n, E/mean) | light Δ° | light energy | response error median / max (warnings) | orientation median° (gauge-free) |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    // Rows that could not run ("map, mode (why)"); user rows that miss a target, failed ones
+    // included ("map, mode (what)").
+    let mut failed: Vec<String> = Vec::new();
+    let mut missed: Vec<String> = Vec::new();
+    let (mut user_rows, mut user_met) = (0usize, 0usize);
+    let fail_row = |name: &str, mode: &str, error: &str| {
+        // The message in one cell: a `|` would split it.
+        let error = error.replace('|', "/");
+        println!("| {name} | {mode} | **failed**: {error} | — | — | — | — | — | — | — | — |");
+    };
     for p in &inputs {
-        let gt = crate::load(p, None)?.map;
         let name = p
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
+        let gt = match crate::load(p, None) {
+            Ok(l) => l.map,
+            Err(e) => {
+                let e = crate::error_line(&e);
+                fail_row(&name, "(reading the map)", &e);
+                failed.push(format!("{name} (reading the map: {e})"));
+                missed.push(format!("{name} (could not be read)"));
+                user_rows += 1 + a.plain_ae as usize;
+                continue;
+            }
+        };
         let mut scans = vec![("", cfg.clone())];
         if a.plain_ae {
             let mut c = cfg.clone();
@@ -819,6 +916,18 @@ pub fn cmd_eval(a: EvalArgs) -> Result<()> {
         for (label, c) in scans {
             let scan = simulate_with_bar(&gt, &c, a.quiet, "simulating")?;
             for r in evaluate(&scan, &gt, a.size, a.response, label)? {
+                let r = match r {
+                    Ok(r) => r,
+                    Err(f) => {
+                        fail_row(&name, &f.mode, &f.error);
+                        if f.user {
+                            user_rows += 1;
+                            missed.push(format!("{name} / {} (could not run)", f.mode));
+                        }
+                        failed.push(format!("{name} / {} ({})", f.mode, f.error));
+                        continue;
+                    }
+                };
                 println!(
                     "| {name} | {} | {:.2} % | {:.2} % | {:.2} % | {:.2} % | {:.2} % (({:.2}, {:.2}, {:.2}), {:.2}) | {:.3} | {:.3} | {} | {:.3} ({:.3}) |",
                     r.mode,
@@ -840,11 +949,32 @@ pub fn cmd_eval(a: EvalArgs) -> Result<()> {
                     r.orient_median,
                     r.orient_gauge_free,
                 );
+                if r.response_error.is_some() {
+                    user_rows += 1;
+                    let m = missed_targets(&r);
+                    if m.is_empty() {
+                        user_met += 1;
+                    } else {
+                        missed.push(format!("{name} / {} ({})", r.mode, m.join(", ")));
+                    }
+                }
             }
         }
         if cancelled() {
             bail!("cancelled");
         }
+    }
+    println!();
+    println!(
+        "Targets (user rows): median rel. ≤ 2 %, light Δ ≤ 0.5°, irradiance max ≤ 3 %, response error median ≤ 2 %. Met by {user_met} of {user_rows} user rows{}",
+        if missed.is_empty() { ".".into() } else { format!("; missed by {}.", missed.join("; ")) },
+    );
+    if !failed.is_empty() {
+        bail!(
+            "{} row(s) could not be evaluated (the other rows are above): {}",
+            failed.len(),
+            failed.join("; ")
+        );
     }
     Ok(())
 }

@@ -109,6 +109,11 @@ enum Cmd {
     /// Merge a capture folder into an HDR environment map (with drift correction).
     Capture(capture::CaptureArgs),
     /// Simulate scans of real HDRIs and print the reconstruction errors (paper §3.1 evaluation).
+    ///
+    /// A row whose calibration or capture fails (e.g. a scan self-calibration refuses) is printed
+    /// as "failed" with the error's message, and the other maps and scans still run; the summary
+    /// under the table counts it as missing its targets, and the command then exits with status 1
+    /// naming every failed row, so scripts notice.
     EvalCapture(capture::EvalArgs),
     /// Capture throughput: 1280×720 frames merged into a 1024² map per second.
     BenchCapture(capture::BenchCaptureArgs),
