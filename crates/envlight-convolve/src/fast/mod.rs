@@ -438,7 +438,9 @@ pub(crate) fn stage(
             });
             let angles: Vec<(f64, f64)> = order.iter().map(|&o| angles0[o as usize]).collect();
             drop(angles0);
-            for h in &harm {
+            for (i, h) in harm.iter().enumerate() {
+                // Per lobe: the harmonics are seconds on large jobs (the page's bar would sit still).
+                progress(i, harm.len());
                 if cancel.load(Ordering::Relaxed) {
                     return Err(ConvolveError::Cancelled);
                 }
