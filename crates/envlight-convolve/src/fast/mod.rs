@@ -698,31 +698,19 @@ fn synthesis_cost(n: usize, w: usize, l: usize, n_out: f64) -> f64 {
 /// the budget, relative to A·S), and its cost; None if no kernel is accurate enough.
 fn plan_analysis(harm: &[Harm], n_in: f64) -> Option<(std::sync::Arc<nufft::Axis>, f64)> {
     let l_all = harm.iter().map(|h| h.l).max()?;
-    let mut best: Option<(std::sync::Arc<nufft::Axis>, f64)> = None;
-    for sigma in nufft::SIGMAS {
-        let n = nufft::even_smooth5((sigma * (2 * l_all + 2) as f64).ceil() as usize);
-        if n * n > GRID_CAP {
-            continue;
-        }
-        for w in nufft::WIDTHS {
-            if w > n / 2 {
-                break;
+    nufft::choose(
+        l_all,
+        |n, w| {
+            if n * n > GRID_CAP {
+                return f64::INFINITY;
             }
-            let cost = n_in * tap_cost(w) * 1.5 + fft_cost(n, l_all) + legendre_cost(l_all);
-            if best.as_ref().is_some_and(|b| cost >= b.1) {
-                break;
-            }
-            let ax = nufft::Axis::get(n, sigma, w, l_all);
-            if harm
-                .iter()
+            n_in * tap_cost(w) * 1.5 + fft_cost(n, l_all) + legendre_cost(l_all)
+        },
+        |ax| {
+            harm.iter()
                 .all(|h| ax.bound(h.l, 1.0, (2 * h.l + 1) as f64) <= h.e)
-            {
-                best = Some((ax, cost));
-                break;
-            }
-        }
-    }
-    best
+        },
+    )
 }
 
 /// A synthesis axis by the a-priori Σ|H| ≤ (2L + 1)·A·S (the run re-chooses with the map's own).

@@ -309,7 +309,8 @@ pub fn even_smooth5(n: usize) -> usize {
 }
 
 /// The cheapest axis for band l that `ok` accepts, by `cost(n, w)`; None if no kernel is accurate
-/// enough (`ok` must get easier with w: the first width accepted is the cheapest for its σ).
+/// enough (`ok` must get easier with w: the first width accepted is the cheapest for its σ). An
+/// infinite cost rules the grid out (e.g. over the memory cap).
 pub fn choose(
     l: usize,
     cost: impl Fn(usize, usize) -> f64,
@@ -323,7 +324,7 @@ pub fn choose(
                 break;
             }
             let c = cost(n, w);
-            if best.as_ref().is_some_and(|b| c >= b.1) {
+            if !c.is_finite() || best.as_ref().is_some_and(|b| c >= b.1) {
                 break;
             }
             let ax = Axis::get(n, sigma, w, l);
